@@ -1,0 +1,94 @@
+// One simulated world: walled arena, static obstacles, differential-drive
+// robots and their LiDARs, on Box2D. Knows nothing of messages or clocks.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "rng.hpp"
+#include "robot_profile.hpp"
+#include "world_spec.hpp"
+
+class b2World;
+class b2Body;
+class b2Fixture;
+
+namespace fgrl {
+
+// A world specification that cannot be simulated; what() says why.
+class InvalidWorld : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct RobotState {
+  double x = 0.0, y = 0.0, yaw = 0.0;  // [m], [m], [rad] in (-pi, pi]
+  double v = 0.0, w = 0.0;             // [m/s], [rad/s]
+  bool in_contact = false;
+};
+
+// A command after the robot's limits were applied.
+struct ClampedCommand {
+  double v = 0.0, w = 0.0;
+  bool clamped = false;
+};
+ClampedCommand clamp_command(const RobotProfile& profile, double v, double w);
+
+class World {
+ public:
+  // Throws InvalidWorld with the reason when the spec cannot be simulated.
+  World(const WorldSpec& spec, const RobotProfile& profile, const LidarConfig& lidar,
+        uint64_t seed);
+  ~World();
+  World(const World&) = delete;
+  World& operator=(const World&) = delete;
+
+  size_t robot_count() const { return robots_.size(); }
+  const std::string& robot_name(size_t i) const { return robots_[i].name; }
+  // Index of the named robot, or -1.
+  int robot_index(const std::string& name) const;
+  const RobotProfile& profile() const { return profile_; }
+  const LidarConfig& lidar() const { return lidar_; }
+
+  // The velocity robot i drives with from the next step on; v and w must be
+  // finite and within the profile (see clamp_command).
+  void set_command(size_t i, double v, double w);
+
+  // Advances every robot by dt seconds.
+  void step(double dt);
+
+  // Writes lidar().beams ranges of robot i into out [m].
+  void scan(size_t i, float* out);
+
+  RobotState state(size_t i) const;
+
+ private:
+  struct Robot {
+    std::string name;
+    b2Body* body = nullptr;
+    b2Fixture* fixture = nullptr;
+    double cmd_v = 0.0, cmd_w = 0.0;
+    double drive_yaw = 0.0;  // heading the last step drove along [rad]
+  };
+
+  void add_arena(const WorldSpec& spec);
+  void add_obstacle(const ObstacleSpec& o);
+  void check_starts(const WorldSpec& spec);
+
+  RobotProfile profile_;
+  LidarConfig lidar_;
+  Rng rng_;
+  std::unique_ptr<b2World> world_;
+  b2Body* ground_ = nullptr;
+  std::vector<Robot> robots_;
+  std::vector<std::vector<Vec2>> loops_;  // CLOSED_LOOP outlines, for start checks
+};
+
+// FNV-1a over the bits of a state; folds a trajectory into one number.
+uint64_t hash_state(uint64_t h, const RobotState& s);
+inline constexpr uint64_t kHashSeed = 0xcbf29ce484222325ULL;
+
+}  // namespace fgrl

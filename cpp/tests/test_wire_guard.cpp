@@ -1,0 +1,60 @@
+// Forged counts in a reset must be caught before lcm-gen's decoder allocates.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <vector>
+
+#include "fgrl/episode_reset_t.hpp"
+#include "wire_guard.hpp"
+
+namespace {
+
+std::vector<uint8_t> encoded_reset() {
+  fgrl::episode_reset_t m{};
+  m.arena_max_x = m.arena_max_y = 10;
+  fgrl::obstacle_t o{};
+  o.kind = fgrl::obstacle_t::CIRCLE;
+  o.radius = 0.5;
+  o.num_vertices = 1;
+  o.x = {3};
+  o.y = {3};
+  m.obstacles = {o, o};
+  m.num_obstacles = 2;
+  fgrl::robot_start_t r{};
+  r.robot = "r0";
+  m.robots = {r};
+  m.num_robots = 1;
+  std::vector<uint8_t> buf(m.getEncodedSize());
+  m.encode(buf.data(), 0, static_cast<int>(buf.size()));
+  return buf;
+}
+
+void put_i32(std::vector<uint8_t>& b, size_t at, int32_t v) {
+  const uint32_t u = static_cast<uint32_t>(v);
+  b[at] = u >> 24;
+  b[at + 1] = u >> 16;
+  b[at + 2] = u >> 8;
+  b[at + 3] = u;
+}
+
+}  // namespace
+
+TEST(WireGuard, AcceptsAValidReset) {
+  const auto b = encoded_reset();
+  EXPECT_TRUE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+}
+
+TEST(WireGuard, RefusesForgedCountsAndTruncation) {
+  const size_t num_obstacles_at = 8 + 8 + 8 + 8 + 32;
+  for (int32_t forged : {-1, 3, 1 << 28, INT32_MAX}) {
+    auto b = encoded_reset();
+    put_i32(b, num_obstacles_at, forged);
+    EXPECT_FALSE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size()))) << forged;
+  }
+  auto b = encoded_reset();
+  put_i32(b, num_obstacles_at + 4 + 1 + 8, 1 << 27);  // the first obstacle's vertex count
+  EXPECT_FALSE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+  const auto whole = encoded_reset();
+  for (size_t cut = 0; cut < whole.size(); ++cut)
+    EXPECT_FALSE(fgrl::episode_reset_counts_fit(whole.data(), static_cast<int>(cut))) << cut;
+}
