@@ -16,15 +16,12 @@ Simulation::Simulation(SimConfig config, Emit emit)
     throw std::invalid_argument("deadman time must be > 0 s");
 }
 
-bool Simulation::is_repeat(const WorldSpec& spec, int64_t episode_id) const {
-  const Slot* slot = nullptr;
-  for (const auto& r : spec.robots) {
-    auto it = where_.find(r.name);
-    if (it == where_.end()) return false;
-    if (slot && it->second.slot != slot) return false;
-    slot = it->second.slot;
-  }
-  return slot && slot->episode_id == episode_id && slot->world->robot_count() == spec.robots.size();
+bool Simulation::is_repeat(const WorldSpec& spec, int64_t episode_id, uint64_t seed) const {
+  if (spec.robots.empty()) return false;
+  auto it = where_.find(spec.robots.front().name);
+  if (it == where_.end()) return false;
+  const Slot& slot = *it->second.slot;
+  return slot.episode_id == episode_id && slot.seed == seed && slot.spec == spec;
 }
 
 void Simulation::remove_worlds_holding(const WorldSpec& spec) {
@@ -43,7 +40,7 @@ void Simulation::remove_worlds_holding(const WorldSpec& spec) {
 ResetOutcome Simulation::reset(const WorldSpec& spec, int64_t episode_id, uint64_t seed,
                                double now_s) {
   ResetOutcome out;
-  if (is_repeat(spec, episode_id)) {
+  if (is_repeat(spec, episode_id, seed)) {
     Slot* slot = where_.at(spec.robots.front().name).slot;
     for (const auto& obs : slot->last) emit_(obs);
     counters_.republished_observations += static_cast<int64_t>(slot->last.size());
@@ -65,6 +62,8 @@ ResetOutcome Simulation::reset(const WorldSpec& spec, int64_t episode_id, uint64
     if (it != last_seq_.end()) seq = std::max(seq, it->second + 1);
   }
   const size_t n = spec.robots.size();
+  slot->spec = spec;
+  slot->seed = seed;
   slot->episode_id = episode_id;
   slot->first_seq = slot->seq = seq;
   slot->answered.assign(n, 0);

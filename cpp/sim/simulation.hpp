@@ -55,7 +55,7 @@ enum class CommandOutcome {
 
 struct ResetOutcome {
   bool accepted = false;
-  bool repeated = false;  // same episode id and robots as the current world: not rebuilt
+  bool repeated = false;  // the current world's very reset again (a retransmission): not rebuilt
   std::string reason;     // why it was rejected
 };
 
@@ -84,6 +84,8 @@ class Simulation {
  private:
   struct Slot {
     std::unique_ptr<World> world;
+    WorldSpec spec;  // what built it, to tell a retransmitted reset from a new one
+    uint64_t seed = 0;
     int64_t episode_id = 0;
     int64_t first_seq = 0;  // seq of the episode's first observation
     int64_t seq = 0;        // seq of the current observation
@@ -100,7 +102,7 @@ class Simulation {
   void observe(Slot& slot, double now_s);
   void step(Slot& slot, double now_s);
   void remove_worlds_holding(const WorldSpec& spec);
-  bool is_repeat(const WorldSpec& spec, int64_t episode_id) const;
+  bool is_repeat(const WorldSpec& spec, int64_t episode_id, uint64_t seed) const;
 
   SimConfig config_;
   Emit emit_;

@@ -138,6 +138,11 @@ TEST(Reset, RepeatedResetIsAcknowledgedNotRebuilt) {
   EXPECT_TRUE(again.repeated);
   EXPECT_EQ(rec.seen.back().seq, current.seq);
   EXPECT_EQ(rec.seen.back().state.x, current.state.x);
+  // The same id with another world or seed is a new episode, not a retransmission.
+  EXPECT_FALSE(sim.reset(world_of({"a"}), 7, 1, 0.0).repeated);
+  WorldSpec moved = world_of({"a"});
+  moved.robots[0].x = 3.0;
+  EXPECT_FALSE(sim.reset(moved, 7, 1, 0.0).repeated);
 }
 
 TEST(Reset, SequenceNumbersOnlyGrowAcrossEpisodes) {

@@ -1,0 +1,72 @@
+# `make sim` sets up everything on a fresh Debian machine; `make test` tests it.
+PYTHON ?= python3
+SITE := $(shell $(PYTHON) -c "import sysconfig; print(sysconfig.get_path('platlib'))" 2>/dev/null)
+LCM_GEN = $(SITE)/bin/lcm-gen
+LCM_JAR = $(SITE)/share/java/lcm.jar
+BUILD := cpp/build
+STAMPS := build/stamps
+LCM_TYPES := $(wildcard lcmtypes/*.lcm)
+PY_TYPES := py/fgrl/_lcm/fgrl/__init__.py
+JAVA_JAR := build/java/fgrl-lcmtypes.jar
+
+.PHONY: sim system-deps python msgs cpp test test-cpp test-py lint format bench clean help
+
+help:
+	@echo "make sim    install what is missing, generate the messages, build cpp/build/fgrl-sim"
+	@echo "make test   C++ tests (ctest) and Python tests (pytest)"
+	@echo "make lint   ruff and clang-format checks"
+	@echo "make bench  fgrl-bench sim"
+
+sim: system-deps python msgs cpp
+	@echo "ready: $(BUILD)/fgrl-sim"
+
+system-deps:
+	@scripts/install-system-deps.sh
+
+# The Python package, editable, into the active environment (torch pinned to
+# the CPU build in pyproject.toml). Re-run only when pyproject.toml changes.
+python: $(STAMPS)/python
+$(STAMPS)/python: pyproject.toml
+	$(PYTHON) -m pip install --quiet -e ".[dev]"
+	@mkdir -p $(STAMPS) && touch $@
+
+msgs: $(PY_TYPES) $(JAVA_JAR)
+
+$(PY_TYPES): $(LCM_TYPES) $(STAMPS)/python
+	rm -rf py/fgrl/_lcm
+	$(LCM_GEN) --python --ppath py/fgrl/_lcm $(LCM_TYPES)
+
+$(JAVA_JAR): $(LCM_TYPES) $(STAMPS)/python
+	rm -rf build/java && mkdir -p build/java/src build/java/classes
+	$(LCM_GEN) --java --jpath build/java/src $(LCM_TYPES)
+	javac -nowarn -cp $(LCM_JAR) -d build/java/classes $$(find build/java/src -name '*.java')
+	jar cf $@ -C build/java/classes .
+
+cpp: $(STAMPS)/python
+	@mkdir -p build
+	cmake -S cpp -B $(BUILD) -DCMAKE_BUILD_TYPE=Release -Dlcm_DIR=$(SITE)/lib/lcm/cmake -DLCM_GEN=$(LCM_GEN) > build/cmake-configure.log 2>&1 || (cat build/cmake-configure.log; exit 1)
+	cmake --build $(BUILD) -j2
+
+test: test-cpp test-py
+
+test-cpp:
+	ctest --test-dir $(BUILD) --output-on-failure -j2
+
+test-py:
+	$(PYTHON) -m pytest -q
+
+lint:
+	$(PYTHON) -m ruff check py tests
+	$(PYTHON) -m ruff format --check py tests
+	clang-format --dry-run --Werror cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp
+
+format:
+	$(PYTHON) -m ruff format py tests
+	$(PYTHON) -m ruff check --fix py tests
+	clang-format -i cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp
+
+bench:
+	fgrl-bench sim
+
+clean:
+	rm -rf $(BUILD) build py/fgrl/_lcm

@@ -1,0 +1,55 @@
+"""A private network namespace for an LCM bus nobody else can hear.
+
+Inside it only the loopback interface exists, brought up and with the
+multicast range routed to it, so LCM's UDP multicast never reaches a real
+interface and parallel runs (tests, benchmarks) cannot hear each other.
+Needs CAP_SYS_ADMIN (root); the namespace applies to the calling thread and
+every process it starts afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import subprocess
+from collections.abc import Iterator
+
+CLONE_NEWNET = 0x40000000
+PRIVATE_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+
+
+class NamespaceUnavailable(RuntimeError):
+    """This process may not create a network namespace."""
+
+
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def _ip(*args: str) -> None:
+    done = subprocess.run(["ip", *args], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise NamespaceUnavailable(f"ip {' '.join(args)} failed: {done.stderr.strip()}")
+
+
+@contextlib.contextmanager
+def private_network() -> Iterator[str]:
+    """Moves the calling thread into a fresh network namespace; yields its LCM URL."""
+    libc = _libc()
+    previous = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+    try:
+        if libc.unshare(CLONE_NEWNET) != 0:
+            err = ctypes.get_errno()
+            raise NamespaceUnavailable(
+                f"unshare(CLONE_NEWNET) failed: {os.strerror(err)} (needs root or CAP_SYS_ADMIN)"
+            )
+        try:
+            _ip("link", "set", "lo", "up")
+            _ip("route", "add", "224.0.0.0/4", "dev", "lo")
+            yield PRIVATE_LCM_URL
+        finally:
+            if libc.setns(previous, CLONE_NEWNET) != 0:
+                raise OSError(ctypes.get_errno(), "setns back to the original network failed")
+    finally:
+        os.close(previous)

@@ -1,0 +1,31 @@
+"""Where the built programs are."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _binary(name: str, env: str) -> Path:
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    built = REPO_ROOT / "cpp" / "build" / name
+    if built.is_file():
+        return built
+    found = shutil.which(name)
+    if found:
+        return Path(found)
+    raise FileNotFoundError(f"{name} is not built: run `make sim` in {REPO_ROOT} (or set {env})")
+
+
+def sim_binary() -> Path:
+    """The simulator, cpp/build/fgrl-sim (override with FGRL_SIM)."""
+    return _binary("fgrl-sim", "FGRL_SIM")
+
+
+def sim_bench_binary() -> Path:
+    """The core benchmark, cpp/build/fgrl-sim-bench (override with FGRL_SIM_BENCH)."""
+    return _binary("fgrl-sim-bench", "FGRL_SIM_BENCH")

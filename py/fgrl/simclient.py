@@ -1,0 +1,238 @@
+"""One robot's side of the simulator protocol, over LCM.
+
+The same messages come from fgrl-sim and from the real-robot bridge, so this
+client does not know which one it talks to. In lockstep a lost command or a
+lost observation must not hang anyone: the client re-sends the same command
+(the simulator republishes an observation it already produced) and gives up
+with SimulatorSilent after a bounded number of tries.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import lcm
+import numpy as np
+
+from fgrl import channels, msgs
+
+
+class SimulatorSilent(RuntimeError):
+    """No answer from the simulator (or bridge) within the client's timeout."""
+
+
+class ResetRejected(RuntimeError):
+    """The simulator refused a reset; the message says why."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One robot's scan and odometry of one step (they share seq)."""
+
+    seq: int
+    utime: int  # [us]
+    ranges: np.ndarray  # [m], float32, beam 0 on the robot's right
+    angle_min: float  # [rad]
+    angle_increment: float  # [rad]
+    range_max: float  # [m]
+    x: float  # [m]
+    y: float  # [m]
+    yaw: float  # [rad]
+    v: float  # [m/s]
+    w: float  # [rad/s]
+    in_contact: bool
+
+
+class SimClient:
+    """Drives one robot: reset its world, send commands, wait for observations."""
+
+    def __init__(
+        self,
+        robot: str,
+        *,
+        lcm_url: str | None = None,
+        prefix: str = channels.DEFAULT_PREFIX,
+        timeout_s: float = 0.5,
+        retries: int = 6,
+    ) -> None:
+        if robot in channels.RESERVED_ROBOT_NAMES or "/" in robot or not robot:
+            raise ValueError(f"bad robot name {robot!r}")
+        self.robot = robot
+        self.prefix = prefix
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.lc = lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
+        self._scans: dict[int, msgs.laser_scan_t] = {}
+        self._odoms: dict[int, msgs.odometry_t] = {}
+        # Bounded: heartbeats keep coming whether anyone reads them or not.
+        self._statuses: deque[msgs.sim_status_t] = deque(maxlen=256)
+        self.decode_errors = 0
+        self.seq: int | None = None  # the observation the next command answers
+        self._cmd_channel = channels.command(prefix, robot)
+        self._reset_channel = channels.reset(prefix)
+        self._subs = [
+            self.lc.subscribe(channels.scan(prefix, robot), self._on_scan),
+            self.lc.subscribe(channels.odometry(prefix, robot), self._on_odom),
+            self.lc.subscribe(channels.status(prefix), self._on_status),
+        ]
+
+    # -- receiving ---------------------------------------------------------
+    def _decode(self, cls, data):
+        try:
+            return cls.decode(data)
+        except Exception:  # a malformed message must not kill the agent
+            self.decode_errors += 1
+            return None
+
+    def _on_scan(self, _channel: str, data: bytes) -> None:
+        m = self._decode(msgs.laser_scan_t, data)
+        if m is not None and m.robot == self.robot:
+            self._scans[m.seq] = m
+
+    def _on_odom(self, _channel: str, data: bytes) -> None:
+        m = self._decode(msgs.odometry_t, data)
+        if m is not None and m.robot == self.robot:
+            self._odoms[m.seq] = m
+
+    def _on_status(self, _channel: str, data: bytes) -> None:
+        m = self._decode(msgs.sim_status_t, data)
+        if m is not None:
+            self._statuses.append(m)
+
+    def _pump(self, deadline: float) -> bool:
+        """Handles messages until one arrives or the deadline passes."""
+        left_ms = int((deadline - time.monotonic()) * 1000)
+        return left_ms > 0 and self.lc.handle_timeout(left_ms) > 0
+
+    def _take(self, seq: int) -> Observation | None:
+        if seq not in self._scans or seq not in self._odoms:
+            return None
+        s, o = self._scans.pop(seq), self._odoms.pop(seq)
+        # Anything older is a duplicate or from a past episode.
+        for book in (self._scans, self._odoms):
+            for old in [k for k in book if k < seq]:
+                del book[old]
+        self.seq = seq
+        return Observation(
+            seq=seq,
+            utime=o.utime,
+            ranges=np.asarray(s.ranges, dtype=np.float32),
+            angle_min=s.angle_min,
+            angle_increment=s.angle_increment,
+            range_max=s.range_max,
+            x=o.x,
+            y=o.y,
+            yaw=o.yaw,
+            v=o.v,
+            w=o.w,
+            in_contact=bool(o.in_contact),
+        )
+
+    def _newest_complete(self, newer_than: int) -> int | None:
+        done = [k for k in self._scans if k in self._odoms and k > newer_than]
+        return max(done) if done else None
+
+    # -- the protocol ------------------------------------------------------
+    def wait_status(self, kind: int, timeout_s: float, episode_id: int | None = None):
+        """Waits for a status report of the given kind (and episode); None on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while self._statuses:
+                s = self._statuses.popleft()
+                if s.kind == kind and (episode_id is None or s.episode_id == episode_id):
+                    return s
+            if not self._pump(deadline) and time.monotonic() >= deadline:
+                return None
+
+    def reset(self, reset: msgs.episode_reset_t) -> Observation:
+        """Sends a reset and returns this robot's first observation of the episode."""
+        data = reset.encode()
+        floor = -1 if self.seq is None else self.seq
+        self._statuses.clear()
+        for _ in range(self.retries):
+            self.lc.publish(self._reset_channel, data)
+            deadline = time.monotonic() + self.timeout_s
+            while True:
+                answers = [
+                    s
+                    for s in self._statuses
+                    if s.episode_id == reset.episode_id and self.robot in s.robots
+                ]
+                for s in answers:
+                    if s.kind == msgs.sim_status_t.RESET_REJECTED:
+                        raise ResetRejected(f"episode {reset.episode_id}: {s.reason}")
+                seq = self._newest_complete(floor)
+                accepted = any(s.kind == msgs.sim_status_t.RESET_ACCEPTED for s in answers)
+                if seq is not None and accepted:
+                    self._statuses.clear()
+                    return self._take(seq)
+                if not self._pump(deadline) and time.monotonic() >= deadline:
+                    break
+        raise SimulatorSilent(self._silence("reset", self._reset_channel))
+
+    def observe(self, timeout_s: float | None = None) -> Observation:
+        """Waits for the next observation without commanding (realtime clock, bridge)."""
+        floor = -1 if self.seq is None else self.seq
+        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        while True:
+            seq = self._newest_complete(floor)
+            if seq is not None:
+                return self._take(seq)
+            if not self._pump(deadline) and time.monotonic() >= deadline:
+                raise SimulatorSilent(self._silence("observation", channels.scan(self.prefix, self.robot)))
+
+    def send_command(self, v: float, w: float, answers_seq: int | None = None) -> None:
+        """Publishes one velocity command answering the current (or given) observation."""
+        if answers_seq is None:
+            if self.seq is None:
+                raise RuntimeError("no observation yet: reset (or observe) first")
+            answers_seq = self.seq
+        c = msgs.velocity_command_t()
+        c.utime = int(time.time() * 1e6)
+        c.robot = self.robot
+        c.answers_seq = int(answers_seq)
+        c.v = float(v)
+        c.w = float(w)
+        self.lc.publish(self._cmd_channel, c.encode())
+
+    def step(self, v: float, w: float) -> Observation:
+        """Lockstep: commands (v, w) and returns the observation of the next step."""
+        if self.seq is None:
+            raise RuntimeError("no observation yet: reset first")
+        answered = self.seq
+        for _ in range(self.retries):
+            self.send_command(v, w, answered)
+            obs = self.wait_for(answered + 1, self.timeout_s)
+            if obs is not None:
+                return obs
+        raise SimulatorSilent(self._silence("observation", self._cmd_channel))
+
+    def wait_for(self, seq: int, timeout_s: float) -> Observation | None:
+        """The observation with exactly this seq (a republished one too); None on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if seq in self._scans and seq in self._odoms:
+                return self._take(seq)
+            if not self._pump(deadline) and time.monotonic() >= deadline:
+                return None
+
+    def _silence(self, what: str, channel: str) -> str:
+        total = self.timeout_s * self.retries
+        return (
+            f"no {what} for robot {self.robot!r} within {total:.1f} s after {self.retries} sends "
+            f"on {channel}: is fgrl-sim (or fgrl-bridge) running with --prefix {self.prefix} "
+            f"on this LCM URL?"
+        )
+
+    def close(self) -> None:
+        for sub in self._subs:
+            self.lc.unsubscribe(sub)
+        self._subs = []
+
+    def __enter__(self) -> SimClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

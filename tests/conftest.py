@@ -1,0 +1,43 @@
+"""Shared fixtures. Every test that starts processes gets its own LCM bus in a
+private network namespace (fgrl.netns), so nothing reaches a real interface
+and parallel runs cannot hear each other."""
+
+from __future__ import annotations
+
+import pytest
+
+from fgrl.netns import private_network
+from fgrl.processes import start_sim
+
+
+@pytest.fixture
+def lcm_bus():
+    """The LCM URL of a bus in a fresh private network namespace."""
+    with private_network() as url:
+        yield url
+
+
+@pytest.fixture
+def sim_factory(lcm_bus, tmp_path):
+    """Starts fgrl-sim processes on the private bus; stops them (by pid) afterwards."""
+    started = []
+
+    def start(*extra_args: str, prefix: str = "fgrl"):
+        log = open(tmp_path / f"fgrl-sim-{len(started)}.log", "w+")
+        child = start_sim(
+            lcm_url=lcm_bus, prefix=prefix, extra_args=["--heartbeat", "0.2", *extra_args], stderr=log
+        )
+        child.log = log
+        started.append(child)
+        return child
+
+    yield start
+    for child in started:
+        child.stop()
+        child.log.close()
+
+
+@pytest.fixture
+def sim(sim_factory):
+    """One lockstep fgrl-sim with the default profile and LiDAR."""
+    return sim_factory()

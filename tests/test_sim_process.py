@@ -1,0 +1,247 @@
+"""fgrl-sim as a process, driven over LCM on a private bus."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import signal
+import subprocess
+import time
+
+import lcm
+import numpy as np
+import pytest
+from geometry_oracle import expected_scan
+
+from fgrl import channels, msgs, paths
+from fgrl.simclient import ResetRejected, SimClient, SimulatorSilent
+from fgrl.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
+
+EXACT = 1e-4  # [m]
+
+OBSTACLES = (
+    Circle((7.0, 5.0), 0.5),
+    ConvexPolygon([(3.0, 6.5), (4.0, 6.5), (4.0, 7.5), (3.0, 7.5)]),
+    ClosedLoop([(6, 1), (8, 1), (8, 3), (7.5, 3), (7.5, 1.5), (6.5, 1.5), (6.5, 3), (6, 3)]),
+)
+
+
+def one_robot(name="r0", x=5.0, y=5.0, yaw=0.0, obstacles=OBSTACLES):
+    return WorldSpec(robots=[RobotStart(name, x, y, yaw, goal=(9.0, 9.0))], obstacles=obstacles)
+
+
+def latest_status(client: SimClient, timeout_s=3.0):
+    """The next heartbeat, after everything sent before this call was handled."""
+    client.wait_status(msgs.sim_status_t.HEARTBEAT, timeout_s)  # may predate our messages
+    status = client.wait_status(msgs.sim_status_t.HEARTBEAT, timeout_s)
+    assert status is not None, "the simulator stopped sending heartbeats"
+    return status
+
+
+def test_help_documents_every_option():
+    done = subprocess.run([str(paths.sim_binary()), "--help"], capture_output=True, text=True)
+    assert done.returncode == 0
+    for option in ["--lcm-url", "--prefix", "--clock", "--rate", "--deadman", "--profile", "--radius",
+                   "--v-max", "--w-max", "--beams", "--fov", "--range-min", "--range-max",
+                   "--noise-std", "--dropout", "--heartbeat", "--verbose", "--help", "--version"]:
+        assert option in done.stdout, option
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--bogus"], "unknown option --bogus"),
+        (["--clock", "sometimes"], "--clock is lockstep or realtime"),
+        (["--beams", "2.5"], "--beams must be an integer"),
+        (["--rate", "nan"], "--rate needs a finite number"),
+        (["--profile", "tank"], "unknown --profile 'tank'"),
+        (["--range-min", "5"], "range_min"),
+        (["stray"], "unexpected argument 'stray'"),
+    ],
+)
+def test_bad_flags_are_refused_clearly(args, message):
+    done = subprocess.run([str(paths.sim_binary()), *args], capture_output=True, text=True, timeout=10)
+    assert done.returncode == 2
+    assert message in done.stderr
+
+
+def test_scan_matches_geometry_and_robot_drives(sim, lcm_bus):
+    spec = one_robot(yaw=0.3)
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        obs = c.reset(reset_message(spec, episode_id=1, seed=0))
+        assert obs.ranges.shape == (24,)
+        assert obs.angle_min == pytest.approx(-math.pi / 2)
+        assert obs.angle_increment == pytest.approx(math.pi / 23)
+        np.testing.assert_allclose(obs.ranges, expected_scan(spec, 5.0, 5.0, 0.3), atol=EXACT)
+        assert (obs.x, obs.y) == pytest.approx((5.0, 5.0))
+        for _ in range(30):  # one second at 0.3 m/s
+            obs = c.step(0.3, 0.0)
+        assert obs.x == pytest.approx(5.0 + 0.3 * math.cos(0.3), abs=2e-3)
+        assert obs.y == pytest.approx(5.0 + 0.3 * math.sin(0.3), abs=2e-3)
+        assert obs.v == pytest.approx(0.3, abs=1e-4)
+        np.testing.assert_allclose(obs.ranges, expected_scan(spec, obs.x, obs.y, obs.yaw), atol=EXACT)
+        assert obs.utime == round(obs.seq * 1e6 / 30)  # the simulation's own clock
+
+
+def test_lockstep_waits_for_a_lost_command(sim, lcm_bus):
+    with SimClient("r0", lcm_url=lcm_bus, timeout_s=0.2, retries=1) as c:
+        first = c.reset(reset_message(one_robot(), episode_id=1, seed=0))
+        # The command never left: the world must not advance on its own.
+        with pytest.raises(SimulatorSilent):
+            c.observe(timeout_s=0.5)
+        c.send_command(0.5, 0.0)
+        nxt = c.observe(timeout_s=5.0)
+        assert nxt.seq == first.seq + 1
+
+
+def test_a_repeated_command_republishes_and_does_not_step_twice(sim, lcm_bus):
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        start = c.reset(reset_message(one_robot(obstacles=()), episode_id=1, seed=0))
+        c.send_command(1.0, 0.0)
+        a = c.observe(timeout_s=5.0)
+        c.send_command(1.0, 0.0, answers_seq=start.seq)  # as if observation a was lost
+        again = c.wait_for(a.seq, 5.0)
+        assert again is not None, "the repeated command got no republished observation"
+        assert (again.x, again.y) == (a.x, a.y)
+        np.testing.assert_array_equal(again.ranges, a.ranges)
+        after = c.step(1.0, 0.0)
+        assert after.seq == a.seq + 1
+        assert after.x - a.x == pytest.approx(a.x - start.x, abs=1e-4)  # one step, not two
+        status = latest_status(c)
+        assert status.republished_observations >= 1
+        assert status.robot_steps == 2
+
+
+def test_two_robots_in_one_world_see_each_other_and_lockstep_waits(sim, lcm_bus):
+    spec = WorldSpec(
+        robots=[RobotStart("a", 3.0, 5.0, 0.0, goal=(9, 9)), RobotStart("b", 5.0, 5.0, math.pi, goal=(1, 1))]
+    )
+    msg = reset_message(spec, episode_id=5, seed=0)
+    with SimClient("a", lcm_url=lcm_bus) as a, SimClient("b", lcm_url=lcm_bus, timeout_s=0.3, retries=1) as b:
+        oa = a.reset(msg)
+        ob = b.reset(msg)  # the same reset again: acknowledged, not rebuilt
+        assert ob.seq == oa.seq
+        np.testing.assert_allclose(
+            oa.ranges, expected_scan(spec, 3.0, 5.0, 0.0, other_robots=[(5.0, 5.0)]), atol=EXACT
+        )
+        np.testing.assert_allclose(
+            ob.ranges, expected_scan(spec, 5.0, 5.0, math.pi, other_robots=[(3.0, 5.0)]), atol=EXACT
+        )
+        assert min(oa.ranges) < 2.0 and min(ob.ranges) < 2.0  # each sees the other
+        a.send_command(0.5, 0.0)
+        with pytest.raises(SimulatorSilent):  # b has not answered: nobody moves
+            a.observe(timeout_s=0.5)
+        b.send_command(0.5, 0.0)
+        oa2, ob2 = a.observe(timeout_s=5.0), b.observe(timeout_s=5.0)
+        assert oa2.seq == ob2.seq == oa.seq + 1
+        assert oa2.x > 3.0 and ob2.x < 5.0
+
+
+def test_bad_input_is_counted_and_answered_and_the_simulator_keeps_serving(sim, lcm_bus):
+    raw = lcm.LCM(lcm_bus)
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        c.reset(reset_message(one_robot(), episode_id=1, seed=0))
+        # Garbage and truncated messages on both input channels.
+        valid = reset_message(one_robot(), episode_id=2, seed=0).encode()
+        for payload in [b"", b"\x00" * 3, b"garbage" * 50, valid[: len(valid) // 2]]:
+            raw.publish(channels.reset("fgrl"), payload)
+            raw.publish(channels.command("fgrl", "r0"), payload)
+        # A forged obstacle count that would make a naive decoder allocate gigabytes.
+        forged = bytearray(valid)
+        forged[64:68] = (1 << 28).to_bytes(4, "big")
+        raw.publish(channels.reset("fgrl"), bytes(forged))
+        # Commands: not finite, for a robot in no world, for the wrong robot.
+        c.send_command(float("nan"), 0.0)
+        c.send_command(0.1, float("inf"))
+        ghost = msgs.velocity_command_t()
+        ghost.robot, ghost.answers_seq = "ghost", 0
+        raw.publish(channels.command("fgrl", "ghost"), ghost.encode())
+        ghost.robot = "other"
+        raw.publish(channels.command("fgrl", "r0"), ghost.encode())
+        status = latest_status(c)
+        assert status.decode_errors == 10  # 4 + 4 garbage, the forged count, the wrong robot
+        assert status.rejected_commands == 2
+        assert status.unknown_robot_messages == 1
+        # Out-of-limit commands are clamped, and the robot still answers.
+        obs = c.step(5.0, -7.0)
+        assert obs.v == pytest.approx(1.0, abs=1e-4) and obs.w == pytest.approx(-1.0, abs=1e-4)
+        assert latest_status(c).clamped_commands == 1
+
+
+@pytest.mark.parametrize(
+    "obstacle, start, goal, reason",
+    [
+        (ConvexPolygon([(1, 1), (3, 1), (2, 1.5), (3, 3), (1, 3)]), (5, 5), (9, 9), "not convex"),
+        (ConvexPolygon([(math.cos(k), math.sin(k)) for k in np.linspace(0, 6, 9)]), (5, 5), (9, 9),
+         "9 vertices"),
+        (Circle((5, 5), 0.5), (5, 5), (9, 9), "inside or touching"),
+        (ClosedLoop([(3, 3), (7, 3), (7, 7), (3, 7)]), (5, 5), (9, 9), "inside a closed-loop"),
+        (Circle((2, 2), 0.3), (5, 5), (11, 5), "goal is outside the arena"),
+    ],
+)
+def test_bad_geometry_is_rejected_with_the_reason_and_other_worlds_go_on(
+    sim, lcm_bus, obstacle, start, goal, reason
+):
+    with SimClient("keeper", lcm_url=lcm_bus) as keeper, SimClient("r0", lcm_url=lcm_bus) as c:
+        keeper.reset(reset_message(one_robot("keeper"), episode_id=100, seed=0))
+        bad = WorldSpec(robots=[RobotStart("r0", *start, 0.0, goal=goal)], obstacles=[obstacle])
+        with pytest.raises(ResetRejected, match=reason):
+            c.reset(reset_message(bad, episode_id=7, seed=0))
+        assert keeper.step(0.5, 0.0).seq > 0  # the other world is still served
+        assert latest_status(keeper).rejected_resets == 1
+
+
+def trajectory_hash(lcm_bus, seed, episode_id, steps=150):
+    """A reactive policy in a noisy world: the path depends on every scan."""
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        obs = c.reset(reset_message(one_robot(), episode_id=episode_id, seed=seed))
+        h = hashlib.sha256()
+        for _ in range(steps):
+            r = obs.ranges
+            obs = c.step(min(1.0, float(r[12]) / 3.5), float(np.clip(r[20] - r[3], -1, 1)))
+            h.update(np.array([obs.x, obs.y, obs.yaw, obs.v, obs.w]).tobytes())
+            h.update(obs.ranges.tobytes())
+        return h.hexdigest()
+
+
+def test_same_seed_same_trajectory_other_seed_diverges(sim_factory, lcm_bus):
+    sim_factory("--noise-std", "0.03")
+    first = trajectory_hash(lcm_bus, seed=1, episode_id=1)
+    assert trajectory_hash(lcm_bus, seed=1, episode_id=2) == first
+    assert trajectory_hash(lcm_bus, seed=2, episode_id=3) != first
+
+
+def test_prefix_separates_runs(sim_factory, lcm_bus):
+    sim_factory(prefix="runA")
+    with SimClient("r0", lcm_url=lcm_bus, prefix="runB", timeout_s=0.2, retries=2) as other:
+        with pytest.raises(SimulatorSilent):
+            other.reset(reset_message(one_robot(), episode_id=1, seed=0))
+    with SimClient("r0", lcm_url=lcm_bus, prefix="runA") as mine:
+        assert mine.reset(reset_message(one_robot(), episode_id=1, seed=0)).seq >= 0
+
+
+def test_realtime_clock_steps_on_its_own_and_the_deadman_stops_the_robot(sim_factory, lcm_bus):
+    sim_factory("--clock", "realtime", "--deadman", "0.5")
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        first = c.reset(reset_message(one_robot(obstacles=()), episode_id=1, seed=0))
+        later = c.observe(timeout_s=5.0)
+        assert later.seq > first.seq  # no command needed
+        c.send_command(0.5, 0.0)
+        speeds = []
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            speeds.append(c.observe(timeout_s=5.0).v)
+            if any(v > 0.4 for v in speeds) and speeds[-1] == pytest.approx(0.0, abs=1e-6):
+                break
+        assert any(v == pytest.approx(0.5, abs=1e-4) for v in speeds), "the command never held"
+        assert speeds[-1] == pytest.approx(0.0, abs=1e-6), "the deadman never stopped the robot"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals_stop_the_simulator_cleanly(sim_factory, lcm_bus, sig):
+    child = sim_factory()
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        c.reset(reset_message(one_robot(), episode_id=1, seed=0))
+        child.popen.send_signal(sig)
+        assert child.popen.wait(10) == 0
+        assert c.wait_status(msgs.sim_status_t.SHUTDOWN, 3.0) is not None
