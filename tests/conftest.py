@@ -5,7 +5,6 @@ and parallel runs cannot hear each other."""
 from __future__ import annotations
 
 import pytest
-
 from fgrl.netns import private_network
 from fgrl.processes import start_sim
 

@@ -27,8 +27,9 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, r):
     return t if t >= 0 else math.inf
 
 
-def expected_scan(spec: WorldSpec, x, y, yaw, *, beams=24, fov=math.pi, range_max=3.5,
-                  other_robots=(), robot_radius=0.2):
+def expected_scan(
+    spec: WorldSpec, x, y, yaw, *, beams=24, fov=math.pi, range_max=3.5, other_robots=(), robot_radius=0.2
+):
     a = spec.arena
     segments = [
         ((a.min_x, a.min_y), (a.max_x, a.min_y)),

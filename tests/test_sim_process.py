@@ -11,11 +11,10 @@ import time
 import lcm
 import numpy as np
 import pytest
-from geometry_oracle import expected_scan
-
 from fgrl import channels, msgs, paths
 from fgrl.simclient import ResetRejected, SimClient, SimulatorSilent
 from fgrl.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
+from geometry_oracle import expected_scan
 
 EXACT = 1e-4  # [m]
 
@@ -41,9 +40,27 @@ def latest_status(client: SimClient, timeout_s=3.0):
 def test_help_documents_every_option():
     done = subprocess.run([str(paths.sim_binary()), "--help"], capture_output=True, text=True)
     assert done.returncode == 0
-    for option in ["--lcm-url", "--prefix", "--clock", "--rate", "--deadman", "--profile", "--radius",
-                   "--v-max", "--w-max", "--beams", "--fov", "--range-min", "--range-max",
-                   "--noise-std", "--dropout", "--heartbeat", "--verbose", "--help", "--version"]:
+    for option in [
+        "--lcm-url",
+        "--prefix",
+        "--clock",
+        "--rate",
+        "--deadman",
+        "--profile",
+        "--radius",
+        "--v-max",
+        "--w-max",
+        "--beams",
+        "--fov",
+        "--range-min",
+        "--range-max",
+        "--noise-std",
+        "--dropout",
+        "--heartbeat",
+        "--verbose",
+        "--help",
+        "--version",
+    ]:
         assert option in done.stdout, option
 
 
@@ -172,8 +189,12 @@ def test_bad_input_is_counted_and_answered_and_the_simulator_keeps_serving(sim, 
     "obstacle, start, goal, reason",
     [
         (ConvexPolygon([(1, 1), (3, 1), (2, 1.5), (3, 3), (1, 3)]), (5, 5), (9, 9), "not convex"),
-        (ConvexPolygon([(math.cos(k), math.sin(k)) for k in np.linspace(0, 6, 9)]), (5, 5), (9, 9),
-         "9 vertices"),
+        (
+            ConvexPolygon([(math.cos(k), math.sin(k)) for k in np.linspace(0, 6, 9)]),
+            (5, 5),
+            (9, 9),
+            "9 vertices",
+        ),
         (Circle((5, 5), 0.5), (5, 5), (9, 9), "inside or touching"),
         (ClosedLoop([(3, 3), (7, 3), (7, 7), (3, 7)]), (5, 5), (9, 9), "inside a closed-loop"),
         (Circle((2, 2), 0.3), (5, 5), (11, 5), "goal is outside the arena"),

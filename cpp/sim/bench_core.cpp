@@ -16,12 +16,14 @@ fgrl::WorldSpec thirty_boxes(uint64_t seed) {
   fgrl::WorldSpec spec;
   while (spec.obstacles.size() < 30) {
     const double cx = 0.5 + 9.0 * rng.uniform(), cy = 0.5 + 9.0 * rng.uniform();
-    if (std::hypot(cx - 5.0, cy - 5.0) < 1.2) continue;  // keep the start clear
+    if (std::hypot(cx - 5.0, cy - 5.0) < 1.2)
+      continue; // keep the start clear
     const double h = 0.15 + 0.25 * rng.uniform(), a = M_PI * rng.uniform();
     fgrl::ObstacleSpec box;
     for (int k = 0; k < 4; ++k) {
       const double t = a + k * M_PI / 2 + M_PI / 4;
-      box.vertices.push_back({cx + h * std::sqrt(2.0) * std::cos(t), cy + h * std::sqrt(2.0) * std::sin(t)});
+      box.vertices.push_back({cx + h * std::sqrt(2.0) * std::cos(t),
+                              cy + h * std::sqrt(2.0) * std::sin(t)});
     }
     spec.obstacles.push_back(box);
   }
@@ -30,12 +32,13 @@ fgrl::WorldSpec thirty_boxes(uint64_t seed) {
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+      .count();
 }
 
-}  // namespace
+} // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char **argv) {
   const long steps = argc > 1 ? std::atol(argv[1]) : 200000;
   if (steps <= 0) {
     std::fprintf(stderr, "usage: fgrl-sim-bench [STEPS]\n");
@@ -52,7 +55,8 @@ int main(int argc, char** argv) {
   auto world = std::make_unique<fgrl::World>(spec, profile, lidar, 1);
   const auto t0 = std::chrono::steady_clock::now();
   for (long i = 0; i < steps; ++i) {
-    if (i % 500 == 0) world = std::make_unique<fgrl::World>(spec, profile, lidar, i);
+    if (i % 500 == 0)
+      world = std::make_unique<fgrl::World>(spec, profile, lidar, i);
     world->set_command(0, 0.6, std::sin(i * 0.01));
     world->step(1.0 / 30.0);
     world->scan(0, ranges.data());
@@ -61,12 +65,15 @@ int main(int argc, char** argv) {
   const double total_s = seconds_since(t0);
 
   const auto t1 = std::chrono::steady_clock::now();
-  for (long i = 0; i < steps; ++i) world->scan(0, ranges.data());
+  for (long i = 0; i < steps; ++i)
+    world->scan(0, ranges.data());
   const double scan_s = seconds_since(t1);
 
   std::printf(
-      "{\"core_steps_per_s\": %.0f, \"step_and_scan_us\": %.3f, \"scan_us\": %.3f, "
+      "{\"core_steps_per_s\": %.0f, \"step_and_scan_us\": %.3f, \"scan_us\": "
+      "%.3f, "
       "\"steps\": %ld, \"obstacles\": 30, \"beams\": %d, \"checksum\": %.3f}\n",
-      steps / total_s, 1e6 * total_s / steps, 1e6 * scan_s / steps, steps, lidar.beams, checksum);
+      steps / total_s, 1e6 * total_s / steps, 1e6 * scan_s / steps, steps,
+      lidar.beams, checksum);
   return 0;
 }

@@ -6,16 +6,22 @@
 
 namespace fgrl::channels {
 
-inline std::string scan(const std::string& prefix, const std::string& robot) {
+inline std::string scan(const std::string &prefix, const std::string &robot) {
   return prefix + "/" + robot + "/SCAN";
 }
-inline std::string odometry(const std::string& prefix, const std::string& robot) {
+inline std::string odometry(const std::string &prefix,
+                            const std::string &robot) {
   return prefix + "/" + robot + "/ODOM";
 }
-inline std::string command(const std::string& prefix, const std::string& robot) {
+inline std::string command(const std::string &prefix,
+                           const std::string &robot) {
   return prefix + "/" + robot + "/CMD";
 }
-inline std::string reset(const std::string& prefix) { return prefix + "/SIM/RESET"; }
-inline std::string status(const std::string& prefix) { return prefix + "/SIM/STATUS"; }
+inline std::string reset(const std::string &prefix) {
+  return prefix + "/SIM/RESET";
+}
+inline std::string status(const std::string &prefix) {
+  return prefix + "/SIM/STATUS";
+}
 
-}  // namespace fgrl::channels
+} // namespace fgrl::channels

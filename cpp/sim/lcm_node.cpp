@@ -12,17 +12,18 @@
 namespace fgrl {
 namespace {
 
-std::string regex_escape(const std::string& s) {
+std::string regex_escape(const std::string &s) {
   std::string out;
   for (char c : s) {
-    if (std::string("\\^$.|?*+()[]{}").find(c) != std::string::npos) out += '\\';
+    if (std::string("\\^$.|?*+()[]{}").find(c) != std::string::npos)
+      out += '\\';
     out += c;
   }
   return out;
 }
 
 // The robot segment of "<prefix>/<robot>/CMD".
-std::string robot_of(const std::string& channel, const std::string& prefix) {
+std::string robot_of(const std::string &channel, const std::string &prefix) {
   const size_t start = prefix.size() + 1;
   const size_t end = channel.rfind('/');
   return end > start ? channel.substr(start, end - start) : std::string();
@@ -30,55 +31,63 @@ std::string robot_of(const std::string& channel, const std::string& prefix) {
 
 // Decodes exactly one message that fills the buffer; false on any mismatch.
 template <typename Msg>
-bool decode_exact(const lcm::ReceiveBuffer* rbuf, Msg* msg) {
-  if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX)) return false;
+bool decode_exact(const lcm::ReceiveBuffer *rbuf, Msg *msg) {
+  if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX))
+    return false;
   const int size = static_cast<int>(rbuf->data_size);
   return msg->decode(rbuf->data, 0, size) == size;
 }
 
-bool to_spec(const episode_reset_t& m, WorldSpec* spec, std::string* why) {
+bool to_spec(const episode_reset_t &m, WorldSpec *spec, std::string *why) {
   spec->min_x = m.arena_min_x;
   spec->min_y = m.arena_min_y;
   spec->max_x = m.arena_max_x;
   spec->max_y = m.arena_max_y;
   spec->obstacles.resize(m.obstacles.size());
   for (size_t i = 0; i < m.obstacles.size(); ++i) {
-    const obstacle_t& o = m.obstacles[i];
-    ObstacleSpec& out = spec->obstacles[i];
+    const obstacle_t &o = m.obstacles[i];
+    ObstacleSpec &out = spec->obstacles[i];
     switch (o.kind) {
-      case obstacle_t::CONVEX_POLYGON: out.kind = ObstacleKind::kConvexPolygon; break;
-      case obstacle_t::CLOSED_LOOP: out.kind = ObstacleKind::kClosedLoop; break;
-      case obstacle_t::CIRCLE: out.kind = ObstacleKind::kCircle; break;
-      default:
-        *why = "obstacle " + std::to_string(i) + ": unknown kind " + std::to_string(int(o.kind));
-        return false;
+    case obstacle_t::CONVEX_POLYGON:
+      out.kind = ObstacleKind::kConvexPolygon;
+      break;
+    case obstacle_t::CLOSED_LOOP:
+      out.kind = ObstacleKind::kClosedLoop;
+      break;
+    case obstacle_t::CIRCLE:
+      out.kind = ObstacleKind::kCircle;
+      break;
+    default:
+      *why = "obstacle " + std::to_string(i) + ": unknown kind " +
+             std::to_string(int(o.kind));
+      return false;
     }
     out.radius = o.radius;
     out.vertices.resize(o.x.size());
-    for (size_t k = 0; k < o.x.size(); ++k) out.vertices[k] = Vec2{o.x[k], o.y[k]};
+    for (size_t k = 0; k < o.x.size(); ++k)
+      out.vertices[k] = Vec2{o.x[k], o.y[k]};
   }
   spec->robots.resize(m.robots.size());
   for (size_t i = 0; i < m.robots.size(); ++i) {
-    const robot_start_t& r = m.robots[i];
+    const robot_start_t &r = m.robots[i];
     spec->robots[i] = RobotStart{r.robot, r.x, r.y, r.yaw, r.goal_x, r.goal_y};
   }
   return true;
 }
 
-}  // namespace
+} // namespace
 
 double wall_seconds() {
   using namespace std::chrono;
   return duration<double>(system_clock::now().time_since_epoch()).count();
 }
 
-SimNode::SimNode(lcm::LCM* lcm, const SimConfig& sim, NodeConfig node)
-    : lcm_(lcm),
-      node_(std::move(node)),
-      sim_(sim, [this](const Observation& obs) { publish(obs); }),
+SimNode::SimNode(lcm::LCM *lcm, const SimConfig &sim, NodeConfig node)
+    : lcm_(lcm), node_(std::move(node)),
+      sim_(sim, [this](const Observation &obs) { publish(obs); }),
       reset_channel_(channels::reset(node_.prefix)),
       status_channel_(channels::status(node_.prefix)) {
-  const LidarConfig& l = sim.lidar;
+  const LidarConfig &l = sim.lidar;
   scan_msg_.angle_min = static_cast<float>(l.angle_min());
   scan_msg_.angle_increment = static_cast<float>(l.angle_increment());
   scan_msg_.range_min = static_cast<float>(l.range_min);
@@ -86,49 +95,61 @@ SimNode::SimNode(lcm::LCM* lcm, const SimConfig& sim, NodeConfig node)
   scan_msg_.num_ranges = l.beams;
   scan_msg_.ranges.resize(static_cast<size_t>(l.beams));
   lcm_->subscribe(regex_escape(reset_channel_), &SimNode::on_reset, this);
-  lcm_->subscribe(regex_escape(node_.prefix) + "/[^/]+/CMD", &SimNode::on_command, this);
+  lcm_->subscribe(regex_escape(node_.prefix) + "/[^/]+/CMD",
+                  &SimNode::on_command, this);
 }
 
-void SimNode::warn(const std::string& key, const std::string& text) {
-  // At most one line per cause every 5 s: a flood of bad input must not flood the log.
+void SimNode::warn(const std::string &key, const std::string &text) {
+  // At most one line per cause every 5 s: a flood of bad input must not flood
+  // the log.
   const double now = wall_seconds();
   auto it = last_warning_s_.find(key);
-  if (it != last_warning_s_.end() && now - it->second < 5.0) return;
+  if (it != last_warning_s_.end() && now - it->second < 5.0)
+    return;
   last_warning_s_[key] = now;
   std::fprintf(stderr, "fgrl-sim: warning: %s\n", text.c_str());
 }
 
-void SimNode::on_reset(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
+                       const std::string &channel) {
   episode_reset_t msg;
-  if (!episode_reset_counts_fit(rbuf->data, static_cast<int>(rbuf->data_size)) ||
+  if (!episode_reset_counts_fit(rbuf->data,
+                                static_cast<int>(rbuf->data_size)) ||
       !decode_exact(rbuf, &msg)) {
     ++decode_errors_;
     warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;
   }
   std::vector<std::string> robots;
-  for (const auto& r : msg.robots) robots.push_back(r.robot);
+  for (const auto &r : msg.robots)
+    robots.push_back(r.robot);
   WorldSpec spec;
   std::string why;
   ResetOutcome outcome;
   if (to_spec(msg, &spec, &why)) {
-    outcome = sim_.reset(spec, msg.episode_id, static_cast<uint64_t>(msg.seed), wall_seconds());
+    outcome = sim_.reset(spec, msg.episode_id, static_cast<uint64_t>(msg.seed),
+                         wall_seconds());
   } else {
     outcome.reason = why;
   }
   if (!outcome.accepted) {
-    warn("reset:" + outcome.reason, "reset of episode " + std::to_string(msg.episode_id) +
+    warn("reset:" + outcome.reason, "reset of episode " +
+                                        std::to_string(msg.episode_id) +
                                         " rejected: " + outcome.reason);
   } else if (node_.verbose) {
-    std::fprintf(stderr, "fgrl-sim: episode %lld %s (%zu robots, %zu obstacles)\n",
-                 static_cast<long long>(msg.episode_id), outcome.repeated ? "re-acknowledged" : "built",
+    std::fprintf(stderr,
+                 "fgrl-sim: episode %lld %s (%zu robots, %zu obstacles)\n",
+                 static_cast<long long>(msg.episode_id),
+                 outcome.repeated ? "re-acknowledged" : "built",
                  spec.robots.size(), spec.obstacles.size());
   }
-  publish_status(outcome.accepted ? sim_status_t::RESET_ACCEPTED : sim_status_t::RESET_REJECTED,
+  publish_status(outcome.accepted ? sim_status_t::RESET_ACCEPTED
+                                  : sim_status_t::RESET_REJECTED,
                  msg.episode_id, std::move(robots), outcome.reason);
 }
 
-void SimNode::on_command(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
+                         const std::string &channel) {
   velocity_command_t msg;
   if (!decode_exact(rbuf, &msg)) {
     ++decode_errors_;
@@ -138,27 +159,32 @@ void SimNode::on_command(const lcm::ReceiveBuffer* rbuf, const std::string& chan
   const std::string robot = robot_of(channel, node_.prefix);
   if (msg.robot != robot) {
     ++decode_errors_;
-    warn("mismatch:" + channel, "command on " + channel + " names robot '" + msg.robot +
-                                    "', dropped");
+    warn("mismatch:" + channel,
+         "command on " + channel + " names robot '" + msg.robot + "', dropped");
     return;
   }
   switch (sim_.command(robot, msg.answers_seq, msg.v, msg.w, wall_seconds())) {
-    case CommandOutcome::kUnknownRobot:
-      warn("unknown:" + robot, "command for robot '" + robot + "', which is in no world, ignored");
-      break;
-    case CommandOutcome::kRejected:
-      warn("nonfinite:" + robot, "non-finite command for robot '" + robot + "' rejected");
-      break;
-    default:
-      break;
+  case CommandOutcome::kUnknownRobot:
+    warn("unknown:" + robot,
+         "command for robot '" + robot + "', which is in no world, ignored");
+    break;
+  case CommandOutcome::kRejected:
+    warn("nonfinite:" + robot,
+         "non-finite command for robot '" + robot + "' rejected");
+    break;
+  default:
+    break;
   }
 }
 
-void SimNode::publish(const Observation& obs) {
+void SimNode::publish(const Observation &obs) {
   auto scan_it = scan_channels_.find(obs.robot);
   if (scan_it == scan_channels_.end()) {
-    scan_it = scan_channels_.emplace(obs.robot, channels::scan(node_.prefix, obs.robot)).first;
-    odom_channels_.emplace(obs.robot, channels::odometry(node_.prefix, obs.robot));
+    scan_it = scan_channels_
+                  .emplace(obs.robot, channels::scan(node_.prefix, obs.robot))
+                  .first;
+    odom_channels_.emplace(obs.robot,
+                           channels::odometry(node_.prefix, obs.robot));
   }
   odom_msg_.utime = obs.utime;
   odom_msg_.robot = obs.robot;
@@ -178,9 +204,10 @@ void SimNode::publish(const Observation& obs) {
   lcm_->publish(scan_it->second, &scan_msg_);
 }
 
-void SimNode::publish_status(int8_t kind, int64_t episode_id, std::vector<std::string> robots,
-                             const std::string& reason) {
-  const Counters& c = sim_.counters();
+void SimNode::publish_status(int8_t kind, int64_t episode_id,
+                             std::vector<std::string> robots,
+                             const std::string &reason) {
+  const Counters &c = sim_.counters();
   sim_status_t s;
   s.utime = static_cast<int64_t>(wall_seconds() * 1e6);
   s.kind = kind;
@@ -203,12 +230,13 @@ void SimNode::publish_status(int8_t kind, int64_t episode_id, std::vector<std::s
 
 void SimNode::maybe_heartbeat() {
   const double now = wall_seconds();
-  if (now < next_heartbeat_s_) return;
+  if (now < next_heartbeat_s_)
+    return;
   next_heartbeat_s_ = now + node_.heartbeat_s;
   publish_status(sim_status_t::HEARTBEAT, 0, sim_.robot_names(), "");
 }
 
-int SimNode::run(const std::atomic<bool>& stop) {
+int SimNode::run(const std::atomic<bool> &stop) {
   const bool realtime = sim_.config().clock == Clock::kRealtime;
   const double dt = sim_.config().dt;
   double next_tick = wall_seconds() + dt;
@@ -219,9 +247,11 @@ int SimNode::run(const std::atomic<bool>& stop) {
       if (now >= next_tick) {
         sim_.tick(now);
         next_tick += dt;
-        if (now - next_tick > 5 * dt) next_tick = now + dt;  // fell behind: do not burst
+        if (now - next_tick > 5 * dt)
+          next_tick = now + dt; // fell behind: do not burst
       }
-      timeout_ms = std::max(0, static_cast<int>(std::ceil((next_tick - wall_seconds()) * 1e3)));
+      timeout_ms = std::max(
+          0, static_cast<int>(std::ceil((next_tick - wall_seconds()) * 1e3)));
     }
     if (lcm_->handleTimeout(timeout_ms) < 0 && !stop.load()) {
       std::fprintf(stderr, "fgrl-sim: error: the LCM connection failed\n");
@@ -233,4 +263,4 @@ int SimNode::run(const std::atomic<bool>& stop) {
   return 0;
 }
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -17,32 +17,33 @@ namespace fgrl {
 
 struct NodeConfig {
   std::string prefix = "fgrl";
-  double heartbeat_s = 1.0;  // [s] between status heartbeats
+  double heartbeat_s = 1.0; // [s] between status heartbeats
   bool verbose = false;
 };
 
 class SimNode {
- public:
-  SimNode(lcm::LCM* lcm, const SimConfig& sim, NodeConfig node);
+public:
+  SimNode(lcm::LCM *lcm, const SimConfig &sim, NodeConfig node);
 
   // Serves until stop is set; returns the process exit code.
-  int run(const std::atomic<bool>& stop);
+  int run(const std::atomic<bool> &stop);
 
- private:
-  void on_reset(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
-  void on_command(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
-  void publish(const Observation& obs);
-  void publish_status(int8_t kind, int64_t episode_id, std::vector<std::string> robots,
-                      const std::string& reason);
-  void warn(const std::string& key, const std::string& text);
+private:
+  void on_reset(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
+  void on_command(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
+  void publish(const Observation &obs);
+  void publish_status(int8_t kind, int64_t episode_id,
+                      std::vector<std::string> robots,
+                      const std::string &reason);
+  void warn(const std::string &key, const std::string &text);
   void maybe_heartbeat();
 
-  lcm::LCM* lcm_;
+  lcm::LCM *lcm_;
   NodeConfig node_;
   Simulation sim_;
   int64_t decode_errors_ = 0;
   std::string reset_channel_, status_channel_;
-  laser_scan_t scan_msg_;  // reused: publishing must not allocate every step
+  laser_scan_t scan_msg_; // reused: publishing must not allocate every step
   odometry_t odom_msg_;
   std::map<std::string, std::string> scan_channels_, odom_channels_;
   std::map<std::string, double> last_warning_s_;
@@ -52,4 +53,4 @@ class SimNode {
 // Wall-clock seconds since the Unix epoch.
 double wall_seconds();
 
-}  // namespace fgrl
+} // namespace fgrl

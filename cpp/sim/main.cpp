@@ -15,7 +15,7 @@ namespace {
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop.store(true); }
 
-const char* kUsage = R"(usage: fgrl-sim [options]
+const char *kUsage = R"(usage: fgrl-sim [options]
 
 The FGRL simulator: Box2D worlds of differential-drive robots with 2D LiDARs,
 served over LCM. Each reset on <prefix>/SIM/RESET builds one world holding the
@@ -64,22 +64,24 @@ other:
 SIGINT and SIGTERM stop the simulator cleanly (exit status 0).
 )";
 
-[[noreturn]] void usage_error(const std::string& what) {
-  std::fprintf(stderr, "fgrl-sim: error: %s\n(see fgrl-sim --help)\n", what.c_str());
+[[noreturn]] void usage_error(const std::string &what) {
+  std::fprintf(stderr, "fgrl-sim: error: %s\n(see fgrl-sim --help)\n",
+               what.c_str());
   std::exit(2);
 }
 
-double parse_number(const char* option, const char* text) {
-  char* end = nullptr;
+double parse_number(const char *option, const char *text) {
+  char *end = nullptr;
   const double value = std::strtod(text, &end);
   if (end == text || *end != '\0' || !std::isfinite(value))
-    usage_error(std::string("--") + option + " needs a finite number, got '" + text + "'");
+    usage_error(std::string("--") + option + " needs a finite number, got '" +
+                text + "'");
   return value;
 }
 
-}  // namespace
+} // namespace
 
-int main(int argc, char** argv) {
+int main(int argc, char **argv) {
   fgrl::SimConfig sim;
   sim.profile = *fgrl::robot_profile_by_name("paper");
   fgrl::NodeConfig node;
@@ -87,8 +89,27 @@ int main(int argc, char** argv) {
   double rate = 30.0;
   double radius = NAN, v_max = NAN, w_max = NAN;
 
-  enum { kUrl = 1000, kPrefix, kClock, kRate, kDeadman, kProfile, kRadius, kVMax, kWMax, kBeams,
-         kFov, kRangeMin, kRangeMax, kNoise, kDropout, kHeartbeat, kVerbose, kHelp, kVersion };
+  enum {
+    kUrl = 1000,
+    kPrefix,
+    kClock,
+    kRate,
+    kDeadman,
+    kProfile,
+    kRadius,
+    kVMax,
+    kWMax,
+    kBeams,
+    kFov,
+    kRangeMin,
+    kRangeMax,
+    kNoise,
+    kDropout,
+    kHeartbeat,
+    kVerbose,
+    kHelp,
+    kVersion
+  };
   const option options[] = {
       {"lcm-url", required_argument, nullptr, kUrl},
       {"prefix", required_argument, nullptr, kPrefix},
@@ -113,80 +134,132 @@ int main(int argc, char** argv) {
   opterr = 0;
   int opt;
   while ((opt = getopt_long(argc, argv, "", options, nullptr)) != -1) {
-    const char* name = nullptr;
-    for (const option* o = options; o->name; ++o)
-      if (o->val == opt) name = o->name;
+    const char *name = nullptr;
+    for (const option *o = options; o->name; ++o)
+      if (o->val == opt)
+        name = o->name;
     switch (opt) {
-      case kUrl: url = optarg; break;
-      case kPrefix:
-        node.prefix = optarg;
-        if (node.prefix.empty()) usage_error("--prefix must not be empty");
-        break;
-      case kClock:
-        if (std::string(optarg) == "lockstep") sim.clock = fgrl::Clock::kLockstep;
-        else if (std::string(optarg) == "realtime") sim.clock = fgrl::Clock::kRealtime;
-        else usage_error(std::string("--clock is lockstep or realtime, got '") + optarg + "'");
-        break;
-      case kRate: rate = parse_number(name, optarg); break;
-      case kDeadman: sim.deadman = parse_number(name, optarg); break;
-      case kProfile: {
-        auto p = fgrl::robot_profile_by_name(optarg);
-        if (!p) usage_error(std::string("unknown --profile '") + optarg + "' (paper, burger)");
-        sim.profile = *p;
-        break;
-      }
-      case kRadius: radius = parse_number(name, optarg); break;
-      case kVMax: v_max = parse_number(name, optarg); break;
-      case kWMax: w_max = parse_number(name, optarg); break;
-      case kBeams: {
-        const double b = parse_number(name, optarg);
-        if (b != std::floor(b) || b < 1 || b > 4096) usage_error("--beams must be an integer in [1, 4096]");
-        sim.lidar.beams = static_cast<int>(b);
-        break;
-      }
-      case kFov: sim.lidar.fov = parse_number(name, optarg) * M_PI / 180.0; break;
-      case kRangeMin: sim.lidar.range_min = parse_number(name, optarg); break;
-      case kRangeMax: sim.lidar.range_max = parse_number(name, optarg); break;
-      case kNoise: sim.lidar.noise_std = parse_number(name, optarg); break;
-      case kDropout: sim.lidar.dropout = parse_number(name, optarg); break;
-      case kHeartbeat:
-        node.heartbeat_s = parse_number(name, optarg);
-        if (node.heartbeat_s <= 0) usage_error("--heartbeat must be > 0");
-        break;
-      case kVerbose: node.verbose = true; break;
-      case kHelp: std::fputs(kUsage, stdout); return 0;
-      case kVersion: std::puts("fgrl-sim 0.1.0"); return 0;
-      case ':': usage_error(std::string(argv[optind - 1]) + " needs a value");
-      default: usage_error(std::string("unknown option ") + argv[optind - 1]);
+    case kUrl:
+      url = optarg;
+      break;
+    case kPrefix:
+      node.prefix = optarg;
+      if (node.prefix.empty())
+        usage_error("--prefix must not be empty");
+      break;
+    case kClock:
+      if (std::string(optarg) == "lockstep")
+        sim.clock = fgrl::Clock::kLockstep;
+      else if (std::string(optarg) == "realtime")
+        sim.clock = fgrl::Clock::kRealtime;
+      else
+        usage_error(std::string("--clock is lockstep or realtime, got '") +
+                    optarg + "'");
+      break;
+    case kRate:
+      rate = parse_number(name, optarg);
+      break;
+    case kDeadman:
+      sim.deadman = parse_number(name, optarg);
+      break;
+    case kProfile: {
+      auto p = fgrl::robot_profile_by_name(optarg);
+      if (!p)
+        usage_error(std::string("unknown --profile '") + optarg +
+                    "' (paper, burger)");
+      sim.profile = *p;
+      break;
+    }
+    case kRadius:
+      radius = parse_number(name, optarg);
+      break;
+    case kVMax:
+      v_max = parse_number(name, optarg);
+      break;
+    case kWMax:
+      w_max = parse_number(name, optarg);
+      break;
+    case kBeams: {
+      const double b = parse_number(name, optarg);
+      if (b != std::floor(b) || b < 1 || b > 4096)
+        usage_error("--beams must be an integer in [1, 4096]");
+      sim.lidar.beams = static_cast<int>(b);
+      break;
+    }
+    case kFov:
+      sim.lidar.fov = parse_number(name, optarg) * M_PI / 180.0;
+      break;
+    case kRangeMin:
+      sim.lidar.range_min = parse_number(name, optarg);
+      break;
+    case kRangeMax:
+      sim.lidar.range_max = parse_number(name, optarg);
+      break;
+    case kNoise:
+      sim.lidar.noise_std = parse_number(name, optarg);
+      break;
+    case kDropout:
+      sim.lidar.dropout = parse_number(name, optarg);
+      break;
+    case kHeartbeat:
+      node.heartbeat_s = parse_number(name, optarg);
+      if (node.heartbeat_s <= 0)
+        usage_error("--heartbeat must be > 0");
+      break;
+    case kVerbose:
+      node.verbose = true;
+      break;
+    case kHelp:
+      std::fputs(kUsage, stdout);
+      return 0;
+    case kVersion:
+      std::puts("fgrl-sim 0.1.0");
+      return 0;
+    case ':':
+      usage_error(std::string(argv[optind - 1]) + " needs a value");
+    default:
+      usage_error(std::string("unknown option ") + argv[optind - 1]);
     }
   }
-  if (optind < argc) usage_error(std::string("unexpected argument '") + argv[optind] + "'");
-  if (!(rate > 0 && rate <= 10000)) usage_error("--rate must be in (0, 10000] Hz");
+  if (optind < argc)
+    usage_error(std::string("unexpected argument '") + argv[optind] + "'");
+  if (!(rate > 0 && rate <= 10000))
+    usage_error("--rate must be in (0, 10000] Hz");
   sim.dt = 1.0 / rate;
-  if (!std::isnan(radius)) sim.profile.radius = radius;
-  if (!std::isnan(v_max)) sim.profile.v_max = v_max;
-  if (!std::isnan(w_max)) sim.profile.w_max = w_max;
-  if (auto why = fgrl::validate(sim.profile); !why.empty()) usage_error(why);
-  if (auto why = fgrl::validate(sim.lidar); !why.empty()) usage_error(why);
-  if (!(sim.deadman > 0)) usage_error("--deadman must be > 0");
+  if (!std::isnan(radius))
+    sim.profile.radius = radius;
+  if (!std::isnan(v_max))
+    sim.profile.v_max = v_max;
+  if (!std::isnan(w_max))
+    sim.profile.w_max = w_max;
+  if (auto why = fgrl::validate(sim.profile); !why.empty())
+    usage_error(why);
+  if (auto why = fgrl::validate(sim.lidar); !why.empty())
+    usage_error(why);
+  if (!(sim.deadman > 0))
+    usage_error("--deadman must be > 0");
 
   struct sigaction sa {};
-  sa.sa_handler = on_signal;  // no SA_RESTART: a signal wakes the LCM wait at once
+  sa.sa_handler =
+      on_signal; // no SA_RESTART: a signal wakes the LCM wait at once
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
 
   lcm::LCM lcm(url);
   if (!lcm.good()) {
-    std::fprintf(stderr,
-                 "fgrl-sim: error: cannot open LCM at '%s' (is there a multicast route? "
-                 "try: ip route add 224.0.0.0/4 dev lo)\n",
-                 url.empty() ? "default URL" : url.c_str());
+    std::fprintf(
+        stderr,
+        "fgrl-sim: error: cannot open LCM at '%s' (is there a multicast route? "
+        "try: ip route add 224.0.0.0/4 dev lo)\n",
+        url.empty() ? "default URL" : url.c_str());
     return 1;
   }
   fgrl::SimNode server(&lcm, sim, node);
-  std::fprintf(stderr, "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s\n",
-               node.prefix.c_str(), sim.clock == fgrl::Clock::kLockstep ? "lockstep" : "realtime",
+  std::fprintf(stderr,
+               "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s\n",
+               node.prefix.c_str(),
+               sim.clock == fgrl::Clock::kLockstep ? "lockstep" : "realtime",
                rate, sim.profile.name.c_str());
   return server.run(g_stop);
 }

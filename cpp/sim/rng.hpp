@@ -11,10 +11,11 @@
 namespace fgrl {
 
 class Rng {
- public:
+public:
   explicit Rng(uint64_t seed) {
     uint64_t s = seed;
-    for (auto& word : state_) word = splitmix64(s);
+    for (auto &word : state_)
+      word = splitmix64(s);
   }
 
   // xoshiro256** (Blackman and Vigna).
@@ -40,7 +41,8 @@ class Rng {
       return spare_;
     }
     double u1 = uniform();
-    while (u1 <= 0.0) u1 = uniform();
+    while (u1 <= 0.0)
+      u1 = uniform();
     const double u2 = uniform();
     const double r = std::sqrt(-2.0 * std::log(u1));
     spare_ = r * std::sin(2.0 * M_PI * u2);
@@ -48,9 +50,9 @@ class Rng {
     return r * std::cos(2.0 * M_PI * u2);
   }
 
- private:
+private:
   static uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
-  static uint64_t splitmix64(uint64_t& s) {
+  static uint64_t splitmix64(uint64_t &s) {
     uint64_t z = (s += 0x9e3779b97f4a7c15ULL);
     z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
     z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
@@ -62,4 +64,4 @@ class Rng {
   bool has_spare_ = false;
 };
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -10,25 +10,25 @@ namespace fgrl {
 // A differential-drive robot modelled as a disc.
 struct RobotProfile {
   std::string name = "paper";
-  double radius = 0.2;  // [m]
-  double v_min = 0.0;   // [m/s]
-  double v_max = 1.0;   // [m/s]
-  double w_max = 1.0;   // [rad/s], symmetric: w in [-w_max, w_max]
+  double radius = 0.2; // [m]
+  double v_min = 0.0;  // [m/s]
+  double v_max = 1.0;  // [m/s]
+  double w_max = 1.0;  // [rad/s], symmetric: w in [-w_max, w_max]
 };
 
 // The paper's action limits (v in [0, 1] m/s, w in [-1, 1] rad/s) and the
 // TurtleBot3 Burger (shared/reference/fgrl-spec.md).
-std::optional<RobotProfile> robot_profile_by_name(const std::string& name);
+std::optional<RobotProfile> robot_profile_by_name(const std::string &name);
 std::vector<std::string> robot_profile_names();
 
 // A planar LiDAR mounted at the robot's centre.
 struct LidarConfig {
   int beams = 24;
-  double fov = 3.14159265358979323846;  // [rad], centred on the robot's heading
-  double range_min = 0.0;               // [m]
-  double range_max = 3.5;               // [m]; a beam with no return reads this
-  double noise_std = 0.0;               // [m], Gaussian noise on every return
-  double dropout = 0.0;                 // probability that a beam reads range_max
+  double fov = 3.14159265358979323846; // [rad], centred on the robot's heading
+  double range_min = 0.0;              // [m]
+  double range_max = 3.5;              // [m]; a beam with no return reads this
+  double noise_std = 0.0;              // [m], Gaussian noise on every return
+  double dropout = 0.0; // probability that a beam reads range_max
 
   // Beam 0 points to the robot's right, the last to its left (REP 103).
   double angle_min() const { return -fov / 2.0; }
@@ -36,7 +36,7 @@ struct LidarConfig {
 };
 
 // Empty when the configuration is usable, else the reason it is not.
-std::string validate(const RobotProfile& profile);
-std::string validate(const LidarConfig& lidar);
+std::string validate(const RobotProfile &profile);
+std::string validate(const LidarConfig &lidar);
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -20,15 +20,17 @@ struct SimConfig {
   RobotProfile profile;
   LidarConfig lidar;
   Clock clock = Clock::kLockstep;
-  double dt = 1.0 / 30.0;  // [s] one step
-  double deadman = 0.5;    // [s] realtime: a robot without commands this long stops
+  double dt = 1.0 / 30.0; // [s] one step
+  double deadman =
+      0.5; // [s] realtime: a robot without commands this long stops
 };
 
-// One robot's observation of one step: what the scan and odometry messages carry.
+// One robot's observation of one step: what the scan and odometry messages
+// carry.
 struct Observation {
   std::string robot;
   int64_t seq = 0;
-  int64_t utime = 0;  // [us]
+  int64_t utime = 0; // [us]
   RobotState state;
   std::vector<float> ranges;
 };
@@ -44,72 +46,77 @@ struct Counters {
 };
 
 enum class CommandOutcome {
-  kStepped,      // the world stepped; new observations were emitted
-  kWaiting,      // lockstep: accepted, the world waits for its other robots
-  kAccepted,     // realtime: accepted, it holds from the next tick on
-  kRepublished,  // a repeated command: the current observation was emitted again
-  kStale,        // it answered an observation already answered, or an older episode
-  kRejected,     // not finite
-  kUnknownRobot  // the robot is in no world
+  kStepped,     // the world stepped; new observations were emitted
+  kWaiting,     // lockstep: accepted, the world waits for its other robots
+  kAccepted,    // realtime: accepted, it holds from the next tick on
+  kRepublished, // a repeated command: the current observation was emitted again
+  kStale,    // it answered an observation already answered, or an older episode
+  kRejected, // not finite
+  kUnknownRobot // the robot is in no world
 };
 
 struct ResetOutcome {
   bool accepted = false;
-  bool repeated = false;  // the current world's very reset again (a retransmission): not rebuilt
-  std::string reason;     // why it was rejected
+  bool repeated = false; // the current world's very reset again (a
+                         // retransmission): not rebuilt
+  std::string reason;    // why it was rejected
 };
 
 class Simulation {
- public:
-  using Emit = std::function<void(const Observation&)>;
+public:
+  using Emit = std::function<void(const Observation &)>;
 
   // Throws std::invalid_argument when the configuration is unusable.
   Simulation(SimConfig config, Emit emit);
 
   // Builds the world first and only then replaces any world holding one of its
   // robots, so a rejected reset leaves every world as it was.
-  ResetOutcome reset(const WorldSpec& spec, int64_t episode_id, uint64_t seed, double now_s);
+  ResetOutcome reset(const WorldSpec &spec, int64_t episode_id, uint64_t seed,
+                     double now_s);
 
-  CommandOutcome command(const std::string& robot, int64_t answers_seq, double v, double w,
-                         double now_s);
+  CommandOutcome command(const std::string &robot, int64_t answers_seq,
+                         double v, double w, double now_s);
 
   // Realtime clock: advances every world one step.
   void tick(double now_s);
 
-  const Counters& counters() const { return counters_; }
-  const SimConfig& config() const { return config_; }
+  const Counters &counters() const { return counters_; }
+  const SimConfig &config() const { return config_; }
   size_t world_count() const { return slots_.size(); }
   std::vector<std::string> robot_names() const;
 
- private:
+private:
   struct Slot {
     std::unique_ptr<World> world;
-    WorldSpec spec;  // what built it, to tell a retransmitted reset from a new one
+    WorldSpec
+        spec; // what built it, to tell a retransmitted reset from a new one
     uint64_t seed = 0;
     int64_t episode_id = 0;
-    int64_t first_seq = 0;  // seq of the episode's first observation
-    int64_t seq = 0;        // seq of the current observation
+    int64_t first_seq = 0; // seq of the episode's first observation
+    int64_t seq = 0;       // seq of the current observation
     std::vector<char> answered;
     size_t answered_count = 0;
     std::vector<double> last_command_s;
-    std::vector<Observation> last;  // the current observation of each robot
+    std::vector<Observation> last; // the current observation of each robot
   };
   struct Where {
-    Slot* slot;
+    Slot *slot;
     size_t index;
   };
 
-  void observe(Slot& slot, double now_s);
-  void step(Slot& slot, double now_s);
-  void remove_worlds_holding(const WorldSpec& spec);
-  bool is_repeat(const WorldSpec& spec, int64_t episode_id, uint64_t seed) const;
+  void observe(Slot &slot, double now_s);
+  void step(Slot &slot, double now_s);
+  void remove_worlds_holding(const WorldSpec &spec);
+  bool is_repeat(const WorldSpec &spec, int64_t episode_id,
+                 uint64_t seed) const;
 
   SimConfig config_;
   Emit emit_;
   Counters counters_;
   std::vector<std::unique_ptr<Slot>> slots_;
   std::unordered_map<std::string, Where> where_;
-  std::unordered_map<std::string, int64_t> last_seq_;  // survives episodes: seq only grows
+  std::unordered_map<std::string, int64_t>
+      last_seq_; // survives episodes: seq only grows
 };
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -6,46 +6,56 @@ namespace fgrl {
 namespace {
 
 class Cursor {
- public:
-  Cursor(const void* data, int size) : p_(static_cast<const uint8_t*>(data)), left_(size) {}
+public:
+  Cursor(const void *data, int size)
+      : p_(static_cast<const uint8_t *>(data)), left_(size) {}
   bool skip(int64_t n) {
-    if (n < 0 || n > left_) return false;
+    if (n < 0 || n > left_)
+      return false;
     p_ += n;
     left_ -= n;
     return true;
   }
-  bool read_i32(int32_t* out) {
-    if (left_ < 4) return false;
-    *out = static_cast<int32_t>((uint32_t(p_[0]) << 24) | (uint32_t(p_[1]) << 16) |
-                                (uint32_t(p_[2]) << 8) | uint32_t(p_[3]));
+  bool read_i32(int32_t *out) {
+    if (left_ < 4)
+      return false;
+    *out =
+        static_cast<int32_t>((uint32_t(p_[0]) << 24) | (uint32_t(p_[1]) << 16) |
+                             (uint32_t(p_[2]) << 8) | uint32_t(p_[3]));
     return skip(4);
   }
 
- private:
-  const uint8_t* p_;
+private:
+  const uint8_t *p_;
   int64_t left_;
 };
 
-}  // namespace
+} // namespace
 
-bool episode_reset_counts_fit(const void* data, int size) {
+bool episode_reset_counts_fit(const void *data, int size) {
   Cursor c(data, size);
   // hash, utime, episode_id, seed, four arena doubles
-  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8)) return false;
+  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8))
+    return false;
   int32_t obstacles = 0;
-  if (!c.read_i32(&obstacles) || obstacles < 0) return false;
+  if (!c.read_i32(&obstacles) || obstacles < 0)
+    return false;
   for (int32_t i = 0; i < obstacles; ++i) {
     int32_t vertices = 0;
-    if (!c.skip(1 + 8) || !c.read_i32(&vertices) || vertices < 0) return false;
-    if (!c.skip(int64_t(vertices) * 16)) return false;
+    if (!c.skip(1 + 8) || !c.read_i32(&vertices) || vertices < 0)
+      return false;
+    if (!c.skip(int64_t(vertices) * 16))
+      return false;
   }
   int32_t robots = 0;
-  if (!c.read_i32(&robots) || robots < 0) return false;
+  if (!c.read_i32(&robots) || robots < 0)
+    return false;
   for (int32_t i = 0; i < robots; ++i) {
     int32_t name_len = 0;
-    if (!c.read_i32(&name_len) || !c.skip(name_len) || !c.skip(5 * 8)) return false;
+    if (!c.read_i32(&name_len) || !c.skip(name_len) || !c.skip(5 * 8))
+      return false;
   }
   return true;
 }
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -10,6 +10,6 @@ namespace fgrl {
 
 // True when every count in an encoded fgrl.episode_reset_t (hash included)
 // is non-negative and fits in the buffer.
-bool episode_reset_counts_fit(const void* data, int size);
+bool episode_reset_counts_fit(const void *data, int size);
 
-}  // namespace fgrl
+} // namespace fgrl

@@ -16,31 +16,35 @@ constexpr int kVelocityIterations = 8;
 constexpr int kPositionIterations = 3;
 
 double wrap_angle(double a) {
-  a = std::remainder(a, 2.0 * M_PI);  // [-pi, pi]
+  a = std::remainder(a, 2.0 * M_PI); // [-pi, pi]
   return a <= -M_PI ? a + 2.0 * M_PI : a;
 }
 
-std::vector<b2Vec2> to_b2(const std::vector<Vec2>& v, bool counter_clockwise) {
+std::vector<b2Vec2> to_b2(const std::vector<Vec2> &v, bool counter_clockwise) {
   std::vector<b2Vec2> out;
   out.reserve(v.size());
-  for (const auto& p : v) out.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y));
-  if ((signed_area2(v) > 0) != counter_clockwise) std::reverse(out.begin(), out.end());
+  for (const auto &p : v)
+    out.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y));
+  if ((signed_area2(v) > 0) != counter_clockwise)
+    std::reverse(out.begin(), out.end());
   return out;
 }
 
 // Closest hit along a ray, skipping the robot's own body.
 class ClosestHit : public b2RayCastCallback {
- public:
-  explicit ClosestHit(const b2Fixture* ignore) : ignore_(ignore) {}
-  float ReportFixture(b2Fixture* fixture, const b2Vec2&, const b2Vec2&, float fraction) override {
-    if (fixture == ignore_) return -1.0f;  // filter it out, go on
+public:
+  explicit ClosestHit(const b2Fixture *ignore) : ignore_(ignore) {}
+  float ReportFixture(b2Fixture *fixture, const b2Vec2 &, const b2Vec2 &,
+                      float fraction) override {
+    if (fixture == ignore_)
+      return -1.0f; // filter it out, go on
     fraction_ = fraction;
-    return fraction;  // clip the ray here, look for anything closer
+    return fraction; // clip the ray here, look for anything closer
   }
   float fraction() const { return fraction_; }
 
- private:
-  const b2Fixture* ignore_;
+private:
+  const b2Fixture *ignore_;
   float fraction_ = 1.0f;
 };
 
@@ -50,19 +54,22 @@ std::string obstacle_label(size_t i) {
   return s.str();
 }
 
-}  // namespace
+} // namespace
 
-ClampedCommand clamp_command(const RobotProfile& p, double v, double w) {
-  ClampedCommand c{std::clamp(v, p.v_min, p.v_max), std::clamp(w, -p.w_max, p.w_max), false};
+ClampedCommand clamp_command(const RobotProfile &p, double v, double w) {
+  ClampedCommand c{std::clamp(v, p.v_min, p.v_max),
+                   std::clamp(w, -p.w_max, p.w_max), false};
   c.clamped = (c.v != v) || (c.w != w);
   return c;
 }
 
-World::World(const WorldSpec& spec, const RobotProfile& profile, const LidarConfig& lidar,
-             uint64_t seed)
+World::World(const WorldSpec &spec, const RobotProfile &profile,
+             const LidarConfig &lidar, uint64_t seed)
     : profile_(profile), lidar_(lidar), rng_(seed) {
-  if (auto why = validate(profile); !why.empty()) throw InvalidWorld(why);
-  if (auto why = validate(lidar); !why.empty()) throw InvalidWorld(why);
+  if (auto why = validate(profile); !why.empty())
+    throw InvalidWorld(why);
+  if (auto why = validate(lidar); !why.empty())
+    throw InvalidWorld(why);
   world_ = std::make_unique<b2World>(b2Vec2(0.0f, 0.0f));
   world_->SetAllowSleeping(false);
   b2BodyDef ground_def;
@@ -70,7 +77,8 @@ World::World(const WorldSpec& spec, const RobotProfile& profile, const LidarConf
   add_arena(spec);
   if (spec.obstacles.size() > static_cast<size_t>(kMaxObstacles)) {
     std::ostringstream s;
-    s << "too many obstacles (" << spec.obstacles.size() << " > " << kMaxObstacles << ")";
+    s << "too many obstacles (" << spec.obstacles.size() << " > "
+      << kMaxObstacles << ")";
     throw InvalidWorld(s.str());
   }
   for (size_t i = 0; i < spec.obstacles.size(); ++i) {
@@ -79,7 +87,7 @@ World::World(const WorldSpec& spec, const RobotProfile& profile, const LidarConf
     add_obstacle(spec.obstacles[i]);
   }
   check_starts(spec);
-  for (const auto& start : spec.robots) {
+  for (const auto &start : spec.robots) {
     b2BodyDef def;
     def.type = b2_dynamicBody;
     def.position.Set(static_cast<float>(start.x), static_cast<float>(start.y));
@@ -94,7 +102,7 @@ World::World(const WorldSpec& spec, const RobotProfile& profile, const LidarConf
     b2FixtureDef fixture;
     fixture.shape = &disc;
     fixture.density = 1.0f;
-    fixture.friction = 0.0f;  // robots slide along walls instead of sticking
+    fixture.friction = 0.0f; // robots slide along walls instead of sticking
     robot.fixture = robot.body->CreateFixture(&fixture);
     robots_.push_back(robot);
   }
@@ -102,13 +110,14 @@ World::World(const WorldSpec& spec, const RobotProfile& profile, const LidarConf
 
 World::~World() = default;
 
-void World::add_arena(const WorldSpec& s) {
+void World::add_arena(const WorldSpec &s) {
   const double vals[] = {s.min_x, s.min_y, s.max_x, s.max_y};
   for (double v : vals)
     if (!std::isfinite(v) || std::fabs(v) > kMaxCoordinate)
       throw InvalidWorld("arena bounds must be finite and within 1e4 m");
   if (!(s.max_x - s.min_x >= 0.1 && s.max_y - s.min_y >= 0.1))
-    throw InvalidWorld("arena must be at least 0.1 m wide and high (min < max)");
+    throw InvalidWorld(
+        "arena must be at least 0.1 m wide and high (min < max)");
   // Clockwise, so that the one-sided chain edges face into the arena.
   const b2Vec2 corners[4] = {{float(s.min_x), float(s.min_y)},
                              {float(s.min_x), float(s.max_y)},
@@ -119,78 +128,87 @@ void World::add_arena(const WorldSpec& s) {
   ground_->CreateFixture(&walls, 0.0f);
 }
 
-void World::add_obstacle(const ObstacleSpec& o) {
+void World::add_obstacle(const ObstacleSpec &o) {
   switch (o.kind) {
-    case ObstacleKind::kConvexPolygon: {
-      const auto pts = to_b2(o.vertices, true);
-      b2PolygonShape poly;
-      poly.Set(pts.data(), static_cast<int32>(pts.size()));
-      ground_->CreateFixture(&poly, 0.0f);
-      break;
-    }
-    case ObstacleKind::kClosedLoop: {
-      // Counter-clockwise, so that the one-sided edges face outwards.
-      const auto pts = to_b2(o.vertices, true);
-      b2ChainShape chain;
-      chain.CreateLoop(pts.data(), static_cast<int32>(pts.size()));
-      ground_->CreateFixture(&chain, 0.0f);
-      loops_.push_back(o.vertices);
-      break;
-    }
-    case ObstacleKind::kCircle: {
-      b2CircleShape disc;
-      disc.m_p.Set(static_cast<float>(o.vertices[0].x), static_cast<float>(o.vertices[0].y));
-      disc.m_radius = static_cast<float>(o.radius);
-      ground_->CreateFixture(&disc, 0.0f);
-      break;
-    }
+  case ObstacleKind::kConvexPolygon: {
+    const auto pts = to_b2(o.vertices, true);
+    b2PolygonShape poly;
+    poly.Set(pts.data(), static_cast<int32>(pts.size()));
+    ground_->CreateFixture(&poly, 0.0f);
+    break;
+  }
+  case ObstacleKind::kClosedLoop: {
+    // Counter-clockwise, so that the one-sided edges face outwards.
+    const auto pts = to_b2(o.vertices, true);
+    b2ChainShape chain;
+    chain.CreateLoop(pts.data(), static_cast<int32>(pts.size()));
+    ground_->CreateFixture(&chain, 0.0f);
+    loops_.push_back(o.vertices);
+    break;
+  }
+  case ObstacleKind::kCircle: {
+    b2CircleShape disc;
+    disc.m_p.Set(static_cast<float>(o.vertices[0].x),
+                 static_cast<float>(o.vertices[0].y));
+    disc.m_radius = static_cast<float>(o.radius);
+    ground_->CreateFixture(&disc, 0.0f);
+    break;
+  }
   }
 }
 
-void World::check_starts(const WorldSpec& spec) {
-  if (spec.robots.empty()) throw InvalidWorld("a world needs at least one robot");
+void World::check_starts(const WorldSpec &spec) {
+  if (spec.robots.empty())
+    throw InvalidWorld("a world needs at least one robot");
   if (spec.robots.size() > static_cast<size_t>(kMaxRobotsPerWorld))
     throw InvalidWorld("too many robots in one world");
   const double r = profile_.radius;
   b2CircleShape disc;
   disc.m_radius = static_cast<float>(r);
   for (size_t i = 0; i < spec.robots.size(); ++i) {
-    const RobotStart& s = spec.robots[i];
+    const RobotStart &s = spec.robots[i];
     const std::string who = "robot '" + s.name + "': ";
     if (s.name.empty() || s.name.size() > 64 ||
         s.name.find_first_of("/ \t\n") != std::string::npos || s.name == "SIM")
-      throw InvalidWorld("robot names must be 1-64 characters without '/' or spaces, not SIM");
+      throw InvalidWorld(
+          "robot names must be 1-64 characters without '/' or spaces, not SIM");
     for (size_t j = 0; j < i; ++j) {
-      if (spec.robots[j].name == s.name) throw InvalidWorld(who + "named twice");
+      if (spec.robots[j].name == s.name)
+        throw InvalidWorld(who + "named twice");
       if (std::hypot(spec.robots[j].x - s.x, spec.robots[j].y - s.y) < 2.0 * r)
-        throw InvalidWorld(who + "start pose overlaps robot '" + spec.robots[j].name + "'");
+        throw InvalidWorld(who + "start pose overlaps robot '" +
+                           spec.robots[j].name + "'");
     }
     if (!(std::isfinite(s.x) && std::isfinite(s.y) && std::isfinite(s.yaw)))
       throw InvalidWorld(who + "start pose is not finite");
     if (s.x - r < spec.min_x || s.x + r > spec.max_x || s.y - r < spec.min_y ||
         s.y + r > spec.max_y)
       throw InvalidWorld(who + "start pose is outside the arena");
-    if (!(std::isfinite(s.goal_x) && std::isfinite(s.goal_y)) || s.goal_x <= spec.min_x ||
-        s.goal_x >= spec.max_x || s.goal_y <= spec.min_y || s.goal_y >= spec.max_y)
+    if (!(std::isfinite(s.goal_x) && std::isfinite(s.goal_y)) ||
+        s.goal_x <= spec.min_x || s.goal_x >= spec.max_x ||
+        s.goal_y <= spec.min_y || s.goal_y >= spec.max_y)
       throw InvalidWorld(who + "goal is outside the arena");
     const b2Transform at(b2Vec2(float(s.x), float(s.y)), b2Rot(0.0f));
     size_t index = 0;
-    for (b2Fixture* f = ground_->GetFixtureList(); f; f = f->GetNext(), ++index) {
-      const b2Shape* shape = f->GetShape();
+    for (b2Fixture *f = ground_->GetFixtureList(); f;
+         f = f->GetNext(), ++index) {
+      const b2Shape *shape = f->GetShape();
       for (int32 child = 0; child < shape->GetChildCount(); ++child) {
         if (b2TestOverlap(&disc, 0, shape, child, at, ground_->GetTransform()))
-          throw InvalidWorld(who + "start pose is inside or touching an obstacle or wall");
+          throw InvalidWorld(
+              who + "start pose is inside or touching an obstacle or wall");
       }
     }
-    for (const auto& loop : loops_)
+    for (const auto &loop : loops_)
       if (point_in_polygon(Vec2{s.x, s.y}, loop))
         throw InvalidWorld(who + "start pose is inside a closed-loop obstacle");
   }
 }
 
-int World::robot_index(const std::string& name) const {
+int World::robot_index(const std::string &name) const {
   for (size_t i = 0; i < robots_.size(); ++i)
-    if (robots_[i].name == name) return static_cast<int>(i);
+    if (robots_[i].name == name)
+      return static_cast<int>(i);
   return -1;
 }
 
@@ -200,7 +218,7 @@ void World::set_command(size_t i, double v, double w) {
 }
 
 void World::step(double dt) {
-  for (auto& r : robots_) {
+  for (auto &r : robots_) {
     // Differential drive: no sideways motion, velocity along the heading.
     const float yaw = r.body->GetAngle();
     r.drive_yaw = yaw;
@@ -208,11 +226,12 @@ void World::step(double dt) {
         b2Vec2(float(r.cmd_v) * std::cos(yaw), float(r.cmd_v) * std::sin(yaw)));
     r.body->SetAngularVelocity(float(r.cmd_w));
   }
-  world_->Step(static_cast<float>(dt), kVelocityIterations, kPositionIterations);
+  world_->Step(static_cast<float>(dt), kVelocityIterations,
+               kPositionIterations);
 }
 
-void World::scan(size_t i, float* out) {
-  const Robot& r = robots_[i];
+void World::scan(size_t i, float *out) {
+  const Robot &r = robots_[i];
   const b2Vec2 origin = r.body->GetPosition();
   const double yaw = r.body->GetAngle();
   const double range_max = lidar_.range_max;
@@ -235,8 +254,8 @@ void World::scan(size_t i, float* out) {
 }
 
 RobotState World::state(size_t i) const {
-  const Robot& r = robots_[i];
-  const b2Body* body = r.body;
+  const Robot &r = robots_[i];
+  const b2Body *body = r.body;
   const b2Vec2 p = body->GetPosition();
   const b2Vec2 vel = body->GetLinearVelocity();
   RobotState s;
@@ -247,17 +266,19 @@ RobotState World::state(size_t i) const {
   // that a turning robot reports the speed it was commanded, not its cosine.
   s.v = vel.x * std::cos(r.drive_yaw) + vel.y * std::sin(r.drive_yaw);
   s.w = body->GetAngularVelocity();
-  for (const b2ContactEdge* e = body->GetContactList(); e; e = e->next)
-    if (e->contact->IsTouching()) s.in_contact = true;
+  for (const b2ContactEdge *e = body->GetContactList(); e; e = e->next)
+    if (e->contact->IsTouching())
+      s.in_contact = true;
   return s;
 }
 
-uint64_t hash_state(uint64_t h, const RobotState& s) {
+uint64_t hash_state(uint64_t h, const RobotState &s) {
   const double fields[] = {s.x, s.y, s.yaw, s.v, s.w, s.in_contact ? 1.0 : 0.0};
   unsigned char bytes[sizeof(fields)];
   std::memcpy(bytes, fields, sizeof(fields));
-  for (unsigned char b : bytes) h = (h ^ b) * 0x100000001b3ULL;
+  for (unsigned char b : bytes)
+    h = (h ^ b) * 0x100000001b3ULL;
   return h;
 }
 
-}  // namespace fgrl
+} // namespace fgrl

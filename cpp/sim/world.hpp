@@ -20,13 +20,13 @@ namespace fgrl {
 
 // A world specification that cannot be simulated; what() says why.
 class InvalidWorld : public std::runtime_error {
- public:
+public:
   using std::runtime_error::runtime_error;
 };
 
 struct RobotState {
-  double x = 0.0, y = 0.0, yaw = 0.0;  // [m], [m], [rad] in (-pi, pi]
-  double v = 0.0, w = 0.0;             // [m/s], [rad/s]
+  double x = 0.0, y = 0.0, yaw = 0.0; // [m], [m], [rad] in (-pi, pi]
+  double v = 0.0, w = 0.0;            // [m/s], [rad/s]
   bool in_contact = false;
 };
 
@@ -35,23 +35,23 @@ struct ClampedCommand {
   double v = 0.0, w = 0.0;
   bool clamped = false;
 };
-ClampedCommand clamp_command(const RobotProfile& profile, double v, double w);
+ClampedCommand clamp_command(const RobotProfile &profile, double v, double w);
 
 class World {
- public:
+public:
   // Throws InvalidWorld with the reason when the spec cannot be simulated.
-  World(const WorldSpec& spec, const RobotProfile& profile, const LidarConfig& lidar,
-        uint64_t seed);
+  World(const WorldSpec &spec, const RobotProfile &profile,
+        const LidarConfig &lidar, uint64_t seed);
   ~World();
-  World(const World&) = delete;
-  World& operator=(const World&) = delete;
+  World(const World &) = delete;
+  World &operator=(const World &) = delete;
 
   size_t robot_count() const { return robots_.size(); }
-  const std::string& robot_name(size_t i) const { return robots_[i].name; }
+  const std::string &robot_name(size_t i) const { return robots_[i].name; }
   // Index of the named robot, or -1.
-  int robot_index(const std::string& name) const;
-  const RobotProfile& profile() const { return profile_; }
-  const LidarConfig& lidar() const { return lidar_; }
+  int robot_index(const std::string &name) const;
+  const RobotProfile &profile() const { return profile_; }
+  const LidarConfig &lidar() const { return lidar_; }
 
   // The velocity robot i drives with from the next step on; v and w must be
   // finite and within the profile (see clamp_command).
@@ -61,34 +61,35 @@ class World {
   void step(double dt);
 
   // Writes lidar().beams ranges of robot i into out [m].
-  void scan(size_t i, float* out);
+  void scan(size_t i, float *out);
 
   RobotState state(size_t i) const;
 
- private:
+private:
   struct Robot {
     std::string name;
-    b2Body* body = nullptr;
-    b2Fixture* fixture = nullptr;
+    b2Body *body = nullptr;
+    b2Fixture *fixture = nullptr;
     double cmd_v = 0.0, cmd_w = 0.0;
-    double drive_yaw = 0.0;  // heading the last step drove along [rad]
+    double drive_yaw = 0.0; // heading the last step drove along [rad]
   };
 
-  void add_arena(const WorldSpec& spec);
-  void add_obstacle(const ObstacleSpec& o);
-  void check_starts(const WorldSpec& spec);
+  void add_arena(const WorldSpec &spec);
+  void add_obstacle(const ObstacleSpec &o);
+  void check_starts(const WorldSpec &spec);
 
   RobotProfile profile_;
   LidarConfig lidar_;
   Rng rng_;
   std::unique_ptr<b2World> world_;
-  b2Body* ground_ = nullptr;
+  b2Body *ground_ = nullptr;
   std::vector<Robot> robots_;
-  std::vector<std::vector<Vec2>> loops_;  // CLOSED_LOOP outlines, for start checks
+  std::vector<std::vector<Vec2>>
+      loops_; // CLOSED_LOOP outlines, for start checks
 };
 
 // FNV-1a over the bits of a state; folds a trajectory into one number.
-uint64_t hash_state(uint64_t h, const RobotState& s);
+uint64_t hash_state(uint64_t h, const RobotState &s);
 inline constexpr uint64_t kHashSeed = 0xcbf29ce484222325ULL;
 
-}  // namespace fgrl
+} // namespace fgrl

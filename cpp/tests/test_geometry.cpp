@@ -16,9 +16,10 @@ TEST(Geometry, SignedAreaAndWinding) {
 }
 
 TEST(Geometry, PointInPolygon) {
-  const std::vector<Vec2> u = {{0, 0}, {3, 0}, {3, 3}, {2, 3}, {2, 1}, {1, 1}, {1, 3}, {0, 3}};
+  const std::vector<Vec2> u = {{0, 0}, {3, 0}, {3, 3}, {2, 3},
+                               {2, 1}, {1, 1}, {1, 3}, {0, 3}};
   EXPECT_TRUE(fgrl::point_in_polygon({0.5, 2}, u));
-  EXPECT_FALSE(fgrl::point_in_polygon({1.5, 2}, u));  // in the notch
+  EXPECT_FALSE(fgrl::point_in_polygon({1.5, 2}, u)); // in the notch
   EXPECT_FALSE(fgrl::point_in_polygon({4, 1}, u));
   EXPECT_EQ(fgrl::check_closed_loop(u), "");
 }
@@ -30,5 +31,6 @@ TEST(Geometry, LoopLimits) {
     many.push_back({100 * std::cos(a), 100 * std::sin(a)});
   }
   EXPECT_NE(fgrl::check_closed_loop(many).find("vertices"), std::string::npos);
-  EXPECT_NE(fgrl::check_closed_loop({{0, 0}, {1, 0}, {2, 0}}).find("area"), std::string::npos);
+  EXPECT_NE(fgrl::check_closed_loop({{0, 0}, {1, 0}, {2, 0}}).find("area"),
+            std::string::npos);
 }

@@ -27,7 +27,7 @@ SimConfig config(Clock clock = Clock::kLockstep) {
 WorldSpec world_of(std::vector<std::string> robots) {
   WorldSpec spec;
   double x = 2.0;
-  for (const auto& r : robots) {
+  for (const auto &r : robots) {
     spec.robots.push_back({r, x, 5.0, 0.0, 9.0, 9.0});
     x += 2.0;
   }
@@ -37,11 +37,11 @@ WorldSpec world_of(std::vector<std::string> robots) {
 struct Recorder {
   std::vector<Observation> seen;
   Simulation::Emit emit() {
-    return [this](const Observation& o) { seen.push_back(o); };
+    return [this](const Observation &o) { seen.push_back(o); };
   }
 };
 
-}  // namespace
+} // namespace
 
 TEST(Lockstep, StepsWhenAnsweredAndRepublishesARepeat) {
   Recorder rec;
@@ -65,8 +65,10 @@ TEST(Lockstep, StepsWhenAnsweredAndRepublishesARepeat) {
   EXPECT_EQ(sim.counters().republished_observations, 1);
 
   EXPECT_EQ(sim.command("a", s0 + 1, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0), CommandOutcome::kStale);  // two behind
-  EXPECT_EQ(sim.command("a", s0 + 7, 0.5, 0.0, 0.0), CommandOutcome::kStale);  // the future
+  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0),
+            CommandOutcome::kStale); // two behind
+  EXPECT_EQ(sim.command("a", s0 + 7, 0.5, 0.0, 0.0),
+            CommandOutcome::kStale); // the future
   EXPECT_EQ(sim.counters().stale_commands, 2);
   EXPECT_EQ(sim.counters().robot_steps, 2);
 }
@@ -78,11 +80,13 @@ TEST(Lockstep, AWorldWaitsForAllItsRobots) {
   ASSERT_EQ(rec.seen.size(), 2u);
   const int64_t s0 = rec.seen[0].seq;
   EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0), CommandOutcome::kWaiting);
-  EXPECT_EQ(sim.command("a", s0, 0.9, 0.0, 0.0), CommandOutcome::kStale);  // already answered
+  EXPECT_EQ(sim.command("a", s0, 0.9, 0.0, 0.0),
+            CommandOutcome::kStale); // already answered
   EXPECT_EQ(rec.seen.size(), 2u);
   EXPECT_EQ(sim.command("b", s0, 0.0, 1.0, 0.0), CommandOutcome::kStepped);
   ASSERT_EQ(rec.seen.size(), 4u);
-  EXPECT_NEAR(rec.seen[2].state.v, 0.5, 1e-4);  // the first command held, not the stale one
+  EXPECT_NEAR(rec.seen[2].state.v, 0.5,
+              1e-4); // the first command held, not the stale one
   EXPECT_NEAR(rec.seen[3].state.w, 1.0, 1e-4);
 }
 
@@ -92,7 +96,8 @@ TEST(Lockstep, IndependentWorldsDoNotWaitForEachOther) {
   ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 0.0).accepted);
   ASSERT_TRUE(sim.reset(world_of({"b"}), 2, 0, 0.0).accepted);
   EXPECT_EQ(sim.world_count(), 2u);
-  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
 }
 
 TEST(Lockstep, BadCommands) {
@@ -102,7 +107,8 @@ TEST(Lockstep, BadCommands) {
   const int64_t s0 = rec.seen[0].seq;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double inf = std::numeric_limits<double>::infinity();
-  EXPECT_EQ(sim.command("ghost", s0, 0.1, 0.0, 0.0), CommandOutcome::kUnknownRobot);
+  EXPECT_EQ(sim.command("ghost", s0, 0.1, 0.0, 0.0),
+            CommandOutcome::kUnknownRobot);
   EXPECT_EQ(sim.command("a", s0, nan, 0.0, 0.0), CommandOutcome::kRejected);
   EXPECT_EQ(sim.command("a", s0, 0.1, inf, 0.0), CommandOutcome::kRejected);
   EXPECT_EQ(sim.counters().rejected_commands, 2);
@@ -124,21 +130,24 @@ TEST(Reset, RejectedResetLeavesEveryWorldServing) {
   EXPECT_FALSE(outcome.accepted);
   EXPECT_NE(outcome.reason.find("goal"), std::string::npos);
   EXPECT_EQ(sim.counters().rejected_resets, 1);
-  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
 }
 
 TEST(Reset, RepeatedResetIsAcknowledgedNotRebuilt) {
   Recorder rec;
   Simulation sim(config(), rec.emit());
   ASSERT_TRUE(sim.reset(world_of({"a"}), 7, 0, 0.0).accepted);
-  ASSERT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
+  ASSERT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
   const Observation current = rec.seen.back();
   const auto again = sim.reset(world_of({"a"}), 7, 0, 0.0);
   EXPECT_TRUE(again.accepted);
   EXPECT_TRUE(again.repeated);
   EXPECT_EQ(rec.seen.back().seq, current.seq);
   EXPECT_EQ(rec.seen.back().state.x, current.state.x);
-  // The same id with another world or seed is a new episode, not a retransmission.
+  // The same id with another world or seed is a new episode, not a
+  // retransmission.
   EXPECT_FALSE(sim.reset(world_of({"a"}), 7, 1, 0.0).repeated);
   WorldSpec moved = world_of({"a"});
   moved.robots[0].x = 3.0;
@@ -174,15 +183,16 @@ TEST(Realtime, TicksAtTheRateAndTheDeadmanStopsSilentRobots) {
   Simulation sim(config(Clock::kRealtime), rec.emit());
   ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 100.0).accepted);
   const int64_t s0 = rec.seen[0].seq;
-  EXPECT_EQ(rec.seen[0].utime, 100000000);  // wall clock in realtime
+  EXPECT_EQ(rec.seen[0].utime, 100000000); // wall clock in realtime
   EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 100.0), CommandOutcome::kAccepted);
-  EXPECT_EQ(sim.command("a", s0, 0.6, 0.0, 100.0), CommandOutcome::kAccepted);  // latest holds
+  EXPECT_EQ(sim.command("a", s0, 0.6, 0.0, 100.0),
+            CommandOutcome::kAccepted); // latest holds
   sim.tick(100.1);
   EXPECT_EQ(rec.seen.back().seq, s0 + 1);
   EXPECT_NEAR(rec.seen.back().state.v, 0.6, 1e-4);
   sim.tick(100.4);
   EXPECT_NEAR(rec.seen.back().state.v, 0.6, 1e-4);
-  sim.tick(100.7);  // 0.7 s without a command
+  sim.tick(100.7); // 0.7 s without a command
   EXPECT_NEAR(rec.seen.back().state.v, 0.0, 1e-6);
   EXPECT_EQ(rec.seen.back().seq, s0 + 3);
 }
@@ -190,8 +200,10 @@ TEST(Realtime, TicksAtTheRateAndTheDeadmanStopsSilentRobots) {
 TEST(Config, UnusableConfigurationIsRefused) {
   SimConfig c = config();
   c.dt = 0.0;
-  EXPECT_THROW(Simulation(c, [](const Observation&) {}), std::invalid_argument);
+  EXPECT_THROW(Simulation(c, [](const Observation &) {}),
+               std::invalid_argument);
   c = config();
   c.lidar.beams = 0;
-  EXPECT_THROW(Simulation(c, [](const Observation&) {}), std::invalid_argument);
+  EXPECT_THROW(Simulation(c, [](const Observation &) {}),
+               std::invalid_argument);
 }

@@ -29,7 +29,7 @@ std::vector<uint8_t> encoded_reset() {
   return buf;
 }
 
-void put_i32(std::vector<uint8_t>& b, size_t at, int32_t v) {
+void put_i32(std::vector<uint8_t> &b, size_t at, int32_t v) {
   const uint32_t u = static_cast<uint32_t>(v);
   b[at] = u >> 24;
   b[at + 1] = u >> 16;
@@ -37,11 +37,12 @@ void put_i32(std::vector<uint8_t>& b, size_t at, int32_t v) {
   b[at + 3] = u;
 }
 
-}  // namespace
+} // namespace
 
 TEST(WireGuard, AcceptsAValidReset) {
   const auto b = encoded_reset();
-  EXPECT_TRUE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+  EXPECT_TRUE(
+      fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
 }
 
 TEST(WireGuard, RefusesForgedCountsAndTruncation) {
@@ -49,12 +50,18 @@ TEST(WireGuard, RefusesForgedCountsAndTruncation) {
   for (int32_t forged : {-1, 3, 1 << 28, INT32_MAX}) {
     auto b = encoded_reset();
     put_i32(b, num_obstacles_at, forged);
-    EXPECT_FALSE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size()))) << forged;
+    EXPECT_FALSE(
+        fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())))
+        << forged;
   }
   auto b = encoded_reset();
-  put_i32(b, num_obstacles_at + 4 + 1 + 8, 1 << 27);  // the first obstacle's vertex count
-  EXPECT_FALSE(fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+  put_i32(b, num_obstacles_at + 4 + 1 + 8,
+          1 << 27); // the first obstacle's vertex count
+  EXPECT_FALSE(
+      fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
   const auto whole = encoded_reset();
   for (size_t cut = 0; cut < whole.size(); ++cut)
-    EXPECT_FALSE(fgrl::episode_reset_counts_fit(whole.data(), static_cast<int>(cut))) << cut;
+    EXPECT_FALSE(
+        fgrl::episode_reset_counts_fit(whole.data(), static_cast<int>(cut)))
+        << cut;
 }

@@ -18,79 +18,95 @@ using fgrl::WorldSpec;
 
 namespace {
 
-constexpr double kExact = 1e-4;  // [m]
+constexpr double kExact = 1e-4; // [m]
 constexpr double kDt = 1.0 / 30.0;
 
 RobotProfile paper() { return *fgrl::robot_profile_by_name("paper"); }
 
-WorldSpec arena_with(std::vector<ObstacleSpec> obstacles, double x, double y, double yaw) {
+WorldSpec arena_with(std::vector<ObstacleSpec> obstacles, double x, double y,
+                     double yaw) {
   WorldSpec spec;
   spec.obstacles = std::move(obstacles);
   spec.robots.push_back({"r0", x, y, yaw, 9.0, 9.0});
   return spec;
 }
 
-ObstacleSpec polygon(std::vector<Vec2> v) { return {ObstacleKind::kConvexPolygon, std::move(v), 0}; }
-ObstacleSpec loop(std::vector<Vec2> v) { return {ObstacleKind::kClosedLoop, std::move(v), 0}; }
-ObstacleSpec circle(double x, double y, double r) { return {ObstacleKind::kCircle, {{x, y}}, r}; }
+ObstacleSpec polygon(std::vector<Vec2> v) {
+  return {ObstacleKind::kConvexPolygon, std::move(v), 0};
+}
+ObstacleSpec loop(std::vector<Vec2> v) {
+  return {ObstacleKind::kClosedLoop, std::move(v), 0};
+}
+ObstacleSpec circle(double x, double y, double r) {
+  return {ObstacleKind::kCircle, {{x, y}}, r};
+}
 
 // Distance along the ray (o, direction d) to segment ab, or infinity.
 double ray_segment(Vec2 o, Vec2 d, Vec2 a, Vec2 b) {
   const Vec2 e{b.x - a.x, b.y - a.y};
   const double den = d.x * e.y - d.y * e.x;
-  if (std::fabs(den) < 1e-12) return std::numeric_limits<double>::infinity();
+  if (std::fabs(den) < 1e-12)
+    return std::numeric_limits<double>::infinity();
   const double t = ((a.x - o.x) * e.y - (a.y - o.y) * e.x) / den;
   const double u = ((a.x - o.x) * d.y - (a.y - o.y) * d.x) / den;
-  return (t >= 0 && u >= -1e-12 && u <= 1 + 1e-12) ? t : std::numeric_limits<double>::infinity();
+  return (t >= 0 && u >= -1e-12 && u <= 1 + 1e-12)
+             ? t
+             : std::numeric_limits<double>::infinity();
 }
 
 double ray_circle(Vec2 o, Vec2 d, Vec2 c, double r) {
   const double fx = o.x - c.x, fy = o.y - c.y;
   const double b = fx * d.x + fy * d.y, cc = fx * fx + fy * fy - r * r;
   const double disc = b * b - cc;
-  if (disc < 0) return std::numeric_limits<double>::infinity();
+  if (disc < 0)
+    return std::numeric_limits<double>::infinity();
   const double t = -b - std::sqrt(disc);
   return t >= 0 ? t : std::numeric_limits<double>::infinity();
 }
 
 // The expected scan, computed from the geometry alone (no Box2D).
-std::vector<double> analytic_scan(const WorldSpec& spec, Vec2 o, double yaw, const LidarConfig& l) {
+std::vector<double> analytic_scan(const WorldSpec &spec, Vec2 o, double yaw,
+                                  const LidarConfig &l) {
   std::vector<std::pair<Vec2, Vec2>> segments = {
       {{spec.min_x, spec.min_y}, {spec.max_x, spec.min_y}},
       {{spec.max_x, spec.min_y}, {spec.max_x, spec.max_y}},
       {{spec.max_x, spec.max_y}, {spec.min_x, spec.max_y}},
       {{spec.min_x, spec.max_y}, {spec.min_x, spec.min_y}}};
   std::vector<std::pair<Vec2, double>> circles;
-  for (const auto& ob : spec.obstacles) {
+  for (const auto &ob : spec.obstacles) {
     if (ob.kind == ObstacleKind::kCircle) {
       circles.push_back({ob.vertices[0], ob.radius});
       continue;
     }
     for (size_t i = 0; i < ob.vertices.size(); ++i)
-      segments.push_back({ob.vertices[i], ob.vertices[(i + 1) % ob.vertices.size()]});
+      segments.push_back(
+          {ob.vertices[i], ob.vertices[(i + 1) % ob.vertices.size()]});
   }
   std::vector<double> out;
   for (int k = 0; k < l.beams; ++k) {
     const double a = yaw + l.angle_min() + k * l.angle_increment();
     const Vec2 d{std::cos(a), std::sin(a)};
     double best = l.range_max;
-    for (const auto& [p, q] : segments) best = std::min(best, ray_segment(o, d, p, q));
-    for (const auto& [c, r] : circles) best = std::min(best, ray_circle(o, d, c, r));
+    for (const auto &[p, q] : segments)
+      best = std::min(best, ray_segment(o, d, p, q));
+    for (const auto &[c, r] : circles)
+      best = std::min(best, ray_circle(o, d, c, r));
     out.push_back(best);
   }
   return out;
 }
 
-void expect_scan_matches(const WorldSpec& spec, const LidarConfig& lidar) {
+void expect_scan_matches(const WorldSpec &spec, const LidarConfig &lidar) {
   World world(spec, paper(), lidar, 1);
   std::vector<float> ranges(lidar.beams);
   world.scan(0, ranges.data());
-  const auto& r = spec.robots[0];
+  const auto &r = spec.robots[0];
   const auto expected = analytic_scan(spec, {r.x, r.y}, r.yaw, lidar);
-  for (int k = 0; k < lidar.beams; ++k) EXPECT_NEAR(ranges[k], expected[k], kExact) << "beam " << k;
+  for (int k = 0; k < lidar.beams; ++k)
+    EXPECT_NEAR(ranges[k], expected[k], kExact) << "beam " << k;
 }
 
-}  // namespace
+} // namespace
 
 TEST(RayCast, WallsOfTheArena) {
   LidarConfig lidar;
@@ -99,19 +115,20 @@ TEST(RayCast, WallsOfTheArena) {
 }
 
 TEST(RayCast, BeamZeroLooksRightTheLastLeft) {
-  LidarConfig lidar;  // 24 beams over the front 180 degrees
+  LidarConfig lidar; // 24 beams over the front 180 degrees
   World world(arena_with({}, 5.0, 1.0, 0.0), paper(), lidar, 1);
   std::vector<float> r(24);
   world.scan(0, r.data());
-  EXPECT_NEAR(r[0], 1.0, kExact);   // straight down to the wall at y = 0
-  EXPECT_NEAR(r[23], 3.5, kExact);  // up: 9 m of free space, reads range_max
+  EXPECT_NEAR(r[0], 1.0, kExact);  // straight down to the wall at y = 0
+  EXPECT_NEAR(r[23], 3.5, kExact); // up: 9 m of free space, reads range_max
   EXPECT_NEAR(lidar.angle_min(), -M_PI / 2, 1e-12);
-  EXPECT_NEAR(lidar.angle_min() + 23 * lidar.angle_increment(), M_PI / 2, 1e-12);
+  EXPECT_NEAR(lidar.angle_min() + 23 * lidar.angle_increment(), M_PI / 2,
+              1e-12);
 }
 
 TEST(RayCast, Circle) {
   LidarConfig lidar;
-  lidar.beams = 25;  // beam 12 points straight ahead
+  lidar.beams = 25; // beam 12 points straight ahead
   const WorldSpec spec = arena_with({circle(4.0, 5.0, 0.5)}, 2.0, 5.0, 0.0);
   expect_scan_matches(spec, lidar);
   World world(spec, paper(), lidar, 1);
@@ -123,9 +140,10 @@ TEST(RayCast, Circle) {
 TEST(RayCast, PolygonCornerHitExactly) {
   LidarConfig lidar;
   lidar.beams = 25;
-  // A square with a corner at (4, 4); the robot at (2, 2) faces it at 45 degrees.
-  const WorldSpec spec =
-      arena_with({polygon({{4, 4}, {5, 4}, {5, 5}, {4, 5}})}, 2.0, 2.0, M_PI / 4);
+  // A square with a corner at (4, 4); the robot at (2, 2) faces it at 45
+  // degrees.
+  const WorldSpec spec = arena_with({polygon({{4, 4}, {5, 4}, {5, 5}, {4, 5}})},
+                                    2.0, 2.0, M_PI / 4);
   expect_scan_matches(spec, lidar);
   World world(spec, paper(), lidar, 1);
   std::vector<float> r(25);
@@ -136,7 +154,8 @@ TEST(RayCast, PolygonCornerHitExactly) {
 TEST(RayCast, ConcaveClosedLoopAndWindingDoesNotMatter) {
   LidarConfig lidar;
   lidar.beams = 61;
-  std::vector<Vec2> u = {{4, 4}, {6, 4}, {6, 6}, {5.5, 6}, {5.5, 4.5}, {4.5, 4.5}, {4.5, 6}, {4, 6}};
+  std::vector<Vec2> u = {{4, 4},     {6, 4},     {6, 6},   {5.5, 6},
+                         {5.5, 4.5}, {4.5, 4.5}, {4.5, 6}, {4, 6}};
   expect_scan_matches(arena_with({loop(u)}, 5.0, 2.0, M_PI / 2), lidar);
   std::vector<Vec2> reversed(u.rbegin(), u.rend());
   expect_scan_matches(arena_with({loop(reversed)}, 5.0, 2.0, M_PI / 2), lidar);
@@ -147,10 +166,11 @@ TEST(RayCast, ManyShapesAtOnce) {
   LidarConfig lidar;
   lidar.beams = 180;
   lidar.fov = 2 * M_PI * 179.0 / 180.0;
-  const WorldSpec spec = arena_with({polygon({{1, 1}, {2, 1.2}, {1.5, 2}}), circle(7, 3, 0.4),
-                                     polygon({{6, 7}, {8, 7}, {8, 7.3}, {6, 7.3}}),
-                                     loop({{2, 7}, {3, 7}, {3, 8}, {2.5, 7.5}, {2, 8}})},
-                                    5.0, 5.0, 0.3);
+  const WorldSpec spec =
+      arena_with({polygon({{1, 1}, {2, 1.2}, {1.5, 2}}), circle(7, 3, 0.4),
+                  polygon({{6, 7}, {8, 7}, {8, 7.3}, {6, 7.3}}),
+                  loop({{2, 7}, {3, 7}, {3, 8}, {2.5, 7.5}, {2, 8}})},
+                 5.0, 5.0, 0.3);
   expect_scan_matches(spec, lidar);
 }
 
@@ -165,13 +185,14 @@ TEST(RayCast, RobotsSeeEachOtherButNotThemselves) {
   EXPECT_NEAR(r[12], 2.0 - 0.2, kExact);
   world.scan(1, r.data());
   EXPECT_NEAR(r[12], 2.0 - 0.2, kExact);
-  EXPECT_NEAR(r[0], 3.5, kExact);  // r1 faces -x: its right is +y, 5 m of space
+  EXPECT_NEAR(r[0], 3.5, kExact); // r1 faces -x: its right is +y, 5 m of space
 }
 
 TEST(RayCast, NoiseIsSeededAndDropoutReadsRangeMax) {
   LidarConfig lidar;
   lidar.noise_std = 0.05;
-  const WorldSpec spec = arena_with({circle(6.0, 5.0, 0.5)}, 5.0, 3.0, M_PI / 2);
+  const WorldSpec spec =
+      arena_with({circle(6.0, 5.0, 0.5)}, 5.0, 3.0, M_PI / 2);
   auto scan_with_seed = [&](uint64_t seed) {
     World world(spec, paper(), lidar, seed);
     std::vector<float> r(24);
@@ -185,13 +206,15 @@ TEST(RayCast, NoiseIsSeededAndDropoutReadsRangeMax) {
   World world(spec, paper(), lidar, 1);
   std::vector<float> r(24);
   world.scan(0, r.data());
-  for (float v : r) EXPECT_FLOAT_EQ(v, 3.5f);
+  for (float v : r)
+    EXPECT_FLOAT_EQ(v, 3.5f);
 }
 
 TEST(Kinematics, StraightLine) {
   World world(arena_with({}, 2.0, 5.0, 0.0), paper(), LidarConfig{}, 1);
   world.set_command(0, 0.5, 0.0);
-  for (int i = 0; i < 30; ++i) world.step(kDt);
+  for (int i = 0; i < 30; ++i)
+    world.step(kDt);
   const auto s = world.state(0);
   EXPECT_NEAR(s.x, 2.5, 1e-3);
   EXPECT_NEAR(s.y, 5.0, 1e-4);
@@ -204,18 +227,20 @@ TEST(Kinematics, StraightLine) {
 TEST(Kinematics, TurnInPlaceAndYawWraps) {
   World world(arena_with({}, 5.0, 5.0, 3.0), paper(), LidarConfig{}, 1);
   world.set_command(0, 0.0, 1.0);
-  for (int i = 0; i < 30; ++i) world.step(kDt);
+  for (int i = 0; i < 30; ++i)
+    world.step(kDt);
   const auto s = world.state(0);
   EXPECT_NEAR(s.x, 5.0, 1e-4);
   EXPECT_NEAR(s.y, 5.0, 1e-4);
-  EXPECT_NEAR(s.yaw, 4.0 - 2 * M_PI, 1e-4);  // reported in (-pi, pi]
+  EXPECT_NEAR(s.yaw, 4.0 - 2 * M_PI, 1e-4); // reported in (-pi, pi]
   EXPECT_NEAR(s.w, 1.0, 1e-5);
 }
 
 TEST(Kinematics, ArcFollowsTheUnicycleModel) {
   World world(arena_with({}, 5.0, 5.0, 0.0), paper(), LidarConfig{}, 1);
-  world.set_command(0, 0.5, 0.5);  // radius 1 m
-  for (int i = 0; i < 60; ++i) world.step(kDt);  // 1 rad of arc
+  world.set_command(0, 0.5, 0.5); // radius 1 m
+  for (int i = 0; i < 60; ++i)
+    world.step(kDt); // 1 rad of arc
   const auto s = world.state(0);
   EXPECT_NEAR(s.x, 5.0 + std::sin(1.0), 0.01);
   EXPECT_NEAR(s.y, 5.0 + 1.0 - std::cos(1.0), 0.01);
@@ -231,7 +256,8 @@ TEST(Kinematics, CommandsAreClampedToTheProfile) {
   EXPECT_DOUBLE_EQ(reverse.v, 0.0);
   const auto inside = fgrl::clamp_command(paper(), 0.3, 0.2);
   EXPECT_FALSE(inside.clamped);
-  const auto burger = fgrl::clamp_command(*fgrl::robot_profile_by_name("burger"), 1.0, 3.0);
+  const auto burger =
+      fgrl::clamp_command(*fgrl::robot_profile_by_name("burger"), 1.0, 3.0);
   EXPECT_DOUBLE_EQ(burger.v, 0.22);
   EXPECT_DOUBLE_EQ(burger.w, 2.84);
 }
@@ -240,7 +266,8 @@ TEST(Contacts, WallStopsTheRobotAndIsReported) {
   World world(arena_with({}, 9.0, 5.0, 0.0), paper(), LidarConfig{}, 1);
   EXPECT_FALSE(world.state(0).in_contact);
   world.set_command(0, 1.0, 0.0);
-  for (int i = 0; i < 60; ++i) world.step(kDt);
+  for (int i = 0; i < 60; ++i)
+    world.step(kDt);
   const auto s = world.state(0);
   EXPECT_TRUE(s.in_contact);
   EXPECT_LT(s.x, 10.0 - 0.2 + 0.01);
@@ -269,7 +296,8 @@ TEST(Determinism, SameSeedSameHashOtherSeedDiffers) {
   lidar.noise_std = 0.02;
   lidar.dropout = 0.01;
   const WorldSpec spec =
-      arena_with({circle(7.0, 5.0, 0.5), polygon({{3, 6}, {4, 6}, {4, 7}}), circle(5.0, 8.0, 0.4)},
+      arena_with({circle(7.0, 5.0, 0.5), polygon({{3, 6}, {4, 6}, {4, 7}}),
+                  circle(5.0, 8.0, 0.4)},
                  5.0, 5.0, 0.0);
   auto run = [&](uint64_t seed) {
     World world(spec, paper(), lidar, seed);
@@ -279,10 +307,13 @@ TEST(Determinism, SameSeedSameHashOtherSeedDiffers) {
       world.scan(0, r.data());
       // A reactive policy: the commands depend on what the robot sees.
       const float left = r[20], right = r[3];
-      world.set_command(0, std::min(1.0f, r[12] / 3.5f), std::clamp(left - right, -1.0f, 1.0f));
+      world.set_command(0, std::min(1.0f, r[12] / 3.5f),
+                        std::clamp(left - right, -1.0f, 1.0f));
       world.step(kDt);
       h = fgrl::hash_state(h, world.state(0));
-      for (float v : r) h = (h ^ static_cast<uint64_t>(std::llround(v * 1e6))) * 0x100000001b3ULL;
+      for (float v : r)
+        h = (h ^ static_cast<uint64_t>(std::llround(v * 1e6))) *
+            0x100000001b3ULL;
     }
     return h;
   };
@@ -292,47 +323,69 @@ TEST(Determinism, SameSeedSameHashOtherSeedDiffers) {
 
 namespace {
 
-std::string rejection(const WorldSpec& spec) {
+std::string rejection(const WorldSpec &spec) {
   try {
     World world(spec, paper(), LidarConfig{}, 1);
-  } catch (const fgrl::InvalidWorld& e) {
+  } catch (const fgrl::InvalidWorld &e) {
     return e.what();
   }
   return "";
 }
 
-}  // namespace
+} // namespace
 
 TEST(BadWorlds, AreRefusedWithTheReason) {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   struct Case {
-    const char* name;
+    const char *name;
     WorldSpec spec;
-    const char* reason;
+    const char *reason;
   };
   std::vector<Case> cases = {
-      {"non-convex convex", arena_with({polygon({{1, 1}, {3, 1}, {2, 1.5}, {3, 3}, {1, 3}})}, 5, 5, 0),
+      {"non-convex convex",
+       arena_with({polygon({{1, 1}, {3, 1}, {2, 1.5}, {3, 3}, {1, 3}})}, 5, 5,
+                  0),
        "not convex"},
       {"too many vertices",
-       arena_with({polygon({{1, 0}, {1.7, 0.7}, {2, 1.5}, {1.9, 2}, {1, 2.5}, {0.5, 2}, {0.3, 1.5},
-                            {0.35, 0.6}, {0.6, 0.2}})},
+       arena_with({polygon({{1, 0},
+                            {1.7, 0.7},
+                            {2, 1.5},
+                            {1.9, 2},
+                            {1, 2.5},
+                            {0.5, 2},
+                            {0.3, 1.5},
+                            {0.35, 0.6},
+                            {0.6, 0.2}})},
                   5, 5, 0),
        "9 vertices"},
-      {"two vertices", arena_with({polygon({{1, 1}, {2, 2}})}, 5, 5, 0), "2 vertices"},
-      {"collinear", arena_with({polygon({{1, 1}, {2, 1}, {3, 1}, {2, 2}})}, 5, 5, 0), "collinear"},
+      {"two vertices", arena_with({polygon({{1, 1}, {2, 2}})}, 5, 5, 0),
+       "2 vertices"},
+      {"collinear",
+       arena_with({polygon({{1, 1}, {2, 1}, {3, 1}, {2, 2}})}, 5, 5, 0),
+       "collinear"},
       {"pentagram",
-       arena_with({polygon({{2, 3}, {1.412, 1.191}, {2.951, 2.309}, {1.049, 2.309}, {2.588, 1.191}})},
+       arena_with({polygon({{2, 3},
+                            {1.412, 1.191},
+                            {2.951, 2.309},
+                            {1.049, 2.309},
+                            {2.588, 1.191}})},
                   5, 5, 0),
        "winds around"},
-      {"nan vertex", arena_with({polygon({{1, 1}, {2, nan}, {1, 2}})}, 5, 5, 0), "not finite"},
-      {"tiny edge", arena_with({polygon({{1, 1}, {1.001, 1}, {1, 2}})}, 5, 5, 0), "shorter"},
-      {"self-intersecting loop", arena_with({loop({{1, 1}, {2, 2}, {2, 1}, {1, 2}})}, 5, 5, 0),
+      {"nan vertex", arena_with({polygon({{1, 1}, {2, nan}, {1, 2}})}, 5, 5, 0),
+       "not finite"},
+      {"tiny edge",
+       arena_with({polygon({{1, 1}, {1.001, 1}, {1, 2}})}, 5, 5, 0), "shorter"},
+      {"self-intersecting loop",
+       arena_with({loop({{1, 1}, {2, 2}, {2, 1}, {1, 2}})}, 5, 5, 0),
        "intersects itself"},
       {"negative radius", arena_with({circle(2, 2, -0.5)}, 5, 5, 0), "radius"},
-      {"start inside obstacle", arena_with({circle(5, 5, 0.5)}, 5, 5, 0), "inside or touching"},
-      {"start touching polygon", arena_with({polygon({{5.1, 4}, {6, 4}, {6, 6}, {5.1, 6}})}, 5, 5, 0),
+      {"start inside obstacle", arena_with({circle(5, 5, 0.5)}, 5, 5, 0),
        "inside or touching"},
-      {"start inside loop", arena_with({loop({{3, 3}, {7, 3}, {7, 7}, {3, 7}})}, 5, 5, 0),
+      {"start touching polygon",
+       arena_with({polygon({{5.1, 4}, {6, 4}, {6, 6}, {5.1, 6}})}, 5, 5, 0),
+       "inside or touching"},
+      {"start inside loop",
+       arena_with({loop({{3, 3}, {7, 3}, {7, 7}, {3, 7}})}, 5, 5, 0),
        "inside a closed-loop"},
       {"start outside arena", arena_with({}, 12, 5, 0), "outside the arena"},
       {"start in wall", arena_with({}, 0.1, 5, 0), "outside the arena"},
@@ -355,17 +408,26 @@ TEST(BadWorlds, AreRefusedWithTheReason) {
   cases.push_back({"reserved name", reserved, "not SIM"});
   WorldSpec nobody;
   cases.push_back({"no robots", nobody, "at least one robot"});
-  for (const auto& c : cases) {
+  for (const auto &c : cases) {
     const std::string why = rejection(c.spec);
-    EXPECT_NE(why.find(c.reason), std::string::npos) << c.name << ": got '" << why << "'";
+    EXPECT_NE(why.find(c.reason), std::string::npos)
+        << c.name << ": got '" << why << "'";
   }
 }
 
 TEST(BadWorlds, ValidShapesOfEveryKindAreAccepted) {
-  const WorldSpec spec = arena_with(
-      {polygon({{1, 1}, {2, 1}, {2, 2}, {1, 2}}), polygon({{1, 4}, {1, 3}, {2, 3}}),  // clockwise
-       loop({{7, 7}, {9, 7}, {9, 9}, {8.5, 9}, {8.5, 7.5}, {7.5, 7.5}, {7.5, 9}, {7, 9}}),
-       circle(2, 8, 0.5)},
-      5, 5, 0);
+  const WorldSpec spec =
+      arena_with({polygon({{1, 1}, {2, 1}, {2, 2}, {1, 2}}),
+                  polygon({{1, 4}, {1, 3}, {2, 3}}), // clockwise
+                  loop({{7, 7},
+                        {9, 7},
+                        {9, 9},
+                        {8.5, 9},
+                        {8.5, 7.5},
+                        {7.5, 7.5},
+                        {7.5, 9},
+                        {7, 9}}),
+                  circle(2, 8, 0.5)},
+                 5, 5, 0);
   EXPECT_EQ(rejection(spec), "");
 }

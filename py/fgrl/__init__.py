@@ -15,6 +15,4 @@ _GENERATED = Path(__file__).resolve().parent / "_lcm" / "fgrl"
 if _GENERATED.is_dir():
     __path__.append(str(_GENERATED))  # noqa: F821  (the package's own __path__)
     for _module in sorted(_GENERATED.glob("*_t.py")):
-        globals()[_module.stem] = getattr(
-            importlib.import_module(f"{__name__}.{_module.stem}"), _module.stem
-        )
+        globals()[_module.stem] = getattr(importlib.import_module(f"{__name__}.{_module.stem}"), _module.stem)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import signal
 import subprocess
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import IO, Sequence
+from typing import IO
 
 from fgrl import channels, msgs, paths
 from fgrl.simclient import SimClient

@@ -156,9 +156,7 @@ class SimClient:
             deadline = time.monotonic() + self.timeout_s
             while True:
                 answers = [
-                    s
-                    for s in self._statuses
-                    if s.episode_id == reset.episode_id and self.robot in s.robots
+                    s for s in self._statuses if s.episode_id == reset.episode_id and self.robot in s.robots
                 ]
                 for s in answers:
                     if s.kind == msgs.sim_status_t.RESET_REJECTED:

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence, Union
 
 from fgrl import msgs
 
@@ -33,7 +33,7 @@ class Circle:
     radius: float
 
 
-Obstacle = Union[ConvexPolygon, ClosedLoop, Circle]
+Obstacle = ConvexPolygon | ClosedLoop | Circle
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Benchmarks: `fgrl-bench NAME [--json]`; the last line of --json is one JSON object."""
