@@ -25,7 +25,10 @@ system-deps:
 
 # The Python package, editable, into the active environment (torch pinned to
 # the CPU build in pyproject.toml). Re-run only when pyproject.toml changes.
+# Also re-run when the environment's fgrl is another checkout's.
 python: $(STAMPS)/python
+	@$(PYTHON) -c "import fgrl, pathlib, sys; sys.exit(pathlib.Path(fgrl.__file__).resolve().parent != pathlib.Path('py/fgrl').resolve())" 2>/dev/null \
+	  || $(PYTHON) -m pip install --quiet -e ".[dev]"
 $(STAMPS)/python: pyproject.toml
 	$(PYTHON) -m pip install --quiet -e ".[dev]"
 	@mkdir -p $(STAMPS) && touch $@

@@ -37,7 +37,7 @@ def latest_status(client: SimClient, timeout_s=3.0):
     return status
 
 
-def test_help_documents_every_option():
+def test_help_documents_every_option(lcm_bus):
     done = subprocess.run([str(paths.sim_binary()), "--help"], capture_output=True, text=True)
     assert done.returncode == 0
     for option in [
@@ -76,7 +76,7 @@ def test_help_documents_every_option():
         (["stray"], "unexpected argument 'stray'"),
     ],
 )
-def test_bad_flags_are_refused_clearly(args, message):
+def test_bad_flags_are_refused_clearly(lcm_bus, args, message):
     done = subprocess.run([str(paths.sim_binary()), *args], capture_output=True, text=True, timeout=10)
     assert done.returncode == 2
     assert message in done.stderr
