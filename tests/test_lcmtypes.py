@@ -7,7 +7,6 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from fgrl import msgs
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,9 +9,9 @@ import platform
 import sys
 import time
 
-from fgrl.bench import sim
+from fgrl.bench import scenarios, sim
 
-BENCHMARKS = {"sim": sim}
+BENCHMARKS = {"sim": sim, "scenarios": scenarios}
 
 
 def machine() -> dict:
