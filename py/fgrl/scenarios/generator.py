@@ -241,8 +241,8 @@ class LayoutGenerator:
         rule, times = failures.most_common(1)[0]
         where = s.path or s.name
         raise ScenarioError(
-            f"{where}: no feasible layout in {s.placement.max_draws} draws (seed {self.seed}, layout {index}); "
-            f"the rule that failed most often ({times} times): {rule}"
+            f"{where}: no feasible layout in {s.placement.max_draws} draws "
+            f"(seed {self.seed}, layout {index}); the rule that failed most often ({times} times): {rule}"
         )
 
     # -- placement ------------------------------------------------------------------------
