@@ -234,7 +234,7 @@ size = [0.3, 0.5]
 @pytest.mark.parametrize(
     "text, field, problem",
     [
-        (GOOD + "colour = 'red'\n", "colour", "unknown key"),
+        ("colour = 'red'\n" + GOOD, ": colour:", "unknown key"),
         (
             GOOD.replace("size = [0.3, 0.5]", "size = [0.3, 0.5]\nsides = 5"),
             "obstacles[0].sides",
@@ -304,4 +304,4 @@ def test_cli_check_list_render(tmp_path, capsys):
     assert scenario_cli(["check", str(write(tmp_path, GOOD)), "--layouts", "3"]) == 0
     bad = write(tmp_path, GOOD + "colour = 1\n", name="bad.toml")
     assert scenario_cli(["check", str(bad)]) == 2
-    assert "bad.toml: colour: unknown key" in capsys.readouterr().err
+    assert "bad.toml: obstacles[0].colour: unknown key" in capsys.readouterr().err
