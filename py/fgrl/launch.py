@@ -1,0 +1,187 @@
+"""fgrl-launch: start the simulator and K agents, show their progress, stop everything on exit.
+
+Only --algo td3 (independent agents, the paper's TD3-env1..env4) exists yet; the
+federated algorithms come with the aggregator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from fgrl import channels
+from fgrl.nav.files import atomic_write_text
+from fgrl.processes import Child, start_sim
+from fgrl.scenarios import ScenarioError, resolve
+
+
+def _progress(run_dir: Path, agents: list[str], episodes: int) -> str:
+    parts = []
+    for name in agents:
+        path = run_dir / name / "episodes.csv"
+        rows = []
+        if path.exists():
+            with path.open() as f:
+                rows = list(csv.DictReader(f))
+        recent = rows[-20:]
+        rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else 0.0
+        parts.append(f"{name} {len(rows):3d}/{episodes} ({rate:4.0%})")
+    return "  ".join(parts)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fgrl-launch", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    p.add_argument("--algo", choices=["td3"], default="td3", help="training algorithm")
+    p.add_argument("--agents", type=int, default=4, help="number of agents K")
+    p.add_argument("--envs", default="env1,env2,env3,env4", help="scenarios; agent k gets env k (cycling)")
+    p.add_argument("--episodes", type=int, default=400, help="training episodes per agent")
+    p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
+    p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
+    p.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
+    p.add_argument("--eval-episodes", type=int, default=0, help="greedy episodes per agent after training")
+    p.add_argument("--device", default="cpu", help="torch device of the agents")
+    p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of this run")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.agents < 1 or args.episodes < 1:
+        print("fgrl-launch: error: --agents and --episodes must be >= 1", file=sys.stderr)
+        return 2
+    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    try:
+        for e in envs:
+            resolve(e)  # bad scenarios fail here, before any process starts
+    except ScenarioError as exc:
+        print(f"fgrl-launch: error: {exc}", file=sys.stderr)
+        return 2
+    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
+        print(
+            f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr
+        )
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    agents = [f"agent{k}" for k in range(args.agents)]
+    config = {
+        "algo": args.algo,
+        "agents": args.agents,
+        "envs": [envs[k % len(envs)] for k in range(args.agents)],
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "prefix": args.prefix,
+        "lcm_url": args.lcm_url,
+    }
+    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
+
+    children: list[Child] = []
+    stopping = False
+
+    def stop(*_):
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGTERM, stop)
+    started = time.monotonic()
+    code = 0
+    try:
+        sim_log = open(run_dir / "sim.log", "a")
+        children.append(start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log))
+        for k, name in enumerate(agents):
+            argv_k = [
+                sys.executable,
+                "-m",
+                "fgrl.nav.agent",
+                "--robot",
+                name,
+                "--env",
+                config["envs"][k],
+                "--episodes",
+                str(args.episodes),
+                "--seed",
+                str(args.seed + 1000 * k),
+                "--run-dir",
+                str(run_dir / name),
+                "--resume",
+                "--quiet",
+                "--prefix",
+                args.prefix,
+                "--device",
+                args.device,
+                "--eval-episodes",
+                str(args.eval_episodes),
+            ]
+            if args.lcm_url:
+                argv_k += ["--lcm-url", args.lcm_url]
+            (run_dir / name).mkdir(exist_ok=True)
+            children.append(Child(argv_k, stderr=open(run_dir / name / "agent.log", "a")))
+        print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
+        last = 0.0
+        while not stopping:
+            agents_alive = [c for c in children[1:] if c.alive()]
+            failed = [c for c in children[1:] if not c.alive() and c.popen.returncode != 0]
+            if failed:
+                print(
+                    f"\nfgrl-launch: an agent failed (exit {failed[0].popen.returncode}); see its agent.log",
+                    file=sys.stderr,
+                )
+                code = 1
+                break
+            if not children[0].alive():
+                print("\nfgrl-launch: the simulator died; see sim.log", file=sys.stderr)
+                code = 1
+                break
+            if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
+                line = _progress(run_dir, agents, args.episodes)
+                print(
+                    ("\r" + line) if sys.stdout.isatty() else line,
+                    end="" if sys.stdout.isatty() else "\n",
+                    flush=True,
+                )
+                last = time.monotonic()
+            if not agents_alive:
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        stopping = True
+    finally:
+        for c in reversed(children):
+            c.stop()
+    if stopping and code == 0:
+        print("\nfgrl-launch: stopped; --resume continues the run", file=sys.stderr)
+        return 130
+    print()
+    summary = {
+        "algo": args.algo,
+        "agents": args.agents,
+        "episodes": args.episodes,
+        "wall_s": round(time.monotonic() - started, 1),
+        "per_agent": {},
+    }
+    from fgrl.plots import training_curves
+
+    curves = {}
+    for name in agents:
+        s = run_dir / name / "summary.json"
+        if s.exists():
+            summary["per_agent"][name] = json.loads(s.read_text())
+        if (run_dir / name / "episodes.csv").exists():
+            curves[f"{name} ({config['envs'][agents.index(name)]})"] = run_dir / name / "episodes.csv"
+    if curves:
+        training_curves(curves, run_dir / "training.png", title=f"{args.algo}, seed {args.seed}")
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    print(f"fgrl-launch: done in {summary['wall_s']} s; {run_dir / 'summary.json'}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,290 @@
+"""fgrl-agent: one TD3 agent learning to navigate one robot of a running simulator.
+
+Logs every episode (return, outcome, steps, wall time) to episodes.csv in its
+run directory and checkpoints after every episode, atomically: a killed agent
+loses at most the episode in flight, and --resume goes on from there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fgrl import channels
+from fgrl.nav.config import AgentConfig, TD3Config
+from fgrl.nav.env import NavEnv
+from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
+from fgrl.nav.policy import save_policy
+from fgrl.nav.replay import ReplayBuffer
+from fgrl.nav.td3 import TD3
+from fgrl.simclient import SimulatorSilent
+
+EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
+
+
+class Learner:
+    """A TD3 agent and its replay buffer, episode by episode, with checkpoints."""
+
+    def __init__(self, env: NavEnv, config: AgentConfig, run_dir: Path | None) -> None:
+        self.env, self.config, self.run_dir = env, config, run_dir
+        torch.set_num_threads(config.threads)
+        obs_dim = env.observation_space.shape[0]
+        self.td3 = TD3(obs_dim, 2, config.td3, device=config.device, seed=config.seed)
+        self.buffer = ReplayBuffer(
+            config.td3.buffer_size,
+            obs_dim,
+            2,
+            directory=run_dir / "replay" if run_dir else None,
+            seed=config.seed + 1,
+        )
+        self.rng = np.random.default_rng(config.seed + 2)
+        self.episode = 0  # episodes completed
+        self.total_steps = 0
+        if run_dir:
+            run_dir.mkdir(parents=True, exist_ok=True)
+
+    # -- checkpoints ---------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
+
+    def save(self) -> None:
+        if not self.run_dir:
+            return
+        self.buffer.flush()  # the transitions first: the checkpoint vouches for them
+        atomic_torch_save(
+            {
+                "td3": self.td3.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "rng": self.rng.bit_generator.state,
+                "episode": self.episode,
+                "total_steps": self.total_steps,
+                "config": dataclasses.asdict(self.config),
+            },
+            self.checkpoint_path,
+        )
+
+    def load(self) -> bool:
+        if not (self.run_dir and self.checkpoint_path.exists()):
+            return False
+        state = torch.load(self.checkpoint_path, map_location=self.td3.device, weights_only=False)
+        self.td3.load_state_dict(state["td3"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
+        return True
+
+    # -- acting and learning ---------------------------------------------------------------
+    def action(self, obs: np.ndarray, explore: bool) -> np.ndarray:
+        c = self.config.td3
+        if explore and self.total_steps < c.warmup_steps:
+            return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+        a = self.td3.act(obs)
+        if explore:
+            a = a + self.rng.normal(0.0, c.exploration_noise, size=2)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def run_episode(self) -> dict:
+        """One training episode on layout number self.episode; returns its record."""
+        c = self.config.td3
+        t0 = time.monotonic()
+        obs, info = self.env.reset(options={"layout": self.episode})
+        ret, outcome = 0.0, None
+        device = self.td3.device
+        while outcome is None:
+            a = self.action(obs, explore=True)
+            next_obs, r, terminated, truncated, step_info = self.env.step(a)
+            self.buffer.add(obs, a, r, next_obs, terminated)
+            obs, ret = next_obs, ret + r
+            self.total_steps += 1
+            if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
+                for _ in range(c.updates_per_step):
+                    self.td3.update(*self.buffer.sample(c.batch_size, device))
+            if terminated or truncated:
+                outcome = step_info["outcome"]
+        record = {
+            "episode": self.episode, "layout": info["layout"], "outcome": outcome, "steps": step_info["steps"],
+            "return": round(ret, 3), "wall_s": round(time.monotonic() - t0, 3),
+            "total_steps": self.total_steps, "updates": self.td3.updates,
+        }  # fmt: skip
+        self.episode += 1
+        return record
+
+    def evaluate(self, episodes: int, *, layout_seed: int) -> dict:
+        """Greedy episodes on layouts of another seed; success, collision and timeout rates."""
+        env = self.env
+        saved = (env.layouts, env.episode)
+        env.layouts = type(env.layouts)(env.scenario, seed=layout_seed)
+        counts = {"success": 0, "collision": 0, "timeout": 0}
+        steps = []
+        try:
+            for i in range(episodes):
+                obs, _ = env.reset(options={"layout": i})
+                while True:
+                    obs, _, terminated, truncated, info = env.step(self.action(obs, explore=False))
+                    if terminated or truncated:
+                        break
+                counts[info["outcome"]] += 1
+                if info["outcome"] == "success":
+                    steps.append(info["steps"])
+        finally:
+            env.layouts, env.episode = saved
+        n = max(episodes, 1)
+        return {
+            "episodes": episodes, "success_rate": counts["success"] / n, "collision_rate": counts["collision"] / n,
+            "timeout_rate": counts["timeout"] / n, "avg_success_steps": float(np.mean(steps)) if steps else None,
+        }  # fmt: skip
+
+    def save_policy(self, path: Path, **meta) -> None:
+        save_policy(path, self.td3.actor, self.env.task, self.config.td3.hidden, **meta)
+
+
+class EpisodeLog:
+    """episodes.csv, appended row by row; on resume, rows past the checkpoint are dropped."""
+
+    def __init__(self, path: Path, keep_below: int) -> None:
+        self.path = path
+        rows = []
+        if path.exists():
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["episode"]) < keep_below]
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, EPISODE_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+
+    def append(self, record: dict) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, EPISODE_FIELDS).writerow({k: record[k] for k in EPISODE_FIELDS})
+            f.flush()
+
+
+def train(learner: Learner, *, episodes: int, eval_episodes: int, quiet: bool = False) -> dict:
+    run_dir = learner.run_dir
+    log = EpisodeLog(run_dir / "episodes.csv", learner.episode) if run_dir else None
+    recent: list[str] = []
+    started = time.monotonic()
+    while learner.episode < episodes:
+        record = learner.run_episode()
+        if log:
+            log.append(record)
+        learner.save()
+        recent = (recent + [record["outcome"]])[-20:]
+        if not quiet:
+            rate = sum(o == "success" for o in recent) / len(recent)
+            print(
+                f"episode {record['episode'] + 1}/{episodes}: {record['outcome']:9s} steps {record['steps']:4d} "
+                f"return {record['return']:9.1f}  success(last {len(recent)}) {rate:.0%}  "
+                f"[{record['wall_s']:.1f} s]",
+                flush=True,
+            )
+    summary = {
+        "episodes": learner.episode,
+        "total_steps": learner.total_steps,
+        "updates": learner.td3.updates,
+        "train_wall_s": round(time.monotonic() - started, 1),
+    }
+    if run_dir:
+        learner.save_policy(
+            run_dir / "policy.pt",
+            scenario=learner.env.scenario.name,
+            seed=learner.config.seed,
+            episodes=learner.episode,
+        )
+    if eval_episodes:
+        summary["evaluation"] = learner.evaluate(eval_episodes, layout_seed=10_000 + learner.config.seed)
+        if not quiet:
+            print(f"evaluation: {json.dumps(summary['evaluation'])}", flush=True)
+    if run_dir:
+        atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d, t = AgentConfig(), TD3Config()
+    p = argparse.ArgumentParser(
+        prog="fgrl-agent", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    p.add_argument("--robot", default="r0", help="robot name in the simulator (its channels)")
+    p.add_argument("--env", default="env1", help="scenario: env1..env6 or a scenario file")
+    p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes")
+    p.add_argument("--seed", type=int, default=d.seed, help="seeds torch, exploration and layouts")
+    p.add_argument(
+        "--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here"
+    )
+    p.add_argument("--resume", action="store_true", help="go on from the run directory's checkpoint")
+    p.add_argument(
+        "--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training"
+    )
+    p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
+    p.add_argument("--warmup-steps", type=int, default=t.warmup_steps, help="random actions first")
+    p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
+    p.add_argument("--quiet", action="store_true", help="no line per episode")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 0 or args.eval_episodes < 0 or args.threads < 1:
+        print(
+            "fgrl-agent: error: --episodes, --eval-episodes must be >= 0 and --threads >= 1", file=sys.stderr
+        )
+        return 2
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
+        return 2
+    config = AgentConfig(
+        episodes=args.episodes,
+        seed=args.seed,
+        device=args.device,
+        threads=args.threads,
+        eval_episodes=args.eval_episodes,
+        td3=dataclasses.replace(TD3Config(), warmup_steps=args.warmup_steps),
+    )
+    try:
+        env = NavEnv(
+            args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed
+        )
+    except Exception as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 2
+    learner = Learner(env, config, args.run_dir)
+    if args.resume:
+        if not args.run_dir:
+            print("fgrl-agent: error: --resume needs --run-dir", file=sys.stderr)
+            return 2
+        if learner.load() and not args.quiet:
+            print(f"resumed at episode {learner.episode} ({learner.total_steps} steps)", flush=True)
+    elif args.run_dir and learner.checkpoint_path.exists():
+        print(
+            f"fgrl-agent: error: {args.run_dir} holds a checkpoint: pass --resume or another --run-dir",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        train(learner, episodes=args.episodes, eval_episodes=args.eval_episodes, quiet=args.quiet)
+    except SimulatorSilent as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 3
+    except CheckpointError as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 4
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Every constant of the task and of TD3, in one place, with the paper's values.
+
+Paper: Tian et al. 2024, sections 3.1.2-3.1.4 and Table 1; the contract where
+the paper is silent is shared/reference/fgrl-spec.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward of eq. 4-9."""
+
+    collision: float = -200.0
+    """r_collision when d_min <= d_lim (eq. 5)."""
+    delta: float = -15.0
+    """Collision adjustment coefficient in -exp(delta * (d_min / d_s - 0.5)) (eq. 5)."""
+    arrive: float = 200.0
+    """r_arrive on reaching the goal (eq. 6)."""
+    mu: float = 500.0
+    """Distance reward coefficient: r_distance = mu * (previous - current distance) (eq. 7)."""
+    speed_penalty: float = -5.0
+    """r_v and r_w each, when the speed reaches its permitted maximum (eq. 8-9)."""
+    v_max_fraction: float = 0.95
+    """v_max of eq. 8 as a fraction of the robot's top speed (the paper gives no value)."""
+    w_max_fraction: float = 0.95
+    """w_max of eq. 9 as a fraction of the robot's top turn rate (the paper gives no value)."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """What the robot senses, may do, and when an episode ends."""
+
+    range_max: float = 3.5
+    """d_s: the LiDAR's range, and what a beam with no return reads [m]."""
+    beams: int = 24
+    """LiDAR beams in the observation (front 180 degrees)."""
+    collision_distance: float = 0.5
+    """d_lim: a reading at or below this is a collision [m]."""
+    arrival_distance: float = 0.5
+    """The goal is reached when the robot's centre is this close [m]."""
+    max_steps: int = 1000
+    """Timeout: steps per episode (the paper does not say)."""
+    v_max: float = 1.0
+    """Top linear speed; actions map to [0, v_max] [m/s]."""
+    w_max: float = 1.0
+    """Top turn rate; actions map to [-w_max, w_max] [rad/s]."""
+    distance_scale: float = 10.0
+    """The goal distance enters the observation divided by this [m]."""
+
+    @property
+    def observation_size(self) -> int:
+        return self.beams + 4
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """TD3 (Fujimoto et al. 2018) with the paper's learning rate and discount."""
+
+    learning_rate: float = 4e-4
+    """Adam step size of actor and critics (paper Table 1)."""
+    gamma: float = 0.99
+    """Discount (paper Table 1)."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of actor and critics."""
+    batch_size: int = 256
+    """Transitions per update."""
+    tau: float = 0.005
+    """Target networks follow at this rate per update."""
+    policy_noise: float = 0.2
+    """Std of the target policy smoothing noise (action units, range [-1, 1])."""
+    noise_clip: float = 0.5
+    """Target smoothing noise is clipped to +-this."""
+    policy_delay: int = 2
+    """Actor and targets update once every this many critic updates."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian noise added to actions while training."""
+    warmup_steps: int = 2000
+    """Uniform random actions for this many steps before the policy acts."""
+    buffer_size: int = 500_000
+    """Replay buffer capacity [transitions]."""
+    updates_per_step: int = 1
+    """Gradient updates per environment step."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One agent process: how long it trains and where it writes."""
+
+    episodes: int = 400
+    """Training episodes (paper: 400 per agent)."""
+    seed: int = 0
+    """Seeds torch, the exploration noise and the scenario's layouts."""
+    device: str = "cpu"
+    """torch device: cpu or cuda."""
+    threads: int = 1
+    """torch threads (one agent per core)."""
+    eval_episodes: int = 0
+    """Greedy evaluation episodes after training (0: none)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    td3: TD3Config = field(default_factory=TD3Config)
+
+
+def wrap_angle(a: float) -> float:
+    """a in (-pi, pi]."""
+    a = math.remainder(a, 2 * math.pi)
+    return a + 2 * math.pi if a <= -math.pi else a

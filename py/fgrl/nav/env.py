@@ -1,0 +1,109 @@
+"""A Gymnasium environment that drives one robot of fgrl-sim (or a bridged real robot) over LCM.
+
+reset() draws the next layout of a scenario and sends it as the simulator's reset;
+step(action) sends the velocity command and waits for that robot's next scan and
+odometry. A silent simulator raises SimulatorSilent instead of hanging.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from fgrl import channels
+from fgrl.nav.config import RewardConfig, TaskConfig
+from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.reward import reward
+from fgrl.scenarios import LayoutGenerator, Scenario, resolve
+from fgrl.simclient import Observation, SimClient
+
+OUTCOMES = ("success", "collision", "timeout")
+
+
+class NavEnv(gym.Env):
+    """Mapless navigation to a goal among obstacles, from a 2D LiDAR alone."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "env1",
+        *,
+        robot: str = "r0",
+        lcm_url: str | None = None,
+        prefix: str = channels.DEFAULT_PREFIX,
+        layout_seed: int = 0,
+        first_episode: int = 0,
+        episode_id_base: int | None = None,
+        task: TaskConfig | None = None,
+        reward_config: RewardConfig | None = None,
+        timeout_s: float = 0.5,
+        retries: int = 6,
+    ) -> None:
+        self.task = task or TaskConfig()
+        self.reward_config = reward_config or RewardConfig()
+        self.scenario = scenario if isinstance(scenario, Scenario) else resolve(scenario)
+        self.layouts = LayoutGenerator(self.scenario, seed=layout_seed)
+        self.episode = first_episode  # index of the next layout
+        # Episode ids must be unique on the bus, across restarts too: a restarted agent
+        # that re-sent an old id with the same layout would get the old world back.
+        nonce = int.from_bytes(os.urandom(4), "big") >> 1
+        self._id_base = episode_id_base if episode_id_base is not None else nonce << 32
+        self.client = SimClient(robot, lcm_url=lcm_url, prefix=prefix, timeout_s=timeout_s, retries=retries)
+        n = self.task.observation_size
+        low = np.full(n, -1.0, dtype=np.float32)
+        high = np.full(n, 1.0, dtype=np.float32)
+        low[: self.task.beams] = 0.0
+        low[self.task.beams] = 0.0
+        high[self.task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.layout = None
+        self._resets = 0
+        self._last: Observation | None = None
+        self._distance = 0.0
+        self._steps = 0
+
+    def _obs(self, o: Observation) -> np.ndarray:
+        return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.layout.goal, self.task)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:  # a seed picks a layout stream; episodes then follow it
+            self.layouts = LayoutGenerator(self.scenario, seed=seed)
+            self.episode = 0
+        index = (options or {}).get("layout", self.episode)
+        self.layout = self.layouts.layout(index)
+        self.episode = index + 1
+        self._resets += 1  # every reset is a new episode, even of a layout played before
+        o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
+        self._last, self._steps = o, 0
+        self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
+        return self._obs(o), {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
+
+    def step(self, action):
+        if self.layout is None:
+            raise RuntimeError("reset() first")
+        v, w = action_to_velocity(action, self.task)
+        o = self.client.step(v, w)
+        self._steps += 1
+        distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
+        d_min = float(np.min(o.ranges))
+        arrived = distance < self.task.arrival_distance
+        collided = d_min <= self.task.collision_distance or o.in_contact
+        terms = reward(
+            d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
+            arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
+        )  # fmt: skip
+        self._distance, self._last = distance, o
+        terminated = collided or arrived
+        truncated = not terminated and self._steps >= self.task.max_steps
+        outcome = "collision" if collided else "success" if arrived else "timeout" if truncated else None
+        info = {"outcome": outcome, "steps": self._steps, "distance": distance, "d_min": d_min}
+        return self._obs(o), float(terms.total), terminated, truncated, info
+
+    def close(self) -> None:
+        self.client.close()

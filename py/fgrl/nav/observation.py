@@ -1,0 +1,51 @@
+"""The policy's observation and action conventions, shared by simulation and real robots.
+
+S = [s1, s2, s3] (paper 3.1.2), 28 numbers:
+  s1: the 24 LiDAR ranges over the front 180 degrees, beam 0 on the right, / d_s, in [0, 1];
+  s2: the distance to the goal / distance_scale, and the heading offset to the goal / pi
+      (positive: the goal is to the left), in [-1, 1];
+  s3: the current v / v_max and w / w_max.
+Actions are in [-1, 1]^2: v = (a0 + 1) / 2 * v_max (so v in [0, v_max]), w = a1 * w_max.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fgrl.nav.config import TaskConfig, wrap_angle
+
+
+def goal_polar(x: float, y: float, yaw: float, goal: tuple[float, float]) -> tuple[float, float]:
+    """Distance [m] and heading offset [rad, (-pi, pi]] from the robot to the goal."""
+    dx, dy = goal[0] - x, goal[1] - y
+    return math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - yaw)
+
+
+def observation(
+    ranges: np.ndarray,
+    x: float,
+    y: float,
+    yaw: float,
+    v: float,
+    w: float,
+    goal: tuple[float, float],
+    task: TaskConfig,
+) -> np.ndarray:
+    if len(ranges) != task.beams:
+        raise ValueError(f"the scan has {len(ranges)} beams; the policy expects {task.beams}")
+    distance, heading = goal_polar(x, y, yaw, goal)
+    out = np.empty(task.observation_size, dtype=np.float32)
+    out[: task.beams] = np.clip(np.asarray(ranges, dtype=np.float32) / task.range_max, 0.0, 1.0)
+    out[task.beams] = distance / task.distance_scale
+    out[task.beams + 1] = heading / math.pi
+    out[task.beams + 2] = v / task.v_max
+    out[task.beams + 3] = w / task.w_max
+    return out
+
+
+def action_to_velocity(action: np.ndarray, task: TaskConfig) -> tuple[float, float]:
+    """Policy action in [-1, 1]^2 to (v [m/s], w [rad/s])."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return float((a[0] + 1.0) / 2.0 * task.v_max), float(a[1] * task.w_max)

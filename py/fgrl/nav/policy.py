@@ -1,0 +1,75 @@
+"""A trained policy as one file: the actor's weights and the spec it was trained with.
+
+Loadable for evaluation and on a real robot without anything of the training
+(no critics, no optimiser, no replay buffer).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fgrl.nav.config import TaskConfig
+from fgrl.nav.files import atomic_torch_save
+from fgrl.nav.networks import Actor
+
+FORMAT = "fgrl-policy/1"
+
+
+class PolicyError(ValueError):
+    """A file that is not a usable policy."""
+
+
+class Policy:
+    """obs (28 numbers, see fgrl.nav.observation) -> action in [-1, 1]^2, greedy."""
+
+    def __init__(self, actor: Actor, task: TaskConfig, meta: dict) -> None:
+        self.actor, self.task, self.meta = actor.eval(), task, meta
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        single = x.ndim == 1
+        out = self.actor(x.unsqueeze(0) if single else x)
+        return (out[0] if single else out).numpy()
+
+
+def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, ...], **meta) -> None:
+    atomic_torch_save(
+        {
+            "format": FORMAT,
+            "actor": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+            "hidden": list(hidden),
+            "observation_size": task.observation_size,
+            "action_size": 2,
+            "task": dataclasses.asdict(task),
+            "meta": meta,
+        },
+        Path(path),
+    )
+
+
+def load_policy(path: str | Path) -> Policy:
+    path = Path(path)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise PolicyError(f"{path}: no such file") from None
+    except Exception as exc:
+        raise PolicyError(f"{path}: not a policy file ({exc})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise PolicyError(
+            f"{path}: not a policy file (format {blob.get('format') if isinstance(blob, dict) else None!r})"
+        )
+    task = TaskConfig(
+        **{k: v for k, v in blob["task"].items() if k in {f.name for f in dataclasses.fields(TaskConfig)}}
+    )
+    actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]))
+    try:
+        actor.load_state_dict(blob["actor"])
+    except RuntimeError as exc:
+        raise PolicyError(f"{path}: weights do not fit the network they declare ({exc})") from None
+    return Policy(actor, task, dict(blob.get("meta", {})))

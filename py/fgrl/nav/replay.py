@@ -1,0 +1,67 @@
+"""The replay buffer, kept in memory-mapped files of the run directory.
+
+Writes go to disk-backed pages as they happen, so a checkpoint need not copy
+the buffer: it records how many transitions are valid, and a resumed agent
+reopens the files. A killed agent loses at most the episode in flight.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+FIELDS = ("obs", "action", "reward", "next_obs", "done")
+
+
+class ReplayBuffer:
+    def __init__(
+        self, capacity: int, obs_dim: int, act_dim: int, *, directory: Path | None = None, seed: int = 0
+    ) -> None:
+        self.capacity, self.size, self.next = int(capacity), 0, 0
+        shapes = {
+            "obs": (obs_dim,),
+            "action": (act_dim,),
+            "reward": (1,),
+            "next_obs": (obs_dim,),
+            "done": (1,),
+        }
+        self.data: dict[str, np.ndarray] = {}
+        for name, shape in shapes.items():
+            full = (self.capacity, *shape)
+            if directory is None:
+                self.data[name] = np.zeros(full, dtype=np.float32)
+            else:
+                directory.mkdir(parents=True, exist_ok=True)
+                path = directory / f"{name}.f32"
+                mode = "r+" if path.exists() and path.stat().st_size == 4 * np.prod(full) else "w+"
+                self.data[name] = np.memmap(path, dtype=np.float32, mode=mode, shape=full)
+        self.rng = np.random.default_rng(seed)
+
+    def add(self, obs, action, reward: float, next_obs, done: bool) -> None:
+        i = self.next
+        d = self.data
+        d["obs"][i] = obs
+        d["action"][i] = action
+        d["reward"][i, 0] = reward
+        d["next_obs"][i] = next_obs
+        d["done"][i, 0] = float(done)
+        self.next = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+        idx = np.sort(self.rng.integers(0, self.size, size=batch))  # sorted: kinder to the page cache
+        return tuple(torch.from_numpy(self.data[name][idx]).to(device) for name in FIELDS)
+
+    def flush(self) -> None:
+        for a in self.data.values():
+            if isinstance(a, np.memmap):
+                a.flush()
+
+    def state_dict(self) -> dict:
+        return {"size": self.size, "next": self.next, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.size, self.next = int(state["size"]), int(state["next"])
+        self.rng.bit_generator.state = state["rng"]

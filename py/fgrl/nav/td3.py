@@ -1,0 +1,94 @@
+"""TD3: clipped double-Q targets, target policy smoothing, delayed actor updates."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+
+from fgrl.nav.config import TD3Config
+from fgrl.nav.networks import Actor, TwinCritic
+
+
+def _adam(params, lr: float) -> torch.optim.Optimizer:
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):  # fused Adam is not built for every device
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+class TD3:
+    """Networks, targets, optimisers and the update rule."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: TD3Config, *, device: str = "cpu", seed: int = 0):
+        self.config = config
+        self.device = torch.device(device)
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        torch.manual_seed(seed)
+        self.actor = Actor(obs_dim, act_dim, config.hidden).to(self.device)
+        self.critic = TwinCritic(obs_dim, act_dim, config.hidden).to(self.device)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = _adam(self.actor.parameters(), config.learning_rate)
+        self.critic_opt = _adam(self.critic.parameters(), config.learning_rate)
+        self.updates = 0
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+        return self.actor(x)[0].cpu().numpy()
+
+    def update(self, obs, action, reward, next_obs, done) -> dict[str, float]:
+        """One critic update (and every policy_delay-th an actor and target update)."""
+        c = self.config
+        with torch.no_grad():
+            noise = torch.randn(action.shape, generator=self.generator, device=self.device)
+            noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
+            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
+            target_q = self.critic_target(next_obs, next_action).amin(dim=0)
+            y = reward + c.gamma * (1.0 - done) * target_q
+        q = self.critic(obs, action)
+        critic_loss = (q - y).pow(2).mean(dim=(1, 2)).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        out = {"critic_loss": float(critic_loss.detach())} if self.updates % 100 == 0 else {}
+        if self.updates % c.policy_delay == 0:
+            actor_loss = -self.critic.q1(obs, self.actor(obs)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            with torch.no_grad():
+                for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+                    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), c.tau)
+        return out
+
+    # -- state ---------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "updates": self.updates,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.updates = int(state["updates"])
+        self.generator.set_state(state["generator"])
+
+    def model_tensors(self) -> dict[str, torch.Tensor]:
+        """The model that federated learning shares: actor, critics and their targets."""
+        out = {}
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            for key, t in getattr(self, name).state_dict().items():
+                out[f"{name}.{key}"] = t
+        return out

@@ -1,0 +1,237 @@
+"""The navigation task: reward, observation, the Gymnasium environment over LCM,
+TD3 training, checkpoints, saved policies, fgrl-agent and fgrl-launch."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from fgrl.nav.agent import Learner, train
+from fgrl.nav.config import AgentConfig, RewardConfig, TaskConfig, TD3Config
+from fgrl.nav.env import NavEnv
+from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.policy import PolicyError, load_policy
+from fgrl.nav.reward import reward
+from fgrl.simclient import SimulatorSilent
+from gymnasium.utils.env_checker import check_env
+
+TASK, CFG = TaskConfig(), RewardConfig()
+
+
+def r(**kw):
+    base = dict(d_min=3.5, previous_distance=4.0, distance=4.0, v=0.5, w=0.0, arrived=False)
+    return reward(**{**base, **kw}, task=TASK, config=CFG)
+
+
+# -- reward: every branch against numbers worked out by hand ------------------------------
+
+
+def test_collision_at_or_below_d_lim():
+    assert r(d_min=0.3).collision == -200.0
+    assert r(d_min=0.5).collision == -200.0  # d_min <= d_lim
+    assert r(d_min=3.0, in_contact=True).collision == -200.0  # a physical contact
+
+
+def test_near_obstacle_penalty_between_d_lim_and_twice_d_lim():
+    # -exp(-15 (0.75 / 3.5 - 0.5)) = -exp(4.2857143) = -72.6544
+    assert r(d_min=0.75).collision == pytest.approx(-72.6544, abs=1e-3)
+    # at 2 d_lim exactly, still inside: -exp(-15 (1 / 3.5 - 0.5)) = -exp(3.2142857) = -24.8855
+    assert r(d_min=1.0).collision == pytest.approx(-24.8855, abs=1e-3)
+    # just above d_lim: -exp(-15 (0.5001 / 3.5 - 0.5)) = -exp(5.3567143) = -212.027
+    assert r(d_min=0.5001).collision == pytest.approx(-212.027, abs=1e-2)
+    assert r(d_min=1.0001).collision == 0.0
+
+
+def test_arrival_distance_and_speed_terms():
+    assert r(arrived=True).arrive == 200.0
+    assert r().arrive == 0.0
+    assert r(previous_distance=3.0, distance=2.99).distance == pytest.approx(5.0)  # 500 x 0.01
+    assert r(previous_distance=3.0, distance=3.02).distance == pytest.approx(-10.0)
+    assert r(v=0.95).speed == -5.0 and r(v=0.949).speed == 0.0
+    assert r(w=-0.95).speed == -5.0 and r(w=0.9).speed == 0.0
+    assert r(v=1.0, w=1.0).speed == -10.0
+    t = r(d_min=0.75, previous_distance=3.0, distance=2.99, v=1.0, arrived=True)
+    assert t.total == pytest.approx(-72.6544 + 200 + 5.0 - 5.0, abs=1e-3)
+
+
+def test_reward_constants_are_the_papers():
+    assert (CFG.collision, CFG.delta, CFG.arrive, CFG.mu) == (-200.0, -15.0, 200.0, 500.0)
+    assert (TASK.range_max, TASK.collision_distance, TASK.arrival_distance) == (3.5, 0.5, 0.5)
+    t = TD3Config()
+    assert (t.learning_rate, t.gamma) == (4e-4, 0.99)
+
+
+# -- observation and action conventions ------------------------------------------------------
+
+
+def test_observation_layout_and_heading_sign():
+    ranges = np.full(24, 1.75, dtype=np.float32)
+    obs = observation(ranges, 5.0, 5.0, 0.0, 0.5, -0.25, (5.0, 8.0), TASK)
+    assert obs.shape == (28,) and obs.dtype == np.float32
+    assert np.allclose(obs[:24], 0.5)
+    assert obs[24] == pytest.approx(3.0 / 10.0)
+    assert obs[25] == pytest.approx(0.5)  # goal 90 degrees to the left: +pi/2 / pi
+    assert (obs[26], obs[27]) == (pytest.approx(0.5), pytest.approx(-0.25))
+    assert goal_polar(0, 0, math.pi / 2, (1, 0))[1] == pytest.approx(-math.pi / 2)  # to the right
+    with pytest.raises(ValueError, match="24"):
+        observation(np.ones(10), 0, 0, 0, 0, 0, (1, 1), TASK)
+
+
+def test_action_scaling():
+    assert action_to_velocity(np.array([-1.0, 0.0]), TASK) == (0.0, 0.0)
+    assert action_to_velocity(np.array([1.0, -1.0]), TASK) == (1.0, -1.0)
+    assert action_to_velocity(np.array([0.0, 0.5]), TASK) == (0.5, 0.5)
+    assert action_to_velocity(np.array([7.0, -3.0]), TASK) == (1.0, -1.0)  # clipped
+
+
+# -- the environment over LCM -----------------------------------------------------------------
+
+
+def test_env_passes_gymnasium_check_env(sim, lcm_bus):
+    env = NavEnv("env1", robot="r0", lcm_url=lcm_bus)
+    try:
+        check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_env_episode_ends_with_an_outcome(sim, lcm_bus):
+    env = NavEnv("env2", robot="r0", lcm_url=lcm_bus, task=TaskConfig(max_steps=40))
+    obs, info = env.reset(options={"layout": 3})
+    assert env.observation_space.contains(obs) and info["layout"] == 3
+    for _ in range(40):
+        obs, rew, terminated, truncated, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert info["outcome"] in ("success", "collision", "timeout")
+    env.close()
+
+
+def test_env_raises_on_a_silent_simulator(lcm_bus):
+    env = NavEnv("env1", lcm_url=lcm_bus, timeout_s=0.1, retries=2)
+    with pytest.raises(SimulatorSilent, match="no reset"):
+        env.reset()
+    env.close()
+
+
+# -- learning, checkpoints, policies ---------------------------------------------------------
+
+
+def small_config(**td3):
+    return AgentConfig(
+        episodes=4,
+        seed=3,
+        td3=dataclasses.replace(TD3Config(), warmup_steps=50, batch_size=32, buffer_size=5000, **td3),
+    )
+
+
+def test_training_checkpoints_and_resumes(sim, lcm_bus, tmp_path):
+    task = TaskConfig(max_steps=60)
+    env = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task, layout_seed=3)
+    learner = Learner(env, small_config(), tmp_path)
+    train(learner, episodes=2, eval_episodes=0, quiet=True)
+    first_updates = learner.td3.updates
+    assert first_updates > 0
+    weights = {k: v.clone() for k, v in learner.td3.actor.state_dict().items()}
+    # A new process: it reads the checkpoint and goes on from episode 2.
+    again = Learner(env, small_config(), tmp_path)
+    assert again.load()
+    assert (again.episode, again.td3.updates, again.buffer.size) == (2, first_updates, learner.buffer.size)
+    for k, v in again.td3.actor.state_dict().items():
+        assert torch.equal(v, weights[k])
+    np.testing.assert_array_equal(
+        again.buffer.data["obs"][: again.buffer.size], learner.buffer.data["obs"][: learner.buffer.size]
+    )
+    summary = train(again, episodes=4, eval_episodes=2, quiet=True)
+    rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    assert [int(x["episode"]) for x in rows] == [0, 1, 2, 3]
+    assert set(summary["evaluation"]) >= {
+        "success_rate",
+        "collision_rate",
+        "timeout_rate",
+        "avg_success_steps",
+    }
+    policy = load_policy(tmp_path / "policy.pt")
+    assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,)
+    assert policy.task.beams == 24 and policy.meta["episodes"] == 4
+    env.close()
+
+
+def test_bad_policy_files_are_refused(tmp_path):
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    with pytest.raises(PolicyError, match="not a policy file"):
+        load_policy(tmp_path / "junk.pt")
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(PolicyError, match="not a policy file"):
+        load_policy(tmp_path / "other.pt")
+    with pytest.raises(PolicyError, match="no such file"):
+        load_policy(tmp_path / "missing.pt")
+
+
+def test_twin_critic_is_two_independent_critics():
+    from fgrl.nav.networks import TwinCritic
+
+    c = TwinCritic(28, 2, (16, 16))
+    obs, act = torch.randn(5, 28), torch.randn(5, 2)
+    q = c(obs, act)
+    assert q.shape == (2, 5, 1)
+    assert torch.allclose(q[0], c.q1(obs, act))
+    assert not torch.allclose(q[0], q[1])  # independently initialised
+
+
+# -- the command lines -------------------------------------------------------------------------
+
+
+def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
+    def run(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "fgrl.nav.agent", *args], capture_output=True, text=True, timeout=60
+        )
+
+    assert run("--episodes", "-1").returncode == 2
+    assert "scenario" in run("--env", "nowhere").stderr or run("--env", "nowhere").returncode == 2
+    (tmp_path / "checkpoint.pt").write_bytes(b"x")
+    done = run("--run-dir", str(tmp_path), "--lcm-url", lcm_bus)
+    assert done.returncode == 2 and "--resume" in done.stderr
+
+
+def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
+    run_dir = tmp_path / "run"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fgrl.launch",
+            "--algo",
+            "td3",
+            "--agents",
+            "2",
+            "--envs",
+            "env1,env2",
+            "--episodes",
+            "2",
+            "--run-dir",
+            str(run_dir),
+            "--lcm-url",
+            lcm_bus,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["algo"] == "td3" and summary["agents"] == 2 and summary["wall_s"] > 0
+    for k, env in enumerate(["env1", "env2"]):
+        rows = list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))
+        assert len(rows) == 2
+        assert (run_dir / f"agent{k}" / "policy.pt").exists()
+        assert json.loads((run_dir / "config.json").read_text())["envs"][k] == env
+    assert (run_dir / "training.png").read_bytes()[:4] == b"\x89PNG"
