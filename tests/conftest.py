@@ -23,9 +23,7 @@ def sim_factory(lcm_bus, tmp_path):
 
     def start(*extra_args: str, prefix: str = "fgrl"):
         log = open(tmp_path / f"fgrl-sim-{len(started)}.log", "w+")
-        child = start_sim(
-            lcm_url=lcm_bus, prefix=prefix, extra_args=["--heartbeat", "0.2", *extra_args], stderr=log
-        )
+        child = start_sim(lcm_url=lcm_bus, prefix=prefix, extra_args=["--heartbeat", "0.2", *extra_args], stderr=log)
         child.log = log
         started.append(child)
         return child

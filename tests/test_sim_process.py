@@ -138,9 +138,7 @@ def test_two_robots_in_one_world_see_each_other_and_lockstep_waits(sim, lcm_bus)
         oa = a.reset(msg)
         ob = b.reset(msg)  # the same reset again: acknowledged, not rebuilt
         assert ob.seq == oa.seq
-        np.testing.assert_allclose(
-            oa.ranges, expected_scan(spec, 3.0, 5.0, 0.0, other_robots=[(5.0, 5.0)]), atol=EXACT
-        )
+        np.testing.assert_allclose(oa.ranges, expected_scan(spec, 3.0, 5.0, 0.0, other_robots=[(5.0, 5.0)]), atol=EXACT)
         np.testing.assert_allclose(
             ob.ranges, expected_scan(spec, 5.0, 5.0, math.pi, other_robots=[(3.0, 5.0)]), atol=EXACT
         )
@@ -200,9 +198,7 @@ def test_bad_input_is_counted_and_answered_and_the_simulator_keeps_serving(sim, 
         (Circle((2, 2), 0.3), (5, 5), (11, 5), "goal is outside the arena"),
     ],
 )
-def test_bad_geometry_is_rejected_with_the_reason_and_other_worlds_go_on(
-    sim, lcm_bus, obstacle, start, goal, reason
-):
+def test_bad_geometry_is_rejected_with_the_reason_and_other_worlds_go_on(sim, lcm_bus, obstacle, start, goal, reason):
     with SimClient("keeper", lcm_url=lcm_bus) as keeper, SimClient("r0", lcm_url=lcm_bus) as c:
         keeper.reset(reset_message(one_robot("keeper"), episode_id=100, seed=0))
         bad = WorldSpec(robots=[RobotStart("r0", *start, 0.0, goal=goal)], obstacles=[obstacle])

@@ -66,9 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
     if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
-        print(
-            f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr
-        )
+        print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     agents = [f"agent{k}" for k in range(args.agents)]

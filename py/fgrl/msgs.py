@@ -13,9 +13,7 @@ try:
         velocity_command_t,
     )
 except ImportError as exc:  # pragma: no cover - only on a tree that was never built
-    raise ImportError(
-        "the LCM message classes are missing: run `make sim` (it runs lcm-gen on lcmtypes/)"
-    ) from exc
+    raise ImportError("the LCM message classes are missing: run `make sim` (it runs lcm-gen on lcmtypes/)") from exc
 
 __all__ = [
     "episode_reset_t",

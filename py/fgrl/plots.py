@@ -37,9 +37,7 @@ def training_curves(runs: dict[str, Path], out: Path, *, round_size: int = 10, t
         ax.set_xlabel(f"round ({round_size} episodes)")
         ax.set_ylabel("average reward", color="#2f6fdf")
         twin = ax.twinx()
-        twin.bar(
-            rounds, ok[: n * round_size].reshape(n, round_size).mean(axis=1), color="#3a9d3a", alpha=0.25
-        )
+        twin.bar(rounds, ok[: n * round_size].reshape(n, round_size).mean(axis=1), color="#3a9d3a", alpha=0.25)
         twin.set_ylim(0, 1.05)
         twin.set_ylabel("success rate", color="#3a9d3a")
         ax.set_title(name, fontsize=10)

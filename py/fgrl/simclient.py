@@ -155,9 +155,7 @@ class SimClient:
             self.lc.publish(self._reset_channel, data)
             deadline = time.monotonic() + self.timeout_s
             while True:
-                answers = [
-                    s for s in self._statuses if s.episode_id == reset.episode_id and self.robot in s.robots
-                ]
+                answers = [s for s in self._statuses if s.episode_id == reset.episode_id and self.robot in s.robots]
                 for s in answers:
                     if s.kind == msgs.sim_status_t.RESET_REJECTED:
                         raise ResetRejected(f"episode {reset.episode_id}: {s.reason}")

@@ -9,9 +9,9 @@ import platform
 import sys
 import time
 
-from fgrl.bench import scenarios, sim
+from fgrl.bench import scenarios, sim, train
 
-BENCHMARKS = {"sim": sim, "scenarios": scenarios}
+BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train}
 
 
 def machine() -> dict:

@@ -25,9 +25,7 @@ EPISODE_STEPS = 500  # reset every so often, as training does
 
 
 def core(steps: int) -> dict:
-    out = subprocess.run(
-        [str(paths.sim_bench_binary()), str(steps)], capture_output=True, text=True, check=True
-    )
+    out = subprocess.run([str(paths.sim_bench_binary()), str(steps)], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -63,8 +61,7 @@ def many(clients: int, lcm_url: str | None, duration_s: float) -> float:
     ctx = mp.get_context("spawn")
     start, result = ctx.Barrier(clients), ctx.Queue()
     workers = [
-        ctx.Process(target=drive, args=(f"bench{k}", lcm_url, duration_s, start, result))
-        for k in range(clients)
+        ctx.Process(target=drive, args=(f"bench{k}", lcm_url, duration_s, start, result)) for k in range(clients)
     ]
     for w in workers:
         w.start()
@@ -99,9 +96,7 @@ def run(args) -> dict:
 
 
 def add_arguments(p) -> None:
-    p.add_argument(
-        "--duration", type=float, default=5.0, help="seconds each LCM measurement runs (default 5)"
-    )
+    p.add_argument("--duration", type=float, default=5.0, help="seconds each LCM measurement runs (default 5)")
     p.add_argument("--core-steps", type=int, default=200000, help="robot-steps of the core measurement")
 
 

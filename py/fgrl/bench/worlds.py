@@ -19,8 +19,6 @@ def thirty_boxes(robot: str, seed: int = 7) -> WorldSpec:
         h, a = rng.uniform(0.15, 0.4), rng.uniform(0, math.pi)
         corners = [a + math.pi / 4 + k * math.pi / 2 for k in range(4)]
         boxes.append(
-            ConvexPolygon(
-                [(cx + h * math.sqrt(2) * math.cos(t), cy + h * math.sqrt(2) * math.sin(t)) for t in corners]
-            )
+            ConvexPolygon([(cx + h * math.sqrt(2) * math.cos(t), cy + h * math.sqrt(2) * math.sin(t)) for t in corners])
         )
     return WorldSpec(robots=[RobotStart(robot, 5.0, 5.0, 0.0, goal=(9.5, 9.5))], obstacles=boxes)

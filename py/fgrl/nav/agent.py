@@ -102,7 +102,7 @@ class Learner:
         while outcome is None:
             a = self.action(obs, explore=True)
             next_obs, r, terminated, truncated, step_info = self.env.step(a)
-            self.buffer.add(obs, a, r, next_obs, terminated)
+            self.buffer.add(obs, a, r * c.reward_scale, next_obs, terminated)
             obs, ret = next_obs, ret + r
             self.total_steps += 1
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
@@ -217,16 +217,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default="env1", help="scenario: env1..env6 or a scenario file")
     p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes")
     p.add_argument("--seed", type=int, default=d.seed, help="seeds torch, exploration and layouts")
-    p.add_argument(
-        "--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here"
-    )
+    p.add_argument("--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here")
     p.add_argument("--resume", action="store_true", help="go on from the run directory's checkpoint")
-    p.add_argument(
-        "--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training"
-    )
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training")
     p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
     p.add_argument("--warmup-steps", type=int, default=t.warmup_steps, help="random actions first")
+    p.add_argument("--exploration-noise", type=float, default=t.exploration_noise, help="action noise std")
+    p.add_argument("--reward-scale", type=float, default=t.reward_scale, help="learner's reward scale")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--quiet", action="store_true", help="no line per episode")
@@ -236,9 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.episodes < 0 or args.eval_episodes < 0 or args.threads < 1:
-        print(
-            "fgrl-agent: error: --episodes, --eval-episodes must be >= 0 and --threads >= 1", file=sys.stderr
-        )
+        print("fgrl-agent: error: --episodes, --eval-episodes must be >= 0 and --threads >= 1", file=sys.stderr)
         return 2
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
@@ -249,12 +245,15 @@ def main(argv: list[str] | None = None) -> int:
         device=args.device,
         threads=args.threads,
         eval_episodes=args.eval_episodes,
-        td3=dataclasses.replace(TD3Config(), warmup_steps=args.warmup_steps),
+        td3=dataclasses.replace(
+            TD3Config(),
+            warmup_steps=args.warmup_steps,
+            exploration_noise=args.exploration_noise,
+            reward_scale=args.reward_scale,
+        ),
     )
     try:
-        env = NavEnv(
-            args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed
-        )
+        env = NavEnv(args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed)
     except Exception as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 2

@@ -84,6 +84,10 @@ class TD3Config:
     """Replay buffer capacity [transitions]."""
     updates_per_step: int = 1
     """Gradient updates per environment step."""
+    reward_scale: float = 0.01
+    """The learner stores reward x this: the paper's rewards reach hundreds per step, and
+    critics that must output thousands learn slowly from a zero start. The reward, the
+    returns logged and every reported number stay the paper's."""
 
 
 @dataclass(frozen=True)

@@ -28,9 +28,7 @@ def atomic_torch_save(obj, path: Path) -> None:
             Path(tmp).unlink(missing_ok=True)
             raise
     except OSError as exc:
-        raise CheckpointError(
-            f"cannot write {path}: {exc.strerror or exc} (the previous file is intact)"
-        ) from exc
+        raise CheckpointError(f"cannot write {path}: {exc.strerror or exc} (the previous file is intact)") from exc
 
 
 def atomic_write_text(path: Path, text: str) -> None:

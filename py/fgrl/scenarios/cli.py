@@ -14,9 +14,7 @@ def _list(_args) -> int:
         s = resolve(name)
         kinds = ", ".join(sorted(s.kinds))
         counts = sum(g.count[1] for g in s.obstacles)
-        print(
-            f"{name}  {'familiar  ' if s.familiar else 'unfamiliar'}  up to {counts:2d} obstacles  ({kinds})"
-        )
+        print(f"{name}  {'familiar  ' if s.familiar else 'unfamiliar'}  up to {counts:2d} obstacles  ({kinds})")
         print(textwrap.indent(textwrap.fill(s.description, 88), "      "))
     return 0
 
@@ -40,9 +38,7 @@ def _gallery(args) -> int:
     layouts = []
     for name in builtin_names():
         s = resolve(name)
-        layouts.append(
-            (LayoutGenerator(s, seed=args.seed).layout(0), "familiar" if s.familiar else "unfamiliar")
-        )
+        layouts.append((LayoutGenerator(s, seed=args.seed).layout(0), "familiar" if s.familiar else "unfamiliar"))
     gallery(layouts, args.output)
     print(f"wrote {args.output}")
     return 0

@@ -156,9 +156,7 @@ class _Reader:
                 raise self.fail(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(allowed))})")
         return value
 
-    def number(
-        self, t: dict, key: str, where: str, default: float, *, low=None, high=None, strict_low=False
-    ) -> float:
+    def number(self, t: dict, key: str, where: str, default: float, *, low=None, high=None, strict_low=False) -> float:
         if key not in t:
             return default
         v = t[key]
@@ -185,9 +183,7 @@ class _Reader:
         if (
             not isinstance(v, list)
             or len(v) != 2
-            or not all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v
-            )
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)
         ):
             raise self.fail(where, f"must be [x, y] in metres, got {v!r}")
         return (float(v[0]), float(v[1]))
@@ -203,11 +199,7 @@ class _Reader:
     def count_range(self, v: Any, where: str) -> tuple[int, int]:
         if isinstance(v, int) and not isinstance(v, bool):
             v = [v, v]
-        if not (
-            isinstance(v, list)
-            and len(v) == 2
-            and all(isinstance(c, int) and not isinstance(c, bool) for c in v)
-        ):
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(c, int) and not isinstance(c, bool) for c in v)):
             raise self.fail(where, f"must be an integer or [min, max], got {v!r}")
         if v[0] < 0 or v[1] < v[0] or v[1] > 500:
             raise self.fail(where, f"must satisfy 0 <= min <= max <= 500, got {v}")
@@ -297,9 +289,7 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
         if "shape" in gd:
             shape = gd["shape"]
             if shape not in shapes.BUILTIN:
-                raise r.fail(
-                    f"{where}.shape", f"unknown shape {shape!r} (built in: {', '.join(shapes.BUILTIN)})"
-                )
+                raise r.fail(f"{where}.shape", f"unknown shape {shape!r} (built in: {', '.join(shapes.BUILTIN)})")
             kind = shape
             fp = shapes.builtin_footprint(shape, height)
         else:
@@ -320,9 +310,7 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
                 raise r.fail(f"{where}.kind", "must be a non-empty string")
             kind = gd["kind"]
         if fp.empty:
-            raise r.fail(
-                where, f"shape {kind!r} has no cross-section at the LiDAR height {height} m (it is invisible)"
-            )
+            raise r.fail(where, f"shape {kind!r} has no cross-section at the LiDAR height {height} m (it is invisible)")
         if "count" not in gd:
             raise r.fail(f"{where}.count", "is required")
         count = r.count_range(gd["count"], f"{where}.count")
@@ -353,9 +341,7 @@ def _check_reachable(r: _Reader, s: Scenario) -> None:
     for i, (gx, gy) in enumerate(s.goal_points):
         if not (c <= gx <= w - c and c <= gy <= h - c):
             where = f"goals.points[{i}]" if s.goals.points else "goals.corner_margin"
-            raise r.fail(
-                where, f"goal {(gx, gy)} is closer than radius + collision_distance ({c} m) to a wall"
-            )
+            raise r.fail(where, f"goal {(gx, gy)} is closer than radius + collision_distance ({c} m) to a wall")
     for g_i, g in enumerate(s.obstacles):
         longest = max(g.length[0], g.width[0] if g.width else g.length[0])
         if longest + 2 * s.placement.wall_clearance > min(w, h) * math.sqrt(2):

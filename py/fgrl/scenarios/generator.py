@@ -91,9 +91,7 @@ class Layout:
     def world_spec(self, robot: str = "r0") -> WorldSpec:
         x, y, yaw = self.start
         sim = [o for p in self.obstacles for o in p.sim_obstacles()]
-        return WorldSpec(
-            robots=[RobotStart(robot, x, y, yaw, goal=self.goal)], obstacles=sim, arena=self.arena
-        )
+        return WorldSpec(robots=[RobotStart(robot, x, y, yaw, goal=self.goal)], obstacles=sim, arena=self.arena)
 
     def reset(self, *, robot: str = "r0", episode_id: int) -> msgs.episode_reset_t:
         """The simulator's reset message for this layout."""
@@ -299,12 +297,8 @@ class LayoutGenerator:
         if placed:
             p_lo = np.array([c.lo for c in placed])
             p_hi = np.array([c.hi for c in placed])
-            gx = np.maximum(
-                np.maximum(p_lo[None, :, 0] - hi[:, None, 0], lo[:, None, 0] - p_hi[None, :, 0]), 0
-            )
-            gy = np.maximum(
-                np.maximum(p_lo[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - p_hi[None, :, 1]), 0
-            )
+            gx = np.maximum(np.maximum(p_lo[None, :, 0] - hi[:, None, 0], lo[:, None, 0] - p_hi[None, :, 0]), 0)
+            gy = np.maximum(np.maximum(p_lo[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - p_hi[None, :, 1]), 0)
             pool["obstacle_close"] = gx * gx + gy * gy < p.obstacle_clearance**2
         return pool
 
@@ -327,9 +321,7 @@ class LayoutGenerator:
                     continue
                 x, y = float(pool["centre"][i, 0]), float(pool["centre"][i, 1])
                 lo, hi = pool["lo"][i], pool["hi"][i]
-                cand = _Candidate(
-                    fp, (pool["sx"][i], pool["sy"][i]), pool["cos"][i], pool["sin"][i], (x, y), lo, hi
-                )
+                cand = _Candidate(fp, (pool["sx"][i], pool["sy"][i]), pool["cos"][i], pool["sin"][i], (x, y), lo, hi)
                 close = pool["point_close"][i]
                 rule = self._broken_point_rule(cand, close) if close.any() else ""
                 if rule:

@@ -23,15 +23,11 @@ OBSTACLE_COLOUR = "#3a9d3a"
 BEAM_COLOUR = "#2f6fdf"
 
 
-def beam_ranges(
-    layout: Layout, *, beams: int = 24, fov: float = math.pi, range_max: float = 3.5
-) -> np.ndarray:
+def beam_ranges(layout: Layout, *, beams: int = 24, fov: float = math.pi, range_max: float = 3.5) -> np.ndarray:
     """What the robot's LiDAR reads at its start, by casting rays against the footprints."""
     x, y, yaw = layout.start
     a = layout.arena
-    geoms = [
-        shapely.LinearRing([(a.min_x, a.min_y), (a.max_x, a.min_y), (a.max_x, a.max_y), (a.min_x, a.max_y)])
-    ]
+    geoms = [shapely.LinearRing([(a.min_x, a.min_y), (a.max_x, a.min_y), (a.max_x, a.max_y), (a.min_x, a.max_y)])]
     for ob in layout.obstacles:
         for sim in ob.sim_obstacles():
             if isinstance(sim, Circle):
@@ -65,14 +61,10 @@ def draw_layout(ax, layout: Layout, *, title: str | None = None, robot_radius: f
     for ob in layout.obstacles:
         for sim in ob.sim_obstacles():
             if isinstance(sim, Circle):
-                ax.add_patch(
-                    CirclePatch(sim.center, sim.radius, facecolor=OBSTACLE_COLOUR, edgecolor="#1f5f1f")
-                )
+                ax.add_patch(CirclePatch(sim.center, sim.radius, facecolor=OBSTACLE_COLOUR, edgecolor="#1f5f1f"))
             else:
                 ax.add_patch(
-                    PolygonPatch(
-                        list(sim.vertices), closed=True, facecolor=OBSTACLE_COLOUR, edgecolor="#1f5f1f"
-                    )
+                    PolygonPatch(list(sim.vertices), closed=True, facecolor=OBSTACLE_COLOUR, edgecolor="#1f5f1f")
                 )
     x, y, yaw = layout.start
     ranges = beam_ranges(layout)

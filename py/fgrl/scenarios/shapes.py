@@ -89,12 +89,8 @@ def star() -> trimesh.Trimesh:
 
 def capsule() -> trimesh.Trimesh:
     # A stadium: a bar with round ends, convex with many vertices.
-    ends = [
-        (0.25 + 0.25 * math.cos(a), 0.25 * math.sin(a)) for a in np.linspace(-math.pi / 2, math.pi / 2, 9)
-    ]
-    ends += [
-        (-0.25 - 0.25 * math.cos(a), -0.25 * math.sin(a)) for a in np.linspace(-math.pi / 2, math.pi / 2, 9)
-    ]
+    ends = [(0.25 + 0.25 * math.cos(a), 0.25 * math.sin(a)) for a in np.linspace(-math.pi / 2, math.pi / 2, 9)]
+    ends += [(-0.25 - 0.25 * math.cos(a), -0.25 * math.sin(a)) for a in np.linspace(-math.pi / 2, math.pi / 2, 9)]
     return _extrude(ends, 0.8)
 
 
@@ -119,9 +115,7 @@ def pallet_stack() -> trimesh.Trimesh:
     parts = []
     for base in (0.0, 0.144):
         parts += [_box(1.2, 0.1, 0.022, 0, y, base) for y in (-0.35, 0, 0.35)]
-        parts += [
-            _box(0.145, 0.1, 0.1, x, y, base + 0.022) for x in (-0.5275, 0, 0.5275) for y in (-0.35, 0, 0.35)
-        ]
+        parts += [_box(0.145, 0.1, 0.1, x, y, base + 0.022) for x in (-0.5275, 0, 0.5275) for y in (-0.35, 0, 0.35)]
         parts += [_box(1.2, 0.8, 0.022, 0, 0, base + 0.122)]
     return trimesh.util.concatenate(parts)
 
