@@ -46,6 +46,7 @@ class Learner:
             seed=config.seed + 1,
         )
         self.rng = np.random.default_rng(config.seed + 2)
+        self._last_noise = np.zeros(2)
         self.episode = 0  # episodes completed
         self.total_steps = 0
         if run_dir:
@@ -83,13 +84,22 @@ class Learner:
         return True
 
     # -- acting and learning ---------------------------------------------------------------
+    def _noise(self, std: float) -> np.ndarray:
+        """The next sample of a stationary AR(1) Gaussian process of the given std."""
+        rho = self.config.td3.noise_correlation
+        fresh = self.rng.normal(0.0, std, size=2)
+        self._last_noise = rho * self._last_noise + np.sqrt(1.0 - rho * rho) * fresh
+        return self._last_noise
+
     def action(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         c = self.config.td3
         if explore and self.total_steps < c.warmup_steps:
+            if c.noise_correlation > 0.0:  # a random walk of actions around the middle
+                return np.clip(self._noise(0.6), -1.0, 1.0).astype(np.float32)
             return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
         a = self.td3.act(obs)
         if explore:
-            a = a + self.rng.normal(0.0, c.exploration_noise, size=2)
+            a = a + self._noise(c.exploration_noise)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def run_episode(self) -> dict:
@@ -225,6 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup-steps", type=int, default=t.warmup_steps, help="random actions first")
     p.add_argument("--exploration-noise", type=float, default=t.exploration_noise, help="action noise std")
     p.add_argument("--reward-scale", type=float, default=t.reward_scale, help="learner's reward scale")
+    p.add_argument("--noise-correlation", type=float, default=t.noise_correlation, help="AR(1) noise correlation")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--quiet", action="store_true", help="no line per episode")
@@ -250,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
             warmup_steps=args.warmup_steps,
             exploration_noise=args.exploration_noise,
             reward_scale=args.reward_scale,
+            noise_correlation=args.noise_correlation,
         ),
     )
     try:

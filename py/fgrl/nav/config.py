@@ -78,6 +78,9 @@ class TD3Config:
     """Actor and targets update once every this many critic updates."""
     exploration_noise: float = 0.1
     """Std of the Gaussian noise added to actions while training."""
+    noise_correlation: float = 0.0
+    """Step-to-step correlation of that noise (an AR(1) Gaussian process; 0: independent).
+    At 30 steps per second independent noise averages out within a fraction of a metre."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
