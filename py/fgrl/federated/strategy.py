@@ -1,0 +1,140 @@
+"""Aggregation strategies behind one small interface, in the spirit of Flower's Strategy:
+configure a round, aggregate its results. The arithmetic is in arithmetic.py.
+
+- FGRL: growth-weighted average of the agents that grew enough, soft-updated into each
+  local model (paper 3.2);
+- FedAvg: the plain average of all, replacing each local model (FL-TD3);
+- NoAggregation: every agent alone (TD3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from fgrl.federated import arithmetic as A
+
+
+@dataclass(frozen=True)
+class LocalResult:
+    """What one agent reports after a round's E episodes: parameters and two scalars only."""
+
+    agent: str
+    round: int
+    zeta: float  # success rate of the round
+    phi: float  # average steps of its successful episodes (the step limit if none)
+    model: A.Model
+
+
+@dataclass(frozen=True)
+class Decision:
+    agent: str
+    g: float | None  # growth; None on the first round or after a complete degradation
+    eta: float  # weight before the threshold
+    kept: bool
+    reason: str  # why it was left out, or ""
+
+
+@dataclass(frozen=True)
+class RoundOutcome:
+    round: int
+    global_model: dict | None  # None: no global model this round
+    decisions: tuple[Decision, ...]
+    apply: str  # "soft" (eq. 13), "replace" (FedAvg) or "keep" (local models stay)
+    lam: float = 0.9
+
+
+class Strategy(Protocol):
+    name: str
+
+    def configure_round(self, round: int) -> dict:
+        """What agents need to know to run the round (E episodes)."""
+
+    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+        """The round's global model and what each agent does with it."""
+
+
+@dataclass
+class FGRL:
+    """Federated growing aggregation, with the paper's Table 1 defaults."""
+
+    psi: float = 0.5
+    omega: float = 0.1
+    lam: float = 0.9
+    episodes_per_round: int = 10
+    name: str = "fgrl"
+    history: dict[str, tuple[float, float]] = field(default_factory=dict)  # agent -> previous (zeta, phi)
+    global_model: dict | None = None
+
+    def configure_round(self, round: int) -> dict:
+        return {"round": round, "episodes": self.episodes_per_round}
+
+    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+        decisions, kept_models, kept_weights = [], [], []
+        for r in sorted(results, key=lambda r: r.agent):
+            previous = self.history.get(r.agent)
+            if previous is None:  # first round (for this agent): eta_1 = 1, a plain average
+                g, eta = None, 1.0
+            else:
+                g = A.growth(r.zeta, previous[0], r.phi, previous[1], psi=self.psi)
+                eta = A.growth_weight(g)
+            kept = eta > self.omega
+            reason = (
+                ""
+                if kept
+                else (
+                    "degraded completely (success rate fell to 0)"
+                    if g is None
+                    else f"eta {eta:.3f} <= omega {self.omega}"
+                )
+            )
+            decisions.append(Decision(r.agent, g, eta, kept, reason))
+            if kept:
+                kept_models.append(r.model)
+                kept_weights.append(eta)
+            self.history[r.agent] = (r.zeta, r.phi)
+        if not kept_models:  # nobody grew: the global model stays, agents keep theirs
+            return RoundOutcome(round, self.global_model, tuple(decisions), "keep", self.lam)
+        self.global_model = A.weighted_average(kept_models, kept_weights)
+        return RoundOutcome(round, self.global_model, tuple(decisions), "soft", self.lam)
+
+
+@dataclass
+class FedAvg:
+    """FL-TD3: the plain average of every model; it replaces each local model (or soft-updates)."""
+
+    replace: bool = True
+    lam: float = 0.9
+    episodes_per_round: int = 10
+    name: str = "fedavg"
+
+    def configure_round(self, round: int) -> dict:
+        return {"round": round, "episodes": self.episodes_per_round}
+
+    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+        results = sorted(results, key=lambda r: r.agent)
+        model = A.weighted_average([r.model for r in results], [1.0] * len(results))
+        decisions = tuple(Decision(r.agent, None, 1.0, True, "") for r in results)
+        return RoundOutcome(round, model, decisions, "replace" if self.replace else "soft", self.lam)
+
+
+@dataclass
+class NoAggregation:
+    """TD3: every agent alone."""
+
+    episodes_per_round: int = 10
+    name: str = "td3"
+
+    def configure_round(self, round: int) -> dict:
+        return {"round": round, "episodes": self.episodes_per_round}
+
+    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+        decisions = tuple(Decision(r.agent, None, 0.0, False, "no aggregation") for r in results)
+        return RoundOutcome(round, None, decisions, "keep")
+
+
+def make_strategy(name: str, **options) -> Strategy:
+    table = {"fgrl": FGRL, "fedavg": FedAvg, "td3": NoAggregation}
+    if name not in table:
+        raise ValueError(f"unknown strategy {name!r} (fgrl, fedavg, td3)")
+    return table[name](**options)
