@@ -56,8 +56,11 @@ class RobotConfig:
 class GoalConfig:
     """The goal set; each episode draws one goal uniformly from it."""
 
-    corner_margin: float = 1.0
-    """Goals at the four corners, this far from both walls [m] (when points is empty)."""
+    corner_margin: float = 1.5
+    """Goals at the four corners, this far from both walls [m] (when points is empty).
+    1.5 = 2 d_lim + the arrival distance: the whole arrival disc lies outside the walls'
+    near-obstacle band of eq. 5 (readings <= 1 m cost 25 to 212 per step). At 1.0 m every
+    way into the goal but the exact diagonal crosses that band, and TD3 learns to stay out."""
     points: tuple[tuple[float, float], ...] = ()
     """Explicit goal positions [m]; replaces the corners."""
 
@@ -246,7 +249,7 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
     if not isinstance(points, list):
         raise r.fail("goals.points", "must be a list of [x, y]")
     goals = GoalConfig(
-        corner_margin=r.number(g, "corner_margin", "goals", 1.0, low=0.0, strict_low=True),
+        corner_margin=r.number(g, "corner_margin", "goals", GoalConfig.corner_margin, low=0.0, strict_low=True),
         points=tuple(r.point(p, f"goals.points[{i}]") for i, p in enumerate(points)),
     )
 
