@@ -33,7 +33,8 @@ def update_flops(config: TD3Config, obs_dim: int = 28, act_dim: int = 2) -> floa
     critic = mlp_flops([obs_dim + act_dim, *h, 1], b)  # one of the two
     per_update = actor + 2 * critic  # targets: actor and both critics, forward
     per_update += 3 * 2 * critic  # both critics, forward and backward
-    per_update += (3 * actor + 3 * critic) / config.policy_delay  # actor through Q1, forward and backward
+    # actor step: actor forward and backward, Q1 forward and its input gradient (not its weights')
+    per_update += (3 * actor + 2 * critic) / config.policy_delay
     return per_update
 
 

@@ -57,10 +57,13 @@ class TD3:
         self.updates += 1
         out = {"critic_loss": float(critic_loss.detach())} if self.updates % 100 == 0 else {}
         if self.updates % c.policy_delay == 0:
+            # The actor's step needs gradients through the critic, not of its weights.
+            self.critic.requires_grad_(False)
             actor_loss = -self.critic.q1(obs, self.actor(obs)).mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
+            self.critic.requires_grad_(True)
             with torch.no_grad():
                 for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
                     torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), c.tau)

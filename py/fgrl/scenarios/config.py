@@ -69,10 +69,11 @@ class GoalConfig:
 class PlacementConfig:
     """Rules every obstacle placement keeps."""
 
-    start_clearance: float = 1.0
-    """Least distance from the start position to any obstacle [m]."""
-    goal_clearance: float = 1.0
-    """Least distance from every goal to any obstacle [m]."""
+    start_clearance: float = 1.5
+    """Least distance from the start position to any obstacle [m]. Above 2 d_lim = 1 m, so
+    no episode starts inside eq. 5's near-obstacle band, where escaping costs more than crashing."""
+    goal_clearance: float = 1.5
+    """Least distance from every goal to any obstacle [m]: the arrival disc stays out of the band."""
     obstacle_clearance: float = 0.3
     """Least distance between two obstacles [m]."""
     wall_clearance: float = 0.0
@@ -266,8 +267,8 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
         },
     )
     placement = PlacementConfig(
-        start_clearance=r.number(p, "start_clearance", "placement", 1.0, low=0.0),
-        goal_clearance=r.number(p, "goal_clearance", "placement", 1.0, low=0.0),
+        start_clearance=r.number(p, "start_clearance", "placement", PlacementConfig.start_clearance, low=0.0),
+        goal_clearance=r.number(p, "goal_clearance", "placement", PlacementConfig.goal_clearance, low=0.0),
         obstacle_clearance=r.number(p, "obstacle_clearance", "placement", 0.3, low=0.0),
         wall_clearance=r.number(p, "wall_clearance", "placement", 0.0, low=0.0),
         max_tries_per_obstacle=r.integer(p, "max_tries_per_obstacle", "placement", 100, low=1),

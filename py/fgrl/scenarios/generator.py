@@ -291,7 +291,7 @@ class LayoutGenerator:
         pool = {
             "length": length, "width": width, "yaw": yaw, "sx": sx, "sy": sy, "cos": cos, "sin": sin,
             "lo": lo, "hi": hi, "fits": fits, "centre": centre,
-            "point_close": dx * dx + dy * dy < self._point_clearance[None, :] ** 2,
+            "point_close": self._hull_point_close(rx + centre[:, :1], ry + centre[:, 1:], dx, dy),
             "known": len(placed), "obstacle_close": None,
         }  # fmt: skip
         if placed:
@@ -363,16 +363,33 @@ class LayoutGenerator:
                 return False
         return True
 
+    def _hull_point_close(self, hx: np.ndarray, hy: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        """(pool, points): whether each candidate's convex hull comes nearer a point than its clearance.
+
+        hx, hy are the hulls' vertices (pool, n) counter-clockwise; dx, dy the points'
+        distances to the bounding boxes, which rule most pairs out first. The hull holds
+        every piece, so a point far from the hull is far from the obstacle.
+        """
+        need = self._point_clearance[None, :]
+        close = dx * dx + dy * dy < need**2
+        if not close.any():
+            return close
+        ax, ay = hx[:, :, None], hy[:, :, None]  # (pool, n, 1)
+        ex, ey = np.roll(hx, -1, axis=1)[:, :, None] - ax, np.roll(hy, -1, axis=1)[:, :, None] - ay
+        px, py = self._points[None, None, :, 0] - ax, self._points[None, None, :, 1] - ay  # (pool, n, points)
+        t = np.clip((px * ex + py * ey) / np.maximum(ex * ex + ey * ey, 1e-300), 0.0, 1.0)
+        d2 = ((px - t * ex) ** 2 + (py - t * ey) ** 2).min(axis=1)
+        inside = (ex * py - ey * px >= 0.0).all(axis=1)
+        return close & (inside | (d2 < need**2))
+
     def _broken_point_rule(self, cand: _Candidate, close: np.ndarray) -> str:
         """The start or goal clearance the candidate breaks, or ''.
 
-        close marks the points whose clearance the candidate's bounding box reaches.
+        close marks the points whose clearance the candidate's hull reaches.
         """
         p = self.scenario.placement
         px, py = self._points[close, 0], self._points[close, 1]
         need = self._point_clearance[close]
-        if (ring_distance(px, py, cand.hull) >= need).all():  # far from the hull: far from every piece
-            return ""
         broken = np.flatnonzero(cand.distance(px, py) < need)
         if not broken.size:
             return ""
