@@ -8,7 +8,7 @@ simulator: <prefix>/SIM/RESET and <prefix>/SIM/STATUS. "SIM" is not a robot name
 from __future__ import annotations
 
 DEFAULT_PREFIX = "fgrl"
-RESERVED_ROBOT_NAMES = frozenset({"SIM"})
+RESERVED_ROBOT_NAMES = frozenset({"SIM", "FL"})
 
 
 def scan(prefix: str, robot: str) -> str:
@@ -29,3 +29,18 @@ def reset(prefix: str) -> str:
 
 def status(prefix: str) -> str:
     return f"{prefix}/SIM/STATUS"
+
+
+def local_models(prefix: str) -> str:
+    """Agents' local models, in chunks, to the aggregator."""
+    return f"{prefix}/FL/LOCAL"
+
+
+def global_model(prefix: str) -> str:
+    """The aggregator's global model, in chunks, to the agents."""
+    return f"{prefix}/FL/GLOBAL"
+
+
+def transfer_requests(prefix: str) -> str:
+    """Receivers' answers to transfers: missing chunks, complete, rejected."""
+    return f"{prefix}/FL/REQUEST"

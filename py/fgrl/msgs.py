@@ -6,10 +6,12 @@ try:
     from fgrl import (  # type: ignore[attr-defined]
         episode_reset_t,
         laser_scan_t,
+        model_chunk_t,
         obstacle_t,
         odometry_t,
         robot_start_t,
         sim_status_t,
+        transfer_request_t,
         velocity_command_t,
     )
 except ImportError as exc:  # pragma: no cover - only on a tree that was never built
@@ -18,9 +20,11 @@ except ImportError as exc:  # pragma: no cover - only on a tree that was never b
 __all__ = [
     "episode_reset_t",
     "laser_scan_t",
+    "model_chunk_t",
     "obstacle_t",
     "odometry_t",
     "robot_start_t",
     "sim_status_t",
+    "transfer_request_t",
     "velocity_command_t",
 ]

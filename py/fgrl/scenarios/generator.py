@@ -322,10 +322,10 @@ class LayoutGenerator:
                 x, y = float(pool["centre"][i, 0]), float(pool["centre"][i, 1])
                 lo, hi = pool["lo"][i], pool["hi"][i]
                 cand = _Candidate(fp, (pool["sx"][i], pool["sy"][i]), pool["cos"][i], pool["sin"][i], (x, y), lo, hi)
-                close = pool["point_close"][i]
-                rule = self._broken_point_rule(cand, close) if close.any() else ""
-                if rule:
-                    last_rule = rule
+                broken = np.flatnonzero(pool["point_close"][i])
+                if broken.size:
+                    name = "start_clearance" if broken[0] == 0 else "goal_clearance"
+                    last_rule = f"{name} {getattr(p, name)} m"
                     continue
                 known = pool["known"]
                 near = list(np.flatnonzero(pool["obstacle_close"][i])) if known else []
@@ -366,9 +366,10 @@ class LayoutGenerator:
     def _hull_point_close(self, hx: np.ndarray, hy: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
         """(pool, points): whether each candidate's convex hull comes nearer a point than its clearance.
 
-        hx, hy are the hulls' vertices (pool, n) counter-clockwise; dx, dy the points'
-        distances to the bounding boxes, which rule most pairs out first. The hull holds
-        every piece, so a point far from the hull is far from the obstacle.
+        The start and the goals keep their clearance from each obstacle's convex hull, not
+        only from its pieces: no robot starts under a shelf or inside a U. hx, hy are the
+        hulls' vertices (pool, n), counter-clockwise; dx, dy the points' distances to the
+        bounding boxes, which rule most pairs out first.
         """
         need = self._point_clearance[None, :]
         close = dx * dx + dy * dy < need**2
@@ -381,20 +382,6 @@ class LayoutGenerator:
         d2 = ((px - t * ex) ** 2 + (py - t * ey) ** 2).min(axis=1)
         inside = (ex * py - ey * px >= 0.0).all(axis=1)
         return close & (inside | (d2 < need**2))
-
-    def _broken_point_rule(self, cand: _Candidate, close: np.ndarray) -> str:
-        """The start or goal clearance the candidate breaks, or ''.
-
-        close marks the points whose clearance the candidate's hull reaches.
-        """
-        p = self.scenario.placement
-        px, py = self._points[close, 0], self._points[close, 1]
-        need = self._point_clearance[close]
-        broken = np.flatnonzero(cand.distance(px, py) < need)
-        if not broken.size:
-            return ""
-        name = "start_clearance" if np.flatnonzero(close)[broken[0]] == 0 else "goal_clearance"
-        return f"{name} {getattr(p, name)} m"
 
     # -- feasibility ----------------------------------------------------------------------
 

@@ -1,0 +1,260 @@
+"""Models over LCM: chunked, paced, checked by a digest, and re-requested where lost.
+
+A model (actor, critics, targets) is about 1.8 MB; UDP multicast loses large messages
+and floods (shared/reference/lcm.md), so a transfer is cut into chunks well under one
+datagram, sent at a bounded rate, and assembled by each receiver, which asks for the
+chunks it lacks and confirms when the SHA-256 of the whole matches. Nothing depends on
+raising kernel buffer limits. Only the payload (parameters) and the round's two scalars
+(zeta, phi) travel.
+
+One LCM instance, one thread: call poll() (or the blocking helpers, which poll) to move
+messages in both directions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import lcm
+import torch
+from safetensors.torch import load as load_tensors
+from safetensors.torch import save as save_tensors
+
+from fgrl import channels, msgs
+
+CHUNK_BYTES = 16_000  # well under one 65,499-byte datagram
+RATE_BYTES_PER_S = 20e6  # what one Python subscriber keeps up with on loopback
+GAP_S = 0.03  # a receiver asks for missing chunks after this long without news
+NUDGE_S = 0.25  # a sender repeats its last chunk after this long without an answer
+
+
+def pack_model(tensors: dict[str, torch.Tensor]) -> bytes:
+    return save_tensors({k: v.detach().contiguous().cpu() for k, v in tensors.items()})
+
+
+def unpack_model(payload: bytes) -> dict[str, torch.Tensor]:
+    return dict(load_tensors(payload))
+
+
+@dataclass
+class Received:
+    """A complete transfer whose digest matched."""
+
+    sender: str
+    round: int
+    kind: int
+    zeta: float
+    phi: float
+    payload: bytes
+    transfer_id: int
+
+
+@dataclass
+class _Incoming:
+    first: msgs.model_chunk_t
+    chunks: dict[int, bytes] = field(default_factory=dict)
+    last_news: float = 0.0
+    done: bool = False
+
+
+@dataclass
+class Transfer:
+    """One outgoing transfer and who has confirmed it."""
+
+    channel: str
+    chunks: list[msgs.model_chunk_t]
+    receivers: set[str]
+    confirmed: set[str] = field(default_factory=set)
+    rejected: set[str] = field(default_factory=set)
+    last_news: float = 0.0
+
+    @property
+    def complete(self) -> bool:
+        return self.receivers <= self.confirmed
+
+
+class Exchange:
+    def __init__(
+        self,
+        name: str,
+        *,
+        lcm_url: str | None = None,
+        prefix: str = channels.DEFAULT_PREFIX,
+        receive: tuple[str, ...] = (),
+        drop: float = 0.0,
+        seed: int | None = None,
+        rate_bytes_per_s: float = RATE_BYTES_PER_S,
+        lc: lcm.LCM | None = None,
+    ) -> None:
+        """name: who this process is; receive: the chunk channels it listens to;
+        drop: the fraction of its outgoing packets it throws away (fault injection)."""
+        self.name, self.prefix = name, prefix
+        self.lc = lc or (lcm.LCM(lcm_url) if lcm_url else lcm.LCM())
+        self.drop, self.rng = drop, random.Random(seed)
+        self.rate = rate_bytes_per_s
+        self.requests_channel = channels.transfer_requests(prefix)
+        self.incoming: dict[tuple[str, int], _Incoming] = {}
+        self.outgoing: dict[int, Transfer] = {}
+        self.completed: list[Received] = []
+        self.errors = 0  # undecodable messages and digest mismatches
+        self.accept: Callable[[msgs.model_chunk_t], bool] = lambda chunk: True
+        self._subs = [self.lc.subscribe(self.requests_channel, self._on_request)]
+        for ch in receive:
+            sub = self.lc.subscribe(ch, self._on_chunk)
+            # LCM keeps 30 messages per subscription by default: a model is ~110 chunks.
+            sub.set_queue_capacity(2048)
+            self._subs.append(sub)
+        self._next_send = 0.0
+
+    # -- sending -----------------------------------------------------------------------
+    def _publish(self, channel: str, data: bytes) -> None:
+        if self.drop and self.rng.random() < self.drop:
+            return
+        # Pace: never faster than the rate, so receivers' socket buffers do not overflow.
+        now = time.monotonic()
+        if now < self._next_send:
+            time.sleep(self._next_send - now)
+        self._next_send = max(now, self._next_send) + len(data) / self.rate
+        self.lc.publish(channel, data)
+
+    def start(
+        self,
+        channel: str,
+        payload: bytes,
+        *,
+        kind: int,
+        round: int,
+        receivers: set[str],
+        zeta: float = 0.0,
+        phi: float = 0.0,
+    ) -> Transfer:
+        digest = hashlib.sha256(payload).hexdigest()
+        tid = self.rng.getrandbits(62) if self.drop else random.getrandbits(62)
+        n = max(1, -(-len(payload) // CHUNK_BYTES))
+        chunks = []
+        for i in range(n):
+            c = msgs.model_chunk_t()
+            c.sender, c.transfer_id, c.round, c.kind = self.name, tid, int(round), int(kind)
+            c.zeta, c.phi, c.total_bytes, c.digest = float(zeta), float(phi), len(payload), digest
+            c.chunk_index, c.num_chunks = i, n
+            c.data = payload[i * CHUNK_BYTES : (i + 1) * CHUNK_BYTES]
+            c.num_bytes = len(c.data)
+            chunks.append(c)
+        t = Transfer(channel, chunks, set(receivers))
+        self.outgoing[tid] = t
+        for c in chunks:
+            self._send_chunk(t, c)
+            self._pump_nowait()
+        t.last_news = time.monotonic()
+        return t
+
+    def _send_chunk(self, t: Transfer, c: msgs.model_chunk_t) -> None:
+        c.utime = int(time.time() * 1e6)
+        self._publish(t.channel, c.encode())
+
+    def _on_request(self, _channel: str, data: bytes) -> None:
+        try:
+            r = msgs.transfer_request_t.decode(data)
+        except Exception:
+            self.errors += 1
+            return
+        if r.sender != self.name or r.transfer_id not in self.outgoing:
+            return
+        t = self.outgoing[r.transfer_id]
+        t.last_news = time.monotonic()
+        if r.kind == msgs.transfer_request_t.COMPLETE:
+            t.confirmed.add(r.requester)
+        elif r.kind == msgs.transfer_request_t.REJECTED:
+            t.rejected.add(r.requester)
+        elif r.kind == msgs.transfer_request_t.MISSING:
+            for i in r.missing:
+                if 0 <= i < len(t.chunks):
+                    self._send_chunk(t, t.chunks[i])
+
+    # -- receiving ---------------------------------------------------------------------
+    def _answer(self, sender: str, tid: int, kind: int, missing: list[int] = ()) -> None:
+        r = msgs.transfer_request_t()
+        r.utime, r.requester, r.sender, r.transfer_id, r.kind = int(time.time() * 1e6), self.name, sender, tid, kind
+        r.missing = list(missing)[:4000]
+        r.num_missing = len(r.missing)
+        self._publish(self.requests_channel, r.encode())
+
+    def _on_chunk(self, _channel: str, data: bytes) -> None:
+        try:
+            c = msgs.model_chunk_t.decode(data)
+        except Exception:
+            self.errors += 1
+            return
+        if c.num_chunks < 1 or not 0 <= c.chunk_index < c.num_chunks or c.total_bytes > 1 << 30:
+            self.errors += 1
+            return
+        if not self.accept(c):
+            return
+        key = (c.sender, c.transfer_id)
+        inc = self.incoming.get(key)
+        if inc is None:
+            inc = self.incoming[key] = _Incoming(c)
+        if inc.done:  # our confirmation was lost: say it again
+            self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.COMPLETE)
+            return
+        inc.chunks[c.chunk_index] = bytes(c.data)
+        inc.last_news = time.monotonic()
+        if len(inc.chunks) == inc.first.num_chunks:
+            payload = b"".join(inc.chunks[i] for i in range(inc.first.num_chunks))
+            inc.done = True
+            inc.chunks = {}
+            if hashlib.sha256(payload).hexdigest() != inc.first.digest or len(payload) != inc.first.total_bytes:
+                self.errors += 1
+                self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.REJECTED)
+                return
+            f = inc.first
+            self.completed.append(Received(f.sender, f.round, f.kind, f.zeta, f.phi, payload, f.transfer_id))
+            self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.COMPLETE)
+
+    # -- the loop ----------------------------------------------------------------------
+    def _pump_nowait(self) -> None:
+        while self.lc.handle_timeout(0) > 0:
+            pass
+
+    def poll(self, timeout_s: float = 0.01) -> None:
+        """Handles what arrived (waiting up to timeout_s for the first), then the timers."""
+        if self.lc.handle_timeout(max(0, int(timeout_s * 1000))) > 0:
+            self._pump_nowait()
+        now = time.monotonic()
+        for (sender, tid), inc in self.incoming.items():
+            if not inc.done and now - inc.last_news > GAP_S:
+                missing = [i for i in range(inc.first.num_chunks) if i not in inc.chunks]
+                self._answer(sender, tid, msgs.transfer_request_t.MISSING, missing)
+                inc.last_news = now
+        for t in self.outgoing.values():
+            if not t.complete and now - t.last_news > NUDGE_S:
+                # Nobody answered: the last chunk tells a receiver that lost everything how many there are.
+                self._send_chunk(t, t.chunks[-1])
+                t.last_news = now
+
+    def wait(self, transfer: Transfer, timeout_s: float) -> bool:
+        """Polls until every receiver confirmed the transfer, or the time is up."""
+        deadline = time.monotonic() + timeout_s
+        while not transfer.complete and time.monotonic() < deadline:
+            self.poll(0.005)
+        return transfer.complete
+
+    def take(self, timeout_s: float, count: int = 1) -> list[Received]:
+        """Polls until count transfers completed (or the time is up) and hands them over."""
+        deadline = time.monotonic() + timeout_s
+        while len(self.completed) < count and time.monotonic() < deadline:
+            self.poll(0.005)
+        out, self.completed = self.completed[:count], self.completed[count:]
+        return out
+
+    def forget(self, transfer: Transfer) -> None:
+        self.outgoing = {k: v for k, v in self.outgoing.items() if v is not transfer}
+
+    def close(self) -> None:
+        for s in self._subs:
+            self.lc.unsubscribe(s)
+        self._subs = []
