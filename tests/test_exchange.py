@@ -7,7 +7,6 @@ import threading
 import time
 
 import torch
-
 from fgrl import channels, msgs
 from fgrl.federated.exchange import Exchange, pack_model, unpack_model
 from fgrl.nav.config import TD3Config
@@ -87,8 +86,9 @@ class Corrupting(Exchange):
     """Flips one byte of every chunk 0 it sends, as a bad link (or a forger) would."""
 
     def _send_chunk(self, t, c):
-        if c.chunk_index == 0:
+        if c.chunk_index == 0 and not getattr(c, "corrupted", False):
             c.data = bytes([c.data[0] ^ 0xFF]) + bytes(c.data[1:])
+            c.corrupted = True
         super()._send_chunk(t, c)
 
 
@@ -102,4 +102,4 @@ def test_a_corrupt_transfer_is_rejected_not_delivered(lcm_bus):
     assert not sender.wait(tr, 2.0)
     t.join(10)
     assert got == []
-    assert tr.rejected == {"aggregator"}
+    assert tr.rejected == {"aggregator"} and not tr.confirmed

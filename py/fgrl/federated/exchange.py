@@ -59,6 +59,7 @@ class _Incoming:
     chunks: dict[int, bytes] = field(default_factory=dict)
     last_news: float = 0.0
     done: bool = False
+    answer: int = 0  # COMPLETE or REJECTED, once done
 
 
 @dataclass
@@ -198,8 +199,8 @@ class Exchange:
         inc = self.incoming.get(key)
         if inc is None:
             inc = self.incoming[key] = _Incoming(c)
-        if inc.done:  # our confirmation was lost: say it again
-            self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.COMPLETE)
+        if inc.done:  # our answer was lost: say it again
+            self._answer(c.sender, c.transfer_id, inc.answer)
             return
         inc.chunks[c.chunk_index] = bytes(c.data)
         inc.last_news = time.monotonic()
@@ -209,11 +210,12 @@ class Exchange:
             inc.chunks = {}
             if hashlib.sha256(payload).hexdigest() != inc.first.digest or len(payload) != inc.first.total_bytes:
                 self.errors += 1
-                self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.REJECTED)
-                return
-            f = inc.first
-            self.completed.append(Received(f.sender, f.round, f.kind, f.zeta, f.phi, payload, f.transfer_id))
-            self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.COMPLETE)
+                inc.answer = msgs.transfer_request_t.REJECTED
+            else:
+                f = inc.first
+                self.completed.append(Received(f.sender, f.round, f.kind, f.zeta, f.phi, payload, f.transfer_id))
+                inc.answer = msgs.transfer_request_t.COMPLETE
+            self._answer(c.sender, c.transfer_id, inc.answer)
 
     # -- the loop ----------------------------------------------------------------------
     def _pump_nowait(self) -> None:
