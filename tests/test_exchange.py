@@ -85,10 +85,12 @@ def test_transfer_completes_with_five_percent_of_packets_dropped_both_ways(lcm_b
 class Corrupting(Exchange):
     """Flips one byte of every chunk 0 it sends, as a bad link (or a forger) would."""
 
+    corrupted: set = set()
+
     def _send_chunk(self, t, c):
-        if c.chunk_index == 0 and not getattr(c, "corrupted", False):
+        if c.chunk_index == 0 and id(c) not in self.corrupted:
             c.data = bytes([c.data[0] ^ 0xFF]) + bytes(c.data[1:])
-            c.corrupted = True
+            self.corrupted.add(id(c))
         super()._send_chunk(t, c)
 
 
