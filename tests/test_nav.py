@@ -202,29 +202,26 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
     assert done.returncode == 2 and "--resume" in done.stderr
 
 
+def launch(lcm_bus, run_dir, *args, timeout=300):
+    argv = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+
+
 def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
     run_dir = tmp_path / "run"
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "fgrl.launch",
-            "--algo",
-            "td3",
-            "--agents",
-            "2",
-            "--envs",
-            "env1,env2",
-            "--episodes",
-            "2",
-            "--run-dir",
-            str(run_dir),
-            "--lcm-url",
-            lcm_bus,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    done = launch(
+        lcm_bus,
+        run_dir,
+        "--algo",
+        "td3",
+        "--agents",
+        "2",
+        "--envs",
+        "env1,env2",
+        "--rounds",
+        "1",
+        "--episodes-per-round",
+        "2",
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -235,3 +232,40 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
         assert (run_dir / f"agent{k}" / "policy.pt").exists()
         assert json.loads((run_dir / "config.json").read_text())["envs"][k] == env
     assert (run_dir / "training.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("algo", ["fgrl", "fedavg"])
+def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path, algo):
+    run_dir = tmp_path / algo
+    done = launch(
+        lcm_bus,
+        run_dir,
+        "--algo",
+        algo,
+        "--agents",
+        "2",
+        "--envs",
+        "env1,env2",
+        "--rounds",
+        "2",
+        "--episodes-per-round",
+        "2",
+        "--max-steps",
+        "80",
+        "--round-timeout",
+        "60",
+    )
+    assert done.returncode == 0, done.stderr
+    rounds = list(csv.DictReader((run_dir / "aggregator" / "rounds.csv").open()))
+    assert [(r["round"], r["agent"]) for r in rounds] == [
+        ("1", "agent0"),
+        ("1", "agent1"),
+        ("2", "agent0"),
+        ("2", "agent1"),
+    ]
+    assert all(r["arrived"] == "1" for r in rounds)
+    assert all(r["eta"] == "1.0" for r in rounds if r["round"] == "1")  # eta_1 = 1
+    for k in range(2):
+        log = (run_dir / f"agent{k}" / "agent.log").read_text()
+        assert "round 2:" in log or "global model applied" in log or log == ""
+        assert len(list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))) == 4

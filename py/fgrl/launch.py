@@ -1,7 +1,8 @@
-"""fgrl-launch: start the simulator and K agents, show their progress, stop everything on exit.
+"""fgrl-launch: start the simulator, the aggregator and K agents, show their progress, and stop
+everything it started on exit, on Ctrl-C, and when one of them dies.
 
-Only --algo td3 (independent agents, the paper's TD3-env1..env4) exists yet; the
-federated algorithms come with the aggregator.
+--algo fgrl (growth-weighted aggregation, the default), fedavg (FL-TD3) or td3 (agents
+alone, no aggregator). Agent k trains in env k (cycling) for M rounds of E episodes.
 """
 
 from __future__ import annotations
@@ -38,10 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-launch", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
-    p.add_argument("--algo", choices=["td3"], default="td3", help="training algorithm")
+    p.add_argument("--algo", choices=["fgrl", "fedavg", "td3"], default="fgrl", help="training algorithm")
     p.add_argument("--agents", type=int, default=4, help="number of agents K")
     p.add_argument("--envs", default="env1,env2,env3,env4", help="scenarios; agent k gets env k (cycling)")
-    p.add_argument("--episodes", type=int, default=400, help="training episodes per agent")
+    p.add_argument("--rounds", type=int, default=40, help="M: aggregation rounds")
+    p.add_argument("--episodes-per-round", type=int, default=10, help="E: each agent's episodes per round")
+    p.add_argument("--round-timeout", type=float, default=600.0, help="seconds the aggregator waits per round")
+    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
@@ -54,9 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.agents < 1 or args.episodes < 1:
-        print("fgrl-launch: error: --agents and --episodes must be >= 1", file=sys.stderr)
+    if args.agents < 1 or args.rounds < 1 or args.episodes_per_round < 1:
+        print("fgrl-launch: error: --agents, --rounds and --episodes-per-round must be >= 1", file=sys.stderr)
         return 2
+    args.episodes = args.rounds * args.episodes_per_round
     envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     try:
         for e in envs:
@@ -75,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         "agents": args.agents,
         "envs": [envs[k % len(envs)] for k in range(args.agents)],
         "episodes": args.episodes,
+        "rounds": args.rounds,
+        "episodes_per_round": args.episodes_per_round,
         "seed": args.seed,
         "prefix": args.prefix,
         "lcm_url": args.lcm_url,
@@ -94,6 +101,29 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sim_log = open(run_dir / "sim.log", "a")
         children.append(start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log))
+        if args.algo != "td3":
+            agg = [
+                sys.executable,
+                "-m",
+                "fgrl.federated.aggregator",
+                "--algo",
+                args.algo,
+                "--agents",
+                ",".join(agents),
+                "--rounds",
+                str(args.rounds),
+                "--round-timeout",
+                str(args.round_timeout),
+                "--run-dir",
+                str(run_dir / "aggregator"),
+                "--prefix",
+                args.prefix,
+                "--quiet",
+            ]
+            if args.lcm_url:
+                agg += ["--lcm-url", args.lcm_url]
+            (run_dir / "aggregator").mkdir(exist_ok=True)
+            children.append(Child(agg, stderr=open(run_dir / "aggregator" / "aggregator.log", "a")))
         for k, name in enumerate(agents):
             argv_k = [
                 sys.executable,
@@ -120,12 +150,23 @@ def main(argv: list[str] | None = None) -> int:
             ]
             if args.lcm_url:
                 argv_k += ["--lcm-url", args.lcm_url]
+            if args.max_steps:
+                argv_k += ["--max-steps", str(args.max_steps)]
+            if args.algo != "td3":
+                argv_k += [
+                    "--federated",
+                    "--episodes-per-round",
+                    str(args.episodes_per_round),
+                    "--round-timeout",
+                    str(args.round_timeout),
+                ]
             (run_dir / name).mkdir(exist_ok=True)
             children.append(Child(argv_k, stderr=open(run_dir / name / "agent.log", "a")))
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
         last = 0.0
         while not stopping:
-            agents_alive = [c for c in children[1:] if c.alive()]
+            agent_children = children[-args.agents :]
+            agents_alive = [c for c in agent_children if c.alive()]
             failed = [c for c in children[1:] if not c.alive() and c.popen.returncode != 0]
             if failed:
                 print(

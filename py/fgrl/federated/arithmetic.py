@@ -63,9 +63,9 @@ def weighted_average(models: Sequence[Model], weights: Sequence[float]) -> dict[
     total = float(sum(weights))
     if not total > 0:
         raise ValueError("weights must sum to more than 0")
-    keys = list(models[0])
+    keys = sorted(models[0])
     for m in models[1:]:
-        if list(m) != keys:
+        if sorted(m) != keys:
             raise ValueError("models do not hold the same tensors")
     out = {}
     for key in keys:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from fgrl import channels
-from fgrl.nav.config import AgentConfig, TD3Config
+from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
 from fgrl.nav.policy import save_policy
@@ -49,6 +49,7 @@ class Learner:
         self._last_noise = np.zeros(2)
         self.episode = 0  # episodes completed
         self.total_steps = 0
+        self.rounds_done = 0  # federated rounds whose exchange finished
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
 
@@ -68,6 +69,7 @@ class Learner:
                 "rng": self.rng.bit_generator.state,
                 "episode": self.episode,
                 "total_steps": self.total_steps,
+                "rounds_done": self.rounds_done,
                 "config": dataclasses.asdict(self.config),
             },
             self.checkpoint_path,
@@ -81,7 +83,21 @@ class Learner:
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
+        self.rounds_done = int(state.get("rounds_done", 0))
         return True
+
+    def apply_global(self, update) -> None:
+        """Mixes the global model into actor, critics and their targets (eq. 13), or replaces them."""
+        if update.apply == "keep" or update.model is None:
+            return
+        from fgrl.federated.arithmetic import soft_update
+
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            module = getattr(self.td3, name)
+            local = module.state_dict()
+            theirs = {k: update.model[f"{name}.{k}"].to(v.dtype) for k, v in local.items()}
+            new = theirs if update.apply == "replace" else soft_update(local, theirs, lam=update.lam)
+            module.load_state_dict(new)
 
     # -- acting and learning ---------------------------------------------------------------
     def _noise(self, std: float) -> np.ndarray:
@@ -171,21 +187,65 @@ class EpisodeLog:
             w.writeheader()
             w.writerows(rows)
 
+    def rows_from(self, episode: int) -> list[dict]:
+        with self.path.open() as f:
+            return [r for r in csv.DictReader(f) if int(r["episode"]) >= episode]
+
     def append(self, record: dict) -> None:
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, EPISODE_FIELDS).writerow({k: record[k] for k in EPISODE_FIELDS})
             f.flush()
 
 
-def train(learner: Learner, *, episodes: int, eval_episodes: int, quiet: bool = False) -> dict:
+def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
+    """zeta and phi of one round's episodes."""
+    from fgrl.federated.arithmetic import average_success_steps, success_rate
+
+    outcomes = [r["outcome"] for r in records]
+    return success_rate(outcomes), average_success_steps(
+        outcomes, [int(r["steps"]) for r in records], step_limit=step_limit
+    )
+
+
+def train(
+    learner: Learner,
+    *,
+    episodes: int,
+    eval_episodes: int,
+    quiet: bool = False,
+    federated=None,
+    episodes_per_round: int = 10,
+) -> dict:
+    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes."""
     run_dir = learner.run_dir
     log = EpisodeLog(run_dir / "episodes.csv", learner.episode) if run_dir else None
+    round_records = log.rows_from((learner.episode // episodes_per_round) * episodes_per_round) if log else []
     recent: list[str] = []
     started = time.monotonic()
+
+    def exchange_if_due() -> None:
+        due = learner.episode // episodes_per_round
+        if federated is None or due <= learner.rounds_done:
+            return
+        zeta, phi = round_scalars(round_records[-episodes_per_round:], learner.env.task.max_steps)
+        update = federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
+        if update is None:
+            if not quiet:
+                print(f"round {due}: no global model before the deadline; keeping the local model", flush=True)
+        else:
+            learner.apply_global(update)
+            if not quiet:
+                print(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({update.apply})", flush=True)
+        learner.rounds_done = due
+        learner.save()
+        round_records.clear()
+
+    exchange_if_due()  # a restart between an episode and its round's exchange
     while learner.episode < episodes:
         record = learner.run_episode()
         if log:
             log.append(record)
+        round_records.append(record)
         learner.save()
         recent = (recent + [record["outcome"]])[-20:]
         if not quiet:
@@ -196,6 +256,7 @@ def train(learner: Learner, *, episodes: int, eval_episodes: int, quiet: bool = 
                 f"[{record['wall_s']:.1f} s]",
                 flush=True,
             )
+        exchange_if_due()
     summary = {
         "episodes": learner.episode,
         "total_steps": learner.total_steps,
@@ -238,6 +299,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-correlation", type=float, default=t.noise_correlation, help="AR(1) noise correlation")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
+    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
+    p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
+    p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
+    p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
     p.add_argument("--quiet", action="store_true", help="no line per episode")
     return p
 
@@ -265,7 +330,10 @@ def main(argv: list[str] | None = None) -> int:
         ),
     )
     try:
-        env = NavEnv(args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed)
+        task = TaskConfig() if args.max_steps is None else TaskConfig(max_steps=args.max_steps)
+        env = NavEnv(
+            args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed, task=task
+        )
     except Exception as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 2
@@ -283,7 +351,21 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     try:
-        train(learner, episodes=args.episodes, eval_episodes=args.eval_episodes, quiet=args.quiet)
+        federated = None
+        if args.federated:
+            from fgrl.federated.client import FederatedClient
+
+            federated = FederatedClient(
+                args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=args.round_timeout
+            )
+        train(
+            learner,
+            episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            quiet=args.quiet,
+            federated=federated,
+            episodes_per_round=args.episodes_per_round,
+        )
     except SimulatorSilent as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 3

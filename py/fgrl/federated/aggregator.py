@@ -1,0 +1,195 @@
+"""fgrl-aggregator: collects each round's local models, aggregates them, sends the global model.
+
+Rounds have a deadline: the aggregator aggregates what arrived (K' <= K) and records which
+agents were missing or left out and why; a model for a past round is never mixed into a
+later one. Every round is written to rounds.csv and checkpointed (round, global model,
+growth history), atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+from safetensors.torch import load as load_tensors
+from safetensors.torch import save as save_tensors
+
+from fgrl import channels, msgs
+from fgrl.federated.exchange import Exchange
+from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy
+from fgrl.nav.files import atomic_torch_save, atomic_write_text
+
+ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
+
+
+def global_payload(outcome: RoundOutcome) -> bytes:
+    """The global model with what agents must do with it, as safetensors metadata."""
+    tensors = outcome.global_model or {"none": torch.zeros(1)}
+    meta = {
+        "apply": outcome.apply,
+        "lambda": repr(outcome.lam),
+        "round": str(outcome.round),
+        "has_model": "1" if outcome.global_model else "0",
+    }
+    return save_tensors({k: v.contiguous() for k, v in tensors.items()}, metadata=meta)
+
+
+class Aggregator:
+    def __init__(
+        self,
+        strategy,
+        agents: list[str],
+        *,
+        rounds: int,
+        round_timeout_s: float,
+        run_dir: Path | None,
+        lcm_url: str | None = None,
+        prefix: str = channels.DEFAULT_PREFIX,
+    ) -> None:
+        self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
+        self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
+        self.exchange = Exchange("aggregator", lcm_url=lcm_url, prefix=prefix, receive=(channels.local_models(prefix),))
+        self.global_channel = channels.global_model(prefix)
+        self.round = 1
+        self.exchange.accept = self._accept
+        if run_dir:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            self._load()
+
+    def _accept(self, chunk: msgs.model_chunk_t) -> bool:
+        # Only this round's local models from agents of the roster; late ones are dropped.
+        return (
+            chunk.kind == msgs.model_chunk_t.LOCAL_MODEL and chunk.round == self.round and chunk.sender in self.agents
+        )
+
+    # -- state -------------------------------------------------------------------------
+    def _load(self) -> None:
+        path = self.run_dir / "aggregator.pt"
+        if not path.exists():
+            return
+        state = torch.load(path, weights_only=False)
+        self.round = int(state["round"]) + 1
+        if isinstance(self.strategy, FGRL):
+            self.strategy.history = dict(state["history"])
+            self.strategy.global_model = state["global_model"]
+
+    def _save(self, round: int) -> None:
+        if not self.run_dir:
+            return
+        state = {
+            "round": round,
+            "history": getattr(self.strategy, "history", {}),
+            "global_model": getattr(self.strategy, "global_model", None),
+        }
+        atomic_torch_save(state, self.run_dir / "aggregator.pt")
+
+    def _log(self, round: int, results: dict[str, LocalResult], outcome: RoundOutcome, wall_s: float) -> None:
+        if not self.run_dir:
+            return
+        path = self.run_dir / "rounds.csv"
+        new = not path.exists()
+        decided = {d.agent: d for d in outcome.decisions}
+        with path.open("a", newline="") as f:
+            w = csv.DictWriter(f, ROUND_FIELDS)
+            if new:
+                w.writeheader()
+            for agent in self.agents:
+                r, d = results.get(agent), decided.get(agent)
+                w.writerow({
+                    "round": round, "agent": agent, "arrived": int(r is not None),
+                    "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
+                    "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
+                    "kept": int(bool(d and d.kept)), "reason": "missing at the deadline" if r is None else d.reason,
+                    "wall_s": round_(wall_s),
+                })  # fmt: skip
+
+    # -- the rounds --------------------------------------------------------------------
+    def run_round(self) -> RoundOutcome:
+        m, started = self.round, time.monotonic()
+        results: dict[str, LocalResult] = {}
+        deadline = started + self.round_timeout_s
+        while len(results) < len(self.agents) and time.monotonic() < deadline:
+            for got in self.exchange.take(max(0.0, min(0.2, deadline - time.monotonic())), count=1):
+                if got.round == m and got.sender not in results:
+                    results[got.sender] = LocalResult(got.sender, m, got.zeta, got.phi, dict(load_tensors(got.payload)))
+        outcome = (
+            self.strategy.aggregate(m, list(results.values()))
+            if results
+            else RoundOutcome(m, getattr(self.strategy, "global_model", None), (), "keep")
+        )
+        transfer = self.exchange.start(
+            self.global_channel,
+            global_payload(outcome),
+            kind=msgs.model_chunk_t.GLOBAL_MODEL,
+            round=m,
+            receivers=set(results),
+        )
+        self.exchange.wait(transfer, timeout_s=max(5.0, self.round_timeout_s / 4))
+        self.exchange.forget(transfer)
+        self._log(m, results, outcome, time.monotonic() - started)
+        self._save(m)
+        self.round += 1
+        return outcome
+
+    def run(self, quiet: bool = False) -> None:
+        while self.round <= self.rounds:
+            m = self.round
+            outcome = self.run_round()
+            if not quiet:
+                kept = [d.agent for d in outcome.decisions if d.kept]
+                print(
+                    f"round {m}/{self.rounds}: {len(outcome.decisions)} models, kept {kept}, apply {outcome.apply}",
+                    flush=True,
+                )
+        if self.run_dir and getattr(self.strategy, "global_model", None) is not None:
+            atomic_write_text(self.run_dir / "aggregator.json", json.dumps({"rounds": self.rounds}) + "\n")
+
+
+def round_(x: float) -> float:
+    return round(float(x), 6)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="fgrl-aggregator", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    p.add_argument("--algo", choices=["fgrl", "fedavg"], default="fgrl")
+    p.add_argument("--agents", required=True, help="comma-separated roster of agent names")
+    p.add_argument("--rounds", type=int, default=40, help="M")
+    p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
+    p.add_argument("--psi", type=float, default=0.5)
+    p.add_argument("--omega", type=float, default=0.1)
+    p.add_argument("--lam", type=float, default=0.9, help="soft-update weight lambda")
+    p.add_argument("--run-dir", type=Path, default=None)
+    p.add_argument("--lcm-url", default=None)
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    agents = [a for a in args.agents.split(",") if a]
+    if not agents or args.rounds < 1:
+        print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
+        return 2
+    options = {"psi": args.psi, "omega": args.omega, "lam": args.lam} if args.algo == "fgrl" else {"lam": args.lam}
+    agg = Aggregator(
+        make_strategy(args.algo, **options),
+        agents,
+        rounds=args.rounds,
+        round_timeout_s=args.round_timeout,
+        run_dir=args.run_dir,
+        lcm_url=args.lcm_url,
+        prefix=args.prefix,
+    )
+    try:
+        agg.run(quiet=args.quiet)
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
