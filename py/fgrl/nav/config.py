@@ -76,11 +76,12 @@ class TD3Config:
     """Target smoothing noise is clipped to +-this."""
     policy_delay: int = 2
     """Actor and targets update once every this many critic updates."""
-    exploration_noise: float = 0.1
+    exploration_noise: float = 0.3
     """Std of the Gaussian noise added to actions while training."""
-    noise_correlation: float = 0.0
-    """Step-to-step correlation of that noise (an AR(1) Gaussian process; 0: independent).
-    At 30 steps per second independent noise averages out within a fraction of a metre."""
+    noise_correlation: float = 0.95
+    """Step-to-step correlation of that noise (a stationary AR(1) Gaussian process, time
+    constant about 0.7 s; 0: independent). At 30 steps per second independent noise
+    averages out within centimetres; the first probe trainings learned nothing with it."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
