@@ -269,3 +269,5 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         log = (run_dir / f"agent{k}" / "agent.log").read_text()
         assert "round 2:" in log or "global model applied" in log or log == ""
         assert len(list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))) == 4
+    policy = load_policy(run_dir / "aggregator" / "global-policy.pt")
+    assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,) and policy.meta["algo"] == algo

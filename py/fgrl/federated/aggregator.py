@@ -146,8 +146,24 @@ class Aggregator:
                     f"round {m}/{self.rounds}: {len(outcome.decisions)} models, kept {kept}, apply {outcome.apply}",
                     flush=True,
                 )
-        if self.run_dir and getattr(self.strategy, "global_model", None) is not None:
+        model = getattr(self.strategy, "global_model", None)
+        if self.run_dir and model is not None:
+            save_global_policy(self.run_dir / "global-policy.pt", model, rounds=self.rounds, algo=self.strategy.name)
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps({"rounds": self.rounds}) + "\n")
+
+
+def save_global_policy(path: Path, model: dict, **meta) -> None:
+    """The global model's actor as a policy file (the same format as an agent's policy.pt)."""
+    from fgrl.nav.config import TaskConfig
+    from fgrl.nav.networks import Actor
+    from fgrl.nav.policy import save_policy
+
+    weights = {k[len("actor.") :]: v for k, v in model.items() if k.startswith("actor.")}
+    layers = sorted(int(k.split(".")[1]) for k in weights if k.endswith(".weight"))
+    shapes = [tuple(weights[f"net.{i}.weight"].shape) for i in layers]  # (out, in) per layer
+    actor = Actor(shapes[0][1], shapes[-1][0], tuple(out for out, _ in shapes[:-1]))
+    actor.load_state_dict(weights)
+    save_policy(path, actor, TaskConfig(), tuple(out for out, _ in shapes[:-1]), **meta)
 
 
 def round_(x: float) -> float:

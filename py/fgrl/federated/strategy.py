@@ -107,6 +107,7 @@ class FedAvg:
     lam: float = 0.9
     episodes_per_round: int = 10
     name: str = "fedavg"
+    global_model: dict | None = None
 
     def configure_round(self, round: int) -> dict:
         return {"round": round, "episodes": self.episodes_per_round}
@@ -114,6 +115,7 @@ class FedAvg:
     def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         results = sorted(results, key=lambda r: r.agent)
         model = A.weighted_average([r.model for r in results], [1.0] * len(results))
+        self.global_model = model
         decisions = tuple(Decision(r.agent, None, 1.0, True, "") for r in results)
         return RoundOutcome(round, model, decisions, "replace" if self.replace else "soft", self.lam)
 
