@@ -9,9 +9,9 @@ import platform
 import sys
 import time
 
-from fgrl.bench import scenarios, sim, train
+from fgrl.bench import exchange, scenarios, sim, train
 
-BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train}
+BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train, "exchange": exchange}
 
 
 def machine() -> dict:

@@ -50,10 +50,18 @@ class Aggregator:
         run_dir: Path | None,
         lcm_url: str | None = None,
         prefix: str = channels.DEFAULT_PREFIX,
+        drop: float = 0.0,
     ) -> None:
         self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
         self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
-        self.exchange = Exchange("aggregator", lcm_url=lcm_url, prefix=prefix, receive=(channels.local_models(prefix),))
+        self.exchange = Exchange(
+            "aggregator",
+            lcm_url=lcm_url,
+            prefix=prefix,
+            receive=(channels.local_models(prefix),),
+            drop=drop,
+            seed=1 if drop else None,
+        )
         self.global_channel = channels.global_model(prefix)
         self.round = 1
         self.exchange.accept = self._accept

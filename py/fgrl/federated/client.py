@@ -30,10 +30,19 @@ def read_metadata(payload: bytes) -> dict[str, str]:
 
 class FederatedClient:
     def __init__(
-        self, name: str, *, lcm_url: str | None = None, prefix: str = channels.DEFAULT_PREFIX, timeout_s: float = 600.0
+        self,
+        name: str,
+        *,
+        lcm_url: str | None = None,
+        prefix: str = channels.DEFAULT_PREFIX,
+        timeout_s: float = 600.0,
+        drop: float = 0.0,
+        seed: int | None = None,
     ) -> None:
         self.name, self.timeout_s, self.round = name, timeout_s, 0
-        self.exchange = Exchange(name, lcm_url=lcm_url, prefix=prefix, receive=(channels.global_model(prefix),))
+        self.exchange = Exchange(
+            name, lcm_url=lcm_url, prefix=prefix, receive=(channels.global_model(prefix),), drop=drop, seed=seed
+        )
         self.exchange.accept = lambda c: (
             c.kind == msgs.model_chunk_t.GLOBAL_MODEL and c.sender == "aggregator" and c.round == self.round
         )
