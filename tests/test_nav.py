@@ -19,6 +19,7 @@ from fgrl.nav.env import NavEnv
 from fgrl.nav.observation import action_to_velocity, goal_polar, observation
 from fgrl.nav.policy import PolicyError, load_policy
 from fgrl.nav.reward import reward
+from fgrl.nav.td3 import TD3
 from fgrl.simclient import SimulatorSilent
 from gymnasium.utils.env_checker import check_env
 
@@ -234,9 +235,32 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
     assert (run_dir / "training.png").read_bytes()[:4] == b"\x89PNG"
 
 
+class BusRecorder:
+    """Every message of every channel of a run, heard from inside its private network."""
+
+    def __init__(self, url):
+        import threading
+
+        import lcm
+
+        self.lc, self.messages, self.stop = lcm.LCM(url), [], False
+        self.lc.subscribe(".*", lambda ch, data: self.messages.append((ch, bytes(data)))).set_queue_capacity(100000)
+        self.thread = threading.Thread(target=self._run)
+        self.thread.start()
+
+    def _run(self):
+        while not self.stop:
+            self.lc.handle_timeout(50)
+
+    def close(self):
+        self.stop = True
+        self.thread.join()
+
+
 @pytest.mark.parametrize("algo", ["fgrl", "fedavg"])
 def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path, algo):
     run_dir = tmp_path / algo
+    bus = BusRecorder(lcm_bus)
     done = launch(
         lcm_bus,
         run_dir,
@@ -271,3 +295,35 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         assert len(list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))) == 4
     policy = load_policy(run_dir / "aggregator" / "global-policy.pt")
     assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,) and policy.meta["algo"] == algo
+    bus.close()
+    only_parameters_and_two_scalars_leave_the_agents(bus.messages)
+
+
+def only_parameters_and_two_scalars_leave_the_agents(messages):
+    """The privacy claim: what agents send beyond their own robot's commands is model
+    parameters and (zeta, phi); never transitions, observations or replay data."""
+    from fgrl import msgs
+    from fgrl.federated.exchange import unpack_model
+
+    channels_seen = {ch for ch, _ in messages}
+    allowed = {"fgrl/SIM/RESET", "fgrl/SIM/STATUS", "fgrl/FL/LOCAL", "fgrl/FL/GLOBAL", "fgrl/FL/REQUEST"}
+    allowed.add("LCM_SELF_TEST")  # LCM's own loopback probe when an instance opens
+    allowed |= {f"fgrl/agent{k}/{kind}" for k in range(2) for kind in ("CMD", "SCAN", "ODOM")}
+    assert channels_seen <= allowed, channels_seen - allowed
+    transfers = {}
+    for ch, data in messages:
+        if ch == "fgrl/FL/LOCAL":
+            c = msgs.model_chunk_t.decode(data)
+            assert c.kind == msgs.model_chunk_t.LOCAL_MODEL and c.sender in {"agent0", "agent1"}
+            assert 0.0 <= c.zeta <= 1.0 and 0 < c.phi <= 80
+            transfers.setdefault((c.sender, c.transfer_id), {})[c.chunk_index] = (c.num_chunks, bytes(c.data))
+        elif ch == "fgrl/FL/REQUEST":
+            r = msgs.transfer_request_t.decode(data)  # chunk indices only
+            assert all(isinstance(i, int) for i in r.missing)
+    reference = TD3(28, 2, TD3Config()).model_tensors()
+    assert len(transfers) == 4  # two agents, two rounds
+    for chunks in transfers.values():
+        n = next(iter(chunks.values()))[0]
+        tensors = unpack_model(b"".join(chunks[i][1] for i in range(n)))
+        assert set(tensors) == set(reference)
+        assert all(tensors[k].shape == reference[k].shape and tensors[k].dtype == torch.float32 for k in tensors)
