@@ -327,3 +327,29 @@ def only_parameters_and_two_scalars_leave_the_agents(messages):
         tensors = unpack_model(b"".join(chunks[i][1] for i in range(n)))
         assert set(tensors) == set(reference)
         assert all(tensors[k].shape == reference[k].shape and tensors[k].dtype == torch.float32 for k in tensors)
+
+
+def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_bus, tmp_path):
+    import signal
+    import time
+
+    run_dir = tmp_path / "resumed"
+    args = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "fgrl",
+            "--agents", "2", "--envs", "env1,env2", "--rounds", "3", "--episodes-per-round", "2", "--max-steps", "60",
+            "--round-timeout", "60"]  # fmt: skip
+    first = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    rounds_csv = run_dir / "aggregator" / "rounds.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
+        time.sleep(0.1)
+    assert rounds_csv.exists(), "round 1 never finished"
+    first.send_signal(signal.SIGINT)
+    assert first.wait(60) == 130
+    done = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(rounds_csv.open()))
+    assert sorted({int(r["round"]) for r in rows}) == [1, 2, 3]
+    assert len(rows) == 6  # each round once per agent: nothing repeated, nothing lost
+    for k in range(2):
+        episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
+        assert episodes == list(range(6))
