@@ -53,3 +53,19 @@ def private_network() -> Iterator[str]:
                 raise OSError(ctypes.get_errno(), "setns back to the original network failed")
     finally:
         os.close(previous)
+
+
+@contextlib.contextmanager
+def private_network_or_default() -> Iterator[str | None]:
+    """A private bus where this process may make one, else LCM's default bus (None), said aloud."""
+    try:
+        cm = private_network()
+        url = cm.__enter__()
+    except NamespaceUnavailable as exc:
+        print(f"note: {exc}; measuring on the default LCM bus")
+        yield None
+        return
+    try:
+        yield url
+    finally:
+        cm.__exit__(None, None, None)

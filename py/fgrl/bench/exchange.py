@@ -9,12 +9,11 @@ Median of --rounds rounds each.
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing as mp
 import statistics
 import time
 
-from fgrl.netns import NamespaceUnavailable, private_network
+from fgrl.netns import private_network_or_default
 
 AGENTS = 4
 
@@ -67,17 +66,9 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> dict:
-    try:
-        bus = private_network()
-        url = bus.__enter__()
-    except NamespaceUnavailable as exc:
-        print(f"note: {exc}; measuring on the default LCM bus")
-        bus, url = contextlib.nullcontext(), None
-    try:
+    with private_network_or_default() as url:
         clean = measure(url, args.rounds, 0.0)
         lossy = measure(url, args.rounds, 0.05)
-    finally:
-        bus.__exit__(None, None, None)
     return {
         "round_exchange_s": round(statistics.median(clean), 3),
         "round_exchange_s_5pct_loss": round(statistics.median(lossy), 3),

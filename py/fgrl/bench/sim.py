@@ -8,7 +8,6 @@ lcm_steps_per_s_4: the sum over four clients, one process and one world each.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import multiprocessing as mp
 import subprocess
@@ -16,7 +15,7 @@ import time
 
 from fgrl import paths
 from fgrl.bench.worlds import thirty_boxes
-from fgrl.netns import NamespaceUnavailable, private_network
+from fgrl.netns import private_network_or_default
 from fgrl.processes import start_sim
 from fgrl.simclient import SimClient
 from fgrl.world import reset_message
@@ -74,23 +73,14 @@ def many(clients: int, lcm_url: str | None, duration_s: float) -> float:
 def run(args) -> dict:
     results = {"core": core(args.core_steps)}
     results["core_steps_per_s"] = results["core"]["core_steps_per_s"]
-    try:
-        bus = private_network()
-        lcm_url = bus.__enter__()
-        isolated = True
-    except NamespaceUnavailable as exc:
-        print(f"note: {exc}; measuring on the default LCM bus")
-        bus, lcm_url, isolated = contextlib.nullcontext(), None, False
-    try:
+    with private_network_or_default() as lcm_url:
         sim = start_sim(lcm_url=lcm_url, prefix="fgrl", stderr=subprocess.DEVNULL)
         try:
             results["lcm_steps_per_s_1"] = round(drive("bench", lcm_url, args.duration))
             results["lcm_steps_per_s_4"] = round(many(4, lcm_url, args.duration))
         finally:
             sim.stop()
-    finally:
-        bus.__exit__(None, None, None)
-    results["private_network"] = isolated
+    results["private_network"] = lcm_url is not None
     results["duration_s"] = args.duration
     return results
 

@@ -10,7 +10,6 @@ env_step_overhead: the fraction of a training step (act, LCM round trip to fgrl-
 
 from __future__ import annotations
 
-import contextlib
 import subprocess
 import time
 
@@ -18,7 +17,7 @@ import torch
 
 from fgrl.nav.config import AgentConfig, TD3Config
 from fgrl.nav.td3 import TD3
-from fgrl.netns import NamespaceUnavailable, private_network
+from fgrl.netns import private_network_or_default
 from fgrl.processes import start_sim
 
 
@@ -127,16 +126,8 @@ def run(args) -> dict:
         "gemm_fraction": round(flops * ups / max(gemm, gemm_after), 3),
         "threads": torch.get_num_threads(),
     }
-    try:
-        bus = private_network()
-        url = bus.__enter__()
-    except NamespaceUnavailable as exc:
-        print(f"note: {exc}; measuring on the default LCM bus")
-        bus, url = contextlib.nullcontext(), None
-    try:
+    with private_network_or_default() as url:
         out.update(measure_overhead(args.steps, url))
-    finally:
-        bus.__exit__(None, None, None)
     return out
 
 
