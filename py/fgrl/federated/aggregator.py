@@ -70,9 +70,10 @@ class Aggregator:
             self._load()
 
     def _accept(self, chunk: msgs.model_chunk_t) -> bool:
-        # Only this round's local models from agents of the roster; late ones are dropped.
+        # Local models of the roster for this round or a later one (after a restart the
+        # agents may be ahead of this aggregator); models of past rounds are dropped.
         return (
-            chunk.kind == msgs.model_chunk_t.LOCAL_MODEL and chunk.round == self.round and chunk.sender in self.agents
+            chunk.kind == msgs.model_chunk_t.LOCAL_MODEL and chunk.round >= self.round and chunk.sender in self.agents
         )
 
     # -- state -------------------------------------------------------------------------
@@ -96,7 +97,14 @@ class Aggregator:
         }
         atomic_torch_save(state, self.run_dir / "aggregator.pt")
 
-    def _log(self, round: int, results: dict[str, LocalResult], outcome: RoundOutcome, wall_s: float) -> None:
+    def _log(
+        self,
+        round: int,
+        results: dict[str, LocalResult],
+        outcome: RoundOutcome,
+        wall_s: float,
+        missing: str = "missing at the deadline",
+    ) -> None:
         if not self.run_dir:
             return
         path = self.run_dir / "rounds.csv"
@@ -112,7 +120,7 @@ class Aggregator:
                     "round": round, "agent": agent, "arrived": int(r is not None),
                     "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
                     "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
-                    "kept": int(bool(d and d.kept)), "reason": "missing at the deadline" if r is None else d.reason,
+                    "kept": int(bool(d and d.kept)), "reason": missing if r is None else d.reason,
                     "wall_s": round_(wall_s),
                 })  # fmt: skip
 
@@ -123,6 +131,19 @@ class Aggregator:
         deadline = started + self.round_timeout_s
         while len(results) < len(self.agents) and time.monotonic() < deadline:
             for got in self.exchange.take(max(0.0, min(0.2, deadline - time.monotonic())), count=1):
+                if got.round > m:
+                    # The agents are ahead: this aggregator restarted after they had the global
+                    # model of round m. Go on with theirs; round m is not done twice.
+                    for skipped in range(m, got.round):
+                        self._log(
+                            skipped,
+                            {},
+                            RoundOutcome(skipped, None, (), "keep"),
+                            0.0,
+                            missing="done before the aggregator restarted",
+                        )
+                    m, results = got.round, {}
+                    self.round = m
                 if got.round == m and got.sender not in results:
                     results[got.sender] = LocalResult(got.sender, m, got.zeta, got.phi, dict(load_tensors(got.payload)))
         outcome = (

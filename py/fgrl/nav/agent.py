@@ -219,7 +219,9 @@ def train(
     """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes."""
     run_dir = learner.run_dir
     log = EpisodeLog(run_dir / "episodes.csv", learner.episode) if run_dir else None
-    round_records = log.rows_from((learner.episode // episodes_per_round) * episodes_per_round) if log else []
+    # The episodes since the last completed exchange: the round in flight, or one whose
+    # exchange a restart interrupted.
+    round_records = log.rows_from(learner.rounds_done * episodes_per_round) if log and federated else []
     recent: list[str] = []
     started = time.monotonic()
 
