@@ -65,6 +65,7 @@ class Aggregator:
         self.global_channel = channels.global_model(prefix)
         self.round = 1
         self.exchange.accept = self._accept
+        self.exchange.refuse = lambda c: c.kind == msgs.model_chunk_t.LOCAL_MODEL and c.round < self.round
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
             self._load()

@@ -65,7 +65,7 @@ class FederatedClient:
         )
         got = []
         deadline = time.monotonic() + self.timeout_s
-        while not got and time.monotonic() < deadline:
+        while not got and time.monotonic() < deadline and not t.rejected:
             got = self.exchange.take(0.2, count=1)
         self.exchange.forget(t)
         if not got:

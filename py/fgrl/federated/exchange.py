@@ -103,6 +103,9 @@ class Exchange:
         self.completed: list[Received] = []
         self.errors = 0  # undecodable messages and digest mismatches
         self.accept: Callable[[msgs.model_chunk_t], bool] = lambda chunk: True
+        # Chunks this receiver will never take (a past round, say): their sender is told at once.
+        self.refuse: Callable[[msgs.model_chunk_t], bool] = lambda chunk: False
+        self._refused: set[tuple[str, int]] = set()
         self._subs = [self.lc.subscribe(self.requests_channel, self._on_request)]
         for ch in receive:
             sub = self.lc.subscribe(ch, self._on_chunk)
@@ -192,6 +195,11 @@ class Exchange:
             return
         if c.num_chunks < 1 or not 0 <= c.chunk_index < c.num_chunks or c.total_bytes > 1 << 30:
             self.errors += 1
+            return
+        if self.refuse(c):
+            if (c.sender, c.transfer_id) not in self._refused or c.chunk_index == c.num_chunks - 1:
+                self._refused.add((c.sender, c.transfer_id))
+                self._answer(c.sender, c.transfer_id, msgs.transfer_request_t.REJECTED)
             return
         if not self.accept(c):
             return
