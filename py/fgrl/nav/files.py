@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 import torch
 
@@ -13,33 +15,27 @@ class CheckpointError(RuntimeError):
     """A checkpoint could not be written; the previous one is intact."""
 
 
-def atomic_torch_save(obj, path: Path) -> None:
-    """torch.save to a temporary file in the same directory, fsync, then rename over path."""
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(obj, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as exc:
-        raise CheckpointError(f"cannot write {path}: {exc.strerror or exc} (the previous file is intact)") from exc
-
-
-def atomic_write_text(path: Path, text: str) -> None:
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """write() into a temporary file beside path, fsync, then rename it over path."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_torch_save(obj, path: Path) -> None:
+    try:
+        _atomic_write(path, lambda f: torch.save(obj, f))
+    except OSError as exc:
+        raise CheckpointError(f"cannot write {path}: {exc.strerror or exc} (the previous file is intact)") from exc
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write(path, lambda f: f.write(text.encode()))
