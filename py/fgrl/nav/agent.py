@@ -115,7 +115,11 @@ class Learner:
             return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
         a = self.td3.act(obs)
         if explore:
-            a = a + self._noise(c.exploration_noise)
+            std = c.exploration_noise
+            if c.exploration_noise_final is not None:
+                done = min(1.0, self.episode / max(1, self.config.episodes))
+                std = c.exploration_noise + (c.exploration_noise_final - c.exploration_noise) * done
+            a = a + self._noise(std)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def run_episode(self) -> dict:
@@ -299,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exploration-noise", type=float, default=t.exploration_noise, help="action noise std")
     p.add_argument("--reward-scale", type=float, default=t.reward_scale, help="learner's reward scale")
     p.add_argument("--noise-correlation", type=float, default=t.noise_correlation, help="AR(1) noise correlation")
+    p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
@@ -329,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
             exploration_noise=args.exploration_noise,
             reward_scale=args.reward_scale,
             noise_correlation=args.noise_correlation,
+            exploration_noise_final=args.final_noise,
         ),
     )
     try:

@@ -78,6 +78,8 @@ class TD3Config:
     """Actor and targets update once every this many critic updates."""
     exploration_noise: float = 0.3
     """Std of the Gaussian noise added to actions while training."""
+    exploration_noise_final: float | None = None
+    """If set, the noise std falls linearly to this over the training episodes (None: constant)."""
     noise_correlation: float = 0.95
     """Step-to-step correlation of that noise (a stationary AR(1) Gaussian process, time
     constant about 0.7 s; 0: independent). At 30 steps per second independent noise
