@@ -197,7 +197,8 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         )
 
     assert run("--episodes", "-1").returncode == 2
-    assert "scenario" in run("--env", "nowhere").stderr or run("--env", "nowhere").returncode == 2
+    nowhere = run("--env", "nowhere", "--lcm-url", lcm_bus)
+    assert nowhere.returncode == 2 and "nowhere" in nowhere.stderr
     (tmp_path / "checkpoint.pt").write_bytes(b"x")
     done = run("--run-dir", str(tmp_path), "--lcm-url", lcm_bus)
     assert done.returncode == 2 and "--resume" in done.stderr

@@ -83,7 +83,7 @@ def test_layouts_are_deterministic_and_new_every_episode():
     # Random access: layout 2 is the same whether or not 0 and 1 were drawn.
     assert LayoutGenerator(s, seed=4).layout(2).obstacles[0].x == first[2].obstacles[0].x
     # Different scenarios of one seed do not share their stream.
-    assert resolve("env2") and LayoutGenerator(resolve("env2"), seed=4).layout(0).goal is not None
+    assert LayoutGenerator(resolve("env2"), seed=4).layout(0).start[2] != first[0].start[2]
 
 
 def test_every_layout_keeps_its_clearances_and_has_a_path(env_layouts):
