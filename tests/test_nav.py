@@ -281,6 +281,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         "60",
     )
     assert done.returncode == 0, done.stderr
+    assert "round 1: agent0 zeta" in done.stdout and "eta 1.00" in done.stdout  # the live round display
     rounds = list(csv.DictReader((run_dir / "aggregator" / "rounds.csv").open()))
     assert [(r["round"], r["agent"]) for r in rounds] == [
         ("1", "agent0"),

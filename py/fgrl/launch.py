@@ -21,7 +21,8 @@ from fgrl.processes import Child, start_sim
 from fgrl.scenarios import ScenarioError, resolve
 
 
-def _progress(run_dir: Path, agents: list[str], episodes: int) -> str:
+def _progress(run_dir: Path, agents: list[str], episodes: int, per_round: int) -> str:
+    """Per agent: round, episodes done, success over its last 20 episodes."""
     parts = []
     for name in agents:
         path = run_dir / name / "episodes.csv"
@@ -31,8 +32,33 @@ def _progress(run_dir: Path, agents: list[str], episodes: int) -> str:
                 rows = list(csv.DictReader(f))
         recent = rows[-20:]
         rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else 0.0
-        parts.append(f"{name} {len(rows):3d}/{episodes} ({rate:4.0%})")
+        parts.append(f"{name} r{len(rows) // per_round + 1} {len(rows):3d}/{episodes} ({rate:4.0%})")
     return "  ".join(parts)
+
+
+def _new_rounds(run_dir: Path, seen: int) -> tuple[list[str], int]:
+    """Lines for the rounds the aggregator finished since the last call."""
+    path = run_dir / "aggregator" / "rounds.csv"
+    if not path.exists():
+        return [], seen
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    lines, by_round = [], {}
+    for r in rows[seen:]:
+        by_round.setdefault(r["round"], []).append(r)
+    for m, rs in by_round.items():
+        cells = []
+        for r in rs:
+            if r["arrived"] != "1":
+                cells.append(f"{r['agent']} missing")
+                continue
+            g = f" g {float(r['g']):+.2f}" if r["g"] else ""
+            cells.append(
+                f"{r['agent']} zeta {float(r['zeta']):.1f} phi {float(r['phi']):.0f}{g} "
+                f"eta {float(r['eta']):.2f}{'' if r['kept'] == '1' else ' (left out)'}"
+            )
+        lines.append(f"round {m}: " + "; ".join(cells))
+    return lines, len(rows)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             (run_dir / name).mkdir(exist_ok=True)
             children.append(Child(argv_k, stderr=open(run_dir / name / "agent.log", "a")))
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
-        last = 0.0
+        last, rounds_seen = 0.0, 0
         while not stopping:
             agent_children = children[-args.agents :]
             agents_alive = [c for c in agent_children if c.alive()]
@@ -179,8 +205,11 @@ def main(argv: list[str] | None = None) -> int:
                 print("\nfgrl-launch: the simulator died; see sim.log", file=sys.stderr)
                 code = 1
                 break
+            finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen)
+            for line in finished_rounds:
+                print(("\r" if sys.stdout.isatty() else "") + line, flush=True)
             if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
-                line = _progress(run_dir, agents, args.episodes)
+                line = _progress(run_dir, agents, args.episodes, args.episodes_per_round)
                 print(
                     ("\r" + line) if sys.stdout.isatty() else line,
                     end="" if sys.stdout.isatty() else "\n",
