@@ -61,6 +61,7 @@ test-py:
 lint:
 	$(PYTHON) -m ruff check py tests
 	$(PYTHON) -m ruff format --check py tests
+	@command -v clang-format >/dev/null || { echo "make lint needs clang-format: apt-get install clang-format"; exit 1; }
 	clang-format --dry-run --Werror cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp
 
 format:

@@ -169,10 +169,10 @@ void World::check_starts(const WorldSpec &spec) {
     const RobotStart &s = spec.robots[i];
     const std::string who = "robot '" + s.name + "': ";
     if (s.name.empty() || s.name.size() > 64 ||
-        s.name.find_first_of("/ \t\n") != std::string::npos || s.name == "SIM" ||
-        s.name == "FL")
-      throw InvalidWorld(
-          "robot names must be 1-64 characters without '/' or spaces, not SIM or FL");
+        s.name.find_first_of("/ \t\n") != std::string::npos ||
+        s.name == "SIM" || s.name == "FL")
+      throw InvalidWorld("robot names must be 1-64 characters without '/' or "
+                         "spaces, not SIM or FL");
     for (size_t j = 0; j < i; ++j) {
       if (spec.robots[j].name == s.name)
         throw InvalidWorld(who + "named twice");
