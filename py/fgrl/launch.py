@@ -36,11 +36,12 @@ def _progress(run_dir: Path, agents: list[str], episodes: int, per_round: int) -
     return "  ".join(parts)
 
 
-def _new_rounds(run_dir: Path, seen: int) -> tuple[list[str], int]:
-    """Lines for the rounds the aggregator finished since the last call."""
+def _new_rounds(run_dir: Path, seen: int, size_seen: list[int]) -> tuple[list[str], int]:
+    """Lines for the rounds the aggregator finished since the last call (read only when the file grew)."""
     path = run_dir / "aggregator" / "rounds.csv"
-    if not path.exists():
+    if not path.exists() or path.stat().st_size == size_seen[0]:
         return [], seen
+    size_seen[0] = path.stat().st_size
     with path.open() as f:
         rows = list(csv.DictReader(f))
     lines, by_round = [], {}
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             (run_dir / name).mkdir(exist_ok=True)
             children.append(Child(argv_k, stderr=open(run_dir / name / "agent.log", "a")))
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
-        last, rounds_seen = 0.0, 0
+        last, rounds_seen, rounds_size = 0.0, 0, [0]
         while not stopping:
             agent_children = children[-args.agents :]
             agents_alive = [c for c in agent_children if c.alive()]
@@ -205,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
                 print("\nfgrl-launch: the simulator died; see sim.log", file=sys.stderr)
                 code = 1
                 break
-            finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen)
+            finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen, rounds_size)
             for line in finished_rounds:
                 print(("\r" if sys.stdout.isatty() else "") + line, flush=True)
             if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):

@@ -137,7 +137,7 @@ class Exchange:
         phi: float = 0.0,
     ) -> Transfer:
         digest = hashlib.sha256(payload).hexdigest()
-        tid = self.rng.getrandbits(62) if self.drop else random.getrandbits(62)
+        tid = self.rng.getrandbits(62)
         n = max(1, -(-len(payload) // CHUNK_BYTES))
         chunks = []
         for i in range(n):

@@ -63,7 +63,6 @@ class NavEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.layout = None
         self._resets = 0
-        self._last: Observation | None = None
         self._distance = 0.0
         self._steps = 0
 
@@ -80,7 +79,7 @@ class NavEnv(gym.Env):
         self.episode = index + 1
         self._resets += 1  # every reset is a new episode, even of a layout played before
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
-        self._last, self._steps = o, 0
+        self._steps = 0
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         return self._obs(o), {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
 
@@ -98,7 +97,7 @@ class NavEnv(gym.Env):
             d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
             arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
         )  # fmt: skip
-        self._distance, self._last = distance, o
+        self._distance = distance
         terminated = collided or arrived
         truncated = not terminated and self._steps >= self.task.max_steps
         outcome = "collision" if collided else "success" if arrived else "timeout" if truncated else None
