@@ -324,7 +324,11 @@ def only_parameters_and_two_scalars_leave_the_agents(messages):
             assert all(isinstance(i, int) for i in r.missing)
     reference = TD3(28, 2, TD3Config()).model_tensors()
     assert len(transfers) == 4  # two agents, two rounds
-    for chunks in transfers.values():
+    # The recorder is one more UDP listener and may itself miss a chunk that the aggregator
+    # re-requested: every transfer it heard whole is checked, and it must hear each agent's.
+    whole = {key: c for key, c in transfers.items() if len(c) == next(iter(c.values()))[0]}
+    assert {sender for sender, _ in whole} == {"agent0", "agent1"}
+    for chunks in whole.values():
         n = next(iter(chunks.values()))[0]
         tensors = unpack_model(b"".join(chunks[i][1] for i in range(n)))
         assert set(tensors) == set(reference)
