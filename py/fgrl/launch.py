@@ -62,6 +62,16 @@ def _new_rounds(run_dir: Path, seen: int, size_seen: list[int]) -> tuple[list[st
     return lines, len(rows)
 
 
+def _next_free(path: Path) -> Path:
+    """path, or path with .1, .2, ... before its suffix when a resumed run already logged there."""
+    k = 0
+    candidate = path
+    while candidate.exists():
+        k += 1
+        candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
+    return candidate
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-launch", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
@@ -80,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device of the agents")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of this run")
+    p.add_argument("--log", action="store_true", help="record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)")
+    p.add_argument(
+        "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+        help="serve the live bus to Foxglove on ws://127.0.0.1:PORT (default port 8765)",
+    )  # fmt: skip
     return p
 
 
@@ -116,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
 
     children: list[Child] = []
+    observers: list[Child] = []  # recorder and live view: first to start, last to stop
     stopping = False
 
     def stop(*_):
@@ -126,6 +142,31 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     code = 0
     try:
+        bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
+        if args.log:
+            observers.append(
+                Child(
+                    [
+                        sys.executable,
+                        "-m",
+                        "fgrl.logs.cli",
+                        "record",
+                        str(_next_free(run_dir / "bus.lcmlog")),
+                        *bus_args,
+                    ],
+                    stderr=open(run_dir / "recorder.log", "a"),
+                )
+            )
+        if args.foxglove is not None:
+            observers.append(
+                Child(
+                    [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove), *bus_args],
+                    stderr=open(run_dir / "foxglove.log", "a"),
+                )
+            )
+            print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
+        if observers:
+            time.sleep(0.5)  # let them subscribe before the first message
         sim_log = open(run_dir / "sim.log", "a")
         children.append(start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log))
         if args.algo != "td3":
@@ -224,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
     finally:
         for c in reversed(children):
+            c.stop()
+        for c in reversed(observers):
             c.stop()
     if stopping and code == 0:
         print("\nfgrl-launch: stopped; --resume continues the run", file=sys.stderr)

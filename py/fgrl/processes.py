@@ -16,9 +16,16 @@ from fgrl.simclient import SimClient
 class Child:
     """A process this program started; stop() ends it and only it."""
 
-    def __init__(self, argv: Sequence[str], *, stderr: IO | int | None = None) -> None:
+    def __init__(
+        self,
+        argv: Sequence[str],
+        *,
+        stderr: IO | int | None = None,
+        stdout: IO | int | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.argv = list(argv)
-        self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stderr=stderr)
+        self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr, env=env)
 
     @property
     def pid(self) -> int:

@@ -9,9 +9,9 @@ import platform
 import sys
 import time
 
-from fgrl.bench import exchange, scenarios, sim, train
+from fgrl.bench import exchange, mcap, scenarios, sim, train
 
-BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train, "exchange": exchange}
+BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train, "exchange": exchange, "mcap": mcap}
 
 
 def machine() -> dict:

@@ -55,7 +55,7 @@ def measure_updates(config: TD3Config, seconds: float) -> float:
         torch.rand(b, 2) * 2 - 1,
         torch.randn(b, 1),
         torch.randn(b, 28),
-        torch.zeros(b, 1),
+        torch.full((b, 1), config.gamma),
     )
     for _ in range(20):
         td3.update(*batch)

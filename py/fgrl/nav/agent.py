@@ -47,6 +47,8 @@ class Learner:
         )
         self.rng = np.random.default_rng(config.seed + 2)
         self._last_noise = np.zeros(2)
+        self._held_action: np.ndarray | None = None
+        self._held_steps = 0
         self.episode = 0  # episodes completed
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
@@ -113,6 +115,14 @@ class Learner:
             if c.noise_correlation > 0.0:  # a random walk of actions around the middle
                 return np.clip(self._noise(0.6), -1.0, 1.0).astype(np.float32)
             return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+        if explore and self._held_steps > 0:
+            self._held_steps -= 1
+            return self._held_action
+        if explore and c.hold_probability > 0.0 and self.rng.random() < c.hold_probability:
+            low, high = c.hold_steps
+            self._held_steps = int(self.rng.integers(low, high + 1)) - 1
+            self._held_action = self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+            return self._held_action
         a = self.td3.act(obs)
         if explore:
             std = c.exploration_noise
@@ -122,17 +132,33 @@ class Learner:
             a = a + self._noise(std)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
+    def _store(self, pending: list, next_obs: np.ndarray, *, terminal: bool, flush: bool) -> None:
+        """Turns the oldest pending steps into n-step transitions: when n are pending, or all at episode end."""
+        gamma, n = self.config.td3.gamma, self.config.td3.n_step
+        while pending and (flush or len(pending) >= n):
+            ret = 0.0
+            for k, (_, _, r) in enumerate(pending):
+                ret += gamma**k * r
+            discount = 0.0 if terminal else gamma ** len(pending)
+            obs, action, _ = pending.pop(0)
+            self.buffer.add(obs, action, ret, next_obs, discount)
+            if not flush:
+                break
+
     def run_episode(self) -> dict:
         """One training episode on layout number self.episode; returns its record."""
         c = self.config.td3
         t0 = time.monotonic()
         obs, info = self.env.reset(options={"layout": self.episode})
+        self._held_steps = 0
         ret, outcome = 0.0, None
         device = self.td3.device
+        pending: list = []  # (obs, action, scaled reward) of the steps not yet in the buffer
         while outcome is None:
             a = self.action(obs, explore=True)
             next_obs, r, terminated, truncated, step_info = self.env.step(a)
-            self.buffer.add(obs, a, r * c.reward_scale, next_obs, terminated)
+            pending.append((obs, a, r * c.reward_scale))
+            self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs, ret = next_obs, ret + r
             self.total_steps += 1
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
@@ -303,6 +329,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exploration-noise", type=float, default=t.exploration_noise, help="action noise std")
     p.add_argument("--reward-scale", type=float, default=t.reward_scale, help="learner's reward scale")
     p.add_argument("--noise-correlation", type=float, default=t.noise_correlation, help="AR(1) noise correlation")
+    p.add_argument(
+        "--hold-probability",
+        type=float,
+        default=t.hold_probability,
+        help="per-step chance to start holding a random action (0: off)",
+    )
+    p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
     p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
@@ -335,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
             reward_scale=args.reward_scale,
             noise_correlation=args.noise_correlation,
             exploration_noise_final=args.final_noise,
+            hold_probability=args.hold_probability,
+            n_step=args.n_step,
         ),
     )
     try:

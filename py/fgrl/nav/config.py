@@ -84,10 +84,21 @@ class TD3Config:
     """Step-to-step correlation of that noise (a stationary AR(1) Gaussian process, time
     constant about 0.7 s; 0: independent). At 30 steps per second independent noise
     averages out within centimetres; the first probe trainings learned nothing with it."""
+    hold_probability: float = 0.01
+    """Per step, the chance to start holding one uniformly random action for a while
+    (temporally-extended epsilon-greedy, Dabney et al. 2021). Small Gaussian noise never
+    turns a robot around in place: greedy policies froze facing away from the goal,
+    where the critics had seen no full turn. 0: off."""
+    hold_steps: tuple[int, int] = (10, 60)
+    """A held action lasts a uniform number of steps in this range (0.33-2 s at 30 Hz)."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
     """Replay buffer capacity [transitions]."""
+    n_step: int = 1
+    """Rewards summed over this many steps before bootstrapping (n-step returns; 1: plain TD3).
+    At 30 steps per second one step moves the robot 3 cm; n steps carry a reward n times
+    further back per update."""
     updates_per_step: int = 1
     """Gradient updates per environment step."""
     reward_scale: float = 0.01

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-FIELDS = ("obs", "action", "reward", "next_obs", "done")
+FIELDS = ("obs", "action", "reward", "next_obs", "discount")
+# `reward` is the (n-step) discounted sum of the rewards up to next_obs; `discount` is
+# what multiplies the value of next_obs in the target: gamma^n, or 0 after a terminal state.
 
 
 class ReplayBuffer:
@@ -25,7 +27,7 @@ class ReplayBuffer:
             "action": (act_dim,),
             "reward": (1,),
             "next_obs": (obs_dim,),
-            "done": (1,),
+            "discount": (1,),
         }
         self.data: dict[str, np.ndarray] = {}
         for name, shape in shapes.items():
@@ -39,14 +41,14 @@ class ReplayBuffer:
                 self.data[name] = np.memmap(path, dtype=np.float32, mode=mode, shape=full)
         self.rng = np.random.default_rng(seed)
 
-    def add(self, obs, action, reward: float, next_obs, done: bool) -> None:
+    def add(self, obs, action, reward: float, next_obs, discount: float) -> None:
         i = self.next
         d = self.data
         d["obs"][i] = obs
         d["action"][i] = action
         d["reward"][i, 0] = reward
         d["next_obs"][i] = next_obs
-        d["done"][i, 0] = float(done)
+        d["discount"][i, 0] = discount
         self.next = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 

@@ -40,7 +40,7 @@ class TD3:
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         return self.actor(x)[0].cpu().numpy()
 
-    def update(self, obs, action, reward, next_obs, done) -> dict[str, float]:
+    def update(self, obs, action, reward, next_obs, discount) -> dict[str, float]:
         """One critic update (and every policy_delay-th an actor and target update)."""
         c = self.config
         with torch.no_grad():
@@ -48,7 +48,7 @@ class TD3:
             noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
             next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
             target_q = self.critic_target(next_obs, next_action).amin(dim=0)
-            y = reward + c.gamma * (1.0 - done) * target_q
+            y = reward + discount * target_q
         q = self.critic(obs, action)
         critic_loss = (q - y).pow(2).mean(dim=(1, 2)).sum()
         self.critic_opt.zero_grad(set_to_none=True)
