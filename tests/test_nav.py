@@ -224,6 +224,7 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
         "1",
         "--episodes-per-round",
         "2",
+        "--log",
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -234,6 +235,16 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
         assert (run_dir / f"agent{k}" / "policy.pt").exists()
         assert json.loads((run_dir / "config.json").read_text())["envs"][k] == env
     assert (run_dir / "training.png").read_bytes()[:4] == b"\x89PNG"
+    # --log recorded the whole run: both robots' every step, and it converts for Foxglove
+    from fgrl.logs.mcap_export import export_mcap, read_log
+
+    logged = {channel for _, channel, _ in read_log(run_dir / "bus.lcmlog")}
+    assert {f"fgrl/agent{k}/{kind}" for k in range(2) for kind in ("SCAN", "ODOM", "CMD")} <= logged
+    steps = sum(
+        int(r["steps"]) for k in range(2) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())
+    )
+    summary = export_mcap(run_dir / "bus.lcmlog", tmp_path / "run.mcap")
+    assert summary.topics["fgrl/agent0/CMD"] + summary.topics["fgrl/agent1/CMD"] == steps
 
 
 class BusRecorder:
@@ -359,3 +370,39 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
     for k in range(2):
         episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
         assert episodes == list(range(6))
+
+
+def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():
+    from types import SimpleNamespace
+
+    from fgrl.nav.agent import Learner
+    from fgrl.nav.config import AgentConfig
+
+    class Buffer:
+        rows: list = []
+
+        def add(self, *row):
+            self.rows.append(row)
+
+    def episode(n, rewards, *, terminal):
+        fake = SimpleNamespace(config=AgentConfig(td3=TD3Config(n_step=n, gamma=0.5)), buffer=Buffer())
+        fake.buffer.rows = []
+        pending = []
+        for t, r in enumerate(rewards):
+            last = t == len(rewards) - 1
+            pending.append((t, None, r))
+            Learner._store(fake, pending, t + 1, terminal=terminal and last, flush=last)
+        return [(obs, ret, nxt, disc) for obs, _, ret, nxt, disc in fake.buffer.rows]
+
+    # n = 3, five steps ending in a terminal state: R_t = r_t + g r_t+1 + g^2 r_t+2, bootstrap g^3
+    assert episode(3, [1.0, 2.0, 4.0, 8.0, 16.0], terminal=True) == [
+        (0, 1 + 1 + 1, 3, 0.125),
+        (1, 2 + 2 + 2, 4, 0.125),
+        (2, 4 + 4 + 4, 5, 0.0),  # the terminal state is within reach: no bootstrap
+        (3, 8 + 8, 5, 0.0),
+        (4, 16, 5, 0.0),
+    ]
+    # a timeout is not terminal: the short tail bootstraps from the last state
+    assert episode(3, [1.0, 1.0], terminal=False) == [(0, 1.5, 2, 0.25), (1, 1.0, 2, 0.5)]
+    # n = 1 is plain TD3: (r, gamma) or (r, 0) at the end
+    assert episode(1, [1.0, 1.0], terminal=True) == [(0, 1.0, 1, 0.5), (1, 1.0, 2, 0.0)]
