@@ -56,14 +56,16 @@ class SimClient:
         prefix: str = channels.DEFAULT_PREFIX,
         timeout_s: float = 0.5,
         retries: int = 6,
+        lc: lcm.LCM | None = None,
     ) -> None:
+        """lc: an LCM instance to share with other clients (one socket for many robots)."""
         if robot in channels.RESERVED_ROBOT_NAMES or "/" in robot or not robot:
             raise ValueError(f"bad robot name {robot!r}")
         self.robot = robot
         self.prefix = prefix
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
-        self.lc = lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
+        self.lc = lc if lc is not None else lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
         self._scans: dict[int, msgs.laser_scan_t] = {}
         self._odoms: dict[int, msgs.odometry_t] = {}
         # Bounded: heartbeats keep coming whether anyone reads them or not.

@@ -9,9 +9,17 @@ import platform
 import sys
 import time
 
+from fgrl.bench import eval as eval_bench
 from fgrl.bench import exchange, mcap, scenarios, sim, train
 
-BENCHMARKS = {"sim": sim, "scenarios": scenarios, "train": train, "exchange": exchange, "mcap": mcap}
+BENCHMARKS = {
+    "sim": sim,
+    "scenarios": scenarios,
+    "train": train,
+    "exchange": exchange,
+    "mcap": mcap,
+    "eval": eval_bench,
+}
 
 
 def machine() -> dict:

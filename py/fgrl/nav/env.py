@@ -23,6 +23,19 @@ from fgrl.simclient import Observation, SimClient
 OUTCOMES = ("success", "collision", "timeout")
 
 
+def judge(
+    *, distance: float, d_min: float, in_contact: bool, steps: int, task: TaskConfig
+) -> tuple[bool, bool, str | None]:
+    """(arrived, collided, outcome or None while the episode goes on) after a step (spec: termination)."""
+    arrived = distance < task.arrival_distance
+    collided = d_min <= task.collision_distance or in_contact
+    if collided:
+        return arrived, True, "collision"
+    if arrived:
+        return True, False, "success"
+    return False, False, "timeout" if steps >= task.max_steps else None
+
+
 class NavEnv(gym.Env):
     """Mapless navigation to a goal among obstacles, from a 2D LiDAR alone."""
 
@@ -91,16 +104,16 @@ class NavEnv(gym.Env):
         self._steps += 1
         distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         d_min = float(np.min(o.ranges))
-        arrived = distance < self.task.arrival_distance
-        collided = d_min <= self.task.collision_distance or o.in_contact
+        arrived, collided, outcome = judge(
+            distance=distance, d_min=d_min, in_contact=o.in_contact, steps=self._steps, task=self.task
+        )
         terms = reward(
             d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
             arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
         )  # fmt: skip
         self._distance = distance
         terminated = collided or arrived
-        truncated = not terminated and self._steps >= self.task.max_steps
-        outcome = "collision" if collided else "success" if arrived else "timeout" if truncated else None
+        truncated = outcome == "timeout"
         info = {"outcome": outcome, "steps": self._steps, "distance": distance, "d_min": d_min}
         return self._obs(o), float(terms.total), terminated, truncated, info
 

@@ -1,0 +1,163 @@
+"""fgrl-eval: greedy evaluation of trained policies, as in the paper's section 4.1.
+
+Each MODEL (a policy file, or a run or agent directory holding policy.pt or
+global-policy.pt) runs N episodes in each environment. Episode i of an environment
+is the same layout for every model at a given --seed, so models are compared on
+identical episodes. Reports success, collision and timeout rates and the average
+steps of successful episodes, as a table and, with --json, as
+{model: {env: {success_rate, collision_rate, timeout_rate, avg_success_steps, episodes}}}.
+
+fgrl-eval starts its own simulator (in a private network namespace when it may),
+so it never disturbs a training on the same machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
+from fgrl.nav.files import atomic_write_text
+from fgrl.nav.policy import PolicyError, load_policy
+from fgrl.netns import private_network_or_default
+from fgrl.processes import start_sim
+from fgrl.scenarios import ScenarioError, resolve
+
+DEFAULT_ENVS = "env1,env2,env3,env4,env5,env6"
+
+
+def find_policy(path: Path) -> Path:
+    """A policy file, or the policy inside a run directory (global first, then an agent's)."""
+    if path.is_file():
+        return path
+    for candidate in ("global-policy.pt", "aggregator/global-policy.pt", "policy.pt", "agent0/policy.pt"):
+        if (path / candidate).is_file():
+            return path / candidate
+    raise PolicyError(f"{path}: no policy file there (policy.pt, global-policy.pt or aggregator/global-policy.pt)")
+
+
+def model_name(path: Path, taken: set[str]) -> str:
+    """The file's stem; for the generic names policy.pt and global-policy.pt, with its directory."""
+    generic = path.stem in ("policy", "global-policy") and path.parent.name
+    name = f"{path.parent.name}/{path.stem}" if generic else path.stem
+    base, k = name, 1
+    while name in taken:
+        k += 1
+        name = f"{base}#{k}"
+    return name
+
+
+def table(results: dict) -> str:
+    envs = list(next(iter(results.values())))
+    width = max(10, *(len(m) for m in results))
+    lines = []
+    for env in envs:
+        lines.append(f"\n{env}: {'model':{width}s} {'success':>8s} {'collision':>9s} {'timeout':>8s} {'avg steps':>9s}")
+        for model, per_env in results.items():
+            r = per_env[env]
+            steps = f"{r['avg_success_steps']:.0f}" if r["avg_success_steps"] is not None else "-"
+            lines.append(
+                f"{'':{len(env) + 1}s} {model:{width}s} {r['success_rate']:8.0%} {r['collision_rate']:9.0%} "
+                f"{r['timeout_rate']:8.0%} {steps:>9s}"
+            )
+    return "\n".join(lines).lstrip("\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fgrl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="policy files or run directories")
+    p.add_argument("--envs", default=DEFAULT_ENVS, help=f"environments (default: {DEFAULT_ENVS})")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per model and environment (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="layout seed; the same for every model (default: 0)")
+    p.add_argument("--worlds", type=int, default=16, help="episodes run at once (default: 16)")
+    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the policy's, 1000)")
+    p.add_argument("--json", type=Path, default=None, help="write the results here")
+    p.add_argument("--render", type=Path, default=None, metavar="DIR", help="write PNGs of chosen episodes here")
+    p.add_argument("--render-episodes", default="0,1,2", help="episode indices to render (default: 0,1,2)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 1 or args.worlds < 1:
+        print("fgrl-eval: error: --episodes and --worlds must be >= 1", file=sys.stderr)
+        return 2
+    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    try:
+        for e in envs:
+            resolve(e)
+        paths = [find_policy(m) for m in args.models]
+        policies, taken = {}, set()
+        for path in paths:
+            name = model_name(path, taken)
+            taken.add(name)
+            policies[name] = load_policy(path)
+        render = {int(x) for x in args.render_episodes.split(",") if x.strip()} if args.render else set()
+    except (ScenarioError, PolicyError, ValueError) as exc:
+        print(f"fgrl-eval: error: {exc}", file=sys.stderr)
+        return 2
+    results: dict[str, dict[str, dict]] = {name: {} for name in policies}
+    started = time.monotonic()
+    with private_network_or_default() as url:
+        sim = start_sim(lcm_url=url, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
+        evaluator = Evaluator(worlds=args.worlds, lcm_url=url)
+        try:
+            for name, policy in policies.items():
+                task = policy.task
+                if args.max_steps:
+                    from dataclasses import replace
+
+                    task = replace(task, max_steps=args.max_steps)
+                for env in envs:
+
+                    def progress(done, total, name=name, env=env):
+                        if not args.quiet and sys.stderr.isatty():
+                            print(f"\r{name} {env}: {done}/{total}", end="", file=sys.stderr, flush=True)
+
+                    episodes = evaluator.run(
+                        policy, env, episodes=args.episodes, seed=args.seed, task=task, record=render, progress=progress
+                    )
+                    summary = summarize(episodes)
+                    low, high = wilson_interval(round(summary["success_rate"] * args.episodes), args.episodes)
+                    summary["success_rate_95ci"] = [round(low, 3), round(high, 3)]
+                    results[name][env] = summary
+                    if not args.quiet:
+                        print(
+                            f"\r{name} {env}: success {summary['success_rate']:.0%} "
+                            f"[{time.monotonic() - started:.0f} s]          ",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+                    if args.render:
+                        _render(args.render, name, env, [e for e in episodes if e.index in render])
+        finally:
+            evaluator.close()
+            sim.stop()
+    print(table(results))
+    wall = time.monotonic() - started
+    print(f"\n{len(policies)} model(s) x {len(envs)} environment(s) x {args.episodes} episodes in {wall:.0f} s")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+def _render(directory: Path, model: str, env: str, episodes) -> None:
+    from fgrl.logs.render import Episode, render_png
+
+    directory.mkdir(parents=True, exist_ok=True)
+    for e in episodes:
+        reset = e.layout.reset(robot="eval", episode_id=e.index)
+        ep = Episode("eval", reset, e.layout.goal, poses=e.poses, scans=e.scans)
+        out = directory / f"{model.replace('/', '_')}-{env}-ep{e.index}.png"
+        render_png(ep, out, title=f"{model}, {env} episode {e.index}: {e.outcome} in {e.steps} steps")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

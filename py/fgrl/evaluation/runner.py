@@ -1,0 +1,185 @@
+"""Greedy evaluation of policies on many episodes at once.
+
+One simulator serves W worlds, one robot each; all active robots step together
+and the policy acts for all of them in one forward pass. Episode i of a scenario
+at a given seed is always the same layout (LayoutGenerator's random access), so
+every model meets the very same episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import lcm
+import numpy as np
+
+from fgrl import channels
+from fgrl.nav.config import TaskConfig
+from fgrl.nav.env import judge
+from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.policy import Policy
+from fgrl.scenarios import LayoutGenerator, resolve
+from fgrl.simclient import Observation, SimClient, SimulatorSilent
+
+EVAL_PREFIX = "fgrl-eval"
+
+
+@dataclass
+class EpisodeResult:
+    scenario: str
+    index: int
+    outcome: str
+    steps: int
+    layout: object = None
+    poses: list[tuple[float, float, float]] = field(default_factory=list)  # only for recorded episodes
+    scans: list[tuple[float, float, list[float]]] = field(default_factory=list)
+
+
+@dataclass
+class _Active:
+    index: int
+    layout: object
+    obs: Observation
+    steps: int = 0
+    record: bool = False
+    poses: list = field(default_factory=list)
+    scans: list = field(default_factory=list)
+
+
+def summarize(results: Iterable[EpisodeResult]) -> dict:
+    """Success, collision and timeout rates and average successful steps (paper section 4.1)."""
+    results = list(results)
+    n = len(results)
+    counts = {k: sum(r.outcome == k for r in results) for k in ("success", "collision", "timeout")}
+    steps = [r.steps for r in results if r.outcome == "success"]
+    return {
+        "success_rate": counts["success"] / n if n else 0.0,
+        "collision_rate": counts["collision"] / n if n else 0.0,
+        "timeout_rate": counts["timeout"] / n if n else 0.0,
+        "avg_success_steps": float(np.mean(steps)) if steps else None,
+        "episodes": n,
+    }
+
+
+class Evaluator:
+    """W robots of one simulator, each in its own world, stepped together."""
+
+    def __init__(
+        self,
+        *,
+        worlds: int = 16,
+        lcm_url: str | None = None,
+        prefix: str = EVAL_PREFIX,
+        timeout_s: float = 0.5,
+        retries: int = 6,
+    ) -> None:
+        if worlds < 1:
+            raise ValueError("worlds must be >= 1")
+        self.lc = lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
+        self.clients = [
+            SimClient(f"eval{k}", prefix=prefix, timeout_s=timeout_s, retries=retries, lc=self.lc)
+            for k in range(worlds)
+        ]
+        self._ids = (int.from_bytes(os.urandom(4), "big") >> 1) << 32
+        self.prefix = prefix
+
+    def _next_id(self) -> int:
+        self._ids += 1
+        return self._ids
+
+    def run(
+        self,
+        policy: Policy,
+        scenario: str,
+        *,
+        episodes: int,
+        seed: int,
+        task: TaskConfig | None = None,
+        record: set[int] = frozenset(),
+        progress=None,
+    ) -> list[EpisodeResult]:
+        """Episodes 0..episodes-1 of `scenario` at layout seed `seed`, greedily; in index order."""
+        task = task or policy.task
+        layouts = LayoutGenerator(resolve(scenario), seed=seed)
+        todo = deque(range(episodes))
+        active: dict[int, _Active] = {}
+        done: list[EpisodeResult] = []
+        while todo or active:
+            for k, client in enumerate(self.clients):
+                if k not in active and todo:
+                    i = todo.popleft()
+                    layout = layouts.layout(i)
+                    o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
+                    active[k] = _Active(i, layout, o, record=i in record)
+            keys = list(active)
+            obs = np.stack([self._observe(active[k], task) for k in keys])
+            actions = np.atleast_2d(policy.act(obs))
+            commands = {}
+            for k, a in zip(keys, actions, strict=True):
+                commands[k] = action_to_velocity(a, task)
+                self.clients[k].send_command(*commands[k])
+            for k in keys:
+                state, client = active[k], self.clients[k]
+                o = self._next(client, commands[k])
+                state.obs, state.steps = o, state.steps + 1
+                distance = goal_polar(o.x, o.y, o.yaw, state.layout.goal)[0]
+                d_min = float(np.min(o.ranges))
+                _, _, outcome = judge(
+                    distance=distance, d_min=d_min, in_contact=o.in_contact, steps=state.steps, task=task
+                )
+                if state.record:
+                    self._remember(state, o)
+                if outcome is not None:
+                    layout = state.layout if state.record else None
+                    done.append(
+                        EpisodeResult(scenario, state.index, outcome, state.steps, layout, state.poses, state.scans)
+                    )
+                    del active[k]
+                    if progress:
+                        progress(len(done), episodes)
+        return sorted(done, key=lambda r: r.index)
+
+    @staticmethod
+    def _observe(state: _Active, task: TaskConfig) -> np.ndarray:
+        o = state.obs
+        if state.record and not state.poses:
+            Evaluator._remember(state, o)
+        return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, state.layout.goal, task)
+
+    @staticmethod
+    def _remember(state: _Active, o: Observation) -> None:
+        state.poses.append((o.x, o.y, o.yaw))
+        state.scans.append((o.angle_min, o.angle_increment, [float(r) for r in o.ranges]))
+
+    @staticmethod
+    def _next(client: SimClient, command: tuple[float, float]) -> Observation:
+        """The observation after the command already sent; re-sends it when one is lost."""
+        answered = client.seq
+        for attempt in range(client.retries):
+            if attempt:
+                client.send_command(*command, answers_seq=answered)
+            o = client.wait_for(answered + 1, client.timeout_s)
+            if o is not None:
+                return o
+        raise SimulatorSilent(
+            f"no observation for {client.robot!r} after {client.retries} sends on "
+            f"{channels.command(client.prefix, client.robot)}"
+        )
+
+    def close(self) -> None:
+        for c in self.clients:
+            c.close()
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% confidence interval of a rate from n episodes (how far 100 episodes can be trusted)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
