@@ -55,11 +55,15 @@ def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, .
 def load_policy(path: str | Path) -> Policy:
     path = Path(path)
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+        # Policy files travel (to robots, between people): no pickled code in them. A
+        # checkpoint.pt is the user's own training state (numpy RNG states need pickle).
+        blob = torch.load(path, map_location="cpu", weights_only=path.name != "checkpoint.pt")
     except FileNotFoundError:
         raise PolicyError(f"{path}: no such file") from None
     except Exception as exc:
         raise PolicyError(f"{path}: not a policy file ({exc})") from None
+    if isinstance(blob, dict) and "td3" in blob and "config" in blob:  # an agent's training checkpoint
+        return _from_checkpoint(path, blob)
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise PolicyError(
             f"{path}: not a policy file (format {blob.get('format') if isinstance(blob, dict) else None!r})"
@@ -73,3 +77,16 @@ def load_policy(path: str | Path) -> Policy:
     except RuntimeError as exc:
         raise PolicyError(f"{path}: weights do not fit the network they declare ({exc})") from None
     return Policy(actor, task, dict(blob.get("meta", {})))
+
+
+def _from_checkpoint(path: Path, blob: dict) -> Policy:
+    """The actor of a training checkpoint (fgrl-agent's checkpoint.pt), to evaluate a run in flight."""
+    config = blob["config"]
+    fields = {f.name for f in dataclasses.fields(TaskConfig)}
+    task = TaskConfig(**{k: v for k, v in config["task"].items() if k in fields})
+    actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]))
+    try:
+        actor.load_state_dict(blob["td3"]["actor"])
+    except RuntimeError as exc:
+        raise PolicyError(f"{path}: the checkpoint's actor does not fit its configuration ({exc})") from None
+    return Policy(actor, task, {"checkpoint": str(path), "episode": blob.get("episode")})

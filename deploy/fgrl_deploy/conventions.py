@@ -1,0 +1,87 @@
+"""The two conversions where a trained policy most often fails on a real robot, each one function.
+
+Scan: a LiDAR's full revolution -> the policy's beams. Training (fgrl-sim, the spec)
+uses 24 beams over the front 180 degrees, beam 0 at the robot's right (-90 deg), the
+last at its left (+90 deg), counter-clockwise, REP 103 (x forward, y left); a beam with
+no return reads range_max (3.5 m). A full scan arrives as ranges[i] at angle
+angle_min + i * angle_increment (counter-clockwise, radians; ROS's LaserScan and the
+bridge's LDS drivers both deliver this order). Each policy beam takes the reading whose
+angle is nearest to its own (what the simulator's ray does); 0, negative, NaN and
+infinite readings, and readings below the sensor's range_min, are "no return".
+
+Speed: the policy acts in the training profile's units (paper: v in [0, 1] m/s,
+w in [-1, 1] rad/s); a Burger tops out at 0.22 m/s and 2.84 rad/s. The bridge scales
+v and w by one factor k = min(v_robot / v_train, w_robot / w_train), so the robot drives
+the very paths the policy chose (same curvature v / w), k times slower; the odometry the
+policy sees is divided by k, so its observation stays in training units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def policy_beams(
+    ranges,
+    angle_min: float,
+    angle_increment: float,
+    *,
+    beams: int = 24,
+    fov: float = math.pi,
+    range_max: float = 3.5,
+    range_min: float = 0.0,
+) -> np.ndarray:
+    """The policy's `beams` readings [m] over the front `fov`, beam 0 at -fov/2, from a full scan."""
+    r = np.asarray(ranges, dtype=np.float64)
+    n = len(r)
+    if n == 0:
+        raise ValueError("an empty scan")
+    if not (math.isfinite(angle_increment) and angle_increment > 0):
+        raise ValueError(f"angle_increment must be positive (counter-clockwise), got {angle_increment}")
+    targets = -fov / 2 + np.arange(beams) * (fov / (beams - 1))
+    # Index of the reading nearest each target angle, on the circle.
+    offsets = np.mod(targets - angle_min, 2 * math.pi)
+    index = np.rint(offsets / angle_increment).astype(np.int64)
+    covered = n * angle_increment >= 2 * math.pi - 1e-6
+    index = np.mod(index, n) if covered else index
+    out = np.full(beams, range_max, dtype=np.float64)
+    inside = (index >= 0) & (index < n)
+    picked = r[index[inside]]
+    valid = np.isfinite(picked) & (picked > 0) & (picked >= range_min)
+    values = np.where(valid, np.minimum(picked, range_max), range_max)
+    out[inside] = values
+    return out.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class SpeedLimits:
+    v_max: float  # [m/s]
+    w_max: float  # [rad/s]
+
+
+PAPER = SpeedLimits(1.0, 1.0)
+BURGER = SpeedLimits(0.22, 2.84)
+WAFFLE_PI = SpeedLimits(0.26, 1.82)
+PROFILES = {"burger": BURGER, "waffle_pi": WAFFLE_PI, "waffle": WAFFLE_PI}
+
+
+def time_scale(train: SpeedLimits, robot: SpeedLimits) -> float:
+    """k: the robot runs the training paths k times slower (k <= 1 keeps both speeds in limits)."""
+    return min(robot.v_max / train.v_max, robot.w_max / train.w_max, 1.0)
+
+
+def to_robot(v: float, w: float, train: SpeedLimits, robot: SpeedLimits) -> tuple[float, float]:
+    """A policy command (training units) -> the robot's command, clamped to the robot's limits."""
+    k = time_scale(train, robot)
+    v_r = min(max(v * k, 0.0), robot.v_max)  # the policy never reverses
+    w_r = min(max(w * k, -robot.w_max), robot.w_max)
+    return v_r, w_r
+
+
+def to_policy(v: float, w: float, train: SpeedLimits, robot: SpeedLimits) -> tuple[float, float]:
+    """The robot's measured speeds -> the training units the policy's observation expects."""
+    k = time_scale(train, robot)
+    return v / k, w / k

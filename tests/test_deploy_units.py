@@ -1,0 +1,193 @@
+"""The bridge's pure parts: scan and speed conventions, Protocol 2.0, LiDAR packets, odometry, safety."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from fgrl_deploy import dxl, lds
+from fgrl_deploy.conventions import BURGER, PAPER, SpeedLimits, policy_beams, time_scale, to_policy, to_robot
+from fgrl_deploy.odometry import BURGER_WHEELS, WheelOdometry, imu_yaw
+from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
+
+
+# -- the scan convention ----------------------------------------------------------------
+def full_scan(fn, n=360):
+    """ranges[i] at i degrees counter-clockwise from +x, from a function of the angle [deg]."""
+    return [fn(i * 360.0 / n) for i in range(n)]
+
+
+def test_beam_order_direction_and_angles():
+    # Each reading is its own angle in degrees /100: the beams must read -90, -82.2, ..., +90 degrees.
+    ranges = full_scan(lambda a: ((a + 180) % 360 - 180) / 100 + 2.0)
+    beams = policy_beams(ranges, 0.0, math.radians(1.0))
+    expected = [2.0 + round(-90 + k * 180 / 23) / 100 for k in range(24)]
+    assert beams == pytest.approx(expected, abs=1e-6)
+    assert beams[0] < beams[12] < beams[23]  # beam 0 on the right, the last on the left
+
+
+def test_an_obstacle_on_the_left_shows_in_the_last_beams_only():
+    ranges = full_scan(lambda a: 0.8 if 80 <= a <= 100 else 3.0)
+    beams = policy_beams(ranges, 0.0, math.radians(1.0))
+    assert beams[-1] == pytest.approx(0.8) and beams[-2] == pytest.approx(0.8)
+    assert np.allclose(beams[:-2], 3.0)
+
+
+def test_no_return_values_and_clipping():
+    ranges = full_scan(lambda a: 9.0)  # beyond range_max
+    ranges[0] = 0.0  # LDS: 0 is no return
+    ranges[90] = float("nan")
+    ranges[270] = float("inf")
+    ranges[360 - 45] = 0.05  # below the sensor's minimum
+    beams = policy_beams(ranges, 0.0, math.radians(1.0), range_min=0.12)
+    assert np.all(beams == np.float32(3.5))
+
+
+def test_a_scan_starting_at_minus_pi_and_other_resolutions():
+    # ROS-style scan from -pi with 720 readings: the same geometry must give the same beams.
+    fn = lambda a: 1.0 + 0.5 * math.cos(math.radians(a))  # noqa: E731
+    a = policy_beams(full_scan(fn), 0.0, math.radians(1.0))
+    ranges = [fn(-180 + i * 0.5) for i in range(720)]
+    b = policy_beams(ranges, -math.pi, math.radians(0.5))
+    assert a == pytest.approx(b, abs=0.01)
+    with pytest.raises(ValueError):
+        policy_beams(ranges, 0.0, -0.01)  # clockwise order must be converted first
+    with pytest.raises(ValueError):
+        policy_beams([], 0.0, 0.1)
+
+
+def test_a_partial_scan_reads_no_return_outside_its_field_of_view():
+    ranges = [1.0] * 91  # 0..90 degrees only
+    beams = policy_beams(ranges, 0.0, math.radians(1.0))
+    assert np.allclose(beams[12:], 1.0) and np.allclose(beams[:12], 3.5)
+
+
+# -- the speed convention ---------------------------------------------------------------
+def test_speeds_keep_the_paths_curvature_and_the_robots_limits():
+    k = time_scale(PAPER, BURGER)
+    assert k == pytest.approx(0.22)
+    v, w = to_robot(1.0, -1.0, PAPER, BURGER)
+    assert (v, w) == pytest.approx((0.22, -0.22))
+    assert v / w == pytest.approx(1.0 / -1.0)  # the same curvature
+    assert to_robot(5.0, 9.0, PAPER, BURGER) == pytest.approx((0.22, 1.98))  # v clamped, w = 9 k
+    assert to_robot(0.0, 20.0, PAPER, BURGER)[1] == pytest.approx(2.84)  # w clamped
+    assert to_robot(-0.5, 0.0, PAPER, BURGER)[0] == 0.0  # never backwards
+    assert to_policy(*to_robot(0.5, 0.3, PAPER, BURGER), PAPER, BURGER) == pytest.approx((0.5, 0.3))
+    fast = SpeedLimits(2.0, 4.0)
+    assert time_scale(PAPER, fast) == 1.0  # never faster than trained
+
+
+# -- Protocol 2.0 -----------------------------------------------------------------------
+def test_crc_and_packets_match_the_reference_check_values():
+    assert dxl.crc16(b"123456789") == 0xFEE8
+    assert dxl.instruction(1, dxl.PING).hex() == "fffffd0001030001194e"
+    assert dxl.read_instruction(200, 10, 172).hex() == "fffffd00c8070002" + "0a00ac00b62f"
+
+
+def test_stuffing_round_trips_and_counts_in_the_length():
+    params = b"\x00\xff\xff\xfd\x01"
+    packet = dxl.write_instruction(200, 150, params)
+    assert b"\xff\xff\xfd\xfd" in packet[7:]
+    dxl_id, inst, got = dxl.parse(packet)
+    assert (dxl_id, inst, got) == (200, dxl.WRITE, struct.pack("<H", 150) + params)
+    assert struct.unpack_from("<H", packet, 5)[0] == len(packet) - 7
+
+
+def test_malformed_packets_are_refused_and_a_stream_is_split():
+    good = dxl.status(200, 0, b"\x01\x02")
+    bad_crc = good[:-1] + bytes([good[-1] ^ 1])
+    for packet, why in ((bad_crc, "CRC"), (good[:-3], "length"), (b"\x00" * 12, "header")):
+        with pytest.raises(dxl.PacketError, match=why):
+            dxl.parse(packet)
+    stream = bytearray(b"junk" + good + dxl.status(200, 0) + good[:5])
+    packets = dxl.split(stream)
+    assert packets == [good, dxl.status(200, 0)] and bytes(stream) == good[:5]
+
+
+def test_velocity_command_and_status_block_layout():
+    data = dxl.velocity_command(0.22, -1.5)
+    assert struct.unpack("<6i", data) == (22, 0, 0, 0, 0, -150)
+    block = bytearray(172)
+    struct.pack_into("<ii", block, 136 - 10, 4096, -2048)
+    struct.pack_into("<ffff", block, 96 - 10, 1.0, 0.0, 0.0, 0.0)
+    values = dxl.decode_status_block(bytes(block))
+    assert values["ticks"] == (4096, -2048) and values["orientation"] == (1.0, 0.0, 0.0, 0.0)
+
+
+# -- LiDAR packets ------------------------------------------------------------------------
+def lds01_revolution(fn_mm) -> bytes:
+    """A revolution for range fn_mm(ccw_degree); raw sample n holds ranges[359 - n]."""
+    out = b""
+    for p in range(60):
+        out += lds.lds01_packet(p, [fn_mm(359 - (6 * p + k)) for k in range(6)])
+    return out
+
+
+def test_lds01_revolutions_come_out_counter_clockwise_and_bad_bytes_are_counted():
+    parser = lds.Lds01Parser()
+    rev = lds01_revolution(lambda a: 1000 + a)
+    stream = b"\x00\x13" + rev + b"\xfa\x01garbage" + rev + rev[:42]  # noise, two turns, the next begins
+    damaged = bytearray(rev)
+    damaged[100] ^= 0xFF  # a range byte flipped: checksum mismatch, counted, not rejected
+    revolutions = parser.feed(stream) + parser.feed(bytes(damaged) + rev[:42])
+    assert len(revolutions) == 3
+    assert revolutions[0].ranges[:3] == [1.0, 1.001, 1.002] and revolutions[0].ranges[359] == 1.359
+    assert parser.counters.bad_sync > 0 and parser.counters.bad_checksum == 1
+    assert revolutions[0].rpm == 300.0
+
+
+def test_lds01_revolution_with_a_missing_packet_is_dropped():
+    parser = lds.Lds01Parser()
+    rev = lds01_revolution(lambda a: 2000)
+    without = rev[: 10 * 42] + rev[11 * 42 :]
+    assert parser.feed(rev + without + rev + rev[:42]) and parser.counters.bad_packets == 1
+
+
+def test_lds02_packets_crc_and_angles():
+    parser = lds.Lds02Parser()
+    stream = b""
+    for turn in range(2):
+        for start in range(0, 360, 12):  # clockwise raw angles; 12 points of 1 degree each
+            stream += lds.lds02_packet(start, start + 11, [1000 + ((360 - (start + k)) % 360) for k in range(12)])
+    stream += lds.lds02_packet(0, 11, [500] * 12)
+    bad = bytearray(lds.lds02_packet(0, 11, [1] * 12))
+    bad[10] ^= 1
+    revs = parser.feed(b"\x54\x00" + bytes(bad) + stream)
+    assert len(revs) >= 1
+    assert revs[-1].ranges[1] == pytest.approx(1.001) and revs[-1].ranges[90] == pytest.approx(1.090)
+    assert parser.counters.bad_checksum >= 1
+
+
+# -- odometry and safety ----------------------------------------------------------------
+def test_odometry_from_ticks_as_turtlebot3_node():
+    odom = WheelOdometry(BURGER_WHEELS, use_imu=False)
+    odom.update((0, 0), 0.0)
+    per_metre = 4096 / (2 * math.pi * 0.033)
+    odom.update((round(per_metre), round(per_metre)), 1.0)  # both wheels 1 m
+    assert (odom.x, odom.y, odom.yaw) == pytest.approx((1.0, 0.0, 0.0), abs=1e-3)
+    assert odom.v == pytest.approx(1.0, abs=1e-3)
+    quarter = math.pi / 2 * 0.160 / 2 * per_metre  # turn in place by +90 degrees
+    odom.update((round(per_metre - quarter), round(per_metre + quarter)), 2.0)
+    assert odom.yaw == pytest.approx(math.pi / 2, abs=1e-3) and odom.x == pytest.approx(1.0, abs=1e-3)
+    imu = WheelOdometry(BURGER_WHEELS)
+    imu.update((0, 0), 0.0, imu=0.3)
+    imu.update((100, 100), 0.1, imu=0.5)  # the IMU's yaw change wins over the wheels'
+    assert imu.yaw == pytest.approx(0.2)
+    assert imu_yaw(math.cos(0.4), 0, 0, math.sin(0.4)) == pytest.approx(0.8)
+
+
+def test_emergency_stop_watches_the_direction_of_travel_only():
+    cfg = SafetyConfig(stop_distance=0.3)
+    ranges = [3.0] * 360
+    ranges[0] = 0.2  # straight ahead
+    assert blocked(ranges, 0.0, math.radians(1), 0.1, 0.0, cfg)
+    assert not blocked(ranges, 0.0, math.radians(1), 0.0, 1.0, cfg)  # turning in place
+    side = [3.0] * 360
+    side[90] = 0.2  # to the left
+    assert not blocked(side, 0.0, math.radians(1), 0.1, 0.0, cfg)
+    d = Deadman(0.5)
+    assert d.stale(0.0)
+    d.feed(1.0)
+    assert not d.stale(1.4) and d.stale(1.6)
