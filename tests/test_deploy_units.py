@@ -148,7 +148,7 @@ def test_lds01_revolution_with_a_missing_packet_is_dropped():
 def test_lds02_packets_crc_and_angles():
     parser = lds.Lds02Parser()
     stream = b""
-    for turn in range(2):
+    for _ in range(2):
         for start in range(0, 360, 12):  # clockwise raw angles; 12 points of 1 degree each
             stream += lds.lds02_packet(start, start + 11, [1000 + ((360 - (start + k)) % 360) for k in range(12)])
     stream += lds.lds02_packet(0, 11, [500] * 12)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 LDS01_BAUD = 230400
 LDS01_PACKET = 42
@@ -116,7 +116,9 @@ def crc8(data: bytes) -> int:
     return c
 
 
-def lds02_packet(start_deg: float, end_deg: float, distances_mm: list[int], speed_dps: int = 1800, stamp: int = 0) -> bytes:
+def lds02_packet(
+    start_deg: float, end_deg: float, distances_mm: list[int], speed_dps: int = 1800, stamp: int = 0
+) -> bytes:
     """One 47-byte LD08 packet (for emulators): 12 points from start to end angle."""
     body = bytes([0x54, 0x2C]) + struct.pack("<HH", speed_dps, round(start_deg * 100) % 36000)
     for mm in distances_mm:
