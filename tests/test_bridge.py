@@ -10,6 +10,7 @@ import math
 import os
 import pty
 import struct
+import subprocess
 import sys
 import threading
 import time
@@ -302,3 +303,35 @@ def test_serial_bridge_against_lds01_and_opencr_emulators(lcm_bus, tmp_path):
         lidar.running = opencr.running = False
     assert opencr.velocity_writes()[-1] == (0, 0)
     assert opencr.writes[-1] == (dxl.TORQUE_ENABLE, b"\x00")  # torque off on exit
+
+
+def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
+    import json
+
+    import torch
+    from fgrl.nav.config import TaskConfig, TD3Config
+    from fgrl.nav.networks import Actor
+    from fgrl.nav.policy import save_policy
+
+    torch.manual_seed(0)
+    policy = tmp_path / "policy.pt"
+    save_policy(policy, Actor(28, 2, TD3Config().hidden), TaskConfig(), TD3Config().hidden)
+    out = tmp_path / "trial"
+    done = subprocess.run(
+        [sys.executable, "-m", "fgrl_deploy.field_trial", "--policy", str(policy), "--sim", "--trials", "3",
+         "--out", str(out), "--max-steps", "150", "--lcm-url", lcm_bus],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trials"] == 3 and summary["robot_runs"] == 6 and summary["mode"] == "sim"
+    assert summary["success_rate"] + summary["collision_rate"] + summary["timeout_rate"] == pytest.approx(1.0)
+    from fgrl.logs.mcap_export import read_log
+
+    for k in range(3):
+        record = json.loads((out / f"trial-{k:02d}.json").read_text())
+        assert set(record["robots"]) == {"tb3_0", "tb3_1"}
+        for r in record["robots"].values():
+            assert r["outcome"] in ("success", "collision", "timeout") and 0 < r["steps"] <= 150
+        channels = {c for _, c, _ in read_log(out / record["log"])}
+        assert {"fgrl/tb3_0/CMD", "fgrl/tb3_1/SCAN", "fgrl/SIM/RESET"} <= channels  # the trial's whole bus

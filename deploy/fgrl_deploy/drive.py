@@ -1,0 +1,120 @@
+"""fgrl-drive: one trained policy driving one robot to one goal, over LCM.
+
+The same loop for a simulated robot (fgrl-sim) and a real one (fgrl-bridge): wait for
+the robot's next observation, act, send the command that answers it. The goal is given
+in the robot's start frame (metres forward, metres to the left of where it stands when
+the drive begins), so odometry that did not start at zero does not matter. The drive
+ends on arrival, collision or timeout and prints one JSON line with the outcome (after a
+first line {"ready": true} once it listens); with
+--hold it then keeps answering with zero velocity (a lockstep world with other robots
+must keep stepping) until SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from fgrl import channels
+from fgrl.nav.env import judge
+from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.policy import PolicyError, load_policy
+from fgrl.simclient import SimClient, SimulatorSilent
+
+
+def start_frame_goal(start: tuple[float, float, float], local: tuple[float, float]) -> tuple[float, float]:
+    """A goal given in the start frame (forward, left) in the odometry frame."""
+    x0, y0, yaw0 = start
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    return x0 + c * local[0] - s * local[1], y0 + s * local[0] + c * local[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fgrl-drive", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--robot", required=True)
+    p.add_argument("--policy", type=Path, required=True, help="a policy file (policy.pt, global-policy.pt)")
+    p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("FORWARD", "LEFT"), help="[m], start frame")
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
+    p.add_argument("--lcm-url", default=None)
+    p.add_argument("--max-steps", type=int, default=None, help="timeout in steps (default: the policy's)")
+    p.add_argument("--max-seconds", type=float, default=None, help="timeout in wall seconds (real robots)")
+    p.add_argument("--observation-timeout", type=float, default=2.0, help="seconds without an observation: error")
+    p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for the first observation")
+    p.add_argument("--hold", action="store_true", help="after the outcome, answer with zero velocity until SIGTERM")
+    p.add_argument("--step-s", type=float, default=1 / 30, help="simulated seconds per step (for time to goal)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        policy = load_policy(args.policy)
+    except PolicyError as exc:
+        print(f"fgrl-drive: error: {exc}", file=sys.stderr)
+        return 2
+    task = replace(policy.task, max_steps=args.max_steps) if args.max_steps else policy.task
+    stopping = False
+
+    def stop(*_):
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGTERM, stop)
+    client = SimClient(
+        args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=args.observation_timeout, retries=1
+    )
+    print(json.dumps({"robot": args.robot, "ready": True}), flush=True)  # subscribed: a world may start
+    try:
+        o = client.observe(timeout_s=args.start_timeout)
+        goal = start_frame_goal((o.x, o.y, o.yaw), tuple(args.goal))
+        started, steps, outcome = time.monotonic(), 0, None
+        first_utime = o.utime
+        while not stopping and outcome is None:
+            a = policy.act(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task))
+            client.send_command(*action_to_velocity(a, task))
+            o = client.observe()
+            steps += 1
+            distance = goal_polar(o.x, o.y, o.yaw, goal)[0]
+            _, _, outcome = judge(
+                distance=distance, d_min=float(np.min(o.ranges)), in_contact=o.in_contact, steps=steps, task=task
+            )
+            if outcome is None and args.max_seconds and time.monotonic() - started > args.max_seconds:
+                outcome = "timeout"
+        if outcome is None:
+            return 130
+        result = {
+            "robot": args.robot, "outcome": outcome, "steps": steps,
+            "wall_s": round(time.monotonic() - started, 3),
+            "robot_time_s": round((o.utime - first_utime) / 1e6, 3),
+            "final_distance": round(goal_polar(o.x, o.y, o.yaw, goal)[0], 3),
+        }  # fmt: skip
+        print(json.dumps(result), flush=True)
+        while args.hold and not stopping:
+            client.send_command(0.0, 0.0)
+            try:
+                client.observe(timeout_s=0.2)
+            except SimulatorSilent:
+                pass
+        return 0
+    except SimulatorSilent as exc:
+        print(f"fgrl-drive: error: {exc}", file=sys.stderr)
+        return 3
+    finally:
+        try:
+            client.send_command(0.0, 0.0)
+        except RuntimeError:
+            pass
+        client.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

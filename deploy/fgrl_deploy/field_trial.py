@@ -1,0 +1,171 @@
+"""fgrl-field-trial: the paper's two-robot trial (section 4.5), on real TurtleBot3s or in the simulator.
+
+Two robots start facing each other at opposite ends of the arena; robot A's goal is the
+upper-right corner, robot B's the lower-left one, so their paths cross; four obstacles
+stand between them. One fgrl-drive process per robot runs the trained policy; the goals
+are handed to it in each robot's start frame (odometry frame of the trial's start).
+Each trial writes OUT/trial-NN.json (per robot: outcome, steps, time to goal) and
+OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success rate and the
+mean time to goal over all robot runs.
+
+  fgrl-field-trial --policy runs/x/aggregator/global-policy.pt --robots tb3_0 tb3_1 --out trial/
+      (with an fgrl-bridge running for each robot; you are asked to reset the robots between trials)
+  fgrl-field-trial --policy ... --sim --trials 3 --out trial-sim/
+      (both robots in one simulated world, each a moving obstacle for the other)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fgrl import channels
+from fgrl.nav.files import atomic_write_text
+from fgrl.nav.policy import PolicyError, load_policy
+from fgrl.processes import Child, start_sim
+from fgrl.simclient import SimClient
+from fgrl.world import Arena, Circle, RobotStart, WorldSpec, reset_message
+
+
+def layout(
+    size: float, margin: float
+) -> tuple[list[tuple[float, float, float]], list[tuple[float, float]], list[Circle]]:
+    """Starts (x, y, yaw), goals and the four obstacles of the trial, in an arena [0, size]^2."""
+    mid = size / 2
+    starts = [(margin, mid, 0.0), (size - margin, mid, math.pi)]  # facing each other
+    goals = [(size - margin, size - margin), (margin, margin)]  # upper-right, lower-left
+    q = size / 4
+    obstacles = [Circle((mid - q * 0.6, mid + q * 0.9), 0.25), Circle((mid + q * 0.6, mid - q * 0.9), 0.25),
+                 Circle((mid, mid + q * 1.6), 0.2), Circle((mid, mid - q * 1.6), 0.2)]  # fmt: skip
+    return starts, goals, obstacles
+
+
+def in_start_frame(start: tuple[float, float, float], goal: tuple[float, float]) -> tuple[float, float]:
+    """The goal as (forward, left) metres from the start pose."""
+    dx, dy = goal[0] - start[0], goal[1] - start[1]
+    c, s = math.cos(start[2]), math.sin(start[2])
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fgrl-field-trial", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--policy", type=Path, required=True, help="the trained (global) policy file")
+    p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")
+    p.add_argument("--trials", type=int, default=20, help="number of trials (default: 20, as the paper)")
+    p.add_argument("--out", type=Path, required=True, help="directory for the trial records and bus logs")
+    p.add_argument("--sim", action="store_true", help="run the trial in fgrl-sim instead of on robots")
+    p.add_argument("--arena", type=float, default=10.0, help="arena side [m] (default 10, the training arena)")
+    p.add_argument("--margin", type=float, default=1.5, help="starts and goals this far from the walls [m]")
+    p.add_argument("--max-steps", type=int, default=None, help="sim: steps before a timeout (default: the policy's)")
+    p.add_argument("--max-seconds", type=float, default=120.0, help="robots: seconds before a timeout (default: 120)")
+    p.add_argument("--yes", action="store_true", help="robots: do not wait for Enter between trials")
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
+    p.add_argument("--lcm-url", default=None)
+    return p
+
+
+def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
+    log_path = args.out / f"trial-{k:02d}.lcmlog"
+    recorder = Child([sys.executable, "-m", "fgrl.logs.cli", "record", "--quiet", "--force", str(log_path), *bus_args])
+    drivers = []
+    try:
+        time.sleep(0.3)
+        for name, start, goal in zip(args.robots, starts, goals, strict=True):
+            forward, left = in_start_frame(start, goal)
+            argv = [sys.executable, "-m", "fgrl_deploy.drive", "--robot", name, "--policy", str(args.policy),
+                    "--goal", f"{forward:.4f}", f"{left:.4f}", "--prefix", args.prefix, "--hold",
+                    *bus_args]  # fmt: skip
+            argv += ["--max-steps", str(args.max_steps)] if args.max_steps and args.sim else []
+            argv += ["--max-seconds", str(args.max_seconds)] if not args.sim else []
+            drivers.append((name, subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)))
+        for name, proc in drivers:  # each says when it listens: only then may the world start
+            if '"ready"' not in proc.stdout.readline():
+                raise RuntimeError(f"fgrl-drive for {name} did not start (exit {proc.poll()})")
+        if args.sim:
+            spec = WorldSpec(
+                robots=[RobotStart(n, *s, goal=g) for n, s, g in zip(args.robots, starts, goals, strict=True)],
+                obstacles=obstacles,
+                arena=Arena(0.0, 0.0, args.arena, args.arena),
+            )
+            with SimClient(args.robots[0], lcm_url=args.lcm_url, prefix=args.prefix) as c:
+                c.reset(reset_message(spec, episode_id=(int.from_bytes(os.urandom(3), "big") << 16) + k, seed=k))
+        results = {}
+        for name, proc in drivers:
+            line = proc.stdout.readline()
+            try:
+                results[name] = json.loads(line)
+            except json.JSONDecodeError:
+                results[name] = {"robot": name, "outcome": "error", "detail": f"drive exited {proc.poll()}"}
+    finally:
+        for _, proc in drivers:
+            proc.terminate()
+        for _, proc in drivers:
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        recorder.stop()
+    for r in results.values():
+        if r.get("outcome") == "success":
+            r["time_to_goal_s"] = r["robot_time_s"] if args.sim else r["wall_s"]
+    record = {"trial": k, "robots": results, "log": log_path.name}
+    atomic_write_text(args.out / f"trial-{k:02d}.json", json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        load_policy(args.policy)
+    except PolicyError as exc:
+        print(f"fgrl-field-trial: error: {exc}", file=sys.stderr)
+        return 2
+    if args.trials < 1 or args.arena <= 2 * args.margin:
+        print("fgrl-field-trial: error: --trials must be >= 1 and --arena larger than twice --margin", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    starts, goals, obstacles = layout(args.arena, args.margin)
+    bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
+    sim = None
+    if args.sim:
+        sim = start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=subprocess.DEVNULL)
+    records = []
+    try:
+        for k in range(args.trials):
+            if not args.sim and not args.yes:
+                input(f"trial {k + 1}/{args.trials}: put the robots at their starts, then press Enter ")
+            record = run_trial(args, k, starts, goals, obstacles, bus_args)
+            records.append(record)
+            outcomes = ", ".join(f"{n} {r['outcome']}" for n, r in record["robots"].items())
+            print(f"trial {k + 1}/{args.trials}: {outcomes}", flush=True)
+    except KeyboardInterrupt:
+        print("\nfgrl-field-trial: interrupted; the trials so far are recorded", file=sys.stderr)
+    finally:
+        if sim:
+            sim.stop()
+    runs = [r for rec in records for r in rec["robots"].values()]
+    times = [r["time_to_goal_s"] for r in runs if "time_to_goal_s" in r]
+    summary = {
+        "trials": len(records), "robot_runs": len(runs), "mode": "sim" if args.sim else "robots",
+        "success_rate": sum(r["outcome"] == "success" for r in runs) / len(runs) if runs else 0.0,
+        "collision_rate": sum(r["outcome"] == "collision" for r in runs) / len(runs) if runs else 0.0,
+        "timeout_rate": sum(r["outcome"] == "timeout" for r in runs) / len(runs) if runs else 0.0,
+        "mean_time_to_goal_s": sum(times) / len(times) if times else None,
+        "policy": str(args.policy),
+    }  # fmt: skip
+    atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    mean = f"{summary['mean_time_to_goal_s']:.2f} s" if times else "-"
+    print(f"success {summary['success_rate']:.0%} of {len(runs)} robot runs, mean time to goal {mean}")
+    return 0 if len(records) == args.trials else 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
