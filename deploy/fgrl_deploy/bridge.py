@@ -21,7 +21,7 @@ import select
 import signal
 import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import lcm
 from fgrl import channels, msgs
@@ -58,8 +58,9 @@ class Bridge:
         self._own_cmd = channels.command(prefix, robot)
         # Every run's commands for a robot of this name, so that foreign ones are counted, not just unheard.
         self._sub = lc.subscribe(f".*/{re.escape(robot)}/CMD", self._on_command)
-        self.last_command_latency_s: float | None = None
-        self._last_sample_t: float | None = None
+        # When each observation left, to time the command that answers it (fgrl-bench bridge).
+        self._published: dict[int, float] = {}
+        self.latencies_s: deque[float] = deque(maxlen=10_000)
 
     def _on_command(self, channel: str, data: bytes) -> None:
         if channel != self._own_cmd:
@@ -83,11 +84,13 @@ class Bridge:
         self._stopped_by_deadman = False
         self.transport.command(v, w)
         self.counters["commands"] += 1
-        if self._last_sample_t is not None:
-            self.last_command_latency_s = time.monotonic() - self._last_sample_t
+        sent = self._published.pop(m.answers_seq, None)
+        if sent is not None:
+            self.latencies_s.append(time.monotonic() - sent)
 
     def publish(self, s) -> None:
         """One sample as ODOM then SCAN with a shared seq (what fgrl-sim does)."""
+        arrived = time.monotonic()
         self._last_full = (s.ranges, s.angle_min, s.angle_increment)
         beams = policy_beams(
             s.ranges, s.angle_min, s.angle_increment, beams=self.beams, range_max=self.range_max, range_min=s.range_min
@@ -102,7 +105,9 @@ class Bridge:
         scan.angle_min, scan.angle_increment = -math.pi / 2, math.pi / (self.beams - 1)
         scan.range_min, scan.range_max = 0.0, self.range_max
         scan.ranges, scan.num_ranges = [float(r) for r in beams], self.beams
-        self._last_sample_t = time.monotonic()
+        self._published[self.seq] = arrived
+        if len(self._published) > 100:  # unanswered ones: forget the oldest
+            del self._published[min(self._published)]
         self.lc.publish(channels.odometry(self.prefix, self.robot), o.encode())
         self.lc.publish(channels.scan(self.prefix, self.robot), scan.encode())
         self.seq += 1

@@ -10,7 +10,7 @@ import sys
 import time
 
 from fgrl.bench import eval as eval_bench
-from fgrl.bench import exchange, mcap, scenarios, sim, train
+from fgrl.bench import bridge, exchange, mcap, scenarios, sim, train
 
 BENCHMARKS = {
     "sim": sim,
@@ -19,6 +19,7 @@ BENCHMARKS = {
     "exchange": exchange,
     "mcap": mcap,
     "eval": eval_bench,
+    "bridge": bridge,
 }
 
 
