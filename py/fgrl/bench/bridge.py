@@ -55,13 +55,13 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     import lcm
     import torch
+    from fgrl_deploy.bridge import Bridge
+    from fgrl_deploy.conventions import BURGER
 
     from fgrl.nav.config import TaskConfig, TD3Config
     from fgrl.nav.networks import Actor
     from fgrl.nav.policy import save_policy
     from fgrl.netns import private_network_or_default
-    from fgrl_deploy.bridge import Bridge
-    from fgrl_deploy.conventions import BURGER
 
     with private_network_or_default() as url, tempfile.TemporaryDirectory() as tmp:
         policy = Path(tmp) / "policy.pt"

@@ -9,8 +9,8 @@ import platform
 import sys
 import time
 
-from fgrl.bench import eval as eval_bench
 from fgrl.bench import bridge, exchange, mcap, scenarios, sim, train
+from fgrl.bench import eval as eval_bench
 
 BENCHMARKS = {
     "sim": sim,
