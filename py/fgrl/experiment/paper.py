@@ -1,0 +1,183 @@
+"""fgrl-experiment paper: the paper's section 4, as one resumable command.
+
+For every seed: TD3 alone in each of env1-env4 (four models), FL-TD3 (fedavg) and FGRL
+with four agents in env1-env4; then every model is evaluated greedily in env1-env6 on
+the same episodes (fgrl-eval), and DIR/report.md gets Tables 2-4 (mean and standard
+deviation over seeds, beside the paper's figures), Figure 6 (training curves, mean and
+standard deviation over seeds) and Figures 7-9 (bar charts).
+
+Each training is an fgrl-launch run in DIR/seed-S/<name>, in its own private network
+namespace when this process may make one (root). Runs start concurrently while their
+agents fit in --jobs cores (a four-agent run on a two-core machine runs alone). An
+interrupted experiment resumes where it stopped: finished runs (summary.json) are kept,
+unfinished ones go on with --resume, finished evaluations are not repeated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fgrl.nav.files import atomic_write_text
+
+
+@dataclass(frozen=True)
+class Training:
+    seed: int
+    name: str  # td3-env1 .. td3-env4, fedavg, fgrl
+    algo: str
+    envs: tuple[str, ...]
+
+    @property
+    def agents(self) -> int:
+        return len(self.envs)
+
+    def run_dir(self, out: Path) -> Path:
+        return out / f"seed-{self.seed}" / self.name
+
+    def model(self, out: Path) -> Path:
+        d = self.run_dir(out)
+        return d / "aggregator" / "global-policy.pt" if self.algo != "td3" else d / "agent0" / "policy.pt"
+
+    @property
+    def label(self) -> str:
+        return {"fgrl": "FGRL", "fedavg": "FL-TD3"}.get(self.algo, f"TD3-{self.envs[0]}")
+
+
+def plan(seeds: int) -> list[Training]:
+    out = []
+    for s in range(seeds):
+        out += [Training(s, f"td3-env{k}", "td3", (f"env{k}",)) for k in range(1, 5)]
+        out += [Training(s, "fedavg", "fedavg", ("env1", "env2", "env3", "env4"))]
+        out += [Training(s, "fgrl", "fgrl", ("env1", "env2", "env3", "env4"))]
+    return out
+
+
+def finished(t: Training, out: Path) -> bool:
+    return (t.run_dir(out) / "summary.json").exists() and t.model(out).exists()
+
+
+def _namespace_prefix() -> list[str]:
+    """unshare -n with loopback multicast, when this process may (root and the tools exist)."""
+    if os.geteuid() != 0 or not shutil.which("unshare") or not shutil.which("ip"):
+        return []
+    return ["unshare", "-n", "sh", "-c", 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$@"', "sh"]
+
+
+def launch_argv(t: Training, out: Path, args) -> list[str]:
+    d = t.run_dir(out)
+    argv = [sys.executable, "-m", "fgrl.launch", "--algo", t.algo, "--agents", str(t.agents), "--envs",
+            ",".join(t.envs), "--seed", str(1000 * t.seed), "--run-dir", str(d), "--rounds", str(args.rounds),
+            "--episodes-per-round", str(args.episodes_per_round), "--prefix", f"fgrl-{t.seed}-{t.name}"]  # fmt: skip
+    if args.max_steps:
+        argv += ["--max-steps", str(args.max_steps)]
+    if d.exists() and any(d.iterdir()):
+        argv.append("--resume")
+    return argv
+
+
+def run_trainings(todo: list[Training], out: Path, args) -> list[str]:
+    """Runs the trainings, as many at once as their agents fit in args.jobs; returns the failures."""
+    prefix = _namespace_prefix()
+    pending, running, failures = list(todo), [], []
+    while pending or running:
+        busy = sum(t.agents for t, _ in running)
+        while pending and (busy == 0 or busy + pending[0].agents <= args.jobs):
+            t = pending.pop(0)
+            t.run_dir(out).mkdir(parents=True, exist_ok=True)
+            log = (t.run_dir(out) / "launch.log").open("a")
+            proc = subprocess.Popen([*prefix, *launch_argv(t, out, args)], stdout=log, stderr=subprocess.STDOUT)
+            running.append((t, proc))
+            busy += t.agents
+            print(f"started  seed {t.seed} {t.name} ({t.agents} agents)", flush=True)
+        time.sleep(1.0)
+        for t, proc in list(running):
+            if proc.poll() is not None:
+                running.remove((t, proc))
+                ok = proc.returncode == 0 and finished(t, out)
+                print(f"{'finished' if ok else 'FAILED  '} seed {t.seed} {t.name} (exit {proc.returncode})", flush=True)
+                if not ok:
+                    failures.append(f"seed {t.seed} {t.name}: exit {proc.returncode}, see {t.run_dir(out)}/launch.log")
+    return failures
+
+
+def evaluate(trainings: list[Training], out: Path, args) -> None:
+    """fgrl-eval of every model of a seed on that seed's episodes (layout seed 10000 + seed)."""
+    for seed in sorted({t.seed for t in trainings}):
+        target = out / f"seed-{seed}" / "eval.json"
+        models = [t for t in trainings if t.seed == seed]
+        if target.exists() and set(json.loads(target.read_text())) == {t.label for t in models}:
+            continue
+        staging = out / f"seed-{seed}" / "models"
+        staging.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for t in models:  # fgrl-eval names a model after its file: copy each to its label
+            p = staging / f"{t.label}.pt"
+            shutil.copyfile(t.model(out), p)
+            paths.append(str(p))
+        argv = [sys.executable, "-m", "fgrl.evaluation.cli", *paths, "--episodes", str(args.eval_episodes),
+                "--seed", str(10_000 + seed), "--json", str(target), "--quiet"]  # fmt: skip
+        if args.max_steps:
+            argv += ["--max-steps", str(args.max_steps)]
+        print(f"evaluating seed {seed}: {len(paths)} models in env1-env6", flush=True)
+        subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fgrl-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = p.add_subparsers(dest="experiment", required=True)
+    q = sub.add_parser("paper", help="TD3, FL-TD3 and FGRL as in the paper's section 4")
+    q.add_argument("--seeds", type=int, default=3, help="independent repetitions (default: 3)")
+    q.add_argument("--out", type=Path, default=Path("runs/paper"), help="experiment directory (default: runs/paper)")
+    q.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="agents at once (default: the cores)")
+    q.add_argument("--rounds", type=int, default=40, help="M (default: the paper's 40)")
+    q.add_argument("--episodes-per-round", type=int, default=10, help="E (default: the paper's 10)")
+    q.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
+    q.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per model and environment")
+    q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.seeds < 1 or args.jobs < 1 or args.rounds < 1 or args.episodes_per_round < 1 or args.eval_episodes < 1:
+        print("fgrl-experiment: error: --seeds, --jobs, --rounds, --episodes-per-round, --eval-episodes must be >= 1",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "report_only"}
+    atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
+    trainings = plan(args.seeds)
+    failures: list[str] = []
+    if not args.report_only:
+        todo = [t for t in trainings if not finished(t, out)]
+        print(f"fgrl-experiment: {len(trainings) - len(todo)} of {len(trainings)} trainings done; {len(todo)} to run",
+              flush=True)  # fmt: skip
+        try:
+            failures = run_trainings(todo, out, args)
+        except KeyboardInterrupt:
+            print("\nfgrl-experiment: interrupted; run it again to resume", file=sys.stderr)
+            return 130
+        done = [t for t in trainings if finished(t, out)]
+        evaluate(done, out, args)
+    from fgrl.experiment.report import write_report
+
+    write_report(out, trainings)
+    print(f"fgrl-experiment: {out / 'report.md'}")
+    for f in failures:
+        print(f"fgrl-experiment: failed: {f}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""The report of fgrl-experiment paper: the paper's Tables 2-4 and Figures 6-9 from what ran."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fgrl.nav.files import atomic_write_text  # noqa: E402
+from fgrl.plots import read_episodes  # noqa: E402
+
+FAMILIAR = ("env1", "env2", "env3", "env4")
+# The paper's figures (shared/reference/fgrl-spec.md): success [%] and average successful steps.
+PAPER = {
+    "TD3": {"familiar": "94-96% / 444-482", "env5": "0-92% / 505-523", "env6": "0-14%"},
+    "FL-TD3": {"familiar": "99-100% / 439-447", "env5": "96% / 404", "env6": "31%"},
+    "FGRL": {"familiar": "100% / 430-440", "env5": "100% / 349", "env6": "79%"},
+}
+ORDER = ["TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"]
+
+
+def _family(label: str) -> str:
+    return "TD3" if label.startswith("TD3") else label
+
+
+def load_evaluations(out: Path) -> dict[str, dict[str, list[dict]]]:
+    """label -> env -> one result per seed."""
+    acc: dict[str, dict[str, list[dict]]] = {}
+    for path in sorted(out.glob("seed-*/eval.json")):
+        for label, per_env in json.loads(path.read_text()).items():
+            for env, r in per_env.items():
+                acc.setdefault(label, {}).setdefault(env, []).append(r)
+    return acc
+
+
+def _stat(results: list[dict], key: str, scale: float = 1.0) -> tuple[float, float] | None:
+    xs = [r[key] * scale for r in results if r.get(key) is not None]
+    if not xs:
+        return None
+    return float(np.mean(xs)), float(np.std(xs))
+
+
+def _fmt(stat, pct: bool) -> str:
+    if stat is None:
+        return "-"
+    m, s = stat
+    return f"{m:.0f} ± {s:.0f}%" if pct else f"{m:.0f} ± {s:.0f}"
+
+
+def table(evals, envs: tuple[str, ...], paper_key: str) -> str:
+    head = "| model | " + " | ".join(f"{e} success | {e} steps" for e in envs) + " | paper (success / steps) |"
+    lines = [head, "|" + "---|" * (2 * len(envs) + 2)]
+    for label in [m for m in ORDER if m in evals]:
+        cells = []
+        for e in envs:
+            rs = evals[label].get(e, [])
+            cells += [_fmt(_stat(rs, "success_rate", 100), True), _fmt(_stat(rs, "avg_success_steps"), False)]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {PAPER[_family(label)][paper_key]} |")
+    return "\n".join(lines)
+
+
+def training_figure(out: Path, trainings, path: Path) -> None:
+    """Figure 6: success rate per round, mean and standard deviation over seeds, per training."""
+    by_name: dict[str, list[np.ndarray]] = {}
+    for t in trainings:
+        d = t.run_dir(out)
+        curves = []
+        for k in range(t.agents):
+            csv_path = d / f"agent{k}" / "episodes.csv"
+            if csv_path.exists():
+                ok = np.array([r["outcome"] == "success" for r in read_episodes(csv_path)], dtype=float)
+                n = len(ok) // 10
+                if n:
+                    curves.append(ok[: n * 10].reshape(n, 10).mean(axis=1))
+        if curves:
+            n = min(len(c) for c in curves)
+            by_name.setdefault(t.label, []).append(np.mean([c[:n] for c in curves], axis=0))
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for label in [m for m in ORDER if m in by_name]:
+        runs = by_name[label]
+        n = min(len(r) for r in runs)
+        a = np.array([r[:n] for r in runs])
+        x = np.arange(1, n + 1)
+        ax.plot(x, a.mean(axis=0), label=f"{label} ({len(runs)} seeds)")
+        ax.fill_between(x, a.mean(axis=0) - a.std(axis=0), a.mean(axis=0) + a.std(axis=0), alpha=0.15)
+    ax.set_xlabel("round (10 episodes; federated: mean over the four agents)")
+    ax.set_ylabel("training success rate")
+    ax.set_ylim(0, 1.05)
+    if by_name:
+        ax.legend(fontsize=7)
+    else:
+        ax.set_title("no training has ten episodes yet")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def bars(evals, envs: tuple[str, ...], path: Path, title: str) -> None:
+    """Figures 7-9: success rate and average successful steps per model, mean over seeds with std."""
+    labels = [m for m in ORDER if m in evals]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=110)
+    width = 0.8 / max(len(envs), 1)
+    for j, (key, scale, name) in enumerate((("success_rate", 100, "success rate [%]"),
+                                            ("avg_success_steps", 1, "average successful steps"))):  # fmt: skip
+        ax = axes[j]
+        for i, e in enumerate(envs):
+            stats = [_stat(evals[m].get(e, []), key, scale) or (0.0, 0.0) for m in labels]
+            ax.bar(np.arange(len(labels)) + i * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats],
+                   label=e, capsize=2)  # fmt: skip
+        ax.set_xticks(np.arange(len(labels)) + width * (len(envs) - 1) / 2, labels, rotation=30, fontsize=8)
+        ax.set_ylabel(name)
+        if len(envs) > 1:
+            ax.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def ordering(evals) -> list[str]:
+    """Whether the paper's ordering (FGRL > FL-TD3 > every TD3 model) holds in env5 and env6."""
+    lines = []
+    for env in ("env5", "env6"):
+        mean = {m: (_stat(evals[m].get(env, []), "success_rate", 100) or (float("nan"), 0))[0] for m in evals}
+        td3 = max((v for m, v in mean.items() if m.startswith("TD3")), default=float("nan"))
+        fgrl, fl = mean.get("FGRL", float("nan")), mean.get("FL-TD3", float("nan"))
+        holds = fgrl > fl > td3
+        lines.append(f"- {env}: FGRL {fgrl:.0f}%, FL-TD3 {fl:.0f}%, best TD3 {td3:.0f}%: the paper's ordering "
+                     f"{'holds' if holds else 'does NOT hold'}.")  # fmt: skip
+    return lines
+
+
+def write_report(out: Path, trainings) -> None:
+    evals = load_evaluations(out)
+    seeds = sorted({t.seed for t in trainings})
+    config = json.loads((out / "experiment.json").read_text()) if (out / "experiment.json").exists() else {}
+    parts = [f"# fgrl-experiment paper: {out}", "",
+             f"Configuration: {json.dumps(config)}.", "",
+             f"Seeds planned: {len(seeds)}; evaluated: {len(list(out.glob('seed-*/eval.json')))}. "
+             "Every cell is the mean "
+             f"± standard deviation over the evaluated seeds of {config.get('eval_episodes', '?')} greedy episodes per "
+             "model and environment (the same episodes for every model of a seed). The paper's column is its own "
+             "figure.", ""]  # fmt: skip
+    if not evals:
+        parts.append("No evaluation yet.")
+    else:
+        parts += ["## Table 2: familiar environments", "", table(evals, FAMILIAR, "familiar"), "",
+                  "## Table 3: env5 (unfamiliar)", "", table(evals, ("env5",), "env5"), "",
+                  "## Table 4: env6 (unfamiliar factory)", "", table(evals, ("env6",), "env6"), "",
+                  "## The paper's ordering", "", *ordering(evals), ""]  # fmt: skip
+        bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
+        bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
+        bars(evals, ("env6",), out / "figure9.png", "Figure 9: env6")
+        parts += ["![Figure 7](figure7.png)", "![Figure 8](figure8.png)", "![Figure 9](figure9.png)", ""]
+    training_figure(out, trainings, out / "figure6.png")
+    parts += ["## Figure 6: training", "", "![Figure 6](figure6.png)", ""]
+    atomic_write_text(out / "report.md", "\n".join(parts))

@@ -1,0 +1,28 @@
+"""fgrl-experiment paper end to end at a toy scale, and its resumption."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
+    out = tmp_path / "paper"
+    argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "1",
+            "--episodes-per-round", "1", "--max-steps", "30", "--eval-episodes", "2", "--jobs", "2",
+            "--out", str(out)]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    evaluation = json.loads((out / "seed-0" / "eval.json").read_text())
+    assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
+    assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
+    report = (out / "report.md").read_text()
+    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering"):
+        assert heading in report
+    for k in (6, 7, 8, 9):
+        assert (out / f"figure{k}.png").read_bytes()[:4] == b"\x89PNG"
+    stamp = (out / "seed-0" / "eval.json").stat().st_mtime_ns
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "6 of 6 trainings done; 0 to run" in again.stdout
+    assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
