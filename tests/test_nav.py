@@ -406,3 +406,29 @@ def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end()
     assert episode(3, [1.0, 1.0], terminal=False) == [(0, 1.5, 2, 0.25), (1, 1.0, 2, 0.5)]
     # n = 1 is plain TD3: (r, gamma) or (r, 0) at the end
     assert episode(1, [1.0, 1.0], terminal=True) == [(0, 1.0, 1, 0.5), (1, 1.0, 2, 0.0)]
+
+
+def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
+    from types import SimpleNamespace
+
+    from fgrl.nav.agent import Learner
+    from fgrl.nav.config import AgentConfig
+    from fgrl.nav.replay import ReplayBuffer
+
+    buffer = ReplayBuffer(64, 28, 2, seed=0)
+    for i in range(64):
+        obs = np.full(28, 0.5, dtype=np.float32)
+        buffer.add(obs, np.zeros(2, np.float32), float(i), obs + 0.1, 0.99)
+    fake = SimpleNamespace(
+        config=AgentConfig(td3=TD3Config(velocity_augmentation=1.0)),
+        buffer=buffer,
+        env=SimpleNamespace(task=TaskConfig()),
+        rng=np.random.default_rng(0),
+    )
+    obs, _, _, next_obs, _ = Learner.sample(fake, 32, torch.device("cpu"))
+    assert torch.all(obs[:, :26] == 0.5) and torch.all(next_obs == 0.6)  # ranges, goal and next state untouched
+    v, w = obs[:, 26], obs[:, 27]
+    assert torch.all((0 <= v) & (v <= 1)) and torch.all((-1 <= w) & (w <= 1)) and v.std() > 0.1 and w.std() > 0.2
+    fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=0.0))
+    obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
+    assert torch.all(obs == 0.5)

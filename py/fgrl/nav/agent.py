@@ -145,6 +145,19 @@ class Learner:
             if not flush:
                 break
 
+    def sample(self, batch: int, device) -> tuple:
+        """A replay batch; with velocity_augmentation, some observed velocities redrawn (see the config)."""
+        obs, action, reward, next_obs, discount = self.buffer.sample(batch, device)
+        p = self.config.td3.velocity_augmentation
+        if p > 0.0:
+            beams = self.env.task.beams
+            n = int(round(p * batch))
+            draw = torch.from_numpy(self.rng.uniform((0.0, -1.0), (1.0, 1.0), size=(n, 2)).astype(np.float32))
+            rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
+            obs = obs.clone()
+            obs[rows, beams + 2 : beams + 4] = draw.to(obs.device)
+        return obs, action, reward, next_obs, discount
+
     def run_episode(self) -> dict:
         """One training episode on layout number self.episode; returns its record."""
         c = self.config.td3
@@ -163,7 +176,7 @@ class Learner:
             self.total_steps += 1
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
                 for _ in range(c.updates_per_step):
-                    self.td3.update(*self.buffer.sample(c.batch_size, device))
+                    self.td3.update(*self.sample(c.batch_size, device))
             if terminated or truncated:
                 outcome = step_info["outcome"]
         record = {
@@ -335,6 +348,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=t.hold_probability,
         help="per-step chance to start holding a random action (0: off)",
     )
+    p.add_argument(
+        "--velocity-augmentation",
+        type=float,
+        default=t.velocity_augmentation,
+        help="fraction of replayed observations whose (v, w) is redrawn (0: none)",
+    )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
     p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
@@ -370,6 +389,7 @@ def main(argv: list[str] | None = None) -> int:
             exploration_noise_final=args.final_noise,
             hold_probability=args.hold_probability,
             n_step=args.n_step,
+            velocity_augmentation=args.velocity_augmentation,
         ),
     )
     try:

@@ -99,6 +99,12 @@ class TD3Config:
     """Rewards summed over this many steps before bootstrapping (n-step returns; 1: plain TD3).
     At 30 steps per second one step moves the robot 3 cm; n steps carry a reward n times
     further back per update."""
+    velocity_augmentation: float = 0.0
+    """Fraction of sampled transitions whose observed (v, w) is replaced by a uniform random one.
+    The simulator is kinematic: the next state and the reward depend on the action, not on the
+    velocity the robot had, so such a transition is as true as the original. Without it,
+    correlated exploration teaches the actor to keep doing what it did (the observed
+    velocity predicts the action in the data), and a robot at rest stays at rest."""
     updates_per_step: int = 1
     """Gradient updates per environment step."""
     reward_scale: float = 0.01
