@@ -259,6 +259,14 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 last = time.monotonic()
             if not agents_alive:
+                # The aggregator writes its last round and the global model after the agents
+                # have theirs: let it finish on its own before anything is stopped.
+                if args.algo != "td3":
+                    end = time.monotonic() + 60.0
+                    while children[1].alive() and time.monotonic() < end:
+                        time.sleep(0.1)
+                    for line in _new_rounds(run_dir, rounds_seen, rounds_size)[0]:
+                        print(line, flush=True)
                 break
             time.sleep(0.2)
     except KeyboardInterrupt:
