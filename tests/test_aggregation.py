@@ -3,6 +3,8 @@ and every edge case of shared/reference/fgrl-spec.md."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from fgrl.federated import arithmetic as A
@@ -119,3 +121,77 @@ def test_fedavg_replaces_and_td3_keeps():
 def test_defaults_are_table_1():
     s = FGRL()
     assert (s.psi, s.omega, s.lam, s.episodes_per_round) == (0.5, 0.1, 0.9, 10)
+
+
+# -- beyond the paper: poisoned models and a robust rule --------------------------------
+def _honest(seed: int, base: dict) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    return {k: v + 0.001 * torch.randn(v.shape, generator=g) for k, v in base.items()}
+
+
+def test_poisoned_models_are_named_for_what_is_wrong():
+    from fgrl.federated.arithmetic import model_problem
+
+    base = {"a": torch.zeros(3, 4), "b": torch.zeros(5)}
+    assert model_problem(base, None, max_norm=10) is None
+    assert "NaN" in model_problem({**base, "b": torch.tensor([0, float("nan"), 0, 0, 0.0])}, base, max_norm=10)
+    assert "shape" in model_problem({**base, "a": torch.zeros(4, 3)}, base, max_norm=10)
+    assert "names differ" in model_problem({"a": base["a"]}, base, max_norm=10)
+    assert "norm" in model_problem({**base, "b": torch.full((5,), 100.0)}, base, max_norm=10)
+
+
+def test_one_byzantine_agent_wrecks_the_plain_rule_and_not_the_robust_one():
+    base = {"w": torch.randn(64, 64, generator=torch.Generator().manual_seed(0)), "b": torch.zeros(64)}
+    honest = [_honest(k, base) for k in range(3)]
+    garbage = {k: 1e3 * torch.randn(v.shape) for k, v in base.items()}
+    results = [LocalResult(f"a{k}", 2, 0.5, 300.0, m) for k, m in enumerate(honest)]
+    results.append(LocalResult("byzantine", 2, 1.0, 50.0, garbage))  # claims a perfect round
+
+    def distance(model):
+        return math.sqrt(sum(float((model[k] - base[k]).pow(2).sum()) for k in base))
+
+    outcomes = {}
+    for robust in (False, True):
+        s = FGRL(robust=robust)
+        s.history = {f"a{k}": (0.4, 320.0) for k in range(3)} | {"byzantine": (0.4, 320.0)}
+        outcomes[robust] = s.aggregate(2, results)
+    assert distance(outcomes[False].global_model) > 100  # the garbage dominates eq. 12
+    honest_mean = {k: sum(m[k] for m in honest) / 3 for k in base}
+    # trimmed out, coordinate by coordinate: as close to the truth as the honest agents' own mean
+    assert distance(outcomes[True].global_model) < 2 * distance(honest_mean) < 0.2
+
+
+def test_the_robust_rule_equals_the_plain_one_on_agreeing_models_without_trimming():
+    from fgrl.federated.arithmetic import robust_weighted_average, weighted_average
+
+    base = {"w": torch.randn(8, 8, generator=torch.Generator().manual_seed(1))}
+    models = [_honest(k, base) for k in range(4)]
+    weights = [0.2, 0.5, 0.7, 0.9]
+    plain = weighted_average(models, weights)
+    robust = robust_weighted_average(models, weights, trim=0, clip_factor=100.0)
+    assert torch.allclose(plain["w"], robust["w"], atol=1e-6)
+
+
+def test_the_aggregator_refuses_poisoned_local_models_with_the_reason(lcm_bus):
+    from types import SimpleNamespace
+
+    from fgrl.federated.aggregator import Aggregator
+    from safetensors.torch import save as save_tensors
+
+    agg = Aggregator(FGRL(), ["a0", "a1"], rounds=1, round_timeout_s=1.0, run_dir=None, lcm_url=lcm_bus)
+    good = {"w": torch.zeros(4, 4), "b": torch.zeros(4)}
+
+    def arrival(model, zeta=0.5, phi=100.0, payload=None):
+        return SimpleNamespace(sender="a0", zeta=zeta, phi=phi, payload=payload or save_tensors(model))
+
+    result, problem = agg._check(arrival(good), 1)
+    assert problem is None and result.model["w"].shape == (4, 4)
+    for got, why in (
+        (arrival({**good, "w": torch.full((4, 4), float("nan"))}), "NaN"),
+        (arrival({**good, "w": torch.zeros(2, 8)}), "shape"),
+        (arrival({**good, "b": torch.full((4,), 1e9)}), "norm"),
+        (arrival(good, zeta=1.5), "out of range"),
+        (arrival(good, payload=b"not safetensors at all"), "not a model"),
+    ):
+        result, problem = agg._check(got, 1)
+        assert result is None and why in problem, problem

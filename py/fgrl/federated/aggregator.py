@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -51,8 +52,10 @@ class Aggregator:
         lcm_url: str | None = None,
         prefix: str = channels.DEFAULT_PREFIX,
         drop: float = 0.0,
+        max_model_norm: float = 1e4,
     ) -> None:
         self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
+        self.max_model_norm = max_model_norm
         self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
         self.exchange = Exchange(
             "aggregator",
@@ -63,6 +66,7 @@ class Aggregator:
             seed=1 if drop else None,
         )
         self.global_channel = channels.global_model(prefix)
+        self._reference = None  # the first valid model: the tensors every later one must have
         self.round = 1
         self.exchange.accept = self._accept
         self.exchange.refuse = lambda c: c.kind == msgs.model_chunk_t.LOCAL_MODEL and c.round < self.round
@@ -105,6 +109,7 @@ class Aggregator:
         outcome: RoundOutcome,
         wall_s: float,
         missing: str = "missing at the deadline",
+        rejected: dict[str, str] | None = None,
     ) -> None:
         if not self.run_dir:
             return
@@ -117,6 +122,10 @@ class Aggregator:
                 w.writeheader()
             for agent in self.agents:
                 r, d = results.get(agent), decided.get(agent)
+                if rejected and agent in rejected:
+                    w.writerow({"round": round, "agent": agent, "arrived": 1, "kept": 0,
+                                "reason": f"rejected: {rejected[agent]}", "wall_s": round_(wall_s)})  # fmt: skip
+                    continue
                 w.writerow({
                     "round": round, "agent": agent, "arrived": int(r is not None),
                     "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
@@ -129,8 +138,9 @@ class Aggregator:
     def run_round(self) -> RoundOutcome:
         m, started = self.round, time.monotonic()
         results: dict[str, LocalResult] = {}
+        rejected: dict[str, str] = {}
         deadline = started + self.round_timeout_s
-        while len(results) < len(self.agents) and time.monotonic() < deadline:
+        while len(results) + len(rejected) < len(self.agents) and time.monotonic() < deadline:
             for got in self.exchange.take(max(0.0, min(0.2, deadline - time.monotonic())), count=1):
                 if got.round > m:
                     # The agents are ahead: this aggregator restarted after they had the global
@@ -145,8 +155,13 @@ class Aggregator:
                         )
                     m, results = got.round, {}
                     self.round = m
-                if got.round == m and got.sender not in results:
-                    results[got.sender] = LocalResult(got.sender, m, got.zeta, got.phi, dict(load_tensors(got.payload)))
+                if got.round == m and got.sender not in results and got.sender not in rejected:
+                    result, problem = self._check(got, m)
+                    if problem:
+                        rejected[got.sender] = problem
+                        print(f"aggregator: round {m}: {got.sender}'s model rejected: {problem}", file=sys.stderr)
+                    else:
+                        results[got.sender] = result
         outcome = (
             self.strategy.aggregate(m, list(results.values()))
             if results
@@ -157,14 +172,32 @@ class Aggregator:
             global_payload(outcome),
             kind=msgs.model_chunk_t.GLOBAL_MODEL,
             round=m,
-            receivers=set(results),
+            receivers=set(results) | set(rejected),  # a rejected agent still gets the global model
         )
         self.exchange.wait(transfer, timeout_s=max(5.0, self.round_timeout_s / 4))
         self.exchange.forget(transfer)
-        self._log(m, results, outcome, time.monotonic() - started)
+        self._log(m, results, outcome, time.monotonic() - started, rejected=rejected)
         self._save(m)
         self.round += 1
         return outcome
+
+    def _check(self, got, m: int) -> tuple[LocalResult | None, str | None]:
+        """A transfer that arrived whole (digest checked) as a LocalResult, or why it is refused."""
+        from fgrl.federated import arithmetic as A
+
+        if not (0.0 <= got.zeta <= 1.0) or not (got.phi > 0 and math.isfinite(got.phi)):
+            return None, f"zeta {got.zeta} or phi {got.phi} out of range"
+        try:
+            model = dict(load_tensors(got.payload))
+        except Exception as exc:  # a payload that passed its digest but is not a model
+            return None, f"not a model ({exc})"
+        reference = getattr(self.strategy, "global_model", None) or self._reference
+        problem = A.model_problem(model, reference, max_norm=self.max_model_norm)
+        if problem:
+            return None, problem
+        if self._reference is None:
+            self._reference = {k: v for k, v in model.items()}
+        return LocalResult(got.sender, m, got.zeta, got.phi, model), None
 
     def run(self, quiet: bool = False) -> None:
         while self.round <= self.rounds:
@@ -211,6 +244,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--psi", type=float, default=0.5)
     p.add_argument("--omega", type=float, default=0.1)
     p.add_argument("--lam", type=float, default=0.9, help="soft-update weight lambda")
+    p.add_argument("--robust", action="store_true", help="fgrl: norm clipping and a trimmed mean in eq. 12")
+    p.add_argument("--trim", type=int, default=1, help="--robust: values dropped at each end per coordinate")
+    p.add_argument("--clip-factor", type=float, default=3.0, help="--robust: norms clipped to this x the median")
+    p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
     p.add_argument("--run-dir", type=Path, default=None)
     p.add_argument("--lcm-url", default=None)
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
@@ -220,7 +257,12 @@ def main(argv: list[str] | None = None) -> int:
     if not agents or args.rounds < 1:
         print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
         return 2
-    options = {"psi": args.psi, "omega": args.omega, "lam": args.lam} if args.algo == "fgrl" else {"lam": args.lam}
+    options = (
+        {"psi": args.psi, "omega": args.omega, "lam": args.lam, "robust": args.robust, "trim": args.trim,
+         "clip_factor": args.clip_factor}
+        if args.algo == "fgrl"
+        else {"lam": args.lam}
+    )  # fmt: skip
     agg = Aggregator(
         make_strategy(args.algo, **options),
         agents,
@@ -229,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir=args.run_dir,
         lcm_url=args.lcm_url,
         prefix=args.prefix,
+        max_model_norm=args.max_model_norm,
     )
     try:
         agg.run(quiet=args.quiet)

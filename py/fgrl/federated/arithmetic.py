@@ -83,3 +83,56 @@ def soft_update(local: Model, global_model: Model, *, lam: float = 0.9) -> dict[
     if not 0.0 <= lam <= 1.0:
         raise ValueError(f"lambda must be in [0, 1], got {lam}")
     return {k: lam * local[k] + (1.0 - lam) * global_model[k] for k in local}
+
+
+def model_norm(model: Model) -> float:
+    """The L2 norm of all of a model's parameters together."""
+    return math.sqrt(sum(float(t.to(torch.float64).pow(2).sum()) for t in model.values()))
+
+
+def model_problem(model: Model, reference: Model | None, *, max_norm: float) -> str | None:
+    """Why a local model must not be aggregated (non-finite values, wrong tensors or shapes,
+    an absurd norm), or None when it may."""
+    if reference is not None:
+        if sorted(model) != sorted(reference):
+            return "its tensors are not the run's (names differ)"
+        for key, t in model.items():
+            if tuple(t.shape) != tuple(reference[key].shape):
+                return f"{key} has shape {tuple(t.shape)}, expected {tuple(reference[key].shape)}"
+    for key, t in model.items():
+        if not torch.is_floating_point(t):
+            return f"{key} is not floating point"
+        if not bool(torch.isfinite(t).all()):
+            return f"{key} holds NaN or infinite values"
+    norm = model_norm(model)
+    if norm > max_norm:
+        return f"its norm {norm:.3g} exceeds {max_norm:.3g}"
+    return None
+
+
+def robust_weighted_average(
+    models: Sequence[Model], weights: Sequence[float], *, trim: int = 1, clip_factor: float = 3.0
+) -> dict[str, torch.Tensor]:
+    """Eq. 12 made robust to a few garbage models (beyond the paper): each model's norm is first
+    clipped to clip_factor x the median norm, then each coordinate drops its `trim` lowest and
+    `trim` highest values across the models and takes the weighted average of the rest."""
+    k = len(models)
+    if k == 0 or k != len(weights):
+        raise ValueError("need one weight per model, and at least one model")
+    if k <= 2 * trim:  # nothing would be left: fall back to the plain rule on the clipped models
+        trim = 0
+    norms = [model_norm(m) for m in models]
+    cap = clip_factor * float(sorted(norms)[k // 2]) if clip_factor > 0 else float("inf")
+    scales = [min(1.0, cap / n) if n > 0 else 1.0 for n in norms]
+    w = torch.tensor(weights, dtype=torch.float64)
+    out = {}
+    for key in sorted(models[0]):
+        stack = torch.stack([m[key].to(torch.float64) * s for m, s in zip(models, scales, strict=True)])
+        if trim:
+            ranks = stack.argsort(dim=0).argsort(dim=0)
+            keep = ((ranks >= trim) & (ranks < k - trim)).to(torch.float64)
+        else:
+            keep = torch.ones_like(stack)
+        ww = w.view(-1, *([1] * (stack.dim() - 1))) * keep
+        out[key] = ((ww * stack).sum(dim=0) / ww.sum(dim=0)).to(models[0][key].dtype)
+    return out

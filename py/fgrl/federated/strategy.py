@@ -62,6 +62,10 @@ class FGRL:
     omega: float = 0.1
     lam: float = 0.9
     episodes_per_round: int = 10
+    robust: bool = False
+    """Beyond the paper: norm clipping and a coordinate-wise trimmed mean inside eq. 12."""
+    trim: int = 1
+    clip_factor: float = 3.0
     name: str = "fgrl"
     history: dict[str, tuple[float, float]] = field(default_factory=dict)  # agent -> previous (zeta, phi)
     global_model: dict | None = None
@@ -95,7 +99,11 @@ class FGRL:
             self.history[r.agent] = (r.zeta, r.phi)
         if not kept_models:  # nobody grew: the global model stays, agents keep theirs
             return RoundOutcome(round, self.global_model, tuple(decisions), "keep", self.lam)
-        self.global_model = A.weighted_average(kept_models, kept_weights)
+        if self.robust:
+            average = A.robust_weighted_average(kept_models, kept_weights, trim=self.trim, clip_factor=self.clip_factor)
+        else:
+            average = A.weighted_average(kept_models, kept_weights)
+        self.global_model = average
         return RoundOutcome(round, self.global_model, tuple(decisions), "soft", self.lam)
 
 
