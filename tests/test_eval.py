@@ -17,9 +17,9 @@ from fgrl.nav.policy import Policy, save_policy
 from fgrl.processes import start_sim
 
 
-def random_policy(seed: int) -> Policy:
+def random_policy(seed: int, decision_steps: int = 1) -> Policy:
     torch.manual_seed(seed)
-    return Policy(Actor(28, 2, TD3Config().hidden), TaskConfig(max_steps=200), {})
+    return Policy(Actor(28, 2, TD3Config().hidden), TaskConfig(max_steps=200, decision_steps=decision_steps), {})
 
 
 def standing_policy() -> Policy:
@@ -32,8 +32,9 @@ def standing_policy() -> Policy:
     return Policy(actor, TaskConfig(max_steps=40), {})
 
 
-def test_batched_episodes_equal_one_at_a_time_episodes_of_the_gymnasium_env(lcm_bus):
-    policy = random_policy(3)
+@pytest.mark.parametrize("decision_steps", [1, 3])
+def test_batched_episodes_equal_one_at_a_time_episodes_of_the_gymnasium_env(lcm_bus, decision_steps):
+    policy = random_policy(3, decision_steps)
     sim = start_sim(lcm_url=lcm_bus, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
     try:
         evaluator = Evaluator(worlds=5, lcm_url=lcm_bus)
@@ -43,8 +44,10 @@ def test_batched_episodes_equal_one_at_a_time_episodes_of_the_gymnasium_env(lcm_
         single = []
         for i in range(12):
             obs, _ = env.reset(options={"layout": i})
-            while True:
-                obs, _, terminated, truncated, info = env.step(policy.act(obs))
+            for t in range(10**6):
+                if t % decision_steps == 0:
+                    a = policy.act(obs)  # the action holds for decision_steps scans
+                obs, _, terminated, truncated, info = env.step(a)
                 if terminated or truncated:
                     break
             single.append((info["outcome"], info["steps"]))

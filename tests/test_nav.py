@@ -390,7 +390,7 @@ def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end()
         pending = []
         for t, r in enumerate(rewards):
             last = t == len(rewards) - 1
-            pending.append((t, None, r))
+            pending.append((t, None, r, 0.5))
             Learner._store(fake, pending, t + 1, terminal=terminal and last, flush=last)
         return [(obs, ret, nxt, disc) for obs, _, ret, nxt, disc in fake.buffer.rows]
 

@@ -49,6 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-seconds", type=float, default=None, help="timeout in wall seconds (real robots)")
     p.add_argument("--observation-timeout", type=float, default=2.0, help="seconds without an observation: error")
     p.add_argument("--start-timeout", type=float, default=30.0, help="seconds to wait for the first observation")
+    p.add_argument(
+        "--decision-steps",
+        type=int,
+        default=None,
+        help="observations per decision (default: the policy's; 1 on a real robot's 5 Hz LiDAR)",
+    )
     p.add_argument("--hold", action="store_true", help="after the outcome, answer with zero velocity until SIGTERM")
     p.add_argument("--step-s", type=float, default=1 / 30, help="simulated seconds per step (for time to goal)")
     return p
@@ -78,9 +84,14 @@ def main(argv: list[str] | None = None) -> int:
         goal = start_frame_goal((o.x, o.y, o.yaw), tuple(args.goal))
         started, steps, outcome = time.monotonic(), 0, None
         first_utime = o.utime
+        every = args.decision_steps or task.decision_steps
+        command = (0.0, 0.0)
         while not stopping and outcome is None:
-            a = policy.act(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task))
-            client.send_command(*action_to_velocity(a, task))
+            if steps % every == 0:
+                command = action_to_velocity(
+                    policy.act(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)), task
+                )
+            client.send_command(*command)
             o = client.observe()
             steps += 1
             distance = goal_polar(o.x, o.y, o.yaw, goal)[0]

@@ -45,6 +45,8 @@ class _Active:
     layout: object
     obs: Observation
     steps: int = 0
+    held: int = 0  # scans the current action still holds for
+    command: tuple[float, float] = (0.0, 0.0)
     record: bool = False
     poses: list = field(default_factory=list)
     scans: list = field(default_factory=list)
@@ -116,15 +118,18 @@ class Evaluator:
                     o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
                     active[k] = _Active(i, layout, o, record=i in record)
             keys = list(active)
-            obs = np.stack([self._observe(active[k], task) for k in keys])
-            actions = np.atleast_2d(policy.act(obs))
-            commands = {}
-            for k, a in zip(keys, actions, strict=True):
-                commands[k] = action_to_velocity(a, task)
-                self.clients[k].send_command(*commands[k])
+            deciding = [k for k in keys if active[k].held == 0]
+            if deciding:
+                obs = np.stack([self._observe(active[k], task) for k in deciding])
+                actions = np.atleast_2d(policy.act(obs))
+                for k, a in zip(deciding, actions, strict=True):
+                    active[k].command, active[k].held = action_to_velocity(a, task), task.decision_steps
+            for k in keys:
+                active[k].held -= 1
+                self.clients[k].send_command(*active[k].command)
             for k in keys:
                 state, client = active[k], self.clients[k]
-                o = self._next(client, commands[k])
+                o = self._next(client, state.command)
                 state.obs, state.steps = o, state.steps + 1
                 distance = goal_polar(o.x, o.y, o.yaw, state.layout.goal)[0]
                 d_min = float(np.min(o.ranges))

@@ -104,7 +104,8 @@ class Learner:
     # -- acting and learning ---------------------------------------------------------------
     def _noise(self, std: float) -> np.ndarray:
         """The next sample of a stationary AR(1) Gaussian process of the given std."""
-        rho = self.config.td3.noise_correlation
+        # noise_correlation is per scan; one sample lasts a decision of decision_steps scans
+        rho = self.config.td3.noise_correlation**self.env.task.decision_steps
         fresh = self.rng.normal(0.0, std, size=2)
         self._last_noise = rho * self._last_noise + np.sqrt(1.0 - rho * rho) * fresh
         return self._last_noise
@@ -133,14 +134,17 @@ class Learner:
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def _store(self, pending: list, next_obs: np.ndarray, *, terminal: bool, flush: bool) -> None:
-        """Turns the oldest pending steps into n-step transitions: when n are pending, or all at episode end."""
-        gamma, n = self.config.td3.gamma, self.config.td3.n_step
+        """Turns the oldest pending decisions into n-step transitions: when n are pending, or all at
+        episode end. Each pending entry is (obs, action, its discounted scaled reward, gamma^its scans)."""
+        n = self.config.td3.n_step
         while pending and (flush or len(pending) >= n):
-            ret = 0.0
-            for k, (_, _, r) in enumerate(pending):
-                ret += gamma**k * r
-            discount = 0.0 if terminal else gamma ** len(pending)
-            obs, action, _ = pending.pop(0)
+            ret, discount = 0.0, 1.0
+            for _, _, r, g in pending:
+                ret += discount * r
+                discount *= g
+            if terminal:
+                discount = 0.0
+            obs, action, _, _ = pending.pop(0)
             self.buffer.add(obs, action, ret, next_obs, discount)
             if not flush:
                 break
@@ -166,14 +170,22 @@ class Learner:
         self._held_steps = 0
         ret, outcome = 0.0, None
         device = self.td3.device
-        pending: list = []  # (obs, action, scaled reward) of the steps not yet in the buffer
+        pending: list = []  # the decisions not yet in the buffer (see _store)
+        hold = self.env.task.decision_steps
         while outcome is None:
             a = self.action(obs, explore=True)
-            next_obs, r, terminated, truncated, step_info = self.env.step(a)
-            pending.append((obs, a, r * c.reward_scale))
+            reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
+            for _ in range(hold):
+                next_obs, r, terminated, truncated, step_info = self.env.step(a)
+                reward += g * r * c.reward_scale
+                g *= c.gamma
+                ret += r
+                self.total_steps += 1
+                if terminated or truncated:
+                    break
+            pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
-            obs, ret = next_obs, ret + r
-            self.total_steps += 1
+            obs = next_obs
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
                 for _ in range(c.updates_per_step):
                     self.td3.update(*self.sample(c.batch_size, device))
@@ -197,10 +209,14 @@ class Learner:
         try:
             for i in range(episodes):
                 obs, _ = env.reset(options={"layout": i})
-                while True:
-                    obs, _, terminated, truncated, info = env.step(self.action(obs, explore=False))
-                    if terminated or truncated:
-                        break
+                done = False
+                while not done:
+                    a = self.action(obs, explore=False)
+                    for _ in range(env.task.decision_steps):
+                        obs, _, terminated, truncated, info = env.step(a)
+                        done = terminated or truncated
+                        if done:
+                            break
                 counts[info["outcome"]] += 1
                 if info["outcome"] == "success":
                     steps.append(info["steps"])
@@ -359,6 +375,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
+    p.add_argument(
+        "--decision-steps",
+        type=int,
+        default=TaskConfig().decision_steps,
+        help="scans per policy decision (the action holds in between)",
+    )
     p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
@@ -368,8 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.episodes < 0 or args.eval_episodes < 0 or args.threads < 1:
-        print("fgrl-agent: error: --episodes, --eval-episodes must be >= 0 and --threads >= 1", file=sys.stderr)
+    if args.episodes < 0 or args.eval_episodes < 0 or args.threads < 1 or args.decision_steps < 1:
+        print(
+            "fgrl-agent: error: --episodes, --eval-episodes must be >= 0, --threads and --decision-steps >= 1",
+            file=sys.stderr,
+        )
         return 2
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
@@ -393,7 +418,9 @@ def main(argv: list[str] | None = None) -> int:
         ),
     )
     try:
-        task = TaskConfig() if args.max_steps is None else TaskConfig(max_steps=args.max_steps)
+        task = dataclasses.replace(TaskConfig(), decision_steps=args.decision_steps)
+        if args.max_steps is not None:
+            task = dataclasses.replace(task, max_steps=args.max_steps)
         env = NavEnv(
             args.env, robot=args.robot, lcm_url=args.lcm_url, prefix=args.prefix, layout_seed=args.seed, task=task
         )

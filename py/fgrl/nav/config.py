@@ -50,6 +50,9 @@ class TaskConfig:
     """Top turn rate; actions map to [-w_max, w_max] [rad/s]."""
     distance_scale: float = 10.0
     """The goal distance enters the observation divided by this [m]."""
+    decision_steps: int = 1
+    """Scans per policy decision: the action holds for this many steps (1/30 s each). Steps,
+    timeouts and every reported count stay in scans (the paper's steps)."""
 
     @property
     def observation_size(self) -> int:
