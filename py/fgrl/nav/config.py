@@ -50,9 +50,12 @@ class TaskConfig:
     """Top turn rate; actions map to [-w_max, w_max] [rad/s]."""
     distance_scale: float = 10.0
     """The goal distance enters the observation divided by this [m]."""
-    decision_steps: int = 1
-    """Scans per policy decision: the action holds for this many steps (1/30 s each). Steps,
-    timeouts and every reported count stay in scans (the paper's steps)."""
+    decision_steps: int = 3
+    """Scans per policy decision: the action holds for this many steps (1/30 s each), so the
+    policy decides at 10 Hz. Steps, timeouts and every reported count stay in scans (the
+    paper's steps). At 30 decisions per second one action changes the state so little that
+    the critics cannot tell actions apart (advantages shrink with the control period); see
+    docs/results.md."""
 
     @property
     def observation_size(self) -> int:
@@ -87,29 +90,29 @@ class TD3Config:
     """Step-to-step correlation of that noise (a stationary AR(1) Gaussian process, time
     constant about 0.7 s; 0: independent). At 30 steps per second independent noise
     averages out within centimetres; the first probe trainings learned nothing with it."""
-    hold_probability: float = 0.01
+    hold_probability: float = 0.0
     """Per step, the chance to start holding one uniformly random action for a while
     (temporally-extended epsilon-greedy, Dabney et al. 2021). Small Gaussian noise never
-    turns a robot around in place: greedy policies froze facing away from the goal,
-    where the critics had seen no full turn. 0: off."""
+    turns a robot around in place. Tried against the greedy freeze (docs/results.md) and
+    not kept as a default. 0: off."""
     hold_steps: tuple[int, int] = (10, 60)
     """A held action lasts a uniform number of steps in this range (0.33-2 s at 30 Hz)."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
     """Replay buffer capacity [transitions]."""
-    n_step: int = 1
-    """Rewards summed over this many steps before bootstrapping (n-step returns; 1: plain TD3).
-    At 30 steps per second one step moves the robot 3 cm; n steps carry a reward n times
-    further back per update."""
-    velocity_augmentation: float = 0.0
+    n_step: int = 5
+    """Rewards summed over this many decisions before bootstrapping (n-step returns; 1: plain
+    TD3). One decision moves the robot a few centimetres; n of them carry a reward n times
+    further back per update (greedy success 50% -> 66% in env1, docs/results.md)."""
+    velocity_augmentation: float = 1.0
     """Fraction of sampled transitions whose observed (v, w) is replaced by a uniform random one.
     The simulator is kinematic: the next state and the reward depend on the action, not on the
     velocity the robot had, so such a transition is as true as the original. Without it,
     correlated exploration teaches the actor to keep doing what it did (the observed
     velocity predicts the action in the data), and a robot at rest stays at rest."""
     updates_per_step: int = 1
-    """Gradient updates per environment step."""
+    """Gradient updates per policy decision."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the
