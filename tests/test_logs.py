@@ -311,3 +311,21 @@ def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
         xvfb.stop()
     types = len(list(Path(__file__).resolve().parents[1].joinpath("lcmtypes").glob("*.lcm")))
     assert f"Found {types} LCM types" in out.read_text()
+
+
+def test_render_draws_an_episode_of_a_log_as_png_and_gif(recorded_log, tmp_path):
+    from PIL import Image
+
+    path, seen = recorded_log
+    cli = [sys.executable, "-m", "fgrl.logs.render", str(path)]
+    listing = subprocess.run([*cli, "--list"], capture_output=True, text=True, check=True).stdout
+    assert listing.startswith("r0: ") and listing.count("steps") == seen["resets"]
+    done = subprocess.run(
+        [*cli, "--episode", "0", "--out", str(tmp_path), "--stride", "10"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    png, gif = Image.open(tmp_path / "r0-ep0.png"), Image.open(tmp_path / "r0-ep0.gif")
+    assert png.size[0] > 300 and gif.n_frames > 1
+    for bad, message in ((["--robot", "nobody"], "no robot"), (["--episode", "999"], "episodes in the log")):
+        done = subprocess.run([*cli, *bad], capture_output=True, text=True)
+        assert done.returncode == 2 and message in done.stderr
