@@ -142,7 +142,7 @@ def cmd_echo(args) -> int:
             for utime, channel, data in read_log(args.log):
                 emit(channel, data, utime / 1e6)
         else:
-            live(args.lcm_url, args.channel, emit, args.duration)
+            live(args.lcm_url, args.channel, lambda c, d, _: emit(c, d, time.time()), args.duration)  # wall clock
     except (Done, KeyboardInterrupt):
         pass
     except BrokenPipeError:  # `fgrl-log echo ... | head`
