@@ -53,6 +53,9 @@ def _new_rounds(run_dir: Path, seen: int, size_seen: list[int]) -> tuple[list[st
             if r["arrived"] != "1":
                 cells.append(f"{r['agent']} missing")
                 continue
+            if not r["zeta"]:  # arrived but refused (a poisoned model)
+                cells.append(f"{r['agent']} {r['reason']}")
+                continue
             g = f" g {float(r['g']):+.2f}" if r["g"] else ""
             cells.append(
                 f"{r['agent']} zeta {float(r['zeta']):.1f} phi {float(r['phi']):.0f}{g} "
