@@ -151,7 +151,9 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
 void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
                          const std::string &channel) {
   velocity_command_t msg;
-  if (!decode_exact(rbuf, &msg)) {
+  if (!velocity_command_counts_fit(rbuf->data,
+                                   static_cast<int>(rbuf->data_size)) ||
+      !decode_exact(rbuf, &msg)) {
     ++decode_errors_;
     warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;

@@ -51,11 +51,22 @@ bool episode_reset_counts_fit(const void *data, int size) {
   if (!c.read_i32(&robots) || robots < 0)
     return false;
   for (int32_t i = 0; i < robots; ++i) {
+    // A string's length counts its terminating zero: 0 would make the decoder
+    // assign (size_t)-1 bytes and throw.
     int32_t name_len = 0;
-    if (!c.read_i32(&name_len) || !c.skip(name_len) || !c.skip(5 * 8))
+    if (!c.read_i32(&name_len) || name_len < 1 || !c.skip(name_len) ||
+        !c.skip(5 * 8))
       return false;
   }
   return true;
+}
+
+bool velocity_command_counts_fit(const void *data, int size) {
+  Cursor c(data, size);
+  int32_t robot_len = 0;
+  // hash, utime, the robot's name, answers_seq, v, w
+  return c.skip(8 + 8) && c.read_i32(&robot_len) && robot_len >= 1 &&
+         c.skip(robot_len) && c.skip(3 * 8);
 }
 
 } // namespace fgrl

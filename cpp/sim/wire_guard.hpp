@@ -1,6 +1,7 @@
 // lcm-gen's C++ decoders size their vectors from the counts in the message
 // before checking that the bytes are there, so one forged count can make the
-// simulator allocate gigabytes. These walks check every count against the
+// simulator allocate gigabytes, and a string length of 0 makes it throw. These
+// walks check every count against the
 // bytes that remain, before the real decode runs.
 #pragma once
 
@@ -9,7 +10,11 @@
 namespace fgrl {
 
 // True when every count in an encoded fgrl.episode_reset_t (hash included)
-// is non-negative and fits in the buffer.
+// is non-negative and fits in the buffer, and every string has a length >= 1.
 bool episode_reset_counts_fit(const void *data, int size);
+
+// The same for an encoded fgrl.velocity_command_t. lcm-gen's string decoder
+// also throws std::length_error on a length of 0 (it assigns length - 1 bytes).
+bool velocity_command_counts_fit(const void *data, int size);
 
 } // namespace fgrl

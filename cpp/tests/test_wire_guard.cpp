@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "fgrl/episode_reset_t.hpp"
+#include "fgrl/velocity_command_t.hpp"
 #include "wire_guard.hpp"
 
 namespace {
@@ -64,4 +65,41 @@ TEST(WireGuard, RefusesForgedCountsAndTruncation) {
     EXPECT_FALSE(
         fgrl::episode_reset_counts_fit(whole.data(), static_cast<int>(cut)))
         << cut;
+}
+
+namespace {
+
+std::vector<uint8_t> encoded_command() {
+  fgrl::velocity_command_t m{};
+  m.robot = "r0";
+  m.v = 0.5;
+  std::vector<uint8_t> buf(m.getEncodedSize());
+  m.encode(buf.data(), 0, static_cast<int>(buf.size()));
+  return buf;
+}
+
+} // namespace
+
+TEST(WireGuard, AZeroStringLengthIsRefusedNotThrown) {
+  // lcm-gen's decoder assigns (length - 1) bytes: a length of 0 threw
+  // std::length_error and killed the simulator (found by tests/test_fuzz.py).
+  auto cmd = encoded_command();
+  EXPECT_TRUE(fgrl::velocity_command_counts_fit(cmd.data(),
+                                                static_cast<int>(cmd.size())));
+  for (int32_t forged : {0, -1, 1 << 20}) {
+    auto b = cmd;
+    put_i32(b, 8 + 8, forged);
+    EXPECT_FALSE(
+        fgrl::velocity_command_counts_fit(b.data(), static_cast<int>(b.size())))
+        << forged;
+  }
+  for (size_t cut = 0; cut < cmd.size(); ++cut)
+    EXPECT_FALSE(fgrl::velocity_command_counts_fit(cmd.data(),
+                                                   static_cast<int>(cut)))
+        << cut;
+  auto reset = encoded_reset();
+  const size_t name_at = reset.size() - (4 + 3 + 5 * 8); // the robot's name
+  put_i32(reset, name_at, 0);
+  EXPECT_FALSE(fgrl::episode_reset_counts_fit(reset.data(),
+                                              static_cast<int>(reset.size())));
 }

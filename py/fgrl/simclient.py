@@ -9,6 +9,7 @@ with SimulatorSilent after a bounded number of tries.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -90,13 +91,21 @@ class SimClient:
 
     def _on_scan(self, _channel: str, data: bytes) -> None:
         m = self._decode(msgs.laser_scan_t, data)
-        if m is not None and m.robot == self.robot:
-            self._scans[m.seq] = m
+        if m is None or m.robot != self.robot:
+            return
+        if not (m.num_ranges > 0 and all(math.isfinite(r) and r >= 0 for r in m.ranges)):
+            self.decode_errors += 1  # a forged or broken scan must not reach a policy or a replay buffer
+            return
+        self._scans[m.seq] = m
 
     def _on_odom(self, _channel: str, data: bytes) -> None:
         m = self._decode(msgs.odometry_t, data)
-        if m is not None and m.robot == self.robot:
-            self._odoms[m.seq] = m
+        if m is None or m.robot != self.robot:
+            return
+        if not all(math.isfinite(x) for x in (m.x, m.y, m.yaw, m.v, m.w)):
+            self.decode_errors += 1
+            return
+        self._odoms[m.seq] = m
 
     def _on_status(self, _channel: str, data: bytes) -> None:
         m = self._decode(msgs.sim_status_t, data)

@@ -14,6 +14,7 @@ messages in both directions.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import random
 import time
 from collections.abc import Callable
@@ -30,6 +31,8 @@ CHUNK_BYTES = 16_000  # well under one 65,499-byte datagram
 RATE_BYTES_PER_S = 20e6  # what one Python subscriber keeps up with on loopback
 GAP_S = 0.03  # a receiver asks for missing chunks after this long without news
 NUDGE_S = 0.25  # a sender repeats its last chunk after this long without an answer
+MAX_PAYLOAD_BYTES = 256 << 20  # far above any model here; a forged size is refused, not allocated
+TRANSFERS_PER_SENDER = 8  # incoming transfers remembered per sender; forged ids cannot fill memory
 
 
 def pack_model(tensors: dict[str, torch.Tensor]) -> bytes:
@@ -193,7 +196,7 @@ class Exchange:
         except Exception:
             self.errors += 1
             return
-        if c.num_chunks < 1 or not 0 <= c.chunk_index < c.num_chunks or c.total_bytes > 1 << 30:
+        if not self._plausible(c):
             self.errors += 1
             return
         if self.refuse(c):
@@ -206,7 +209,15 @@ class Exchange:
         key = (c.sender, c.transfer_id)
         inc = self.incoming.get(key)
         if inc is None:
+            mine = [k for k in self.incoming if k[0] == c.sender]
+            if len(mine) >= TRANSFERS_PER_SENDER:  # forget the quietest
+                del self.incoming[min(mine, key=lambda k: self.incoming[k].last_news)]
             inc = self.incoming[key] = _Incoming(c)
+        elif (c.num_chunks, c.total_bytes, c.digest, c.round) != (
+            inc.first.num_chunks, inc.first.total_bytes, inc.first.digest, inc.first.round
+        ):
+            self.errors += 1  # a chunk that contradicts its transfer's first one
+            return
         if inc.done:  # our answer was lost: say it again
             self._answer(c.sender, c.transfer_id, inc.answer)
             return
@@ -225,6 +236,16 @@ class Exchange:
                 inc.answer = msgs.transfer_request_t.COMPLETE
             self._answer(c.sender, c.transfer_id, inc.answer)
 
+    @staticmethod
+    def _plausible(c: msgs.model_chunk_t) -> bool:
+        """A chunk whose sizes agree with each other and with how start() cuts payloads."""
+        if not 0 <= c.total_bytes <= MAX_PAYLOAD_BYTES or c.num_chunks != max(1, -(-c.total_bytes // CHUNK_BYTES)):
+            return False
+        if not 0 <= c.chunk_index < c.num_chunks or c.num_bytes != len(c.data):
+            return False
+        last = c.total_bytes - (c.num_chunks - 1) * CHUNK_BYTES
+        return c.num_bytes == (last if c.chunk_index == c.num_chunks - 1 else CHUNK_BYTES)
+
     # -- the loop ----------------------------------------------------------------------
     def _pump_nowait(self) -> None:
         while self.lc.handle_timeout(0) > 0:
@@ -237,7 +258,7 @@ class Exchange:
         now = time.monotonic()
         for (sender, tid), inc in self.incoming.items():
             if not inc.done and now - inc.last_news > GAP_S:
-                missing = [i for i in range(inc.first.num_chunks) if i not in inc.chunks]
+                missing = list(itertools.islice((i for i in range(inc.first.num_chunks) if i not in inc.chunks), 4000))
                 self._answer(sender, tid, msgs.transfer_request_t.MISSING, missing)
                 inc.last_news = now
         for t in self.outgoing.values():
