@@ -15,6 +15,7 @@ need_cmd g++ g++
 need_cmd make make
 need_cmd ip iproute2       # private network namespaces for the tests
 need_cmd javac default-jdk-headless  # Java message classes for lcm-spy
+need_pkg default-jre       # lcm-spy is a Swing window: a JRE with AWT, not only the headless one
 need_cmd Xvfb xvfb         # the lcm-spy test runs it on a virtual display
 
 if [ ${#packages[@]} -eq 0 ]; then
