@@ -25,6 +25,7 @@ from collections import Counter, deque
 
 import lcm
 from fgrl import channels, msgs
+from fgrl.bus import open_lcm
 
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
@@ -184,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:
         print(f"fgrl-bridge: error: {exc}", file=sys.stderr)
         return 2
-    lc = lcm.LCM(args.lcm_url) if args.lcm_url else lcm.LCM()
+    lc = open_lcm(args.lcm_url)
     safety = SafetyConfig(deadman_s=args.deadman, stop_distance=args.stop_distance)
     bridge = Bridge(transport, robot=args.robot, lc=lc, prefix=args.prefix, limits=PROFILES[args.model], safety=safety)
     stopping = False

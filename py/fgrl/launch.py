@@ -16,8 +16,10 @@ import time
 from pathlib import Path
 
 from fgrl import channels
+from fgrl.federated import GLOBAL_FILE
 from fgrl.nav.files import atomic_write_text
-from fgrl.processes import Child, start_sim
+from fgrl.plots import read_episodes
+from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.scenarios import ScenarioError, resolve
 
 
@@ -26,10 +28,7 @@ def _progress(run_dir: Path, agents: list[str], episodes: int, per_round: int) -
     parts = []
     for name in agents:
         path = run_dir / name / "episodes.csv"
-        rows = []
-        if path.exists():
-            with path.open() as f:
-                rows = list(csv.DictReader(f))
+        rows = read_episodes(path) if path.exists() else []
         recent = rows[-20:]
         rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else 0.0
         parts.append(f"{name} r{len(rows) // per_round + 1} {len(rows):3d}/{episodes} ({rate:4.0%})")
@@ -93,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device of the agents")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of this run")
+    p.add_argument(
+        "--max-restarts", type=int, default=3, help="restarts of each process that dies before the run stops"
+    )
+    p.add_argument("--restart-delay", type=float, default=2.0, help="seconds before a dead process is restarted")
     p.add_argument("--log", action="store_true", help="record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)")
     p.add_argument(
         "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
@@ -133,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
 
-    children: list[Child] = []
+    procs: list[Supervised] = []  # simulator, aggregator, agents: restarted when they die
     observers: list[Child] = []  # recorder and live view: first to start, last to stop
     stopping = False
 
@@ -171,83 +174,56 @@ def main(argv: list[str] | None = None) -> int:
         if observers:
             time.sleep(0.5)  # let them subscribe before the first message
         sim_log = open(run_dir / "sim.log", "a")
-        children.append(start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log))
+        procs.append(Supervised("sim", lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log)))
         if args.algo != "td3":
             agg = [
-                sys.executable,
-                "-m",
-                "fgrl.federated.aggregator",
-                "--algo",
-                args.algo,
-                "--agents",
-                ",".join(agents),
-                "--rounds",
-                str(args.rounds),
-                "--round-timeout",
-                str(args.round_timeout),
-                "--run-dir",
-                str(run_dir / "aggregator"),
-                "--prefix",
-                args.prefix,
-                "--quiet",
-            ]
-            if args.lcm_url:
-                agg += ["--lcm-url", args.lcm_url]
+                sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
+                "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
+                "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args,
+            ]  # fmt: skip
             (run_dir / "aggregator").mkdir(exist_ok=True)
-            children.append(Child(agg, stderr=open(run_dir / "aggregator" / "aggregator.log", "a")))
+            agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
+            procs.append(Supervised("aggregator", lambda: Child(agg, stderr=agg_log)))
         for k, name in enumerate(agents):
             argv_k = [
-                sys.executable,
-                "-m",
-                "fgrl.nav.agent",
-                "--robot",
-                name,
-                "--env",
-                config["envs"][k],
-                "--episodes",
-                str(args.episodes),
-                "--seed",
-                str(args.seed + 1000 * k),
-                "--run-dir",
-                str(run_dir / name),
-                "--resume",
-                "--quiet",
-                "--prefix",
-                args.prefix,
-                "--device",
-                args.device,
-                "--eval-episodes",
-                str(args.eval_episodes),
-            ]
-            if args.lcm_url:
-                argv_k += ["--lcm-url", args.lcm_url]
+                sys.executable, "-m", "fgrl.nav.agent", "--robot", name, "--env", config["envs"][k],
+                "--episodes", str(args.episodes), "--seed", str(args.seed + 1000 * k),
+                "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
+                "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args,
+            ]  # fmt: skip
             if args.max_steps:
                 argv_k += ["--max-steps", str(args.max_steps)]
             if args.algo != "td3":
                 argv_k += [
-                    "--federated",
-                    "--episodes-per-round",
-                    str(args.episodes_per_round),
-                    "--round-timeout",
-                    str(args.round_timeout),
-                ]
+                    "--federated", "--episodes-per-round", str(args.episodes_per_round),
+                    "--round-timeout", str(args.round_timeout),
+                    "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
+                ]  # fmt: skip
             (run_dir / name).mkdir(exist_ok=True)
-            children.append(Child(argv_k, stderr=open(run_dir / name / "agent.log", "a")))
+            agent_log = open(run_dir / name / "agent.log", "a")
+            procs.append(Supervised(name, lambda argv=argv_k, f=agent_log: Child(argv, stderr=f)))
+        try:
+            for proc in procs:
+                proc.launch()
+        except RuntimeError as exc:  # the simulator did not come up
+            print(f"fgrl-launch: error: {exc}", file=sys.stderr)
+            return 1
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
+        events = EventLog(run_dir / "launch.log")
         last, rounds_seen, rounds_size = 0.0, 0, [0]
+        agents_done_at = None
+        pids: dict[str, int] = {}
         while not stopping:
-            agent_children = children[-args.agents :]
-            agents_alive = [c for c in agent_children if c.alive()]
-            failed = [c for c in children[1:] if not c.alive() and c.popen.returncode != 0]
-            if failed:
-                print(
-                    f"\nfgrl-launch: an agent failed (exit {failed[0].popen.returncode}); see its agent.log",
-                    file=sys.stderr,
-                )
-                code = 1
-                break
-            if not children[0].alive():
-                print("\nfgrl-launch: the simulator died; see sim.log", file=sys.stderr)
+            problem = supervise(procs, events, max_restarts=args.max_restarts, restart_delay_s=args.restart_delay)
+            now_pids = {p.name: p.child.pid for p in procs if p.child is not None and p.child.alive()}
+            if now_pids != pids:  # who is who, for a person (or a test) who wants to signal one
+                pids = now_pids
+                try:
+                    atomic_write_text(run_dir / "processes.json", json.dumps(pids, indent=2) + "\n")
+                except OSError:
+                    pass  # a convenience; a full disk is reported by whoever needs the space
+            if problem:
+                print(f"\nfgrl-launch: {problem}", file=sys.stderr)
                 code = 1
                 break
             finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen, rounds_size)
@@ -261,22 +237,21 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
                 last = time.monotonic()
-            if not agents_alive:
+            if all(p.done for p in procs if p.name in agents):
                 # The aggregator writes its last round and the global model after the agents
                 # have theirs: let it finish on its own before anything is stopped.
-                if args.algo != "td3":
-                    end = time.monotonic() + 60.0
-                    while children[1].alive() and time.monotonic() < end:
-                        time.sleep(0.1)
+                agents_done_at = agents_done_at or time.monotonic()
+                aggregator = [p for p in procs if p.name == "aggregator"]
+                if not aggregator or aggregator[0].done or time.monotonic() - agents_done_at > 60.0:
                     for line in _new_rounds(run_dir, rounds_seen, rounds_size)[0]:
                         print(line, flush=True)
-                break
+                    break
             time.sleep(0.2)
     except KeyboardInterrupt:
         stopping = True
     finally:
-        for c in reversed(children):
-            c.stop()
+        for proc in reversed(procs):
+            proc.stop()
         for c in reversed(observers):
             c.stop()
     if stopping and code == 0:
@@ -288,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         "agents": args.agents,
         "episodes": args.episodes,
         "wall_s": round(time.monotonic() - started, 1),
+        "restarts": {p.name: p.restarts for p in procs if p.restarts},
         "per_agent": {},
     }
     from fgrl.plots import training_curves

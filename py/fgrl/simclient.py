@@ -18,6 +18,7 @@ import lcm
 import numpy as np
 
 from fgrl import channels, msgs
+from fgrl.bus import open_lcm
 
 
 class SimulatorSilent(RuntimeError):
@@ -66,7 +67,7 @@ class SimClient:
         self.prefix = prefix
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
-        self.lc = lc if lc is not None else lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
+        self.lc = lc if lc is not None else open_lcm(lcm_url)
         self._scans: dict[int, msgs.laser_scan_t] = {}
         self._odoms: dict[int, msgs.odometry_t] = {}
         # Bounded: heartbeats keep coming whether anyone reads them or not.
@@ -115,7 +116,10 @@ class SimClient:
     def _pump(self, deadline: float) -> bool:
         """Handles messages until one arrives or the deadline passes."""
         left_ms = int((deadline - time.monotonic()) * 1000)
-        return left_ms > 0 and self.lc.handle_timeout(left_ms) > 0
+        try:
+            return left_ms > 0 and self.lc.handle_timeout(left_ms) > 0
+        except OSError:  # a signal (SIGTERM for a clean stop) interrupted the wait
+            return False
 
     def _take(self, seq: int) -> Observation | None:
         if seq not in self._scans or seq not in self._odoms:
@@ -232,6 +236,19 @@ class SimClient:
             f"on {channel}: is fgrl-sim (or fgrl-bridge) running with --prefix {self.prefix} "
             f"on this LCM URL?"
         )
+
+    def wait_for_simulator(self, timeout_s: float) -> None:
+        """After a SimulatorSilent: waits for a (perhaps restarted) simulator's heartbeat and
+        forgets the old one's sequence numbers, which a new process starts again."""
+        self._statuses.clear()  # a heartbeat of the dead one, read while waiting, says nothing
+        if self.wait_status(msgs.sim_status_t.HEARTBEAT, timeout_s) is None:
+            raise SimulatorSilent(
+                f"no heartbeat from fgrl-sim on {channels.status(self.prefix)} within {timeout_s:.0f} s "
+                f"after it went silent"
+            )
+        self.seq = None
+        self._scans.clear()
+        self._odoms.clear()
 
     def close(self) -> None:
         for sub in self._subs:

@@ -47,6 +47,18 @@ class _ScanSource:
         pass
 
 
+def host_jitter_ms(seconds: float = 5.0) -> tuple[float, float]:
+    """How late a 1 ms sleep wakes up on this machine (p99, max): the floor under any latency
+    tail measured here, since the bridge and the policy wait the same way."""
+    late = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        t = time.monotonic()
+        time.sleep(0.001)
+        late.append((time.monotonic() - t - 0.001) * 1e3)
+    return float(np.percentile(late, 99)), float(max(late))
+
+
 def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=500, help="scans to time")
     p.add_argument("--rate", type=float, default=30.0, help="scans per second")
@@ -85,6 +97,7 @@ def run(args) -> dict:
             drive.terminate()
             drive.wait(10)
             bridge.close()
+    jitter_p99, jitter_max = host_jitter_ms()
     lat = np.array(list(bridge.latencies_s)[20:]) * 1e3  # the first ones include the policy's start
     if len(lat) == 0:
         raise RuntimeError("no command came back")
@@ -94,11 +107,15 @@ def run(args) -> dict:
         "latency_ms_max": round(float(lat.max()), 3),
         "samples": int(len(lat)),
         "scan_rate_hz": args.rate,
+        "host_sleep_late_ms_p99": round(jitter_p99, 3),
+        "host_sleep_late_ms_max": round(jitter_max, 3),
     }
 
 
 def report(r: dict) -> list[str]:
     return [
         f"bridge scan -> command (policy in its own process over LCM): median {r['latency_ms_p50']:.2f} ms, "
-        f"p99 {r['latency_ms_p99']:.2f} ms, max {r['latency_ms_max']:.2f} ms over {r['samples']} scans"
+        f"p99 {r['latency_ms_p99']:.2f} ms, max {r['latency_ms_max']:.2f} ms over {r['samples']} scans",
+        f"this machine's floor: a 1 ms sleep wakes {r['host_sleep_late_ms_p99']:.2f} ms late at p99, "
+        f"{r['host_sleep_late_ms_max']:.1f} ms at worst",
     ]

@@ -14,10 +14,10 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-import lcm
 import numpy as np
 
 from fgrl import channels
+from fgrl.bus import open_lcm
 from fgrl.nav.config import TaskConfig
 from fgrl.nav.env import judge
 from fgrl.nav.observation import action_to_velocity, goal_polar, observation
@@ -81,7 +81,7 @@ class Evaluator:
     ) -> None:
         if worlds < 1:
             raise ValueError("worlds must be >= 1")
-        self.lc = lcm.LCM(lcm_url) if lcm_url else lcm.LCM()
+        self.lc = open_lcm(lcm_url)
         self.clients = [
             SimClient(f"eval{k}", prefix=prefix, timeout_s=timeout_s, retries=retries, lc=self.lc)
             for k in range(worlds)

@@ -21,9 +21,10 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
 from fgrl import channels, msgs
+from fgrl.federated import GLOBAL_FILE
 from fgrl.federated.exchange import Exchange
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy
-from fgrl.nav.files import atomic_torch_save, atomic_write_text
+from fgrl.nav.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
 
 ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
 
@@ -167,9 +168,12 @@ class Aggregator:
             if results
             else RoundOutcome(m, getattr(self.strategy, "global_model", None), (), "keep")
         )
+        payload = global_payload(outcome)
+        if self.run_dir:  # first on disk: an agent that misses it over LCM catches up from the file
+            atomic_write_bytes(self.run_dir / GLOBAL_FILE, payload)
         transfer = self.exchange.start(
             self.global_channel,
-            global_payload(outcome),
+            payload,
             kind=msgs.model_chunk_t.GLOBAL_MODEL,
             round=m,
             receivers=set(results) | set(rejected),  # a rejected agent still gets the global model

@@ -22,10 +22,23 @@ class GlobalUpdate:
     model: dict[str, torch.Tensor] | None
 
 
+# While it waits for the global model, an agent offers its local model again this often
+# (one chunk): an aggregator that restarted and lost it asks for the rest, one that has it
+# just confirms again.
+REOFFER_S = 2.0
+
+
 def read_metadata(payload: bytes) -> dict[str, str]:
     """The safetensors header's __metadata__ (the first 8 bytes give the header's length)."""
     n = int.from_bytes(payload[:8], "little")
     return json.loads(payload[8 : 8 + n]).get("__metadata__", {})
+
+
+def global_update(payload: bytes) -> GlobalUpdate:
+    """The aggregator's global payload (as sent, or as its global.safetensors file) as an update."""
+    meta = read_metadata(payload)
+    model = dict(load_tensors(payload)) if meta.get("has_model") == "1" else None
+    return GlobalUpdate(int(meta.get("round", "0")), meta.get("apply", "keep"), float(meta.get("lambda", "0.9")), model)
 
 
 class FederatedClient:
@@ -65,14 +78,17 @@ class FederatedClient:
         )
         got = []
         deadline = time.monotonic() + self.timeout_s
+        offered = time.monotonic()
         while not got and time.monotonic() < deadline and not t.rejected:
             got = self.exchange.take(0.2, count=1)
+            if not got and t.complete and time.monotonic() - offered > REOFFER_S:
+                self.exchange.reoffer(t)
+                offered = time.monotonic()
         self.exchange.forget(t)
         if not got:
             return None
-        meta = read_metadata(got[0].payload)
-        model_out = dict(load_tensors(got[0].payload)) if meta.get("has_model") == "1" else None
-        return GlobalUpdate(round, meta.get("apply", "keep"), float(meta.get("lambda", "0.9")), model_out)
+        update = global_update(got[0].payload)
+        return GlobalUpdate(round, update.apply, update.lam, update.model)
 
     def close(self) -> None:
         self.exchange.close()

@@ -26,6 +26,7 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
 from fgrl import channels, msgs
+from fgrl.bus import open_lcm
 
 CHUNK_BYTES = 16_000  # well under one 65,499-byte datagram
 RATE_BYTES_PER_S = 20e6  # what one Python subscriber keeps up with on loopback
@@ -97,7 +98,7 @@ class Exchange:
         """name: who this process is; receive: the chunk channels it listens to;
         drop: the fraction of its outgoing packets it throws away (fault injection)."""
         self.name, self.prefix = name, prefix
-        self.lc = lc or (lcm.LCM(lcm_url) if lcm_url else lcm.LCM())
+        self.lc = lc or open_lcm(lcm_url)
         self.drop, self.rng = drop, random.Random(seed)
         self.rate = rate_bytes_per_s
         self.requests_channel = channels.transfer_requests(prefix)
@@ -214,7 +215,10 @@ class Exchange:
                 del self.incoming[min(mine, key=lambda k: self.incoming[k].last_news)]
             inc = self.incoming[key] = _Incoming(c)
         elif (c.num_chunks, c.total_bytes, c.digest, c.round) != (
-            inc.first.num_chunks, inc.first.total_bytes, inc.first.digest, inc.first.round
+            inc.first.num_chunks,
+            inc.first.total_bytes,
+            inc.first.digest,
+            inc.first.round,
         ):
             self.errors += 1  # a chunk that contradicts its transfer's first one
             return
@@ -281,6 +285,11 @@ class Exchange:
             self.poll(0.005)
         out, self.completed = self.completed[:count], self.completed[count:]
         return out
+
+    def reoffer(self, transfer: Transfer) -> None:
+        """Sends the transfer's last chunk again, as if nobody had confirmed it: a receiver
+        that lost it (a restarted one) asks for the rest; one that has it confirms again."""
+        self._send_chunk(transfer, transfer.chunks[-1])
 
     def forget(self, transfer: Transfer) -> None:
         self.outgoing = {k: v for k, v in self.outgoing.items() if v is not transfer}

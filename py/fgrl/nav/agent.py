@@ -28,6 +28,9 @@ from fgrl.nav.td3 import TD3
 from fgrl.simclient import SimulatorSilent
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
+# An episode the simulator's death interrupted: logged, played again on the same layout,
+# and counted nowhere (not in zeta, phi, curves or the episode count).
+ABORTED = "aborted"
 
 
 class Learner:
@@ -52,6 +55,7 @@ class Learner:
         self.episode = 0  # episodes completed
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
+        self.global_round = 0  # the round of the last global model mixed in
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
 
@@ -72,6 +76,7 @@ class Learner:
                 "episode": self.episode,
                 "total_steps": self.total_steps,
                 "rounds_done": self.rounds_done,
+                "global_round": self.global_round,
                 "config": dataclasses.asdict(self.config),
             },
             self.checkpoint_path,
@@ -86,10 +91,12 @@ class Learner:
         self.rng.bit_generator.state = state["rng"]
         self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
         self.rounds_done = int(state.get("rounds_done", 0))
+        self.global_round = int(state.get("global_round", self.rounds_done))
         return True
 
     def apply_global(self, update) -> None:
         """Mixes the global model into actor, critics and their targets (eq. 13), or replaces them."""
+        self.global_round = max(self.global_round, update.round)
         if update.apply == "keep" or update.model is None:
             return
         from fgrl.federated.arithmetic import soft_update
@@ -163,9 +170,21 @@ class Learner:
         return obs, action, reward, next_obs, discount
 
     def run_episode(self) -> dict:
-        """One training episode on layout number self.episode; returns its record."""
+        """One training episode on layout number self.episode; returns its record. If the
+        simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         c = self.config.td3
         t0 = time.monotonic()
+        try:
+            return self._episode(c, t0)
+        except SimulatorSilent:
+            pass
+        return {
+            "episode": self.episode, "layout": self.episode, "outcome": ABORTED, "steps": self.env._steps,
+            "return": "", "wall_s": round(time.monotonic() - t0, 3),
+            "total_steps": self.total_steps, "updates": self.td3.updates,
+        }  # fmt: skip
+
+    def _episode(self, c, t0: float) -> dict:
         obs, info = self.env.reset(options={"layout": self.episode})
         self._held_steps = 0
         ret, outcome = 0.0, None
@@ -256,6 +275,26 @@ class EpisodeLog:
             f.flush()
 
 
+def catch_up(learner: Learner, global_file: Path | None) -> bool:
+    """Mixes in the aggregator's latest global model from its file when it is newer than the
+    last one this agent applied (after a restart, or a round it missed); True if it did."""
+    from fgrl.federated.client import global_update, read_metadata
+
+    if global_file is None or not global_file.exists():
+        return False
+    try:
+        payload = global_file.read_bytes()
+        if int(read_metadata(payload).get("round", "0")) <= learner.global_round:
+            return False
+        update = global_update(payload)
+    except Exception as exc:  # a damaged file: the LCM exchange goes on without it
+        print(f"fgrl-agent: ignoring {global_file}: {exc}", file=sys.stderr)
+        return False
+    learner.apply_global(update)
+    print(f"fgrl-agent: caught up with the global model of round {update.round} ({update.apply})", file=sys.stderr)
+    return True
+
+
 def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
     """zeta and phi of one round's episodes."""
     from fgrl.federated.arithmetic import average_success_steps, success_rate
@@ -274,13 +313,23 @@ def train(
     quiet: bool = False,
     federated=None,
     episodes_per_round: int = 10,
+    global_file: Path | None = None,
+    simulator_wait_s: float = 120.0,
 ) -> dict:
-    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes."""
+    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes.
+    global_file: the aggregator's latest global model, to catch up after a restart or a missed
+    round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
     run_dir = learner.run_dir
     log = EpisodeLog(run_dir / "episodes.csv", learner.episode) if run_dir else None
     # The episodes since the last completed exchange: the round in flight, or one whose
     # exchange a restart interrupted.
-    round_records = log.rows_from(learner.rounds_done * episodes_per_round) if log and federated else []
+    round_records = (
+        [r for r in log.rows_from(learner.rounds_done * episodes_per_round) if r["outcome"] != ABORTED]
+        if log and federated
+        else []
+    )
+    if federated is not None and catch_up(learner, global_file):
+        learner.save()
     recent: list[str] = []
     started = time.monotonic()
 
@@ -291,7 +340,7 @@ def train(
         zeta, phi = round_scalars(round_records[-episodes_per_round:], learner.env.task.max_steps)
         update = federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
         if update is None:
-            if not quiet:
+            if not catch_up(learner, global_file) and not quiet:
                 print(f"round {due}: no global model before the deadline; keeping the local model", flush=True)
         else:
             learner.apply_global(update)
@@ -306,6 +355,15 @@ def train(
         record = learner.run_episode()
         if log:
             log.append(record)
+        if record["outcome"] == ABORTED:
+            print(
+                f"fgrl-agent: episode {record['episode'] + 1} aborted after {record['steps']} steps: the simulator "
+                f"fell silent; waiting up to {simulator_wait_s:.0f} s for it",
+                file=sys.stderr,
+                flush=True,
+            )
+            learner.env.client.wait_for_simulator(simulator_wait_s)
+            continue
         round_records.append(record)
         learner.save()
         recent = (recent + [record["outcome"]])[-20:]
@@ -384,6 +442,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
+    p.add_argument(
+        "--global-model",
+        type=Path,
+        default=None,
+        help="the aggregator's global.safetensors: catch up from it after a restart or a missed round",
+    )
+    p.add_argument(
+        "--simulator-wait", type=float, default=120.0, help="seconds to wait for a silent simulator to come back"
+    )
     p.add_argument("--quiet", action="store_true", help="no line per episode")
     return p
 
@@ -455,6 +522,8 @@ def main(argv: list[str] | None = None) -> int:
             quiet=args.quiet,
             federated=federated,
             episodes_per_round=args.episodes_per_round,
+            global_file=args.global_model,
+            simulator_wait_s=args.simulator_wait,
         )
     except SimulatorSilent as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)

@@ -91,6 +91,7 @@ class NavEnv(gym.Env):
         self.layout = self.layouts.layout(index)
         self.episode = index + 1
         self._resets += 1  # every reset is a new episode, even of a layout played before
+        self._steps = 0
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
         self._steps = 0
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from collections.abc import Callable
@@ -31,11 +32,19 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
 
 
 def atomic_torch_save(obj, path: Path) -> None:
+    # Serialised in memory first: torch's writer turns a full disk into a cryptic
+    # RuntimeError ("unexpected pos"), a plain write into ENOSPC.
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
     try:
-        _atomic_write(path, lambda f: torch.save(obj, f))
+        _atomic_write(path, lambda f: f.write(buffer.getbuffer()))
     except OSError as exc:
         raise CheckpointError(f"cannot write {path}: {exc.strerror or exc} (the previous file is intact)") from exc
 
 
 def atomic_write_text(path: Path, text: str) -> None:
     _atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    _atomic_write(path, lambda f: f.write(data))

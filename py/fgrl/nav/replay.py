@@ -7,14 +7,21 @@ reopens the files. A killed agent loses at most the episode in flight.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from fgrl.nav.files import CheckpointError
+
 FIELDS = ("obs", "action", "reward", "next_obs", "discount")
 # `reward` is the (n-step) discounted sum of the rewards up to next_obs; `discount` is
 # what multiplies the value of next_obs in the target: gamma^n, or 0 after a terminal state.
+RESERVE_ROWS = 4096
+# The files are sparse; the disk blocks for the next RESERVE_ROWS rows are claimed before
+# they are written, because a write into a memory map on a full disk is a SIGBUS that kills
+# the agent, where a failed claim is an error that leaves the last checkpoint standing.
 
 
 class ReplayBuffer:
@@ -30,6 +37,8 @@ class ReplayBuffer:
             "discount": (1,),
         }
         self.data: dict[str, np.ndarray] = {}
+        self.paths: dict[str, Path] = {}
+        self._reserved_to = 0  # rows below this have their disk blocks
         for name, shape in shapes.items():
             full = (self.capacity, *shape)
             if directory is None:
@@ -39,10 +48,30 @@ class ReplayBuffer:
                 path = directory / f"{name}.f32"
                 mode = "r+" if path.exists() and path.stat().st_size == 4 * np.prod(full) else "w+"
                 self.data[name] = np.memmap(path, dtype=np.float32, mode=mode, shape=full)
+                self.paths[name] = path
         self.rng = np.random.default_rng(seed)
+
+    def _reserve(self, row: int) -> None:
+        end = min(self.capacity, row + RESERVE_ROWS)
+        if self.paths and hasattr(os, "posix_fallocate"):
+            for name, path in self.paths.items():
+                width = 4 * int(np.prod(self.data[name].shape[1:]))
+                try:
+                    fd = os.open(path, os.O_RDWR)
+                    try:
+                        os.posix_fallocate(fd, row * width, (end - row) * width)
+                    finally:
+                        os.close(fd)
+                except OSError as exc:
+                    raise CheckpointError(
+                        f"cannot extend the replay buffer {path}: {exc.strerror or exc} (the last checkpoint is intact)"
+                    ) from exc
+        self._reserved_to = end
 
     def add(self, obs, action, reward: float, next_obs, discount: float) -> None:
         i = self.next
+        if i >= self._reserved_to or i < self._reserved_to - RESERVE_ROWS:
+            self._reserve(i)
         d = self.data
         d["obs"][i] = obs
         d["action"][i] = action

@@ -1,0 +1,238 @@
+"""Fault injection: short federated trainings with a process killed, packets lost, a disk full.
+
+Each test runs fgrl-launch on a private bus (the lcm_bus fixture) and breaks one thing
+on purpose, then checks that the run finishes with every round, nothing counted twice,
+nothing lost. `pytest tests/faults` runs them on their own. The waits below are for
+conditions (a file holding a row, a message on the bus), with generous deadlines; the
+only durations that matter are the restart delay and the round deadline, which are
+chosen ten seconds or more apart.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+SHORT_RUN = ["--agents", "2", "--envs", "env1,env2", "--episodes-per-round", "2", "--max-steps", "60"]
+
+
+def launcher(lcm_bus: str, run_dir: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 300) -> tuple[int, str, str]:
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"fgrl-launch did not finish in {timeout} s:\n{err[-3000:]}")
+    return proc.returncode, out, err
+
+
+def wait_for(condition, what: str, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.05)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def completed(run_dir: Path, agent: str) -> list[dict]:
+    return [r for r in rows(run_dir / agent / "episodes.csv") if r["outcome"] != "aborted"]
+
+
+def pid_of(run_dir: Path, name: str) -> int:
+    wait_for(lambda: name in json.loads((run_dir / "processes.json").read_text() or "{}")
+             if (run_dir / "processes.json").exists() else False, f"{name}'s pid")  # fmt: skip
+    return json.loads((run_dir / "processes.json").read_text())[name]
+
+
+def check_every_round_once(run_dir: Path, rounds: int, agents=("agent0", "agent1")) -> list[dict]:
+    table = rows(run_dir / "aggregator" / "rounds.csv")
+    expected = [(m, a) for m in range(1, rounds + 1) for a in agents]
+    assert sorted((int(r["round"]), r["agent"]) for r in table) == expected
+    for a in agents:  # every episode played and logged once, aborted ones aside
+        assert [int(r["episode"]) for r in completed(run_dir, a)] == list(range(2 * rounds))
+    return table
+
+
+def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, tmp_path):
+    run_dir = tmp_path / "run"
+    # The restart comes 20 s after the kill, past the 12 s round deadline: the round must close without it.
+    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "5", "--round-timeout", "12", "--restart-delay", "20")
+    agent1 = pid_of(run_dir, "agent1")
+    wait_for(lambda: len(completed(run_dir, "agent1")) >= 3, "agent1 in the middle of round 2")
+    os.kill(agent1, signal.SIGKILL)
+    code, _, err = finish(proc)
+    assert code == 0, err[-3000:]
+    table = check_every_round_once(run_dir, 5)
+    # (round 1 also waits for the processes to start: only rounds from the kill on count)
+    missing = [int(r["round"]) for r in table if r["agent"] == "agent1" and r["arrived"] == "0" and r["round"] != "1"]
+    assert missing, "agent1 was never left out"
+    left_out = missing[0]
+    assert any(r["agent"] == "agent0" and r["arrived"] == "1" for r in table if int(r["round"]) == left_out)
+    assert any(r["agent"] == "agent1" and r["arrived"] == "1" for r in table if int(r["round"]) > left_out), (
+        "agent1 never rejoined"
+    )
+    events = (run_dir / "launch.log").read_text()
+    assert "agent1 was killed by SIGKILL" in events and "agent1 restarted" in events
+    assert json.loads((run_dir / "summary.json").read_text())["restarts"] == {"agent1": 1}
+    # It caught up with the global model of the round it missed before going on.
+    assert "caught up with the global model" in (run_dir / "agent1" / "agent.log").read_text()
+
+
+def test_a_killed_simulator_aborts_the_episodes_in_flight_and_the_run_goes_on(lcm_bus, tmp_path):
+    run_dir = tmp_path / "run"
+    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "3", "--round-timeout", "120", "--restart-delay", "1")
+    sim = pid_of(run_dir, "sim")
+    wait_for(lambda: len(completed(run_dir, "agent0")) >= 1, "agent0's first episode")
+    os.kill(sim, signal.SIGKILL)  # agent0 is in its second episode (or its reset)
+    code, _, err = finish(proc)
+    assert code == 0, err[-3000:]
+    table = check_every_round_once(run_dir, 3)
+    assert all(r["arrived"] == "1" for r in table)
+    events = (run_dir / "launch.log").read_text()
+    assert "sim was killed by SIGKILL" in events and "sim restarted" in events
+    aborted = [r for r in rows(run_dir / "agent0" / "episodes.csv") if r["outcome"] == "aborted"]
+    assert aborted and aborted[0]["episode"] == "1"  # played again: the completed list above has no gap
+    # zeta counts the completed episodes of the round only
+    episodes = completed(run_dir, "agent0")[:2]
+    zeta = sum(r["outcome"] == "success" for r in episodes) / 2
+    assert float(next(r for r in table if r["round"] == "1" and r["agent"] == "agent0")["zeta"]) == zeta
+
+
+def test_a_killed_aggregator_restarts_from_its_checkpoint_and_gets_the_models_again(lcm_bus, tmp_path):
+    import lcm
+    from fgrl import msgs
+
+    run_dir = tmp_path / "run"
+    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "3", "--round-timeout", "90", "--restart-delay", "1")
+    aggregator = pid_of(run_dir, "aggregator")
+    wait_for(lambda: any(r["round"] == "1" for r in rows(run_dir / "aggregator" / "rounds.csv")), "round 1")
+    # Kill it the moment it confirms the first local model of round 2: that agent now waits
+    # for a global model the dead aggregator will never send.
+    bus, confirmed = lcm.LCM(lcm_bus), []
+
+    def on_request(_channel, data):
+        r = msgs.transfer_request_t.decode(data)
+        if r.requester == "aggregator" and r.kind == msgs.transfer_request_t.COMPLETE:
+            confirmed.append(r.sender)
+
+    bus.subscribe("fgrl/FL/REQUEST", on_request)
+    deadline = time.monotonic() + 120
+    while not confirmed and time.monotonic() < deadline:
+        bus.handle_timeout(50)
+    assert confirmed, "no local model of round 2 was confirmed"
+    os.kill(aggregator, signal.SIGKILL)
+    code, _, err = finish(proc)
+    assert code == 0, err[-3000:]
+    table = check_every_round_once(run_dir, 3)
+    assert all(r["arrived"] == "1" for r in table), [r for r in table if r["arrived"] != "1"]
+    events = (run_dir / "launch.log").read_text()
+    assert "aggregator was killed by SIGKILL" in events and "aggregator restarted" in events
+    assert (run_dir / "aggregator" / "global-policy.pt").exists()
+
+
+def test_five_percent_of_messages_lost_and_some_late_the_run_still_has_every_round(lcm_bus, tmp_path):
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, FGRL_FAULTS="drop=0.05,delay=0.05,delay_s=0.02,seed=1")
+    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "3", "--round-timeout", "120", env=env)
+    code, _, err = finish(proc, timeout=400)
+    assert code == 0, err[-3000:]
+    table = check_every_round_once(run_dir, 3)
+    assert all(r["arrived"] == "1" for r in table)
+    # The faults were real: every process reports what it dropped.
+    dropped = received = 0
+    for log in [run_dir / a / f"{a}.log" if a == "aggregator" else run_dir / a / "agent.log"
+                for a in ("agent0", "agent1", "aggregator")]:  # fmt: skip
+        for line in log.read_text().splitlines():
+            if line.startswith("FGRL_FAULTS:"):
+                words = line.split()
+                dropped, received = dropped + int(words[4]), received + int(words[6])
+    assert received > 1000 and 0.03 < dropped / received < 0.07, (dropped, received)
+
+
+def test_a_full_disk_stops_the_run_with_a_clear_error_and_the_last_checkpoint_intact(lcm_bus, tmp_path):
+    # A 4 MiB tmpfs in a private mount namespace: the replay buffer's first claim (1 MB) and
+    # the first checkpoint (1.8 MB before any update) fit, its successor (written beside it
+    # before the rename) does not.
+    script = tmp_path / "full.sh"
+    script.write_text(f"""set -u
+mkdir -p {tmp_path}/disk && mount -t tmpfs -o size=4m tmpfs {tmp_path}/disk
+{sys.executable} -m fgrl.launch --algo td3 --agents 1 --rounds 1 --episodes-per-round 4 --max-steps 40 \\
+  --lcm-url '{lcm_bus}' --run-dir {tmp_path}/disk/run > {tmp_path}/launch.out 2> {tmp_path}/launch.err
+echo "launch exit $?"
+cp {tmp_path}/disk/run/agent0/agent.log {tmp_path}/agent.log
+{sys.executable} -c "
+import torch
+state = torch.load('{tmp_path}/disk/run/agent0/checkpoint.pt', weights_only=False)
+print('checkpoint episode', state['episode'])
+"
+ls -a {tmp_path}/disk/run/agent0
+""")
+    done = subprocess.run(["unshare", "-m", "sh", str(script)], capture_output=True, text=True, timeout=300)
+    assert "launch exit 1" in done.stdout, done.stdout + done.stderr
+    agent_log = (tmp_path / "agent.log").read_text()
+    assert "No space left on device" in agent_log and "the previous file is intact" in agent_log
+    assert "agent0 exited with status 4 (a checkpoint could not be written)" in (tmp_path / "launch.err").read_text()
+    assert "checkpoint episode 1" in done.stdout  # the last good one loads
+    assert ".checkpoint.pt." not in done.stdout  # no temporary file left behind
+    assert "restart" not in (tmp_path / "launch.err").read_text()  # a full disk is not cured by restarting
+
+
+def test_checkpoint_writes_fail_cleanly_on_a_read_only_or_full_directory(tmp_path):
+    script = tmp_path / "ro.sh"
+    script.write_text(f"""set -e
+mkdir -p {tmp_path}/d && mount -t tmpfs -o size=3m tmpfs {tmp_path}/d
+{sys.executable} - <<'EOF'
+import os, torch
+from pathlib import Path
+from fgrl.nav.files import CheckpointError, atomic_torch_save
+from fgrl.nav.replay import ReplayBuffer
+import numpy as np
+path = Path("{tmp_path}/d/ck.pt")
+atomic_torch_save({{"a": torch.ones(10)}}, path)
+try:
+    atomic_torch_save({{"a": torch.zeros(1_000_000)}}, path)  # 4 MB on a 3 MB disk
+except CheckpointError as e:
+    print("full:", e)
+buffer = ReplayBuffer(1_000_000, 28, 2, directory=Path("{tmp_path}/d/replay"))
+try:
+    for i in range(1_000_000):
+        buffer.add(np.zeros(28), np.zeros(2), 0.0, np.zeros(28), 1.0)
+except CheckpointError as e:
+    print("replay:", e)
+del buffer  # its maps are open for writing: the remount would be refused as busy
+assert os.system("mount -o remount,ro {tmp_path}/d") == 0
+try:
+    atomic_torch_save({{"a": torch.zeros(10)}}, path)
+except CheckpointError as e:
+    print("read-only:", e)
+print("kept", float(torch.load(path)["a"].sum()), sorted(os.listdir("{tmp_path}/d")))
+EOF
+""")
+    done = subprocess.run(["unshare", "-m", "sh", str(script)], capture_output=True, text=True, timeout=120)
+    out = done.stdout
+    assert done.returncode == 0, out + done.stderr
+    assert "full: cannot write" in out and "No space left on device" in out
+    assert "replay: cannot extend the replay buffer" in out  # an error, not a SIGBUS
+    assert "read-only: cannot write" in out and "Read-only file system" in out
+    assert "kept 10.0 ['ck.pt', 'replay']" in out
