@@ -58,6 +58,7 @@ def test_help_documents_every_option(lcm_bus):
         "--dropout",
         "--heartbeat",
         "--verbose",
+        "--robots",
         "--help",
         "--version",
     ]:
@@ -74,6 +75,7 @@ def test_help_documents_every_option(lcm_bus):
         (["--profile", "tank"], "unknown --profile 'tank'"),
         (["--range-min", "5"], "range_min"),
         (["stray"], "unexpected argument 'stray'"),
+        (["--robots", "a,,b"], "--robots needs comma-separated robot names"),
     ],
 )
 def test_bad_flags_are_refused_clearly(lcm_bus, args, message):
@@ -235,6 +237,25 @@ def test_prefix_separates_runs(sim_factory, lcm_bus):
             other.reset(reset_message(one_robot(), episode_id=1, seed=0))
     with SimClient("r0", lcm_url=lcm_bus, prefix="runA") as mine:
         assert mine.reset(reset_message(one_robot(), episode_id=1, seed=0)).seq >= 0
+
+
+def test_two_simulators_split_the_robots_of_one_bus(sim_factory, lcm_bus):
+    sim_factory("--robots", "a0,a1")
+    sim_factory("--robots", "b0")
+    for name in ("a0", "b0"):  # each robot is answered once, by its own simulator
+        with SimClient(name, lcm_url=lcm_bus) as client:
+            client.reset(reset_message(one_robot(name), episode_id=hash(name) & 0xFFFF, seed=0))
+            assert client.step(0.5, 0.0).x > 5.0
+    both = WorldSpec(
+        robots=[RobotStart("a0", 2.0, 2.0, 0.0, goal=(9.0, 9.0)), RobotStart("b0", 8.0, 8.0, 0.0, goal=(1.0, 1.0))],
+        obstacles=(),
+    )
+    with SimClient("a0", lcm_url=lcm_bus) as client:
+        with pytest.raises(ResetRejected, match="'b0' is not simulated here"):
+            client.reset(reset_message(both, episode_id=77, seed=0))
+    with SimClient("c0", lcm_url=lcm_bus, timeout_s=0.2, retries=2) as nobody:
+        with pytest.raises(SimulatorSilent):  # neither serves it, neither answers
+            nobody.reset(reset_message(one_robot("c0"), episode_id=78, seed=0))
 
 
 def test_realtime_clock_steps_on_its_own_and_the_deadman_stops_the_robot(sim_factory, lcm_bus):

@@ -35,7 +35,9 @@ bool decode_exact(const lcm::ReceiveBuffer *rbuf, Msg *msg) {
   if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX))
     return false;
   const int size = static_cast<int>(rbuf->data_size);
-  return msg->decode(rbuf->data, 0, size) == size;
+  const int used = msg->decode(rbuf->data, 0, size);
+  return used == size ||
+         (used > 0 && used + auth_trailer_size(rbuf->data, size, used) == size);
 }
 
 bool to_spec(const episode_reset_t &m, WorldSpec *spec, std::string *why) {
@@ -121,12 +123,22 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
     return;
   }
   std::vector<std::string> robots;
-  for (const auto &r : msg.robots)
+  std::vector<std::string> foreign;
+  for (const auto &r : msg.robots) {
     robots.push_back(r.robot);
+    if (!node_.robots.empty() && node_.robots.count(r.robot) == 0)
+      foreign.push_back(r.robot);
+  }
+  if (!foreign.empty() && foreign.size() == robots.size())
+    return; // another simulator's world: its answer is the one that counts
   WorldSpec spec;
   std::string why;
   ResetOutcome outcome;
-  if (to_spec(msg, &spec, &why)) {
+  if (!foreign.empty()) {
+    outcome.reason = "robot '" + foreign.front() +
+                     "' is not simulated here (--robots); one world cannot "
+                     "span two simulators";
+  } else if (to_spec(msg, &spec, &why)) {
     outcome = sim_.reset(spec, msg.episode_id, static_cast<uint64_t>(msg.seed),
                          wall_seconds());
   } else {

@@ -7,6 +7,9 @@
 #include <map>
 #include <string>
 
+#include <set>
+#include <string>
+
 #include <lcm/lcm-cpp.hpp>
 
 #include "fgrl/laser_scan_t.hpp"
@@ -19,6 +22,9 @@ struct NodeConfig {
   std::string prefix = "fgrl";
   double heartbeat_s = 1.0; // [s] between status heartbeats
   bool verbose = false;
+  // When not empty, only these robots are simulated here: resets naming none of
+  // them are another simulator's (several hosts split one run's robots).
+  std::set<std::string> robots;
 };
 
 class SimNode {

@@ -1,4 +1,5 @@
 // fgrl-sim: the simulator process. Parses options, opens LCM, serves.
+#include <algorithm>
 #include <getopt.h>
 #include <signal.h>
 
@@ -58,6 +59,9 @@ lidar:
 other:
   --heartbeat S        seconds between status heartbeats (default: 1)
   --verbose            log every reset
+  --robots A,B,...     simulate only these robots; resets naming none of them
+                       are left to another simulator on the same bus (a run
+                       split over several hosts)
   --help               show this text and exit
   --version            print the version and exit
 
@@ -107,6 +111,7 @@ int main(int argc, char **argv) {
     kDropout,
     kHeartbeat,
     kVerbose,
+    kRobots,
     kHelp,
     kVersion
   };
@@ -128,6 +133,7 @@ int main(int argc, char **argv) {
       {"dropout", required_argument, nullptr, kDropout},
       {"heartbeat", required_argument, nullptr, kHeartbeat},
       {"verbose", no_argument, nullptr, kVerbose},
+      {"robots", required_argument, nullptr, kRobots},
       {"help", no_argument, nullptr, kHelp},
       {"version", no_argument, nullptr, kVersion},
       {nullptr, 0, nullptr, 0}};
@@ -209,6 +215,20 @@ int main(int argc, char **argv) {
     case kVerbose:
       node.verbose = true;
       break;
+    case kRobots: {
+      const std::string list = optarg;
+      size_t start = 0;
+      while (start <= list.size()) {
+        const size_t comma = std::min(list.find(',', start), list.size());
+        const std::string robot = list.substr(start, comma - start);
+        if (robot.empty() || robot.find('/') != std::string::npos)
+          usage_error("--robots needs comma-separated robot names, got '" +
+                      list + "'");
+        node.robots.insert(robot);
+        start = comma + 1;
+      }
+      break;
+    }
     case kHelp:
       std::fputs(kUsage, stdout);
       return 0;
@@ -239,7 +259,7 @@ int main(int argc, char **argv) {
   if (!(sim.deadman > 0))
     usage_error("--deadman must be > 0");
 
-  struct sigaction sa {};
+  struct sigaction sa{};
   sa.sa_handler =
       on_signal; // no SA_RESTART: a signal wakes the LCM wait at once
   sigemptyset(&sa.sa_mask);

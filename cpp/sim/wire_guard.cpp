@@ -1,6 +1,7 @@
 #include "wire_guard.hpp"
 
 #include <cstddef>
+#include <cstring>
 
 namespace fgrl {
 namespace {
@@ -67,6 +68,14 @@ bool velocity_command_counts_fit(const void *data, int size) {
   // hash, utime, the robot's name, answers_seq, v, w
   return c.skip(8 + 8) && c.read_i32(&robot_len) && robot_len >= 1 &&
          c.skip(robot_len) && c.skip(3 * 8);
+}
+
+int auth_trailer_size(const void *data, int size, int decoded_size) {
+  constexpr int kTrailer = 4 + 8 + 8 + 16;
+  if (decoded_size < 0 || size - decoded_size != kTrailer)
+    return 0;
+  const auto *bytes = static_cast<const uint8_t *>(data) + decoded_size;
+  return std::memcmp(bytes, "FGA1", 4) == 0 ? kTrailer : 0;
 }
 
 } // namespace fgrl

@@ -17,4 +17,10 @@ bool episode_reset_counts_fit(const void *data, int size);
 // also throws std::length_error on a length of 0 (it assigns length - 1 bytes).
 bool velocity_command_counts_fit(const void *data, int size);
 
+// The length of the authentication trailer that py/fgrl/auth.py appends to a
+// message ("FGA1", session, time, MAC: 36 bytes) when the message of
+// decoded_size bytes is followed by exactly one; 0 otherwise. The simulator
+// moves no real robot, so it reads signed messages without checking them.
+int auth_trailer_size(const void *data, int size, int decoded_size);
+
 } // namespace fgrl

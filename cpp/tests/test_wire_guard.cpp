@@ -94,12 +94,29 @@ TEST(WireGuard, AZeroStringLengthIsRefusedNotThrown) {
         << forged;
   }
   for (size_t cut = 0; cut < cmd.size(); ++cut)
-    EXPECT_FALSE(fgrl::velocity_command_counts_fit(cmd.data(),
-                                                   static_cast<int>(cut)))
+    EXPECT_FALSE(
+        fgrl::velocity_command_counts_fit(cmd.data(), static_cast<int>(cut)))
         << cut;
   auto reset = encoded_reset();
   const size_t name_at = reset.size() - (4 + 3 + 5 * 8); // the robot's name
   put_i32(reset, name_at, 0);
   EXPECT_FALSE(fgrl::episode_reset_counts_fit(reset.data(),
                                               static_cast<int>(reset.size())));
+}
+
+TEST(WireGuard, FindsExactlyOneAuthenticationTrailer) {
+  auto b = encoded_reset();
+  const int n = static_cast<int>(b.size());
+  EXPECT_EQ(fgrl::auth_trailer_size(b.data(), n, n), 0);
+  const char trailer[] = "FGA1sessiontime....mac.of.16.byt";
+  std::vector<uint8_t> signed_msg(b);
+  signed_msg.insert(signed_msg.end(), trailer, trailer + 4);
+  signed_msg.resize(b.size() + 36, 7);
+  const int m = static_cast<int>(signed_msg.size());
+  EXPECT_EQ(fgrl::auth_trailer_size(signed_msg.data(), m, n), 36);
+  signed_msg[n] = 'X'; // not the magic
+  EXPECT_EQ(fgrl::auth_trailer_size(signed_msg.data(), m, n), 0);
+  signed_msg[n] = 'F';
+  signed_msg.push_back(0); // one byte too many
+  EXPECT_EQ(fgrl::auth_trailer_size(signed_msg.data(), m + 1, n), 0);
 }

@@ -25,6 +25,7 @@ from collections import Counter, deque
 
 import lcm
 from fgrl import channels, msgs
+from fgrl.auth import AuthError, AuthLCM, host_local, key_from_environment, load_key
 from fgrl.bus import open_lcm
 
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
@@ -141,6 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=sorted(PROFILES), default="burger", help="TurtleBot3 model (default: burger)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="run prefix (default: fgrl)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
+    p.add_argument(
+        "--auth-key",
+        default=None,
+        metavar="FILE",
+        help="the run's key file: commands must carry its HMAC (default: $FGRL_AUTH_KEY_FILE; "
+        "required when --lcm-url reaches beyond this host)",
+    )
+    p.add_argument("--insecure", action="store_true", help="accept unauthenticated commands on a network URL")
     p.add_argument("--lidar", choices=["lds01", "lds02"], default="lds01", help="serial: the LiDAR model")
     p.add_argument("--lidar-port", default="/dev/ttyUSB0", help="serial: the LiDAR's port")
     p.add_argument("--opencr-port", default="/dev/ttyACM0", help="serial: the OpenCR board's port")
@@ -181,11 +190,24 @@ def main(argv: list[str] | None = None) -> int:
         print("fgrl-bridge: error: --deadman must be > 0 and --stop-distance >= 0", file=sys.stderr)
         return 2
     try:
+        key = load_key(args.auth_key) if args.auth_key else key_from_environment()
+    except AuthError as exc:
+        print(f"fgrl-bridge: error: {exc}", file=sys.stderr)
+        return 2
+    if key is None and not host_local(args.lcm_url) and not args.insecure:
+        print(
+            f"fgrl-bridge: error: {args.lcm_url or 'the LCM URL'} reaches beyond this host, and anyone on that "
+            "network could drive the robot: pass --auth-key FILE (the run's key; docs/multi-host.md), "
+            "or --insecure to accept unauthenticated commands",
+            file=sys.stderr,
+        )
+        return 2
+    try:
         transport = make_transport(args)
     except Exception as exc:
         print(f"fgrl-bridge: error: {exc}", file=sys.stderr)
         return 2
-    lc = open_lcm(args.lcm_url)
+    lc = open_lcm(args.lcm_url, key=key)
     safety = SafetyConfig(deadman_s=args.deadman, stop_distance=args.stop_distance)
     bridge = Bridge(transport, robot=args.robot, lc=lc, prefix=args.prefix, limits=PROFILES[args.model], safety=safety)
     stopping = False
@@ -209,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.status_every and time.monotonic() >= next_status:
                 next_status += args.status_every
                 counts = {**bridge.counters, **transport.counters}
+                if isinstance(lc, AuthLCM):
+                    counts.update({f"refused ({why})": n for why, n in lc.verifier.dropped.items()})
                 print(
                     "fgrl-bridge: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
                     file=sys.stderr,

@@ -113,10 +113,14 @@ class FaultyLCM:
         return self.inner.fileno()
 
 
-def open_lcm(url: str | None = None):
-    """The bus at url (LCM's default when None), degraded as FGRL_FAULTS says when it is set."""
-    inner = lcm.LCM(url) if url else lcm.LCM()
+def open_lcm(url: str | None = None, *, key: bytes | None = None):
+    """The bus at url (LCM's default when None), degraded as FGRL_FAULTS says when it is set,
+    and authenticated (fgrl.auth) with key, or with the key file FGRL_AUTH_KEY_FILE names."""
+    from fgrl.auth import AuthLCM, key_from_environment
+
+    bus = lcm.LCM(url) if url else lcm.LCM()
     spec = os.environ.get(FAULTS_VARIABLE)
-    if not spec:
-        return inner
-    return FaultyLCM(inner, **parse_faults(spec))
+    if spec:
+        bus = FaultyLCM(bus, **parse_faults(spec))
+    key = key if key is not None else key_from_environment()
+    return AuthLCM(bus, key) if key else bus

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import signal
 import sys
 import time
@@ -93,6 +94,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of this run")
     p.add_argument(
+        "--auth-key",
+        default=None,
+        metavar="FILE",
+        help="sign and check commands, resets and models with this key file's HMAC (fgrl.auth); "
+        "every process of the run gets it (default: $FGRL_AUTH_KEY_FILE)",
+    )
+    p.add_argument(
+        "--role",
+        choices=["all", "sim", "aggregator", "agent"],
+        default="all",
+        help="start only this part of the run (one host of several on a LAN; docs/multi-host.md)",
+    )
+    p.add_argument(
+        "--agent-ids",
+        default=None,
+        help="--role agent: which of the K agents run here (e.g. 0,1); --role sim: whose robots this "
+        "simulator serves (default: all)",
+    )
+    p.add_argument(
         "--max-restarts", type=int, default=3, help="restarts of each process that dies before the run stops"
     )
     p.add_argument("--restart-delay", type=float, default=2.0, help="seconds before a dead process is restarted")
@@ -117,12 +137,32 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"fgrl-launch: error: {exc}", file=sys.stderr)
         return 2
+    if args.auth_key:
+        from fgrl.auth import KEY_VARIABLE, AuthError, load_key
+
+        try:
+            load_key(args.auth_key)
+        except AuthError as exc:
+            print(f"fgrl-launch: error: {exc}", file=sys.stderr)
+            return 2
+        os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
     if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
         return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     agents = [f"agent{k}" for k in range(args.agents)]
+    try:
+        here = sorted({int(k) for k in args.agent_ids.split(",")}) if args.agent_ids else list(range(args.agents))
+    except ValueError:
+        here = [-1]
+    if not here or not all(0 <= k < args.agents for k in here):
+        print(f"fgrl-launch: error: --agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    if args.algo == "td3" and args.role == "aggregator":
+        print("fgrl-launch: error: --algo td3 has no aggregator", file=sys.stderr)
+        return 2
     config = {
         "algo": args.algo,
         "agents": args.agents,
@@ -173,9 +213,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
         if observers:
             time.sleep(0.5)  # let them subscribe before the first message
-        sim_log = open(run_dir / "sim.log", "a")
-        procs.append(Supervised("sim", lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log)))
-        if args.algo != "td3":
+        served = ["--robots", ",".join(agents[k] for k in here)] if args.role == "sim" and args.agent_ids else []
+        if args.role in ("all", "sim"):
+            sim_log = open(run_dir / "sim.log", "a")
+            procs.append(
+                Supervised(
+                    "sim",
+                    lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log, extra_args=served),
+                )
+            )
+        if args.algo != "td3" and args.role in ("all", "aggregator"):
             agg = [
                 sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
                 "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
@@ -185,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
             agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
             procs.append(Supervised("aggregator", lambda: Child(agg, stderr=agg_log)))
         for k, name in enumerate(agents):
+            if args.role not in ("all", "agent") or k not in here:
+                continue
             argv_k = [
                 sys.executable, "-m", "fgrl.nav.agent", "--robot", name, "--env", config["envs"][k],
                 "--episodes", str(args.episodes), "--seed", str(args.seed + 1000 * k),
@@ -237,12 +286,15 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
                 last = time.monotonic()
-            if all(p.done for p in procs if p.name in agents):
+            workers = [p for p in procs if p.name != "sim"]  # none: a simulator host serves until stopped
+            local_agents = [p for p in workers if p.name != "aggregator"]
+            if workers and all(p.done for p in local_agents):
                 # The aggregator writes its last round and the global model after the agents
                 # have theirs: let it finish on its own before anything is stopped.
                 agents_done_at = agents_done_at or time.monotonic()
-                aggregator = [p for p in procs if p.name == "aggregator"]
-                if not aggregator or aggregator[0].done or time.monotonic() - agents_done_at > 60.0:
+                aggregator = [p for p in workers if p.name == "aggregator"]
+                late = bool(local_agents) and time.monotonic() - agents_done_at > 60.0
+                if not aggregator or aggregator[0].done or late:
                     for line in _new_rounds(run_dir, rounds_seen, rounds_size)[0]:
                         print(line, flush=True)
                     break
@@ -255,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
         for c in reversed(observers):
             c.stop()
     if stopping and code == 0:
+        if args.role == "sim":
+            print("\nfgrl-launch: simulator stopped", file=sys.stderr)
+            return 0
         print("\nfgrl-launch: stopped; --resume continues the run", file=sys.stderr)
         return 130
     print()
