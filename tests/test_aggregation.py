@@ -195,3 +195,23 @@ def test_the_aggregator_refuses_poisoned_local_models_with_the_reason(lcm_bus):
     ):
         result, problem = agg._check(got, 1)
         assert result is None and why in problem, problem
+
+
+def test_a_model_from_outside_the_roster_is_ignored(lcm_bus, tmp_path):
+    import csv
+
+    from fgrl import channels, msgs
+    from fgrl.federated.aggregator import Aggregator
+    from fgrl.federated.exchange import Exchange, pack_model
+
+    agg = Aggregator(FGRL(), ["a0"], rounds=1, round_timeout_s=2.0, run_dir=tmp_path, lcm_url=lcm_bus)
+    model = {"w": torch.ones(4, 4)}
+    for name, value in (("intruder", 100.0), ("a0", 1.0)):
+        sender = Exchange(name, lcm_url=lcm_bus)
+        sender.start(channels.local_models("fgrl"), pack_model({"w": torch.full((4, 4), value)}),
+                     kind=msgs.model_chunk_t.LOCAL_MODEL, round=1, receivers={"aggregator"}, zeta=1.0, phi=10.0)  # fmt: skip
+    outcome = agg.run_round()
+    assert [d.agent for d in outcome.decisions] == ["a0"]
+    assert torch.equal(outcome.global_model["w"], model["w"])  # the intruder's 100s are nowhere
+    rows = list(csv.DictReader((tmp_path / "rounds.csv").open()))
+    assert [(r["agent"], r["arrived"]) for r in rows] == [("a0", "1")]

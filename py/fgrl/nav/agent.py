@@ -429,6 +429,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="fraction of replayed observations whose (v, w) is redrawn (0: none)",
     )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
+    p.add_argument(
+        "--preactivation-penalty",
+        type=float,
+        default=t.preactivation_penalty,
+        help="weight of the actor's squared pre-tanh output in its loss (0: off)",
+    )
     p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
@@ -482,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
             hold_probability=args.hold_probability,
             n_step=args.n_step,
             velocity_augmentation=args.velocity_augmentation,
+            preactivation_penalty=args.preactivation_penalty,
         ),
     )
     try:

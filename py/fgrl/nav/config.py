@@ -113,6 +113,10 @@ class TD3Config:
     velocity predicts the action in the data), and a robot at rest stays at rest."""
     updates_per_step: int = 1
     """Gradient updates per policy decision."""
+    preactivation_penalty: float = 0.0
+    """Weight of the mean squared pre-tanh output in the actor's loss. An actor whose output
+    sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
+    and stays there; the penalty keeps outputs off the tails. 0: off (plain TD3)."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the

@@ -35,6 +35,10 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs)
 
+    def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
+        """The last layer's output before the tanh."""
+        return self.net[:-1](obs)
+
 
 class TwinCritic(nn.Module):
     """(obs, action) -> (Q1, Q2), shape (2, batch, 1)."""

@@ -59,7 +59,11 @@ class TD3:
         if self.updates % c.policy_delay == 0:
             # The actor's step needs gradients through the critic, not of its weights.
             self.critic.requires_grad_(False)
-            actor_loss = -self.critic.q1(obs, self.actor(obs)).mean()
+            if c.preactivation_penalty > 0.0:
+                pre = self.actor.preactivation(obs)
+                actor_loss = -self.critic.q1(obs, torch.tanh(pre)).mean() + c.preactivation_penalty * pre.pow(2).mean()
+            else:
+                actor_loss = -self.critic.q1(obs, self.actor(obs)).mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
