@@ -74,6 +74,7 @@ class SimClient:
         self._statuses: deque[msgs.sim_status_t] = deque(maxlen=256)
         self.decode_errors = 0
         self.seq: int | None = None  # the observation the next command answers
+        self._in_flight: tuple[float, float, int] | None = None  # (v, w, answers_seq) of step_async
         self._cmd_channel = channels.command(prefix, robot)
         self._reset_channel = channels.reset(prefix)
         self._subs = [
@@ -210,11 +211,24 @@ class SimClient:
 
     def step(self, v: float, w: float) -> Observation:
         """Lockstep: commands (v, w) and returns the observation of the next step."""
+        self.step_async(v, w)
+        return self.step_wait()
+
+    def step_async(self, v: float, w: float) -> None:
+        """The first half of step(): sends the command and returns at once, so that the caller
+        can compute (a TD3 update, say) while the simulator steps; step_wait() collects."""
         if self.seq is None:
             raise RuntimeError("no observation yet: reset first")
-        answered = self.seq
-        for _ in range(self.retries):
-            self.send_command(v, w, answered)
+        self._in_flight = (v, w, self.seq)
+        self.send_command(v, w, self.seq)
+
+    def step_wait(self) -> Observation:
+        """The second half of step(): the observation that answers the command in flight,
+        re-sending the command when it does not come."""
+        v, w, answered = self._in_flight
+        for attempt in range(self.retries):
+            if attempt:
+                self.send_command(v, w, answered)
             obs = self.wait_for(answered + 1, self.timeout_s)
             if obs is not None:
                 return obs

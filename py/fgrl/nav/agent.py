@@ -194,8 +194,14 @@ class Learner:
         while outcome is None:
             a = self.action(obs, explore=True)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
-            for _ in range(hold):
-                next_obs, r, terminated, truncated, step_info = self.env.step(a)
+            for scan in range(hold):
+                self.env.step_async(a)
+                if scan == 0 and self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
+                    # The previous decision's updates, while the simulator computes this step:
+                    # the round trip costs nothing then (fgrl-bench train: env_step_overhead).
+                    for _ in range(c.updates_per_step):
+                        self.td3.update(*self.sample(c.batch_size, device))
+                next_obs, r, terminated, truncated, step_info = self.env.step_wait()
                 reward += g * r * c.reward_scale
                 g *= c.gamma
                 ret += r
@@ -205,9 +211,6 @@ class Learner:
             pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs = next_obs
-            if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
-                for _ in range(c.updates_per_step):
-                    self.td3.update(*self.sample(c.batch_size, device))
             if terminated or truncated:
                 outcome = step_info["outcome"]
         record = {

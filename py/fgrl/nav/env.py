@@ -78,6 +78,7 @@ class NavEnv(gym.Env):
         self._resets = 0
         self._distance = 0.0
         self._steps = 0
+        self._velocity = (0.0, 0.0)  # the action in flight between step_async and step_wait [m/s, rad/s]
 
     def _obs(self, o: Observation) -> np.ndarray:
         return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.layout.goal, self.task)
@@ -93,15 +94,24 @@ class NavEnv(gym.Env):
         self._resets += 1  # every reset is a new episode, even of a layout played before
         self._steps = 0
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
-        self._steps = 0
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         return self._obs(o), {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
 
     def step(self, action):
+        self.step_async(action)
+        return self.step_wait()
+
+    def step_async(self, action) -> None:
+        """Sends the action and returns at once; step_wait() completes the step. Between the
+        two the simulator steps while the caller computes (the learner's TD3 update)."""
         if self.layout is None:
             raise RuntimeError("reset() first")
-        v, w = action_to_velocity(action, self.task)
-        o = self.client.step(v, w)
+        self._velocity = action_to_velocity(action, self.task)
+        self.client.step_async(*self._velocity)
+
+    def step_wait(self):
+        v, w = self._velocity
+        o = self.client.step_wait()
         self._steps += 1
         distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         d_min = float(np.min(o.ranges))
