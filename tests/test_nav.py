@@ -432,3 +432,46 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
     fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=0.0))
     obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
     assert torch.all(obs == 0.5)
+
+
+class _ScriptedEnv:
+    """Every scan pays 1.0; the episode times out after `scans` scans (no simulator)."""
+
+    def __init__(self, scans: int, decision_steps: int) -> None:
+        import gymnasium as gym
+
+        self.task = TaskConfig(decision_steps=decision_steps, max_steps=scans)
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(28,), dtype=np.float32)
+        self._steps = 0
+
+    def reset(self, options=None):
+        self._steps = 0
+        return np.zeros(28, dtype=np.float32), {"layout": 0}
+
+    def step_async(self, action) -> None:
+        pass
+
+    def step_wait(self):
+        self._steps += 1
+        done = self._steps >= self.task.max_steps
+        info = {"outcome": "timeout" if done else None, "steps": self._steps}
+        return np.full(28, self._steps / 100, dtype=np.float32), 1.0, False, done, info
+
+
+@pytest.mark.parametrize(
+    "per_decision, step_cost, expected_reward, expected_discount",
+    [
+        (False, 0.0, 1.0 + 0.5 + 0.25, 0.125),  # gamma per scan: 1 + g + g^2, bootstrap g^3
+        (True, 0.0, 3.0, 0.5),  # gamma per decision: the three scans add up, bootstrap g
+        (False, 0.5, 0.5 * (1.0 + 0.5 + 0.25), 0.125),  # the learner's cost comes off every scan
+    ],
+)
+def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, expected_reward, expected_discount):
+    td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
+                    discount_per_decision=per_decision, step_cost=step_cost)  # fmt: skip
+    learner = Learner(_ScriptedEnv(scans=6, decision_steps=3), AgentConfig(td3=td3), None)
+    record = learner.run_episode()
+    assert record["steps"] == 6 and record["outcome"] == "timeout" and learner.buffer.size == 2
+    assert learner.buffer.data["reward"][0, 0] == pytest.approx(expected_reward)
+    assert learner.buffer.data["discount"][0, 0] == pytest.approx(expected_discount)
+    assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation

@@ -191,6 +191,7 @@ class Learner:
         device = self.td3.device
         pending: list = []  # the decisions not yet in the buffer (see _store)
         hold = self.env.task.decision_steps
+        per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
         while outcome is None:
             a = self.action(obs, explore=True)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
@@ -202,12 +203,14 @@ class Learner:
                     for _ in range(c.updates_per_step):
                         self.td3.update(*self.sample(c.batch_size, device))
                 next_obs, r, terminated, truncated, step_info = self.env.step_wait()
-                reward += g * r * c.reward_scale
-                g *= c.gamma
+                reward += g * (r - c.step_cost) * c.reward_scale
+                g *= per_scan_gamma
                 ret += r
                 self.total_steps += 1
                 if terminated or truncated:
                     break
+            if c.discount_per_decision:
+                g = c.gamma
             pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs = next_obs
@@ -433,6 +436,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
     p.add_argument(
+        "--discount-per-decision",
+        action=argparse.BooleanOptionalAction,
+        default=t.discount_per_decision,
+        help="apply gamma once per decision instead of once per scan",
+    )
+    p.add_argument("--step-cost", type=float, default=t.step_cost, help="learner's cost per scan (0: off)")
+    p.add_argument(
         "--preactivation-penalty",
         type=float,
         default=t.preactivation_penalty,
@@ -492,6 +502,8 @@ def main(argv: list[str] | None = None) -> int:
             n_step=args.n_step,
             velocity_augmentation=args.velocity_augmentation,
             preactivation_penalty=args.preactivation_penalty,
+            discount_per_decision=args.discount_per_decision,
+            step_cost=args.step_cost,
         ),
     )
     try:

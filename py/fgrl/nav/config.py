@@ -69,7 +69,10 @@ class TD3Config:
     learning_rate: float = 4e-4
     """Adam step size of actor and critics (paper Table 1)."""
     gamma: float = 0.99
-    """Discount (paper Table 1)."""
+    """Discount (paper Table 1), per scan, or per decision with discount_per_decision."""
+    discount_per_decision: bool = False
+    """Apply gamma once per policy decision (the action-repeat convention of DQN's Atari
+    agents) instead of once per scan: with decision_steps 3 the horizon triples."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of actor and critics."""
     batch_size: int = 256
@@ -113,6 +116,10 @@ class TD3Config:
     velocity predicts the action in the data), and a robot at rest stays at rest."""
     updates_per_step: int = 1
     """Gradient updates per policy decision."""
+    step_cost: float = 0.0
+    """Subtracted by the learner from every scan's reward before scaling (the environment's
+    reward, the logged returns and every reported number stay the paper's). Under eq. 4-9
+    standing still is worth 0; with a cost it is worth less than moving on. 0: off."""
     preactivation_penalty: float = 0.0
     """Weight of the mean squared pre-tanh output in the actor's loss. An actor whose output
     sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
