@@ -453,6 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
     p.add_argument(
+        "--reward-per-decision",
+        action=argparse.BooleanOptionalAction,
+        default=TaskConfig().reward_per_decision,
+        help="evaluate the reward once per decision (at its last scan) instead of every scan",
+    )
+    p.add_argument(
         "--decision-steps",
         type=int,
         default=TaskConfig().decision_steps,
@@ -507,7 +513,9 @@ def main(argv: list[str] | None = None) -> int:
         ),
     )
     try:
-        task = dataclasses.replace(TaskConfig(), decision_steps=args.decision_steps)
+        task = dataclasses.replace(
+            TaskConfig(), decision_steps=args.decision_steps, reward_per_decision=args.reward_per_decision
+        )
         if args.max_steps is not None:
             task = dataclasses.replace(task, max_steps=args.max_steps)
         env = NavEnv(

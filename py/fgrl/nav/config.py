@@ -56,6 +56,12 @@ class TaskConfig:
     paper's steps). At 30 decisions per second one action changes the state so little that
     the critics cannot tell actions apart (advantages shrink with the control period); see
     docs/results.md."""
+    reward_per_decision: bool = False
+    """Evaluate eq. 4-9 once per decision, at its last scan (and at the scan that ends an
+    episode), with the distance progress since the previous decision; 0 in between. The
+    agent's step is then the decision, as for a 10 Hz robot: eq. 5's penalty near
+    obstacles counts once per 0.1 s instead of three times, while progress, arrival and
+    collision add up the same. Off: the reward of every scan."""
 
     @property
     def observation_size(self) -> int:

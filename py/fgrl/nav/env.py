@@ -118,15 +118,17 @@ class NavEnv(gym.Env):
         arrived, collided, outcome = judge(
             distance=distance, d_min=d_min, in_contact=o.in_contact, steps=self._steps, task=self.task
         )
-        terms = reward(
-            d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
-            arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
-        )  # fmt: skip
-        self._distance = distance
         terminated = collided or arrived
         truncated = outcome == "timeout"
+        r = 0.0
+        if not self.task.reward_per_decision or outcome or self._steps % self.task.decision_steps == 0:
+            r = reward(
+                d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
+                arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
+            ).total  # fmt: skip
+            self._distance = distance  # progress counts from the last scan that was rewarded
         info = {"outcome": outcome, "steps": self._steps, "distance": distance, "d_min": d_min}
-        return self._obs(o), float(terms.total), terminated, truncated, info
+        return self._obs(o), float(r), terminated, truncated, info
 
     def close(self) -> None:
         self.client.close()
