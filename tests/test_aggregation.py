@@ -208,8 +208,11 @@ def test_a_model_from_outside_the_roster_is_ignored(lcm_bus, tmp_path):
     model = {"w": torch.ones(4, 4)}
     for name, value in (("intruder", 100.0), ("a0", 1.0)):
         sender = Exchange(name, lcm_url=lcm_bus)
-        sender.start(channels.local_models("fgrl"), pack_model({"w": torch.full((4, 4), value)}),
-                     kind=msgs.model_chunk_t.LOCAL_MODEL, round=1, receivers={"aggregator"}, zeta=1.0, phi=10.0)  # fmt: skip
+        payload = pack_model({"w": torch.full((4, 4), value)})
+        kind = msgs.model_chunk_t.LOCAL_MODEL
+        sender.start(
+            channels.local_models("fgrl"), payload, kind=kind, round=1, receivers={"aggregator"}, zeta=1.0, phi=10.0
+        )
     outcome = agg.run_round()
     assert [d.agent for d in outcome.decisions] == ["a0"]
     assert torch.equal(outcome.global_model["w"], model["w"])  # the intruder's 100s are nowhere

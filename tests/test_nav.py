@@ -475,3 +475,27 @@ def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, ex
     assert learner.buffer.data["reward"][0, 0] == pytest.approx(expected_reward)
     assert learner.buffer.data["discount"][0, 0] == pytest.approx(expected_discount)
     assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation
+
+
+def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bus):
+    task = TaskConfig(decision_steps=3)
+    every_scan = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task)
+    per_decision = NavEnv("env1", robot="r1", lcm_url=lcm_bus, task=dataclasses.replace(task, reward_per_decision=True))
+    action = np.array([0.2, 0.3], dtype=np.float32)
+    every_scan.reset(options={"layout": 3})
+    per_decision.reset(options={"layout": 3})
+    previous = every_scan._distance  # the distance at the reset, unrounded
+    v, w = action_to_velocity(action, task)
+    for step in range(1, 7):
+        _, r_scan, *_, info = every_scan.step(action)
+        _, r_decision, *_, info_b = per_decision.step(action)
+        assert info_b["distance"] == pytest.approx(info["distance"])  # the same world, the same motion
+        if step % 3:
+            assert r_decision == 0.0
+            continue
+        expected = reward(d_min=info["d_min"], previous_distance=previous, distance=info["distance"], v=v, w=w,
+                          arrived=False, in_contact=False, task=task, config=RewardConfig()).total  # fmt: skip
+        assert r_decision == pytest.approx(expected, rel=1e-6)
+        previous = info["distance"]
+    every_scan.close()
+    per_decision.close()
