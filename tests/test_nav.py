@@ -478,7 +478,7 @@ def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, ex
 
 
 def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bus):
-    task = TaskConfig(decision_steps=3)
+    task = TaskConfig(decision_steps=3, reward_per_decision=False)
     every_scan = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task)
     per_decision = NavEnv("env1", robot="r1", lcm_url=lcm_bus, task=dataclasses.replace(task, reward_per_decision=True))
     action = np.array([0.2, 0.3], dtype=np.float32)

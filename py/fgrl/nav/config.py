@@ -56,12 +56,13 @@ class TaskConfig:
     paper's steps). At 30 decisions per second one action changes the state so little that
     the critics cannot tell actions apart (advantages shrink with the control period); see
     docs/results.md."""
-    reward_per_decision: bool = False
+    reward_per_decision: bool = True
     """Evaluate eq. 4-9 once per decision, at its last scan (and at the scan that ends an
     episode), with the distance progress since the previous decision; 0 in between. The
     agent's step is then the decision, as for a 10 Hz robot: eq. 5's penalty near
     obstacles counts once per 0.1 s instead of three times, while progress, arrival and
-    collision add up the same. Off: the reward of every scan."""
+    collision add up the same (greedy success in env1 71-79% -> 82-88%, docs/results.md).
+    Off: the reward of every scan."""
 
     @property
     def observation_size(self) -> int:
@@ -76,9 +77,10 @@ class TD3Config:
     """Adam step size of actor and critics (paper Table 1)."""
     gamma: float = 0.99
     """Discount (paper Table 1), per scan, or per decision with discount_per_decision."""
-    discount_per_decision: bool = False
+    discount_per_decision: bool = True
     """Apply gamma once per policy decision (the action-repeat convention of DQN's Atari
-    agents) instead of once per scan: with decision_steps 3 the horizon triples."""
+    agents: the agent's step is the decision) instead of once per scan: with
+    decision_steps 3 the horizon triples. Goes with TaskConfig.reward_per_decision."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of actor and critics."""
     batch_size: int = 256
