@@ -499,3 +499,13 @@ def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bu
         previous = info["distance"]
     every_scan.close()
     per_decision.close()
+
+
+def test_federated_agents_can_start_from_one_model_and_still_explore_apart():
+    a = TD3(28, 2, TD3Config(), seed=1000, init_seed=7)
+    b = TD3(28, 2, TD3Config(), seed=2000, init_seed=7)
+    c = TD3(28, 2, TD3Config(), seed=1000)
+    for k, v in a.model_tensors().items():
+        assert torch.equal(v, b.model_tensors()[k])
+    assert not torch.equal(a.model_tensors()["actor.net.0.weight"], c.model_tensors()["actor.net.0.weight"])
+    assert not torch.equal(torch.randn(4, generator=a.generator), torch.randn(4, generator=b.generator))

@@ -247,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                     "--federated", "--episodes-per-round", str(args.episodes_per_round),
                     "--round-timeout", str(args.round_timeout),
                     "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
+                    "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
                 ]  # fmt: skip
             (run_dir / name).mkdir(exist_ok=True)
             agent_log = open(run_dir / name / "agent.log", "a")

@@ -40,7 +40,7 @@ class Learner:
         self.env, self.config, self.run_dir = env, config, run_dir
         torch.set_num_threads(config.threads)
         obs_dim = env.observation_space.shape[0]
-        self.td3 = TD3(obs_dim, 2, config.td3, device=config.device, seed=config.seed)
+        self.td3 = TD3(obs_dim, 2, config.td3, device=config.device, seed=config.seed, init_seed=config.init_seed)
         self.buffer = ReplayBuffer(
             config.td3.buffer_size,
             obs_dim,
@@ -413,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default="env1", help="scenario: env1..env6 or a scenario file")
     p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes")
     p.add_argument("--seed", type=int, default=d.seed, help="seeds torch, exploration and layouts")
+    p.add_argument("--init-seed", type=int, default=None, help="seeds the initial weights (default: --seed)")
     p.add_argument("--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here")
     p.add_argument("--resume", action="store_true", help="go on from the run directory's checkpoint")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training")
@@ -494,6 +495,7 @@ def main(argv: list[str] | None = None) -> int:
     config = AgentConfig(
         episodes=args.episodes,
         seed=args.seed,
+        init_seed=args.init_seed,
         device=args.device,
         threads=args.threads,
         eval_episodes=args.eval_episodes,

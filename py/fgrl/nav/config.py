@@ -146,6 +146,10 @@ class AgentConfig:
     """Training episodes (paper: 400 per agent)."""
     seed: int = 0
     """Seeds torch, the exploration noise and the scenario's layouts."""
+    init_seed: int | None = None
+    """Seeds the networks' initial weights (default: seed). Federated agents share one, as
+    federated learning's clients start from one global model: weights of networks that
+    started apart cannot be averaged meaningfully."""
     device: str = "cpu"
     """torch device: cpu or cuda."""
     threads: int = 1

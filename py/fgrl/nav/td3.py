@@ -21,12 +21,22 @@ def _adam(params, lr: float) -> torch.optim.Optimizer:
 class TD3:
     """Networks, targets, optimisers and the update rule."""
 
-    def __init__(self, obs_dim: int, act_dim: int, config: TD3Config, *, device: str = "cpu", seed: int = 0):
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: TD3Config,
+        *,
+        device: str = "cpu",
+        seed: int = 0,
+        init_seed: int | None = None,
+    ):
+        """seed: the target-smoothing noise; init_seed (default: seed): the initial weights."""
         self.config = config
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
-        torch.manual_seed(seed)
+        torch.manual_seed(seed if init_seed is None else init_seed)
         self.actor = Actor(obs_dim, act_dim, config.hidden).to(self.device)
         self.critic = TwinCritic(obs_dim, act_dim, config.hidden).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
