@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 
 import lcm
 import numpy as np
@@ -48,7 +49,7 @@ def _valid_messages(rng):
 class Fuzzer(threading.Thread):
     def __init__(self, url: str) -> None:
         super().__init__(daemon=True)
-        self.lc, self.stop, self.sent = lcm.LCM(url), False, 0
+        self.lc, self.stop, self.sent = lcm.LCM(url), False, Counter()
 
     def run(self) -> None:
         rng = np.random.default_rng(0)
@@ -62,7 +63,7 @@ class Fuzzer(threading.Thread):
                 ]
                 for v in variants:
                     self.lc.publish(channel, v)
-                    self.sent += 1
+                    self.sent[channel] += 1
             time.sleep(0.002)
 
 
@@ -101,7 +102,7 @@ def test_a_federated_run_survives_garbage_on_every_channel(lcm_bus, tmp_path):
     for k in range(2):
         rows = list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))
         assert len(rows) == 4 and all(math.isfinite(float(r["return"])) for r in rows)
-    assert fuzzer.sent > 2000
+    assert len(fuzzer.sent) == 8 and min(fuzzer.sent.values()) >= 1000, fuzzer.sent  # thousands per channel
     heartbeat = None
     for data in statuses:
         try:
