@@ -129,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.agents < 1 or args.rounds < 1 or args.episodes_per_round < 1:
         print("fgrl-launch: error: --agents, --rounds and --episodes-per-round must be >= 1", file=sys.stderr)
         return 2
+    if args.max_restarts < 0 or not args.restart_delay >= 0:
+        print("fgrl-launch: error: --max-restarts and --restart-delay must be >= 0", file=sys.stderr)
+        return 2
     args.episodes = args.rounds * args.episodes_per_round
     envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     try:
