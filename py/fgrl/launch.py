@@ -149,12 +149,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fgrl-launch: error: {exc}", file=sys.stderr)
             return 2
         os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
-    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
-        print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
-        return 2
-    run_dir.mkdir(parents=True, exist_ok=True)
-    agents = [f"agent{k}" for k in range(args.agents)]
     try:
         here = sorted({int(k) for k in args.agent_ids.split(",")}) if args.agent_ids else list(range(args.agents))
     except ValueError:
@@ -166,6 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.algo == "td3" and args.role == "aggregator":
         print("fgrl-launch: error: --algo td3 has no aggregator", file=sys.stderr)
         return 2
+    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
+        print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    agents = [f"agent{k}" for k in range(args.agents)]
     config = {
         "algo": args.algo,
         "agents": args.agents,
