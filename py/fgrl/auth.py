@@ -28,6 +28,8 @@ import struct
 import time
 from pathlib import Path
 
+from fgrl.bus import WrappedLCM
+
 MAGIC = b"FGA1"
 TRAILER_BYTES = 4 + 8 + 8 + 16
 KEY_VARIABLE = "FGRL_AUTH_KEY_FILE"
@@ -109,12 +111,13 @@ class Verifier:
         return message
 
 
-class AuthLCM:
+class AuthLCM(WrappedLCM):
     """An lcm.LCM (or FaultyLCM) that signs what it publishes on protected channels and
     verifies what it receives on them; other channels pass untouched."""
 
     def __init__(self, inner, key: bytes) -> None:
-        self.inner, self.signer, self.verifier = inner, Signer(key), Verifier(key)
+        super().__init__(inner)
+        self.signer, self.verifier = Signer(key), Verifier(key)
 
     def publish(self, channel: str, data: bytes) -> None:
         self.inner.publish(channel, self.signer.sign(channel, bytes(data)) if protected(channel) else data)
@@ -128,18 +131,6 @@ class AuthLCM:
             handler(ch, data)
 
         return self.inner.subscribe(channel, checked)
-
-    def unsubscribe(self, subscription) -> None:
-        self.inner.unsubscribe(subscription)
-
-    def handle_timeout(self, timeout_ms: int) -> int:
-        return self.inner.handle_timeout(timeout_ms)
-
-    def handle(self) -> None:
-        self.inner.handle()
-
-    def fileno(self) -> int:
-        return self.inner.fileno()
 
 
 def host_local(url: str | None) -> bool:

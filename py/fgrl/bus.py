@@ -46,11 +46,37 @@ def parse_faults(spec: str) -> dict[str, float]:
     return out
 
 
-class FaultyLCM:
+class WrappedLCM:
+    """An lcm.LCM seen through a layer that changes what goes in or out (publish, subscribe);
+    the rest goes straight to the inner instance."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+
+    def publish(self, channel: str, data: bytes) -> None:
+        self.inner.publish(channel, data)
+
+    def subscribe(self, channel: str, handler):
+        return self.inner.subscribe(channel, handler)
+
+    def unsubscribe(self, subscription) -> None:
+        self.inner.unsubscribe(subscription)
+
+    def handle_timeout(self, timeout_ms: int) -> int:
+        return self.inner.handle_timeout(timeout_ms)
+
+    def handle(self) -> None:
+        self.inner.handle()
+
+    def fileno(self) -> int:
+        return self.inner.fileno()
+
+
+class FaultyLCM(WrappedLCM):
     """An lcm.LCM that loses some of what it receives and sends some of what it publishes late."""
 
     def __init__(self, inner: lcm.LCM, *, drop: float, delay: float, delay_s: float, seed: float) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.drop, self.delay, self.delay_s = drop, delay, delay_s
         # Each process its own stream: the same seed in every process would drop in step.
         self.rng = random.Random(int(seed) * 1_000_003 + os.getpid())
@@ -93,9 +119,6 @@ class FaultyLCM:
 
         return self.inner.subscribe(channel, lossy)
 
-    def unsubscribe(self, subscription) -> None:
-        self.inner.unsubscribe(subscription)
-
     def handle_timeout(self, timeout_ms: int) -> int:
         self._flush()
         if self._late:  # wake up in time to send what is due
@@ -108,9 +131,6 @@ class FaultyLCM:
     def handle(self) -> None:
         while not self.handle_timeout(1000):
             pass
-
-    def fileno(self) -> int:
-        return self.inner.fileno()
 
 
 def open_lcm(url: str | None = None, *, key: bytes | None = None):
