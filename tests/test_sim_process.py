@@ -251,7 +251,8 @@ def test_two_simulators_split_the_robots_of_one_bus(sim_factory, lcm_bus):
         obstacles=(),
     )
     with SimClient("a0", lcm_url=lcm_bus) as client:
-        with pytest.raises(ResetRejected, match="'b0' is not simulated here"):
+        # both simulators answer, each naming the robot it lacks; whichever comes first
+        with pytest.raises(ResetRejected, match="'(a0|b0)' is not simulated here .* cannot span two simulators"):
             client.reset(reset_message(both, episode_id=77, seed=0))
     with SimClient("c0", lcm_url=lcm_bus, timeout_s=0.2, retries=2) as nobody:
         with pytest.raises(SimulatorSilent):  # neither serves it, neither answers
