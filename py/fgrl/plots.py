@@ -11,11 +11,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fgrl.nav.outcomes import ABORTED  # noqa: E402
+
 
 def read_episodes(path: Path) -> list[dict]:
     """An agent's episodes.csv without the episodes a simulator's death aborted (they were played again)."""
     with Path(path).open() as f:
-        return [r for r in csv.DictReader(f) if r["outcome"] != "aborted"]
+        return [r for r in csv.DictReader(f) if r["outcome"] != ABORTED]
 
 
 def training_curves(runs: dict[str, Path], out: Path, *, round_size: int = 10, title: str = "") -> None:

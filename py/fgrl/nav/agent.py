@@ -22,15 +22,13 @@ from fgrl import channels
 from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
+from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy
 from fgrl.nav.replay import ReplayBuffer
 from fgrl.nav.td3 import TD3
 from fgrl.simclient import SimulatorSilent
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
-# An episode the simulator's death interrupted: logged, played again on the same layout,
-# and counted nowhere (not in zeta, phi, curves or the episode count).
-ABORTED = "aborted"
 
 
 class Learner:

@@ -20,8 +20,6 @@ from fgrl.nav.reward import reward
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
 from fgrl.simclient import Observation, SimClient
 
-OUTCOMES = ("success", "collision", "timeout")
-
 
 def judge(
     *, distance: float, d_min: float, in_contact: bool, steps: int, task: TaskConfig
