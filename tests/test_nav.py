@@ -509,3 +509,67 @@ def test_federated_agents_can_start_from_one_model_and_still_explore_apart():
         assert torch.equal(v, b.model_tensors()[k])
     assert not torch.equal(a.model_tensors()["actor.net.0.weight"], c.model_tensors()["actor.net.0.weight"])
     assert not torch.equal(torch.randn(4, generator=a.generator), torch.randn(4, generator=b.generator))
+
+
+def test_a_mirrored_world_gives_the_mirrored_transitions(sim, lcm_bus):
+    """The mirror augmentation's claim, checked against the physics: reflect a world about a
+    line through the robot's heading and drive it with w negated; every observation is the
+    mirror image of the original's, and so is every reward."""
+    from fgrl.nav.augment import mirror_actions, mirror_observations
+    from fgrl.simclient import SimClient
+    from fgrl.world import Arena, Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message
+
+    def world(flip: bool) -> WorldSpec:
+        f = (lambda p: (p[0], 10.0 - p[1])) if flip else (lambda p: p)
+        box = [(4.0, 5.6), (4.8, 5.4), (5.0, 6.2), (4.1, 6.5)]
+        return WorldSpec(
+            robots=[RobotStart("r0", 2.0, 5.0, -0.3 if flip else 0.3, goal=f((8.0, 6.5)))],
+            obstacles=[
+                Circle(f((3.8, 4.2)), 0.4),
+                Circle(f((6.0, 5.9)), 0.7),
+                ConvexPolygon([f(p) for p in (reversed(box) if flip else box)]),
+            ],
+            arena=Arena(),
+        )
+
+    rng = np.random.default_rng(3)
+    actions = np.repeat(rng.uniform(-1, 1, size=(8, 2)), 10, axis=0).astype(np.float32)  # 8 held actions
+    runs = []
+    with SimClient("r0", lcm_url=lcm_bus) as client:
+        for k, flip in enumerate((False, True)):
+            spec = world(flip)
+            o = client.reset(reset_message(spec, episode_id=100 + k, seed=0))
+            obs, rewards, previous = [], [], goal_polar(o.x, o.y, o.yaw, spec.robots[0].goal)[0]
+            goal = spec.robots[0].goal
+            for a in actions:
+                a = mirror_actions(torch.from_numpy(a[None]))[0].numpy() if flip else a
+                v, w = action_to_velocity(a, TASK)
+                o = client.step(v, w)
+                distance = goal_polar(o.x, o.y, o.yaw, goal)[0]
+                rewards.append(reward(d_min=float(np.min(o.ranges)), previous_distance=previous, distance=distance,
+                                      v=v, w=w, arrived=False, task=TASK, config=CFG).total)  # fmt: skip
+                previous = distance
+                obs.append(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, TASK))
+            runs.append((torch.tensor(np.array(obs)), np.array(rewards)))
+    (obs, rewards), (obs_m, rewards_m) = runs
+    assert obs[:, :24].min() < 0.5  # the robot saw the obstacles (a test among them, not in the open)
+    assert np.ptp(obs[:, 25].numpy()) > 0.2  # and turned
+    assert torch.allclose(mirror_observations(obs, 24), obs_m, atol=1e-4)
+    assert np.allclose(rewards, rewards_m, atol=1e-3)
+
+
+def test_mirror_augmentation_mirrors_the_chosen_rows_only():
+    from fgrl.nav.augment import mirror_some
+
+    obs = torch.rand(6, 28)
+    next_obs = torch.rand(6, 28)
+    action = torch.rand(6, 2) * 2 - 1
+    rows = torch.tensor([True, False, True, False, False, True])
+    o, a, n = mirror_some(obs, action, next_obs, rows, 24)
+    assert torch.equal(o[~rows], obs[~rows]) and torch.equal(n[~rows], next_obs[~rows]) and torch.equal(a[~rows], action[~rows])
+    assert torch.equal(o[rows, :24], obs[rows].flip(1)[:, 4:]) and torch.equal(o[rows, 25], -obs[rows, 25])
+    assert torch.equal(o[rows, 24], obs[rows, 24]) and torch.equal(o[rows, 26], obs[rows, 26])
+    assert torch.equal(o[rows, 27], -obs[rows, 27]) and torch.equal(a[rows, 1], -action[rows, 1])
+    assert torch.equal(a[rows, 0], action[rows, 0]) and torch.equal(n[rows, :24], next_obs[rows, :24].flip(1))
+    twice = mirror_some(*mirror_some(obs, action, next_obs, rows, 24), rows, 24)
+    assert all(torch.equal(x, y) for x, y in zip(twice, (obs, action, next_obs), strict=True))

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from fgrl import channels
+from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
@@ -155,11 +156,14 @@ class Learner:
                 break
 
     def sample(self, batch: int, device) -> tuple:
-        """A replay batch; with velocity_augmentation, some observed velocities redrawn (see the config)."""
+        """A replay batch; some transitions mirrored, some observed velocities redrawn (see the config)."""
         obs, action, reward, next_obs, discount = self.buffer.sample(batch, device)
+        beams = self.env.task.beams
+        if self.config.td3.mirror_augmentation > 0.0:
+            rows = torch.from_numpy(self.rng.random(batch) < self.config.td3.mirror_augmentation).to(obs.device)
+            obs, action, next_obs = mirror_some(obs, action, next_obs, rows, beams)
         p = self.config.td3.velocity_augmentation
         if p > 0.0:
-            beams = self.env.task.beams
             n = int(round(p * batch))
             draw = torch.from_numpy(self.rng.uniform((0.0, -1.0), (1.0, 1.0), size=(n, 2)).astype(np.float32))
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
@@ -433,6 +437,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=t.velocity_augmentation,
         help="fraction of replayed observations whose (v, w) is redrawn (0: none)",
     )
+    p.add_argument(
+        "--mirror-augmentation",
+        type=float,
+        default=t.mirror_augmentation,
+        help="fraction of replayed transitions mirrored left for right (0: none)",
+    )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
     p.add_argument(
         "--discount-per-decision",
@@ -507,6 +517,7 @@ def main(argv: list[str] | None = None) -> int:
             hold_probability=args.hold_probability,
             n_step=args.n_step,
             velocity_augmentation=args.velocity_augmentation,
+            mirror_augmentation=args.mirror_augmentation,
             preactivation_penalty=args.preactivation_penalty,
             discount_per_decision=args.discount_per_decision,
             step_cost=args.step_cost,

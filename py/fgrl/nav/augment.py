@@ -1,0 +1,45 @@
+"""Exact augmentations of replayed transitions: what else the same physics says is true.
+
+The mirror image. Reflect the world about the robot's heading axis: the LiDAR's beams swap
+right for left (beam i reads what beam beams-1-i read; their angles are symmetric, beam 0
+at -fov/2 and the last at +fov/2), the goal's heading offset and the turn rate change sign,
+distance and forward speed stay. The reward of eq. 4-9 depends only on the nearest range,
+the distance to the goal and |w|, so a mirrored transition (mirrored state, action with w
+negated, mirrored next state, same reward) is as true as the one the robot lived. Replaying
+it teaches each side what the other learned: without it the critic of a 400-episode run
+valued turning the long way round towards a goal behind the robot, and the greedy policy
+dithered between the two directions at the boundary (docs/results.md).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def mirror_permutation(beams: int) -> tuple[list[int], list[float]]:
+    """Index and sign vectors that mirror an observation of fgrl.nav.observation's layout:
+    [beams ranges, distance, heading offset, v, w]."""
+    index = [*range(beams - 1, -1, -1), beams, beams + 1, beams + 2, beams + 3]
+    sign = [1.0] * beams + [1.0, -1.0, 1.0, -1.0]
+    return index, sign
+
+
+def mirror_observations(obs: torch.Tensor, beams: int) -> torch.Tensor:
+    """The mirror image of a batch of observations, shape (n, beams + 4)."""
+    index, sign = mirror_permutation(beams)
+    return obs[:, index] * obs.new_tensor(sign)
+
+
+def mirror_actions(action: torch.Tensor) -> torch.Tensor:
+    """(v, w) -> (v, -w), on the policy's [-1, 1] scale (v's mapping is symmetric in w)."""
+    return action * action.new_tensor([1.0, -1.0])
+
+
+def mirror_some(obs, action, next_obs, rows: torch.Tensor, beams: int):
+    """The batch with the transitions where rows (bool, shape (n,)) is true mirrored."""
+    m = rows[:, None]
+    return (
+        torch.where(m, mirror_observations(obs, beams), obs),
+        torch.where(m, mirror_actions(action), action),
+        torch.where(m, mirror_observations(next_obs, beams), next_obs),
+    )
