@@ -566,7 +566,9 @@ def test_mirror_augmentation_mirrors_the_chosen_rows_only():
     action = torch.rand(6, 2) * 2 - 1
     rows = torch.tensor([True, False, True, False, False, True])
     o, a, n = mirror_some(obs, action, next_obs, rows, 24)
-    assert torch.equal(o[~rows], obs[~rows]) and torch.equal(n[~rows], next_obs[~rows]) and torch.equal(a[~rows], action[~rows])
+    kept = ~rows
+    assert torch.equal(o[kept], obs[kept]) and torch.equal(n[kept], next_obs[kept])
+    assert torch.equal(a[kept], action[kept])
     assert torch.equal(o[rows, :24], obs[rows].flip(1)[:, 4:]) and torch.equal(o[rows, 25], -obs[rows, 25])
     assert torch.equal(o[rows, 24], obs[rows, 24]) and torch.equal(o[rows, 26], obs[rows, 26])
     assert torch.equal(o[rows, 27], -obs[rows, 27]) and torch.equal(a[rows, 1], -action[rows, 1])
