@@ -575,3 +575,39 @@ def test_mirror_augmentation_mirrors_the_chosen_rows_only():
     assert torch.equal(a[rows, 0], action[rows, 0]) and torch.equal(n[rows, :24], next_obs[rows, :24].flip(1))
     twice = mirror_some(*mirror_some(obs, action, next_obs, rows, 24), rows, 24)
     assert all(torch.equal(x, y) for x, y in zip(twice, (obs, action, next_obs), strict=True))
+
+
+@pytest.mark.parametrize("penalty", [0.0, 0.01])
+def test_hand_written_gradients_are_autograds(penalty):
+    """fgrl.nav.gradients against autograd on the same networks and batch: both losses and
+    every parameter's gradient (not the weights after Adam, which forgives a scaled gradient)."""
+    from fgrl.nav.gradients import actor_loss_and_grads, critic_loss_and_grads
+
+    td3 = TD3(28, 2, TD3Config())
+    gen = torch.Generator().manual_seed(5)
+    obs, action = torch.rand(64, 28, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1
+    y = torch.randn(64, 1, generator=gen)
+
+    def grads(module):
+        out = {k: p.grad.clone() for k, p in module.named_parameters()}
+        for p in module.parameters():
+            p.grad = None
+        return out
+
+    loss = critic_loss_and_grads(td3.critic, torch.cat([obs, action], -1), y)
+    ours = grads(td3.critic)
+    reference_loss = (td3.critic(obs, action) - y).pow(2).mean(dim=(1, 2)).sum()
+    reference_loss.backward()
+    assert torch.allclose(loss, reference_loss)
+    for k, g in grads(td3.critic).items():
+        assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k
+
+    loss = actor_loss_and_grads(td3.actor, td3.critic, obs, penalty)
+    ours = grads(td3.actor)
+    assert all(p.grad is None for p in td3.critic.parameters())  # the actor's step leaves the critic alone
+    pre = td3.actor.preactivation(obs)
+    reference_loss = -td3.critic.q1(obs, torch.tanh(pre)).mean() + penalty * pre.pow(2).mean()
+    reference_loss.backward()
+    assert torch.allclose(loss, reference_loss)
+    for k, g in grads(td3.actor).items():
+        assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k

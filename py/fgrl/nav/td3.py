@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from fgrl.nav.config import TD3Config
+from fgrl.nav.gradients import actor_forward, actor_loss_and_grads, critic_loss_and_grads, twin_critic_forward
 from fgrl.nav.networks import Actor, TwinCritic
 
 
@@ -51,33 +52,23 @@ class TD3:
         return self.actor(x)[0].cpu().numpy()
 
     def update(self, obs, action, reward, next_obs, discount) -> dict[str, float]:
-        """One critic update (and every policy_delay-th an actor and target update)."""
+        """One critic update (and every policy_delay-th an actor and target update). The
+        gradients are written out by hand (fgrl.nav.gradients: what autograd computes, for
+        a third less time on one CPU thread)."""
         c = self.config
         with torch.no_grad():
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
-            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
-            target_q = self.critic_target(next_obs, next_action).amin(dim=0)
-            y = reward + discount * target_q
-        q = self.critic(obs, action)
-        critic_loss = (q - y).pow(2).mean(dim=(1, 2)).sum()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+            next_action = (actor_forward(self.actor_target, next_obs) + noise).clamp_(-1.0, 1.0)
+            target_q, _ = twin_critic_forward(self.critic_target, torch.cat([next_obs, next_action], dim=-1))
+            y = reward + discount * target_q.amin(dim=0)
+        critic_loss = critic_loss_and_grads(self.critic, torch.cat([obs, action], dim=-1), y)
         self.critic_opt.step()
         self.updates += 1
-        out = {"critic_loss": float(critic_loss.detach())} if self.updates % 100 == 0 else {}
+        out = {"critic_loss": float(critic_loss)} if self.updates % 100 == 0 else {}
         if self.updates % c.policy_delay == 0:
-            # The actor's step needs gradients through the critic, not of its weights.
-            self.critic.requires_grad_(False)
-            if c.preactivation_penalty > 0.0:
-                pre = self.actor.preactivation(obs)
-                actor_loss = -self.critic.q1(obs, torch.tanh(pre)).mean() + c.preactivation_penalty * pre.pow(2).mean()
-            else:
-                actor_loss = -self.critic.q1(obs, self.actor(obs)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            actor_loss_and_grads(self.actor, self.critic, obs, c.preactivation_penalty)
             self.actor_opt.step()
-            self.critic.requires_grad_(True)
             with torch.no_grad():
                 for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
                     torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), c.tau)

@@ -1,0 +1,117 @@
+"""TD3's losses and their gradients written out by hand for the networks of fgrl.nav.networks.
+
+Why by hand: a TD3 update of 256-wide networks at batch 256 is some 30 small matrix
+products, and on one CPU thread autograd's bookkeeping (graph nodes, saved tensors,
+requires_grad toggles, zero_grad) costs a third as much again as the products themselves
+(fgrl-bench train, docs/benchmarks.md). The chain rule of a ReLU MLP is short: every
+layer's gradient is two matrix products and a mask. These functions compute exactly what
+autograd computes for TD3's two losses (tests/test_nav.py checks them against autograd),
+with the two critics as one batched product per layer, and leave each parameter's .grad
+for the optimiser.
+
+Layouts: Actor's nn.Linear weights are (out, in); TwinCritic's are stacked (2, in, out)
+with biases (2, 1, out).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from fgrl.nav.networks import Actor, TwinCritic
+
+_relu_grad = torch.ops.aten.threshold_backward.default
+
+
+def actor_layers(actor: Actor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    return [(m.weight, m.bias) for m in actor.net if isinstance(m, torch.nn.Linear)]
+
+
+@torch.no_grad()
+def actor_forward(actor: Actor, obs: torch.Tensor) -> torch.Tensor:
+    """The actor's output, without autograd (target actions)."""
+    layers = actor_layers(actor)
+    x = obs
+    for i, (w, b) in enumerate(layers):
+        x = torch.addmm(b, x, w.t())
+        if i < len(layers) - 1:
+            x.relu_()
+    return x.tanh_()
+
+
+@torch.no_grad()
+def twin_critic_forward(critic: TwinCritic, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Both critics on x = [obs, action], shape (B, in): (Q of shape (2, B, 1), the hidden
+    activations, which the backward pass needs)."""
+    last = len(critic.weights) - 1
+    h = x.expand(2, -1, -1)
+    hidden = []
+    for i, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+        h = torch.baddbmm(b, h, w)
+        if i < last:
+            h.relu_()
+            hidden.append(h)
+    return h, hidden
+
+
+@torch.no_grad()
+def critic_loss_and_grads(critic: TwinCritic, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2; sets every
+    critic parameter's .grad to its gradient. y: (B, 1)."""
+    q, hidden = twin_critic_forward(critic, x)
+    batch = x.shape[0]
+    err = q - y
+    loss = err.pow(2).mean(dim=(1, 2)).sum()
+    g = err.mul_(2.0 / batch)  # dLoss/dQ, (2, B, 1)
+    inputs = [x.expand(2, -1, -1), *hidden]
+    for i in range(len(critic.weights) - 1, -1, -1):
+        w, b = critic.weights[i], critic.biases[i]
+        # the first layer's input is one x for both critics: a broadcast product, no copy
+        w.grad = torch.matmul(x.t(), g) if i == 0 else torch.bmm(inputs[i].transpose(1, 2), g)
+        b.grad = g.sum(dim=1, keepdim=True)
+        if i > 0:
+            g = _relu_grad(torch.bmm(g, w.transpose(1, 2)), inputs[i], 0.0)
+    return loss
+
+
+@torch.no_grad()
+def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, preactivation_penalty: float = 0.0):
+    """TD3's actor loss, -mean Q_1(obs, actor(obs)) (+ the optional pre-tanh penalty); sets
+    every actor parameter's .grad. The critic's weights get no gradient."""
+    layers = actor_layers(actor)
+    acts = [obs]
+    x = obs
+    for i, (w, b) in enumerate(layers):
+        x = torch.addmm(b, x, w.t())
+        if i < len(layers) - 1:
+            x.relu_()
+            acts.append(x)
+    pre = x
+    action = torch.tanh(pre)
+    # Q_1 forward, keeping its hidden activations
+    c_last = len(critic.weights) - 1
+    h = torch.cat([obs, action], dim=-1)
+    c_hidden = []
+    for i, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
+        h = torch.addmm(b[0], h, w[0])
+        if i < c_last:
+            h.relu_()
+            c_hidden.append(h)
+    batch = obs.shape[0]
+    loss = -h.mean()
+    # back through Q_1 to its input; only the action's part of that gradient matters
+    g = torch.full_like(h, -1.0 / batch)
+    for i in range(c_last, -1, -1):
+        g = torch.mm(g, critic.weights[i][0].t())
+        if i > 0:
+            g = _relu_grad(g, c_hidden[i - 1], 0.0)
+    g = g[:, obs.shape[1] :] * (1.0 - action * action)  # through the tanh
+    if preactivation_penalty > 0.0:
+        loss = loss + preactivation_penalty * pre.pow(2).mean()
+        g = g + pre * (2.0 * preactivation_penalty / pre.numel())
+    for i in range(len(layers) - 1, -1, -1):
+        w, b = layers[i]
+        w.grad = torch.mm(g.t(), acts[i])
+        b.grad = g.sum(dim=0)
+        if i > 0:
+            g = _relu_grad(torch.mm(g, w), acts[i], 0.0)
+    return loss
