@@ -197,6 +197,9 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         )
 
     assert run("--episodes", "-1").returncode == 2
+    for flag, value in (("--mirror-augmentation", "1.5"), ("--velocity-augmentation", "-0.1"), ("--greedy-every", "-1")):
+        bad = run(flag, value)
+        assert bad.returncode == 2 and flag in bad.stderr
     nowhere = run("--env", "nowhere", "--lcm-url", lcm_bus)
     assert nowhere.returncode == 2 and "nowhere" in nowhere.stderr
     (tmp_path / "checkpoint.pt").write_bytes(b"x")

@@ -194,8 +194,10 @@ class Learner:
         pending: list = []  # the decisions not yet in the buffer (see _store)
         hold = self.env.task.decision_steps
         per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
+        greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
+        explore = not (greedy and self.total_steps >= c.warmup_steps)
         while outcome is None:
-            a = self.action(obs, explore=True)
+            a = self.action(obs, explore=explore)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
             for scan in range(hold):
                 self.env.step_async(a)
@@ -443,6 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=t.mirror_augmentation,
         help="fraction of replayed transitions mirrored left for right (0: none)",
     )
+    p.add_argument(
+        "--greedy-every", type=int, default=t.greedy_every, help="every k-th training episode without noise (0: none)"
+    )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
     p.add_argument(
         "--discount-per-decision",
@@ -497,6 +502,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    fractions = {"--mirror-augmentation": args.mirror_augmentation}
+    fractions["--velocity-augmentation"] = args.velocity_augmentation
+    for flag, value in fractions.items():
+        if not 0.0 <= value <= 1.0:
+            print(f"fgrl-agent: error: {flag} is a fraction in [0, 1], not {value}", file=sys.stderr)
+            return 2
+    if args.greedy_every < 0:
+        print("fgrl-agent: error: --greedy-every must be >= 0", file=sys.stderr)
+        return 2
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
         return 2
@@ -518,6 +532,7 @@ def main(argv: list[str] | None = None) -> int:
             n_step=args.n_step,
             velocity_augmentation=args.velocity_augmentation,
             mirror_augmentation=args.mirror_augmentation,
+            greedy_every=args.greedy_every,
             preactivation_penalty=args.preactivation_penalty,
             discount_per_decision=args.discount_per_decision,
             step_cost=args.step_cost,

@@ -108,6 +108,10 @@ class TD3Config:
     not kept as a default. 0: off."""
     hold_steps: tuple[int, int] = (10, 60)
     """A held action lasts a uniform number of steps in this range (0.33-2 s at 30 Hz)."""
+    greedy_every: int = 0
+    """Every this many training episodes, one without exploration noise, learned from like the
+    rest: the critic then sees what the greedy policy does (a turn that flips back and forth
+    between two decisions, say, which noise breaks and so hides from the replay). 0: never."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
