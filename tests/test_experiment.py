@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 
 def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
@@ -26,3 +30,44 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "6 of 6 trainings done; 0 to run" in again.stdout
     assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
+
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def test_a_terminated_experiment_stops_every_training_it_started(tmp_path):
+    out = tmp_path / "paper"
+    argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "100",
+            "--episodes-per-round", "1", "--max-steps", "30", "--jobs", "2", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("seed-0/*/agent0/checkpoint.pt")):  # a training is under way
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.2)
+        started = _descendants(proc.pid)
+        assert len(started) >= 4  # two launchers, their simulators and agents
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    time.sleep(1.0)
+    alive = {p for p in started if Path(f"/proc/{p}").exists()}
+    for p in alive:  # the test's own leftovers, by pid, so a failure leaves nothing behind
+        os.kill(p, signal.SIGKILL)
+    assert not alive, f"left running: {alive}"

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -84,9 +85,26 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
 
 
 def run_trainings(todo: list[Training], out: Path, args) -> list[str]:
-    """Runs the trainings, as many at once as their agents fit in args.jobs; returns the failures."""
+    """Runs the trainings, as many at once as their agents fit in args.jobs; returns the failures.
+    Interrupted (Ctrl-C, SIGTERM), it stops the runs it started (each fgrl-launch checkpoints and
+    stops its own processes) before it returns."""
+    running: list = []
+    try:
+        return _run(todo, out, args, running)
+    finally:
+        for _, proc in running:
+            if proc.poll() is None:
+                proc.terminate()
+        for _, proc in running:
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _run(todo: list[Training], out: Path, args, running: list) -> list[str]:
     prefix = _namespace_prefix()
-    pending, running, failures = list(todo), [], []
+    pending, failures = list(todo), []
     while pending or running:
         busy = sum(t.agents for t, _ in running)
         while pending and (busy == 0 or busy + pending[0].agents <= args.jobs):
@@ -130,6 +148,10 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -163,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         todo = [t for t in trainings if not finished(t, out)]
         print(f"fgrl-experiment: {len(trainings) - len(todo)} of {len(trainings)} trainings done; {len(todo)} to run",
               flush=True)  # fmt: skip
+        signal.signal(signal.SIGTERM, _interrupt)
         try:
             failures = run_trainings(todo, out, args)
         except KeyboardInterrupt:
