@@ -126,10 +126,11 @@ class TD3Config:
     velocity the robot had, so such a transition is as true as the original. Without it,
     correlated exploration teaches the actor to keep doing what it did (the observed
     velocity predicts the action in the data), and a robot at rest stays at rest."""
-    mirror_augmentation: float = 0.0
+    mirror_augmentation: float = 0.5
     """Fraction of sampled transitions replayed as their mirror image (left for right: beams
     reversed, heading offset and w negated; fgrl.nav.augment), which the symmetric robot,
-    LiDAR and reward make exactly as true. 0: off."""
+    LiDAR and reward make exactly as true. Greedy success in env1 88/82/77% -> 92/84/82%
+    for seeds 0/1/2 (docs/results.md). 0: off."""
     updates_per_step: int = 1
     """Gradient updates per policy decision."""
     step_cost: float = 0.0
