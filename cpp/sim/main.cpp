@@ -46,6 +46,9 @@ robot:
   --radius M           override the profile's radius
   --v-max MPS          override the profile's top speed
   --w-max RADPS        override the profile's top turn rate
+  --accel-v MPS2       the drive follows commands at most this fast in v
+                       (default: 0, at once: a kinematic robot)
+  --accel-w RADPS2     likewise in w (default: 0, at once)
 
 lidar:
   --beams N            beams per scan (default: 24)
@@ -91,7 +94,7 @@ int main(int argc, char **argv) {
   fgrl::NodeConfig node;
   std::string url;
   double rate = 30.0;
-  double radius = NAN, v_max = NAN, w_max = NAN;
+  double radius = NAN, v_max = NAN, w_max = NAN, accel_v = NAN, accel_w = NAN;
 
   enum {
     kUrl = 1000,
@@ -103,6 +106,8 @@ int main(int argc, char **argv) {
     kRadius,
     kVMax,
     kWMax,
+    kAccelV,
+    kAccelW,
     kBeams,
     kFov,
     kRangeMin,
@@ -125,6 +130,8 @@ int main(int argc, char **argv) {
       {"radius", required_argument, nullptr, kRadius},
       {"v-max", required_argument, nullptr, kVMax},
       {"w-max", required_argument, nullptr, kWMax},
+      {"accel-v", required_argument, nullptr, kAccelV},
+      {"accel-w", required_argument, nullptr, kAccelW},
       {"beams", required_argument, nullptr, kBeams},
       {"fov", required_argument, nullptr, kFov},
       {"range-min", required_argument, nullptr, kRangeMin},
@@ -184,6 +191,12 @@ int main(int argc, char **argv) {
       break;
     case kWMax:
       w_max = parse_number(name, optarg);
+      break;
+    case kAccelV:
+      accel_v = parse_number(name, optarg);
+      break;
+    case kAccelW:
+      accel_w = parse_number(name, optarg);
       break;
     case kBeams: {
       const double b = parse_number(name, optarg);
@@ -252,6 +265,10 @@ int main(int argc, char **argv) {
     sim.profile.v_max = v_max;
   if (!std::isnan(w_max))
     sim.profile.w_max = w_max;
+  if (!std::isnan(accel_v))
+    sim.profile.accel_v = accel_v;
+  if (!std::isnan(accel_w))
+    sim.profile.accel_w = accel_w;
   if (auto why = fgrl::validate(sim.profile); !why.empty())
     usage_error(why);
   if (auto why = fgrl::validate(sim.lidar); !why.empty())

@@ -21,6 +21,9 @@ std::string validate(const RobotProfile &p) {
     return "robot v_min must not exceed v_max";
   if (!(std::isfinite(p.w_max) && p.w_max >= 0.0))
     return "robot w_max must be >= 0";
+  if (!(std::isfinite(p.accel_v) && p.accel_v >= 0.0 &&
+        std::isfinite(p.accel_w) && p.accel_w >= 0.0))
+    return "robot accelerations must be >= 0 (0: unlimited)";
   return "";
 }
 

@@ -14,6 +14,10 @@ struct RobotProfile {
   double v_min = 0.0;  // [m/s]
   double v_max = 1.0;  // [m/s]
   double w_max = 1.0;  // [rad/s], symmetric: w in [-w_max, w_max]
+  // How fast the drive follows a command; 0: at once (a kinematic robot, the
+  // default). A real robot's wheels take time to reverse a turn.
+  double accel_v = 0.0; // [m/s^2]
+  double accel_w = 0.0; // [rad/s^2]
 };
 
 // The paper's action limits (v in [0, 1] m/s, w in [-1, 1] rad/s) and the

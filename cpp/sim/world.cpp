@@ -213,6 +213,15 @@ int World::robot_index(const std::string &name) const {
   return -1;
 }
 
+namespace {
+// From current toward target by at most max_change (0: all the way).
+double approach(double current, double target, double max_change) {
+  if (max_change <= 0.0)
+    return target;
+  return current + std::clamp(target - current, -max_change, max_change);
+}
+} // namespace
+
 void World::set_command(size_t i, double v, double w) {
   robots_[i].cmd_v = v;
   robots_[i].cmd_w = w;
@@ -220,12 +229,14 @@ void World::set_command(size_t i, double v, double w) {
 
 void World::step(double dt) {
   for (auto &r : robots_) {
+    r.v = approach(r.v, r.cmd_v, profile_.accel_v * dt);
+    r.w = approach(r.w, r.cmd_w, profile_.accel_w * dt);
     // Differential drive: no sideways motion, velocity along the heading.
     const float yaw = r.body->GetAngle();
     r.drive_yaw = yaw;
     r.body->SetLinearVelocity(
-        b2Vec2(float(r.cmd_v) * std::cos(yaw), float(r.cmd_v) * std::sin(yaw)));
-    r.body->SetAngularVelocity(float(r.cmd_w));
+        b2Vec2(float(r.v) * std::cos(yaw), float(r.v) * std::sin(yaw)));
+    r.body->SetAngularVelocity(float(r.w));
   }
   world_->Step(static_cast<float>(dt), kVelocityIterations,
                kPositionIterations);

@@ -71,7 +71,8 @@ private:
     b2Body *body = nullptr;
     b2Fixture *fixture = nullptr;
     double cmd_v = 0.0, cmd_w = 0.0;
-    double drive_yaw = 0.0; // heading the last step drove along [rad]
+    double v = 0.0, w = 0.0; // what the drive does now, toward the command
+    double drive_yaw = 0.0;  // heading the last step drove along [rad]
   };
 
   void add_arena(const WorldSpec &spec);

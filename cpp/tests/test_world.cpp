@@ -236,6 +236,31 @@ TEST(Kinematics, TurnInPlaceAndYawWraps) {
   EXPECT_NEAR(s.w, 1.0, 1e-5);
 }
 
+TEST(Kinematics, AccelerationLimitsRampTheDriveTowardTheCommand) {
+  RobotProfile profile = paper();
+  profile.accel_v = 1.5; // [m/s^2]: 0 -> 1 m/s in 20 steps
+  profile.accel_w = 3.0; // [rad/s^2]: +1 -> -1 rad/s in 20 steps
+  World world(arena_with({}, 2.0, 5.0, 0.0), profile, LidarConfig{}, 1);
+  world.set_command(0, 1.0, 1.0);
+  world.step(kDt);
+  EXPECT_NEAR(world.state(0).v, 0.05, 1e-5);
+  EXPECT_NEAR(world.state(0).w, 0.1, 1e-5);
+  for (int i = 0; i < 19; ++i)
+    world.step(kDt);
+  EXPECT_NEAR(world.state(0).v, 1.0, 1e-5); // reached, and held there
+  EXPECT_NEAR(world.state(0).w, 1.0, 1e-5);
+  world.set_command(0, 1.0, -1.0); // reverse the turn: it takes 20 steps
+  for (int i = 0; i < 10; ++i)
+    world.step(kDt);
+  EXPECT_NEAR(world.state(0).w, 0.0, 1e-5);
+  for (int i = 0; i < 10; ++i)
+    world.step(kDt);
+  EXPECT_NEAR(world.state(0).w, -1.0, 1e-5);
+  world.set_command(0, 0.0, 0.0);
+  world.step(kDt);
+  EXPECT_NEAR(world.state(0).v, 0.95, 1e-5); // it brakes at the same rate
+}
+
 TEST(Kinematics, ArcFollowsTheUnicycleModel) {
   World world(arena_with({}, 5.0, 5.0, 0.0), paper(), LidarConfig{}, 1);
   world.set_command(0, 0.5, 0.5); // radius 1 m
