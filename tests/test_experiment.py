@@ -18,6 +18,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
             "--out", str(out)]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
+    assert "seed 0 evaluated" in done.stdout  # as soon as its trainings were done
     evaluation = json.loads((out / "seed-0" / "eval.json").read_text())
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())

@@ -1,8 +1,8 @@
 """fgrl-experiment paper: the paper's section 4, as one resumable command.
 
 For every seed: TD3 alone in each of env1-env4 (four models), FL-TD3 (fedavg) and FGRL
-with four agents in env1-env4; then every model is evaluated greedily in env1-env6 on
-the same episodes (fgrl-eval), and DIR/report.md gets Tables 2-4 (mean and standard
+with four agents in env1-env4; as soon as a seed's six trainings are done, its models are
+evaluated greedily in env1-env6 on the same episodes (fgrl-eval), and DIR/report.md gets Tables 2-4 (mean and standard
 deviation over seeds, beside the paper's figures), Figure 6 (training curves, mean and
 standard deviation over seeds) and Figures 7-9 (bar charts).
 
@@ -84,13 +84,15 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
     return argv
 
 
-def run_trainings(todo: list[Training], out: Path, args) -> list[str]:
+def run_trainings(todo: list[Training], out: Path, args, on_seed_done=None) -> list[str]:
     """Runs the trainings, as many at once as their agents fit in args.jobs; returns the failures.
-    Interrupted (Ctrl-C, SIGTERM), it stops the runs it started (each fgrl-launch checkpoints and
-    stops its own processes) before it returns."""
+    on_seed_done(seed) is called as each seed's last training finishes (the experiment evaluates
+    that seed and rewrites the report then, so an experiment stopped half way has its finished
+    seeds' tables). Interrupted (Ctrl-C, SIGTERM), it stops the runs it started (each fgrl-launch
+    checkpoints and stops its own processes) before it returns."""
     running: list = []
     try:
-        return _run(todo, out, args, running)
+        return _run(todo, out, args, running, on_seed_done)
     finally:
         for _, proc in running:
             if proc.poll() is None:
@@ -102,7 +104,7 @@ def run_trainings(todo: list[Training], out: Path, args) -> list[str]:
                 proc.kill()
 
 
-def _run(todo: list[Training], out: Path, args, running: list) -> list[str]:
+def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> list[str]:
     prefix = _namespace_prefix()
     pending, failures = list(todo), []
     while pending or running:
@@ -123,6 +125,8 @@ def _run(todo: list[Training], out: Path, args, running: list) -> list[str]:
                 print(f"{'finished' if ok else 'FAILED  '} seed {t.seed} {t.name} (exit {proc.returncode})", flush=True)
                 if not ok:
                     failures.append(f"seed {t.seed} {t.name}: exit {proc.returncode}, see {t.run_dir(out)}/launch.log")
+                elif on_seed_done and all(finished(u, out) for u in plan(args.seeds) if u.seed == t.seed):
+                    on_seed_done(t.seed)
     return failures
 
 
@@ -181,20 +185,25 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
     trainings = plan(args.seeds)
     failures: list[str] = []
+    from fgrl.experiment.report import write_report
+
+    def evaluate_and_report(seed: int) -> None:
+        evaluate([t for t in trainings if t.seed == seed], out, args)
+        write_report(out, trainings)
+        print(f"fgrl-experiment: seed {seed} evaluated: {out / 'report.md'}", flush=True)
+
     if not args.report_only:
         todo = [t for t in trainings if not finished(t, out)]
         print(f"fgrl-experiment: {len(trainings) - len(todo)} of {len(trainings)} trainings done; {len(todo)} to run",
               flush=True)  # fmt: skip
         signal.signal(signal.SIGTERM, _interrupt)
         try:
-            failures = run_trainings(todo, out, args)
+            failures = run_trainings(todo, out, args, on_seed_done=evaluate_and_report)
         except KeyboardInterrupt:
             print("\nfgrl-experiment: interrupted; run it again to resume", file=sys.stderr)
             return 130
         done = [t for t in trainings if finished(t, out)]
         evaluate(done, out, args)
-    from fgrl.experiment.report import write_report
-
     write_report(out, trainings)
     print(f"fgrl-experiment: {out / 'report.md'}")
     for f in failures:
