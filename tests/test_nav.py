@@ -615,3 +615,25 @@ def test_hand_written_gradients_are_autograds(penalty):
     assert torch.allclose(loss, reference_loss)
     for k, g in grads(td3.actor).items():
         assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k
+
+
+def test_heading_potential_adds_k_times_abs_h_minus_discounted_abs_h_next():
+    from types import SimpleNamespace
+
+    from fgrl.nav.replay import ReplayBuffer
+
+    buffer = ReplayBuffer(8, 28, 2, seed=0)
+    obs, next_obs = np.zeros(28, np.float32), np.zeros(28, np.float32)
+    obs[25], next_obs[25] = -0.5, 0.25  # heading offsets / pi
+    buffer.add(obs, np.zeros(2, np.float32), 1.0, next_obs, 0.9)
+    buffer.add(obs, np.zeros(2, np.float32), 1.0, next_obs, 0.0)  # terminal: Phi(s') = 0
+    fake = SimpleNamespace(
+        config=AgentConfig(td3=TD3Config(heading_potential=2.0, mirror_augmentation=1.0, velocity_augmentation=0.0)),
+        buffer=buffer,
+        env=SimpleNamespace(task=TaskConfig()),
+        rng=np.random.default_rng(0),
+    )
+    _, _, reward, _, discount = Learner.sample(fake, 64, torch.device("cpu"))
+    expected = 1.0 + 2.0 * (0.5 - discount * 0.25)  # the mirror flips h's sign, not |h|
+    assert torch.allclose(reward, expected)
+    assert (discount == 0).any() and torch.isclose(discount, torch.tensor(0.9)).any()

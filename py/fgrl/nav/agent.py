@@ -162,6 +162,10 @@ class Learner:
         if self.config.td3.mirror_augmentation > 0.0:
             rows = torch.from_numpy(self.rng.random(batch) < self.config.td3.mirror_augmentation).to(obs.device)
             obs, action, next_obs = mirror_some(obs, action, next_obs, rows, beams)
+        k = self.config.td3.heading_potential
+        if k > 0.0:  # potential -k|h|: F = gamma^n Phi(s') - Phi(s), and the stored discount is gamma^n or 0
+            h, h_next = obs[:, beams + 1 : beams + 2].abs(), next_obs[:, beams + 1 : beams + 2].abs()
+            reward = reward + k * (h - discount * h_next)
         p = self.config.td3.velocity_augmentation
         if p > 0.0:
             n = int(round(p * batch))
@@ -446,6 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="fraction of replayed transitions mirrored left for right (0: none)",
     )
     p.add_argument(
+        "--heading-potential",
+        type=float,
+        default=t.heading_potential,
+        help="learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)",
+    )
+    p.add_argument(
         "--greedy-every", type=int, default=t.greedy_every, help="every k-th training episode without noise (0: none)"
     )
     p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
@@ -533,6 +543,7 @@ def main(argv: list[str] | None = None) -> int:
             velocity_augmentation=args.velocity_augmentation,
             mirror_augmentation=args.mirror_augmentation,
             greedy_every=args.greedy_every,
+            heading_potential=args.heading_potential,
             preactivation_penalty=args.preactivation_penalty,
             discount_per_decision=args.discount_per_decision,
             step_cost=args.step_cost,

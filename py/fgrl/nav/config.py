@@ -141,6 +141,12 @@ class TD3Config:
     """Weight of the mean squared pre-tanh output in the actor's loss. An actor whose output
     sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
     and stays there; the penalty keeps outputs off the tails. 0: off (plain TD3)."""
+    heading_potential: float = 0.0
+    """Potential-based shaping (Ng, Harada and Russell 1999) by the learner: each replayed
+    transition's reward gets k (|h| - gamma^n |h'|), h the goal's heading offset / pi (scaled
+    units; 0 after a terminal state). Shaping of this form leaves the optimal policy as it is;
+    it makes turning toward the goal the short way pay at once, where the plain critic must
+    tell the two ways round apart from a discount alone. 0: off."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the
