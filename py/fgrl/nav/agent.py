@@ -518,8 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         if not 0.0 <= value <= 1.0:
             print(f"fgrl-agent: error: {flag} is a fraction in [0, 1], not {value}", file=sys.stderr)
             return 2
-    if args.greedy_every < 0:
-        print("fgrl-agent: error: --greedy-every must be >= 0", file=sys.stderr)
+    if args.greedy_every < 0 or args.heading_potential < 0:
+        print("fgrl-agent: error: --greedy-every and --heading-potential must be >= 0", file=sys.stderr)
         return 2
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
