@@ -197,7 +197,12 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         )
 
     assert run("--episodes", "-1").returncode == 2
-    bad_values = (("--mirror-augmentation", "1.5"), ("--velocity-augmentation", "-0.1"), ("--greedy-every", "-1"), ("--heading-potential", "-1"))
+    bad_values = (
+        ("--mirror-augmentation", "1.5"),
+        ("--velocity-augmentation", "-0.1"),
+        ("--greedy-every", "-1"),
+        ("--heading-potential", "-1"),
+    )
     for flag, value in bad_values:
         bad = run(flag, value)
         assert bad.returncode == 2 and flag in bad.stderr
