@@ -586,13 +586,14 @@ def test_mirror_augmentation_mirrors_the_chosen_rows_only():
     assert all(torch.equal(x, y) for x, y in zip(twice, (obs, action, next_obs), strict=True))
 
 
-@pytest.mark.parametrize("penalty", [0.0, 0.01])
-def test_hand_written_gradients_are_autograds(penalty):
+@pytest.mark.parametrize("penalty,heading", [(0.0, None), (0.01, None), (0.0, 25)])
+def test_hand_written_gradients_are_autograds(penalty, heading):
     """fgrl.nav.gradients against autograd on the same networks and batch: both losses and
     every parameter's gradient (not the weights after Adam, which forgives a scaled gradient)."""
     from fgrl.nav.gradients import actor_loss_and_grads, critic_loss_and_grads
+    from fgrl.nav.networks import heading_features
 
-    td3 = TD3(28, 2, TD3Config())
+    td3 = TD3(28, 2, TD3Config(), heading_index=heading)
     gen = torch.Generator().manual_seed(5)
     obs, action = torch.rand(64, 28, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1
     y = torch.randn(64, 1, generator=gen)
@@ -603,7 +604,7 @@ def test_hand_written_gradients_are_autograds(penalty):
             p.grad = None
         return out
 
-    loss = critic_loss_and_grads(td3.critic, torch.cat([obs, action], -1), y)
+    loss = critic_loss_and_grads(td3.critic, torch.cat([heading_features(obs, heading), action], -1), y)
     ours = grads(td3.critic)
     reference_loss = (td3.critic(obs, action) - y).pow(2).mean(dim=(1, 2)).sum()
     reference_loss.backward()
@@ -642,3 +643,24 @@ def test_heading_potential_adds_k_times_abs_h_minus_discounted_abs_h_next():
     expected = 1.0 + 2.0 * (0.5 - discount * 0.25)  # the mirror flips h's sign, not |h|
     assert torch.allclose(reward, expected)
     assert (discount == 0).any() and torch.isclose(discount, torch.tensor(0.9)).any()
+
+
+def test_heading_features_make_behind_left_and_behind_right_neighbours(tmp_path):
+    from fgrl.federated.aggregator import save_global_policy
+    from fgrl.nav.networks import Actor, heading_features
+    from fgrl.nav.policy import save_policy
+
+    obs = torch.zeros(2, 28)
+    obs[:, 25] = torch.tensor([0.999, -0.999])  # the goal just left and just right of behind
+    f = heading_features(obs, 25)
+    assert f.shape == (2, 29) and torch.allclose(f[0, 26:28], f[1, 26:28])  # v, w moved by nothing
+    assert (f[0] - f[1]).abs().max() < 0.01  # neighbours (as the raw input they are 2 apart)
+    assert torch.allclose(f[:, 28], torch.tensor([-1.0, -1.0]), atol=1e-4)  # cos(pi h)
+    # an actor with them survives the policy file and the aggregator's global policy
+    actor = Actor(28, 2, (16,), heading_index=25)
+    x = torch.rand(5, 28) * 2 - 1
+    save_policy(tmp_path / "p.pt", actor, TaskConfig(), (16,))
+    assert torch.allclose(load_policy(tmp_path / "p.pt").actor(x), actor(x))
+    model = {f"actor.{k}": v for k, v in actor.state_dict().items()}
+    save_global_policy(tmp_path / "g.pt", model)
+    assert torch.allclose(load_policy(tmp_path / "g.pt").actor(x), actor(x))

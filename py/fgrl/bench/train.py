@@ -48,7 +48,7 @@ def gemm_rate(n: int = 2048, repeats: int = 8) -> float:
 
 
 def measure_updates(config: TD3Config, seconds: float) -> float:
-    td3 = TD3(28, 2, config)
+    td3 = TD3(28, 2, config, heading_index=25 if config.heading_features else None)
     b = config.batch_size
     batch = (
         torch.randn(b, 28),

@@ -228,7 +228,11 @@ def save_global_policy(path: Path, model: dict, **meta) -> None:
     weights = {k[len("actor.") :]: v for k, v in model.items() if k.startswith("actor.")}
     layers = sorted(int(k.split(".")[1]) for k in weights if k.endswith(".weight"))
     shapes = [tuple(weights[f"net.{i}.weight"].shape) for i in layers]  # (out, in) per layer
-    actor = Actor(shapes[0][1], shapes[-1][0], tuple(out for out, _ in shapes[:-1]))
+    task = TaskConfig()
+    # The model carries weights only: an actor with heading features has one input more
+    # than the observation (fgrl.nav.networks.heading_features).
+    heading = task.heading_index if shapes[0][1] == task.observation_size + 1 else None
+    actor = Actor(shapes[0][1] - (heading is not None), shapes[-1][0], tuple(out for out, _ in shapes[:-1]), heading)
     actor.load_state_dict(weights)
     save_policy(path, actor, TaskConfig(), tuple(out for out, _ in shapes[:-1]), **meta)
 

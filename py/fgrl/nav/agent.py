@@ -39,7 +39,11 @@ class Learner:
         self.env, self.config, self.run_dir = env, config, run_dir
         torch.set_num_threads(config.threads)
         obs_dim = env.observation_space.shape[0]
-        self.td3 = TD3(obs_dim, 2, config.td3, device=config.device, seed=config.seed, init_seed=config.init_seed)
+        heading = env.task.heading_index if config.td3.heading_features else None
+        self.td3 = TD3(
+            obs_dim, 2, config.td3, device=config.device, seed=config.seed, init_seed=config.init_seed,
+            heading_index=heading,
+        )  # fmt: skip
         self.buffer = ReplayBuffer(
             config.td3.buffer_size,
             obs_dim,
@@ -450,6 +454,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="fraction of replayed transitions mirrored left for right (0: none)",
     )
     p.add_argument(
+        "--heading-features",
+        action=argparse.BooleanOptionalAction,
+        default=t.heading_features,
+        help="the networks take the goal's heading offset as its sine and cosine",
+    )
+    p.add_argument(
         "--heading-potential",
         type=float,
         default=t.heading_potential,
@@ -544,6 +554,7 @@ def main(argv: list[str] | None = None) -> int:
             mirror_augmentation=args.mirror_augmentation,
             greedy_every=args.greedy_every,
             heading_potential=args.heading_potential,
+            heading_features=args.heading_features,
             preactivation_penalty=args.preactivation_penalty,
             discount_per_decision=args.discount_per_decision,
             step_cost=args.step_cost,

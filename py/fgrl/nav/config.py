@@ -68,6 +68,11 @@ class TaskConfig:
     def observation_size(self) -> int:
         return self.beams + 4
 
+    @property
+    def heading_index(self) -> int:
+        """Where the observation holds the goal's heading offset / pi."""
+        return self.beams + 1
+
 
 @dataclass(frozen=True)
 class TD3Config:
@@ -81,6 +86,11 @@ class TD3Config:
     """Apply gamma once per policy decision (the action-repeat convention of DQN's Atari
     agents: the agent's step is the decision) instead of once per scan: with
     decision_steps 3 the horizon triples. Goes with TaskConfig.reward_per_decision."""
+    heading_features: bool = False
+    """The networks take the goal's heading offset as its sine and cosine (one input more, the
+    observation itself unchanged; fgrl.nav.networks.heading_features): a goal just left of
+    straight behind and one just right of it are neighbours then, not opposite ends of the
+    input range."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of actor and critics."""
     batch_size: int = 256

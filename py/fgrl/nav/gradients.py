@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from fgrl.nav.networks import Actor, TwinCritic
+from fgrl.nav.networks import Actor, TwinCritic, heading_features
 
 _relu_grad = torch.ops.aten.threshold_backward.default
 
@@ -30,7 +30,7 @@ def actor_layers(actor: Actor) -> list[tuple[torch.Tensor, torch.Tensor]]:
 def actor_forward(actor: Actor, obs: torch.Tensor) -> torch.Tensor:
     """The actor's output, without autograd (target actions)."""
     layers = actor_layers(actor)
-    x = obs
+    x = heading_features(obs, actor.heading_index)
     for i, (w, b) in enumerate(layers):
         x = torch.addmm(b, x, w.t())
         if i < len(layers) - 1:
@@ -40,8 +40,8 @@ def actor_forward(actor: Actor, obs: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def twin_critic_forward(critic: TwinCritic, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """Both critics on x = [obs, action], shape (B, in): (Q of shape (2, B, 1), the hidden
-    activations, which the backward pass needs)."""
+    """Both critics on x = [heading_features(obs), action], shape (B, in): (Q of shape (2, B, 1),
+    the hidden activations, which the backward pass needs)."""
     last = len(critic.weights) - 1
     h = x.expand(2, -1, -1)
     hidden = []
@@ -55,8 +55,8 @@ def twin_critic_forward(critic: TwinCritic, x: torch.Tensor) -> tuple[torch.Tens
 
 @torch.no_grad()
 def critic_loss_and_grads(critic: TwinCritic, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2; sets every
-    critic parameter's .grad to its gradient. y: (B, 1)."""
+    """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2, x as for
+    twin_critic_forward; sets every critic parameter's .grad to its gradient. y: (B, 1)."""
     q, hidden = twin_critic_forward(critic, x)
     batch = x.shape[0]
     err = q - y
@@ -78,8 +78,9 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
     """TD3's actor loss, -mean Q_1(obs, actor(obs)) (+ the optional pre-tanh penalty); sets
     every actor parameter's .grad. The critic's weights get no gradient."""
     layers = actor_layers(actor)
-    acts = [obs]
-    x = obs
+    features = heading_features(obs, actor.heading_index)
+    acts = [features]
+    x = features
     for i, (w, b) in enumerate(layers):
         x = torch.addmm(b, x, w.t())
         if i < len(layers) - 1:
@@ -89,7 +90,7 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
     action = torch.tanh(pre)
     # Q_1 forward, keeping its hidden activations
     c_last = len(critic.weights) - 1
-    h = torch.cat([obs, action], dim=-1)
+    h = torch.cat([heading_features(obs, critic.heading_index), action], dim=-1)
     c_hidden = []
     for i, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
         h = torch.addmm(b[0], h, w[0])
@@ -104,7 +105,7 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
         g = torch.mm(g, critic.weights[i][0].t())
         if i > 0:
             g = _relu_grad(g, c_hidden[i - 1], 0.0)
-    g = g[:, obs.shape[1] :] * (1.0 - action * action)  # through the tanh
+    g = g[:, g.shape[1] - action.shape[1] :] * (1.0 - action * action)  # through the tanh
     if preactivation_penalty > 0.0:
         loss = loss + preactivation_penalty * pre.pow(2).mean()
         g = g + pre * (2.0 * preactivation_penalty / pre.numel())

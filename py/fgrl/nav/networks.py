@@ -13,6 +13,18 @@ import torch
 from torch import nn
 
 
+def heading_features(obs: torch.Tensor, heading_index: int | None) -> torch.Tensor:
+    """The networks' input: the observation, with the heading offset h (obs[:, heading_index],
+    the angle / pi) given as sin(pi h) in its place and cos(pi h) appended. An angle is a point
+    on a circle; as one number in (-1, 1] it jumps at the goal straight behind, where a goal
+    just left of behind and one just right of it look as far apart as they can be. None: the
+    observation as it is."""
+    if heading_index is None:
+        return obs
+    angle = obs[..., heading_index : heading_index + 1] * math.pi
+    return torch.cat([obs[..., :heading_index], torch.sin(angle), obs[..., heading_index + 1 :], torch.cos(angle)], -1)
+
+
 def _uniform_(t: torch.Tensor, fan_in: int) -> torch.Tensor:
     # nn.Linear's default initialisation (Kaiming uniform with a = sqrt(5)).
     bound = 1.0 / math.sqrt(fan_in)
@@ -22,10 +34,11 @@ def _uniform_(t: torch.Tensor, fan_in: int) -> torch.Tensor:
 class Actor(nn.Module):
     """obs -> action in [-1, 1]^act_dim."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], heading_index: int | None = None) -> None:
         super().__init__()
+        self.heading_index = heading_index
         layers: list[nn.Module] = []
-        size = obs_dim
+        size = obs_dim + (heading_index is not None)
         for h in hidden:
             layers += [nn.Linear(size, h), nn.ReLU()]
             size = h
@@ -33,19 +46,20 @@ class Actor(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        return self.net(heading_features(obs, self.heading_index))
 
     def preactivation(self, obs: torch.Tensor) -> torch.Tensor:
         """The last layer's output before the tanh."""
-        return self.net[:-1](obs)
+        return self.net[:-1](heading_features(obs, self.heading_index))
 
 
 class TwinCritic(nn.Module):
     """(obs, action) -> (Q1, Q2), shape (2, batch, 1)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], heading_index: int | None = None) -> None:
         super().__init__()
-        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.heading_index = heading_index
+        sizes = [obs_dim + (heading_index is not None) + act_dim, *hidden, 1]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
@@ -53,7 +67,7 @@ class TwinCritic(nn.Module):
             self.biases.append(nn.Parameter(_uniform_(torch.empty(2, 1, fan_out), fan_in)))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([obs, action], dim=-1).expand(2, -1, -1)
+        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1).expand(2, -1, -1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(b, x, w)
@@ -63,7 +77,7 @@ class TwinCritic(nn.Module):
 
     def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The first critic alone (the actor's objective)."""
-        x = torch.cat([obs, action], dim=-1)
+        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.addmm(b[0], x, w[0])

@@ -43,6 +43,7 @@ def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, .
             "format": FORMAT,
             "actor": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
             "hidden": list(hidden),
+            "heading_index": actor.heading_index,
             "observation_size": task.observation_size,
             "action_size": 2,
             "task": dataclasses.asdict(task),
@@ -71,7 +72,8 @@ def load_policy(path: str | Path) -> Policy:
     task = TaskConfig(
         **{k: v for k, v in blob["task"].items() if k in {f.name for f in dataclasses.fields(TaskConfig)}}
     )
-    actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]))
+    heading = blob.get("heading_index")  # absent in files from before heading features: None
+    actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]), heading)
     try:
         actor.load_state_dict(blob["actor"])
     except RuntimeError as exc:
@@ -84,7 +86,8 @@ def _from_checkpoint(path: Path, blob: dict) -> Policy:
     config = blob["config"]
     fields = {f.name for f in dataclasses.fields(TaskConfig)}
     task = TaskConfig(**{k: v for k, v in config["task"].items() if k in fields})
-    actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]))
+    heading = task.heading_index if config["td3"].get("heading_features") else None
+    actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]), heading)
     try:
         actor.load_state_dict(blob["td3"]["actor"])
     except RuntimeError as exc:

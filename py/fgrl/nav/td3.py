@@ -9,7 +9,7 @@ import torch
 
 from fgrl.nav.config import TD3Config
 from fgrl.nav.gradients import actor_forward, actor_loss_and_grads, critic_loss_and_grads, twin_critic_forward
-from fgrl.nav.networks import Actor, TwinCritic
+from fgrl.nav.networks import Actor, TwinCritic, heading_features
 
 
 def _adam(params, lr: float) -> torch.optim.Optimizer:
@@ -31,15 +31,19 @@ class TD3:
         device: str = "cpu",
         seed: int = 0,
         init_seed: int | None = None,
+        heading_index: int | None = None,
     ):
-        """seed: the target-smoothing noise; init_seed (default: seed): the initial weights."""
+        """seed: the target-smoothing noise; init_seed (default: seed): the initial weights;
+        heading_index: where the observation holds the goal's heading offset, which the
+        networks then take as its sine and cosine (networks.heading_features); None: as is."""
         self.config = config
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         torch.manual_seed(seed if init_seed is None else init_seed)
-        self.actor = Actor(obs_dim, act_dim, config.hidden).to(self.device)
-        self.critic = TwinCritic(obs_dim, act_dim, config.hidden).to(self.device)
+        self.heading_index = heading_index
+        self.actor = Actor(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
+        self.critic = TwinCritic(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = _adam(self.actor.parameters(), config.learning_rate)
@@ -60,9 +64,11 @@ class TD3:
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
             next_action = (actor_forward(self.actor_target, next_obs) + noise).clamp_(-1.0, 1.0)
-            target_q, _ = twin_critic_forward(self.critic_target, torch.cat([next_obs, next_action], dim=-1))
+            next_x = torch.cat([heading_features(next_obs, self.heading_index), next_action], dim=-1)
+            target_q, _ = twin_critic_forward(self.critic_target, next_x)
             y = reward + discount * target_q.amin(dim=0)
-        critic_loss = critic_loss_and_grads(self.critic, torch.cat([obs, action], dim=-1), y)
+        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
+        critic_loss = critic_loss_and_grads(self.critic, x, y)
         self.critic_opt.step()
         self.updates += 1
         out = {"critic_loss": float(critic_loss)} if self.updates % 100 == 0 else {}
