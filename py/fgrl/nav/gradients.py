@@ -101,11 +101,11 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
     loss = -h.mean()
     # back through Q_1 to its input; only the action's part of that gradient matters
     g = torch.full_like(h, -1.0 / batch)
-    for i in range(c_last, -1, -1):
-        g = torch.mm(g, critic.weights[i][0].t())
-        if i > 0:
-            g = _relu_grad(g, c_hidden[i - 1], 0.0)
-    g = g[:, g.shape[1] - action.shape[1] :] * (1.0 - action * action)  # through the tanh
+    act_dim = action.shape[1]
+    for i in range(c_last, 0, -1):
+        g = _relu_grad(torch.mm(g, critic.weights[i][0].t()), c_hidden[i - 1], 0.0)
+    g = torch.mm(g, critic.weights[0][0][-act_dim:].t())  # the first layer's action rows only
+    g = g * (1.0 - action * action)  # through the tanh
     if preactivation_penalty > 0.0:
         loss = loss + preactivation_penalty * pre.pow(2).mean()
         g = g + pre * (2.0 * preactivation_penalty / pre.numel())
