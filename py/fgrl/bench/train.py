@@ -2,7 +2,8 @@
 
 updates_per_s: TD3 updates per second (batch 256, 256-256 networks, one thread).
 gemm_fraction: the update's FLOP rate over the rate of a large single-thread float32
-  matrix product measured in the same run (FLOPs counted from the layer sizes).
+  matrix product measured in the same run (the products' FLOPs counted from the layer
+  sizes, only those the update computes: see update_flops).
 env_step_overhead: the fraction of a training step (act, LCM round trip to fgrl-sim,
   observation, reward, replay insert, sample, update) spent outside the TD3 update,
   measured on a real training loop in env1.
@@ -26,14 +27,19 @@ def mlp_flops(sizes: list[int], batch: int) -> float:
 
 
 def update_flops(config: TD3Config, obs_dim: int = 28, act_dim: int = 2) -> float:
-    """FLOPs of one update, averaged over the policy delay; backward counted as twice forward."""
+    """The matrix-product FLOPs one update computes, averaged over the policy delay: forward
+    once; backward twice (weights' and inputs' gradients), except where an input gradient is
+    not needed (an observation's) or only in part (Q1's, to the action alone)."""
     b, h = config.batch_size, list(config.hidden)
     actor = mlp_flops([obs_dim, *h, act_dim], b)
     critic = mlp_flops([obs_dim + act_dim, *h, 1], b)  # one of the two
+    actor_first = mlp_flops([obs_dim, h[0]], b)
+    critic_first = mlp_flops([obs_dim + act_dim, h[0]], b)
     per_update = actor + 2 * critic  # targets: actor and both critics, forward
-    per_update += 3 * 2 * critic  # both critics, forward and backward
-    # actor step: actor forward and backward, Q1 forward and its input gradient (not its weights')
-    per_update += (3 * actor + 2 * critic) / config.policy_delay
+    per_update += 2 * (3 * critic - critic_first)  # both critics, forward and backward
+    # actor step: actor forward and backward; Q1 forward and its gradient to the action only
+    q1_action_grad = mlp_flops([act_dim, h[0]], b) + mlp_flops([*h, 1], b)
+    per_update += (3 * actor - actor_first + critic + q1_action_grad) / config.policy_delay
     return per_update
 
 
