@@ -104,7 +104,7 @@ def test_a_killed_simulator_aborts_the_episodes_in_flight_and_the_run_goes_on(lc
     proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "3", "--round-timeout", "120", "--restart-delay", "1")
     sim = pid_of(run_dir, "sim")
     wait_for(lambda: len(completed(run_dir, "agent0")) >= 1, "agent0's first episode")
-    os.kill(sim, signal.SIGKILL)  # agent0 is in its second episode (or its reset)
+    os.kill(sim, signal.SIGKILL)  # agent0 is past its first episode (a short one may be done, too)
     code, _, err = finish(proc)
     assert code == 0, err[-3000:]
     table = check_every_round_once(run_dir, 3)
@@ -112,7 +112,9 @@ def test_a_killed_simulator_aborts_the_episodes_in_flight_and_the_run_goes_on(lc
     events = (run_dir / "launch.log").read_text()
     assert "sim was killed by SIGKILL" in events and "sim restarted" in events
     aborted = [r for r in rows(run_dir / "agent0" / "episodes.csv") if r["outcome"] == "aborted"]
-    assert aborted and aborted[0]["episode"] == "1"  # played again: the completed list above has no gap
+    assert aborted and int(aborted[0]["episode"]) >= 1
+    # played again: the episode in flight is among the completed ones, which have no gap (above)
+    assert aborted[0]["episode"] in {r["episode"] for r in completed(run_dir, "agent0")}
     # zeta counts the completed episodes of the round only
     episodes = completed(run_dir, "agent0")[:2]
     zeta = sum(r["outcome"] == "success" for r in episodes) / 2
