@@ -16,7 +16,7 @@ import time
 
 import torch
 
-from fgrl.nav.config import AgentConfig, TD3Config
+from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.td3 import TD3
 from fgrl.netns import private_network_or_default
 from fgrl.processes import start_sim
@@ -54,13 +54,14 @@ def gemm_rate(n: int = 2048, repeats: int = 8) -> float:
 
 
 def measure_updates(config: TD3Config, seconds: float) -> float:
-    td3 = TD3(28, 2, config, heading_index=25 if config.heading_features else None)
-    b = config.batch_size
+    task = TaskConfig()
+    td3 = TD3(task.observation_size, 2, config, heading_index=task.heading_index if config.heading_features else None)
+    b, n_obs = config.batch_size, task.observation_size
     batch = (
-        torch.randn(b, 28),
+        torch.randn(b, n_obs),
         torch.rand(b, 2) * 2 - 1,
         torch.randn(b, 1),
-        torch.randn(b, 28),
+        torch.randn(b, n_obs),
         torch.full((b, 1), config.gamma),
     )
     for _ in range(20):

@@ -234,7 +234,7 @@ def save_global_policy(path: Path, model: dict, **meta) -> None:
     heading = task.heading_index if shapes[0][1] == task.observation_size + 1 else None
     actor = Actor(shapes[0][1] - (heading is not None), shapes[-1][0], tuple(out for out, _ in shapes[:-1]), heading)
     actor.load_state_dict(weights)
-    save_policy(path, actor, TaskConfig(), tuple(out for out, _ in shapes[:-1]), **meta)
+    save_policy(path, actor, task, tuple(out for out, _ in shapes[:-1]), **meta)
 
 
 def round_(x: float) -> float:

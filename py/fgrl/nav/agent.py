@@ -416,6 +416,25 @@ def train(
     return summary
 
 
+# TD3Config fields that fgrl-agent sets by a flag of the same name: (field, type, help).
+TD3_FLAGS = (
+    ("warmup_steps", int, "random actions first"),
+    ("exploration_noise", float, "action noise std"),
+    ("reward_scale", float, "learner's reward scale"),
+    ("noise_correlation", float, "AR(1) noise correlation"),
+    ("hold_probability", float, "per-step chance to start holding a random action (0: off)"),
+    ("velocity_augmentation", float, "fraction of replayed observations whose (v, w) is redrawn (0: none)"),
+    ("mirror_augmentation", float, "fraction of replayed transitions mirrored left for right (0: none)"),
+    ("heading_features", bool, "the networks take the goal's heading offset as its sine and cosine"),
+    ("heading_potential", float, "learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)"),
+    ("greedy_every", int, "every k-th training episode without noise (0: none)"),
+    ("n_step", int, "n-step returns (1: plain TD3)"),
+    ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
+    ("step_cost", float, "learner's cost per scan (0: off)"),
+    ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     d, t = AgentConfig(), TD3Config()
     p = argparse.ArgumentParser(
@@ -431,57 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training")
     p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
-    p.add_argument("--warmup-steps", type=int, default=t.warmup_steps, help="random actions first")
-    p.add_argument("--exploration-noise", type=float, default=t.exploration_noise, help="action noise std")
-    p.add_argument("--reward-scale", type=float, default=t.reward_scale, help="learner's reward scale")
-    p.add_argument("--noise-correlation", type=float, default=t.noise_correlation, help="AR(1) noise correlation")
-    p.add_argument(
-        "--hold-probability",
-        type=float,
-        default=t.hold_probability,
-        help="per-step chance to start holding a random action (0: off)",
-    )
-    p.add_argument(
-        "--velocity-augmentation",
-        type=float,
-        default=t.velocity_augmentation,
-        help="fraction of replayed observations whose (v, w) is redrawn (0: none)",
-    )
-    p.add_argument(
-        "--mirror-augmentation",
-        type=float,
-        default=t.mirror_augmentation,
-        help="fraction of replayed transitions mirrored left for right (0: none)",
-    )
-    p.add_argument(
-        "--heading-features",
-        action=argparse.BooleanOptionalAction,
-        default=t.heading_features,
-        help="the networks take the goal's heading offset as its sine and cosine",
-    )
-    p.add_argument(
-        "--heading-potential",
-        type=float,
-        default=t.heading_potential,
-        help="learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)",
-    )
-    p.add_argument(
-        "--greedy-every", type=int, default=t.greedy_every, help="every k-th training episode without noise (0: none)"
-    )
-    p.add_argument("--n-step", type=int, default=t.n_step, help="n-step returns (1: plain TD3)")
-    p.add_argument(
-        "--discount-per-decision",
-        action=argparse.BooleanOptionalAction,
-        default=t.discount_per_decision,
-        help="apply gamma once per decision instead of once per scan",
-    )
-    p.add_argument("--step-cost", type=float, default=t.step_cost, help="learner's cost per scan (0: off)")
-    p.add_argument(
-        "--preactivation-penalty",
-        type=float,
-        default=t.preactivation_penalty,
-        help="weight of the actor's squared pre-tanh output in its loss (0: off)",
-    )
+    for name, kind, text in TD3_FLAGS:
+        flag = "--" + name.replace("_", "-")
+        if kind is bool:
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(t, name), help=text)
+        else:
+            p.add_argument(flag, type=kind, default=getattr(t, name), help=text)
     p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
@@ -543,21 +517,8 @@ def main(argv: list[str] | None = None) -> int:
         eval_episodes=args.eval_episodes,
         td3=dataclasses.replace(
             TD3Config(),
-            warmup_steps=args.warmup_steps,
-            exploration_noise=args.exploration_noise,
-            reward_scale=args.reward_scale,
-            noise_correlation=args.noise_correlation,
             exploration_noise_final=args.final_noise,
-            hold_probability=args.hold_probability,
-            n_step=args.n_step,
-            velocity_augmentation=args.velocity_augmentation,
-            mirror_augmentation=args.mirror_augmentation,
-            greedy_every=args.greedy_every,
-            heading_potential=args.heading_potential,
-            heading_features=args.heading_features,
-            preactivation_penalty=args.preactivation_penalty,
-            discount_per_decision=args.discount_per_decision,
-            step_cost=args.step_cost,
+            **{name: getattr(args, name) for name, _, _ in TD3_FLAGS},
         ),
     )
     try:

@@ -27,37 +27,10 @@ def actor_layers(actor: Actor) -> list[tuple[torch.Tensor, torch.Tensor]]:
 
 
 @torch.no_grad()
-def actor_forward(actor: Actor, obs: torch.Tensor) -> torch.Tensor:
-    """The actor's output, without autograd (target actions)."""
-    layers = actor_layers(actor)
-    x = heading_features(obs, actor.heading_index)
-    for i, (w, b) in enumerate(layers):
-        x = torch.addmm(b, x, w.t())
-        if i < len(layers) - 1:
-            x.relu_()
-    return x.tanh_()
-
-
-@torch.no_grad()
-def twin_critic_forward(critic: TwinCritic, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """Both critics on x = [heading_features(obs), action], shape (B, in): (Q of shape (2, B, 1),
-    the hidden activations, which the backward pass needs)."""
-    last = len(critic.weights) - 1
-    h = x.expand(2, -1, -1)
-    hidden = []
-    for i, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
-        h = torch.baddbmm(b, h, w)
-        if i < last:
-            h.relu_()
-            hidden.append(h)
-    return h, hidden
-
-
-@torch.no_grad()
 def critic_loss_and_grads(critic: TwinCritic, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2, x as for
-    twin_critic_forward; sets every critic parameter's .grad to its gradient. y: (B, 1)."""
-    q, hidden = twin_critic_forward(critic, x)
+    """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2, x = critic.input(obs,
+    action); sets every critic parameter's .grad to its gradient. y: (B, 1)."""
+    q, hidden = critic.layers(x)
     batch = x.shape[0]
     err = q - y
     loss = err.pow(2).mean(dim=(1, 2)).sum()
@@ -88,15 +61,8 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
             acts.append(x)
     pre = x
     action = torch.tanh(pre)
-    # Q_1 forward, keeping its hidden activations
+    h, c_hidden = critic.layers(critic.input(obs, action), only=0)
     c_last = len(critic.weights) - 1
-    h = torch.cat([heading_features(obs, critic.heading_index), action], dim=-1)
-    c_hidden = []
-    for i, (w, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
-        h = torch.addmm(b[0], h, w[0])
-        if i < c_last:
-            h.relu_()
-            c_hidden.append(h)
     batch = obs.shape[0]
     loss = -h.mean()
     # back through Q_1 to its input; only the action's part of that gradient matters

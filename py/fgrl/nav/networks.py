@@ -66,21 +66,26 @@ class TwinCritic(nn.Module):
             self.weights.append(nn.Parameter(_uniform_(torch.empty(2, fan_in, fan_out), fan_in)))
             self.biases.append(nn.Parameter(_uniform_(torch.empty(2, 1, fan_out), fan_in)))
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1).expand(2, -1, -1)
+    def input(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The first layer's input, shape (B, in)."""
+        return torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
+
+    def layers(self, x: torch.Tensor, only: int | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """(the output, the hidden activations) on input x: both critics, shape (2, B, 1), or
+        with only = k the k-th alone, shape (B, 1). The backward pass needs the activations."""
         last = len(self.weights) - 1
+        h = x.expand(2, -1, -1) if only is None else x
+        hidden = []
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
+            h = torch.baddbmm(b, h, w) if only is None else torch.addmm(b[only], h, w[only])
             if i < last:
-                x = torch.relu(x)
-        return x
+                h = h.relu_()  # in place: no product's backward needs its own output
+                hidden.append(h)
+        return h, hidden
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.layers(self.input(obs, action))[0]
 
     def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The first critic alone (the actor's objective)."""
-        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.addmm(b[0], x, w[0])
-            if i < last:
-                x = torch.relu(x)
-        return x
+        return self.layers(self.input(obs, action), only=0)[0]

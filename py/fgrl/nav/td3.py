@@ -8,8 +8,8 @@ import numpy as np
 import torch
 
 from fgrl.nav.config import TD3Config
-from fgrl.nav.gradients import actor_forward, actor_loss_and_grads, critic_loss_and_grads, twin_critic_forward
-from fgrl.nav.networks import Actor, TwinCritic, heading_features
+from fgrl.nav.gradients import actor_loss_and_grads, critic_loss_and_grads
+from fgrl.nav.networks import Actor, TwinCritic
 
 
 def _adam(params, lr: float) -> torch.optim.Optimizer:
@@ -41,7 +41,6 @@ class TD3:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         torch.manual_seed(seed if init_seed is None else init_seed)
-        self.heading_index = heading_index
         self.actor = Actor(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
         self.critic = TwinCritic(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
@@ -63,12 +62,9 @@ class TD3:
         with torch.no_grad():
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
-            next_action = (actor_forward(self.actor_target, next_obs) + noise).clamp_(-1.0, 1.0)
-            next_x = torch.cat([heading_features(next_obs, self.heading_index), next_action], dim=-1)
-            target_q, _ = twin_critic_forward(self.critic_target, next_x)
-            y = reward + discount * target_q.amin(dim=0)
-        x = torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
-        critic_loss = critic_loss_and_grads(self.critic, x, y)
+            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
+            y = reward + discount * self.critic_target(next_obs, next_action).amin(dim=0)
+        critic_loss = critic_loss_and_grads(self.critic, self.critic.input(obs, action), y)
         self.critic_opt.step()
         self.updates += 1
         out = {"critic_loss": float(critic_loss)} if self.updates % 100 == 0 else {}
