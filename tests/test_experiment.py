@@ -31,6 +31,43 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "6 of 6 trainings done; 0 to run" in again.stdout
     assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
+    assert json.loads((out / "seed-0" / "provenance.json").read_text())["date"]
+
+    # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
+    # the tracked files trains and evaluates nothing again, and writes the same tables.
+    def git(*a, cwd=out):
+        return subprocess.run(["git", *a], cwd=cwd, capture_output=True, text=True, check=True).stdout
+
+    git("init", "-q")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-qm", "record")
+    kept = git("ls-files").split()
+    assert "seed-0/eval.json" in kept and "seed-0/fgrl/agent0/episodes.csv" in kept
+    assert not [f for f in kept if f.endswith((".pt", ".log")) or "/replay/" in f], kept
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(out), str(clone)], check=True)
+    argv_clone = [*argv[:-1], str(clone)]
+    resumed = subprocess.run(argv_clone, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0 and "6 of 6 trainings done; 0 to run" in resumed.stdout, resumed.stderr
+    table = report[report.index("## Table 2") : report.index("## Figure 6") if "## Figure 6" in report else None]
+    assert table in (clone / "report.md").read_text()
+
+
+def test_a_kept_record_without_its_model_is_trained_again(tmp_path):
+    from fgrl.experiment.paper import discard_if_stale, finished, plan
+
+    t = next(u for u in plan(1) if u.name == "td3-env1")
+    d = t.run_dir(tmp_path)
+    (d / "agent0").mkdir(parents=True)
+    (d / "summary.json").write_text("{}")
+    (d / "agent0" / "episodes.csv").write_text("episode\n0\n")
+    assert not finished(t, tmp_path)  # trained once, but neither model nor evaluation is here
+    discard_if_stale(t, tmp_path)
+    assert not d.exists()
+    (d / "agent0").mkdir(parents=True)
+    (d / "agent0" / "checkpoint.pt").write_bytes(b"x")  # an interrupted run with its checkpoint: resumed
+    discard_if_stale(t, tmp_path)
+    assert (d / "agent0" / "checkpoint.pt").exists()
 
 
 def _descendants(pid: int) -> set[int]:

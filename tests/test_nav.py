@@ -218,6 +218,13 @@ def launch(lcm_bus, run_dir, *args, timeout=300):
     return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
 
 
+def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
+    for flag in ("--lam", "--psi", "--omega"):
+        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", flag, "1.5", timeout=60)
+        assert bad.returncode == 2 and "--lam, --psi and --omega must lie in [0, 1]" in bad.stderr
+        assert not (tmp_path / "never").exists()  # refused before anything is written or started
+
+
 def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
     run_dir = tmp_path / "run"
     done = launch(
@@ -299,6 +306,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         "80",
         "--round-timeout",
         "60",
+        *(["--lam", "0.5"] if algo == "fgrl" else []),
     )
     assert done.returncode == 0, done.stderr
     assert "round 1: agent0 zeta" in done.stdout and "eta 1.00" in done.stdout  # the live round display
@@ -311,6 +319,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
     ]
     assert all(r["arrived"] == "1" for r in rounds)
     assert all(r["eta"] == "1.0" for r in rounds if r["round"] == "1")  # eta_1 = 1
+    assert json.loads((run_dir / "config.json").read_text())["lam"] == (0.5 if algo == "fgrl" else 0.9)
     for k in range(2):
         log = (run_dir / f"agent{k}" / "agent.log").read_text()
         assert "round 2:" in log or "global model applied" in log or log == ""

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fgrl import channels
 from fgrl.federated import GLOBAL_FILE
+from fgrl.federated.strategy import FGRL
 from fgrl.nav.files import atomic_write_text
 from fgrl.plots import read_episodes
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
@@ -85,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=int, default=40, help="M: aggregation rounds")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: each agent's episodes per round")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds the aggregator waits per round")
+    p.add_argument("--lam", type=float, default=FGRL.lam, help="eq. 13's soft-update weight lambda (the local model's share)")
+    p.add_argument("--psi", type=float, default=FGRL.psi, help="--algo fgrl: eq. 10's weight psi of the success rate")
+    p.add_argument("--omega", type=float, default=FGRL.omega, help="--algo fgrl: threshold Omega on eta")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
@@ -132,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_restarts < 0 or not args.restart_delay >= 0:
         print("fgrl-launch: error: --max-restarts and --restart-delay must be >= 0", file=sys.stderr)
         return 2
+    if not all(0.0 <= x <= 1.0 for x in (args.lam, args.psi, args.omega)):
+        print("fgrl-launch: error: --lam, --psi and --omega must lie in [0, 1]", file=sys.stderr)
+        return 2
     args.episodes = args.rounds * args.episodes_per_round
     envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     try:
@@ -174,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         "rounds": args.rounds,
         "episodes_per_round": args.episodes_per_round,
         "seed": args.seed,
+        "lam": args.lam,
+        "psi": args.psi,
+        "omega": args.omega,
         "prefix": args.prefix,
         "lcm_url": args.lcm_url,
     }
@@ -229,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             agg = [
                 sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
                 "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
+                "--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega),
                 "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args,
             ]  # fmt: skip
             (run_dir / "aggregator").mkdir(exist_ok=True)

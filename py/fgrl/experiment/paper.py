@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import shutil
 import signal
 import subprocess
@@ -61,8 +62,53 @@ def plan(seeds: int) -> list[Training]:
     return out
 
 
+def evaluated(t: Training, out: Path) -> bool:
+    """Whether the seed's eval.json holds this training's model."""
+    path = out / f"seed-{t.seed}" / "eval.json"
+    try:
+        return t.label in json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+
+
 def finished(t: Training, out: Path) -> bool:
-    return (t.run_dir(out) / "summary.json").exists() and t.model(out).exists()
+    """Trained to the end, with its model, or already evaluated: a seed whose record (summary,
+    curves, eval.json) was kept without the models (KEPT_FILES) is not trained again."""
+    return (t.run_dir(out) / "summary.json").exists() and (t.model(out).exists() or evaluated(t, out))
+
+
+# What an experiment directory keeps under version control (its own .gitignore): the record
+# that the report is made of and that tells a later session or machine what is done. The
+# checkpoints, replay buffers and models are the heavy part, rebuilt by training.
+KEPT_FILES = ("experiment.json", "report.md", "figure*.png", "eval.json", "provenance.json", "summary.json",
+              "config.json", "episodes.csv", "rounds.csv")  # fmt: skip
+
+
+def write_gitignore(out: Path) -> None:
+    lines = ["# written by fgrl-experiment: keep the record, not the heavy training state", "*", "!*/",
+             "!.gitignore", *(f"!{name}" for name in KEPT_FILES)]  # fmt: skip
+    atomic_write_text(out / ".gitignore", "\n".join(lines) + "\n")
+
+
+def provenance() -> dict:
+    """Which code produced a seed's numbers: the git commit (and whether the tree had changes)."""
+    here = Path(__file__).resolve().parent
+
+    def git(*a: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *a], cwd=here, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "commit": git("rev-parse", "HEAD"),
+        "uncommitted_changes": bool(status) if status is not None else None,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "host": platform.node(),
+        "cpus": os.cpu_count(),
+    }
 
 
 def _namespace_prefix() -> list[str]:
@@ -70,6 +116,17 @@ def _namespace_prefix() -> list[str]:
     if os.geteuid() != 0 or not shutil.which("unshare") or not shutil.which("ip"):
         return []
     return ["unshare", "-n", "sh", "-c", 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$@"', "sh"]
+
+
+def discard_if_stale(t: Training, out: Path) -> None:
+    """A run directory that can neither be resumed nor evaluated (its record came without the
+    checkpoints and models, from another machine or an earlier session) is trained anew."""
+    d = t.run_dir(out)
+    if finished(t, out) or not d.exists() or any(d.glob("agent*/checkpoint.pt")) or not any(d.iterdir()):
+        return
+    print(f"fgrl-experiment: seed {t.seed} {t.name}: no checkpoint or model here (a kept record only): "
+          "training it again", flush=True)  # fmt: skip
+    shutil.rmtree(d)
 
 
 def launch_argv(t: Training, out: Path, args) -> list[str]:
@@ -111,6 +168,7 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
         busy = sum(t.agents for t, _ in running)
         while pending and (busy == 0 or busy + pending[0].agents <= args.jobs):
             t = pending.pop(0)
+            discard_if_stale(t, out)
             t.run_dir(out).mkdir(parents=True, exist_ok=True)
             log = (t.run_dir(out) / "launch.log").open("a")
             proc = subprocess.Popen([*prefix, *launch_argv(t, out, args)], stdout=log, stderr=subprocess.STDOUT)
@@ -150,6 +208,7 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             argv += ["--max-steps", str(args.max_steps)]
         print(f"evaluating seed {seed}: {len(paths)} models in env1-env6", flush=True)
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
+        atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(), indent=2) + "\n")
 
 
 def _interrupt(signum, frame):
@@ -181,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    write_gitignore(out)
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "report_only"}
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
     trainings = plan(args.seeds)
