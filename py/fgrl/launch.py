@@ -86,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=int, default=40, help="M: aggregation rounds")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: each agent's episodes per round")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds the aggregator waits per round")
-    p.add_argument("--lam", type=float, default=FGRL.lam, help="eq. 13's soft-update weight lambda (the local model's share)")
+    p.add_argument(
+        "--lam", type=float, default=FGRL.lam, help="eq. 13's soft-update weight lambda (the local model's share)"
+    )
     p.add_argument("--psi", type=float, default=FGRL.psi, help="--algo fgrl: eq. 10's weight psi of the success rate")
     p.add_argument("--omega", type=float, default=FGRL.omega, help="--algo fgrl: threshold Omega on eta")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")

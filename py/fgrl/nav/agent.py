@@ -363,8 +363,8 @@ def train(
         else:
             learner.apply_global(update)
             if not quiet:
-                print(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({update.apply}"
-                      + (f", lambda {update.lam:g})" if update.apply == "soft" else ")"), flush=True)
+                how = f"soft, lambda {update.lam:g}" if update.apply == "soft" else update.apply
+                print(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})", flush=True)
         learner.rounds_done = due
         learner.save()
         round_records.clear()
