@@ -438,7 +438,8 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
         obs = np.full(28, 0.5, dtype=np.float32)
         buffer.add(obs, np.zeros(2, np.float32), float(i), obs + 0.1, 0.99)
     fake = SimpleNamespace(
-        config=AgentConfig(td3=TD3Config(velocity_augmentation=1.0, mirror_augmentation=0.0)),
+        config=AgentConfig(td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=True,
+                                         mirror_augmentation=0.0)),  # fmt: skip
         buffer=buffer,
         env=SimpleNamespace(task=TaskConfig()),
         rng=np.random.default_rng(0),
@@ -447,6 +448,11 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
     assert torch.all(obs[:, :26] == 0.5) and torch.all(next_obs == 0.6)  # ranges, goal and next state untouched
     v, w = obs[:, 26], obs[:, 27]
     assert torch.all((0 <= v) & (v <= 1)) and torch.all((-1 <= w) & (w <= 1)) and v.std() > 0.1 and w.std() > 0.2
+    fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=False,
+                                            mirror_augmentation=0.0))  # fmt: skip
+    obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
+    assert torch.all(obs[:, :26] == 0.5) and torch.all(obs[:, 27] == 0.5)  # the observed turn rate stays
+    assert torch.all((0 <= obs[:, 26]) & (obs[:, 26] <= 1)) and obs[:, 26].std() > 0.1
     fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=0.0, mirror_augmentation=0.0))
     obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
     assert torch.all(obs == 0.5)

@@ -173,10 +173,11 @@ class Learner:
         p = self.config.td3.velocity_augmentation
         if p > 0.0:
             n = int(round(p * batch))
-            draw = torch.from_numpy(self.rng.uniform((0.0, -1.0), (1.0, 1.0), size=(n, 2)).astype(np.float32))
+            width = 2 if self.config.td3.velocity_augmentation_turn else 1  # (v, w) or v alone
+            draw = self.rng.uniform((0.0, -1.0)[:width], (1.0, 1.0)[:width], size=(n, width)).astype(np.float32)
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
             obs = obs.clone()
-            obs[rows, beams + 2 : beams + 4] = draw.to(obs.device)
+            obs[rows, beams + 2 : beams + 2 + width] = torch.from_numpy(draw).to(obs.device)
         return obs, action, reward, next_obs, discount
 
     def run_episode(self) -> dict:
@@ -424,7 +425,8 @@ TD3_FLAGS = (
     ("reward_scale", float, "learner's reward scale"),
     ("noise_correlation", float, "AR(1) noise correlation"),
     ("hold_probability", float, "per-step chance to start holding a random action (0: off)"),
-    ("velocity_augmentation", float, "fraction of replayed observations whose (v, w) is redrawn (0: none)"),
+    ("velocity_augmentation", float, "fraction of replayed observations whose observed v is redrawn (0: none)"),
+    ("velocity_augmentation_turn", bool, "velocity augmentation redraws the observed w too (else v alone)"),
     ("mirror_augmentation", float, "fraction of replayed transitions mirrored left for right (0: none)"),
     ("heading_features", bool, "the networks take the goal's heading offset as its sine and cosine"),
     ("heading_potential", float, "learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)"),

@@ -131,11 +131,18 @@ class TD3Config:
     TD3). One decision moves the robot a few centimetres; n of them carry a reward n times
     further back per update (greedy success 50% -> 66% in env1, docs/results.md)."""
     velocity_augmentation: float = 1.0
-    """Fraction of sampled transitions whose observed (v, w) is replaced by a uniform random one.
+    """Fraction of sampled transitions whose observed v (and w, see velocity_augmentation_turn) is
+    replaced by a uniform random one.
     The simulator is kinematic: the next state and the reward depend on the action, not on the
     velocity the robot had, so such a transition is as true as the original. Without it,
     correlated exploration teaches the actor to keep doing what it did (the observed
     velocity predicts the action in the data), and a robot at rest stays at rest."""
+    velocity_augmentation_turn: bool = False
+    """Whether velocity augmentation redraws the observed turn rate w too (default: only v). The
+    observed w is the last decision's turn: a policy that sees it keeps turning the way it
+    turned, where one that cannot flipped left and right between two decisions, standing at
+    its start (the dither; greedy success in env1 92/84/82% -> 98/93/90% for seeds 0/1/2,
+    timeouts in env4 27% -> 6%; docs/results.md, session 5)."""
     mirror_augmentation: float = 0.5
     """Fraction of sampled transitions replayed as their mirror image (left for right: beams
     reversed, heading offset and w negated; fgrl.nav.augment), which the symmetric robot,
