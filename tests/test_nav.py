@@ -438,8 +438,9 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
         obs = np.full(28, 0.5, dtype=np.float32)
         buffer.add(obs, np.zeros(2, np.float32), float(i), obs + 0.1, 0.99)
     fake = SimpleNamespace(
-        config=AgentConfig(td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=True,
-                                         mirror_augmentation=0.0)),  # fmt: skip
+        config=AgentConfig(
+            td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=True, mirror_augmentation=0.0)
+        ),  # fmt: skip
         buffer=buffer,
         env=SimpleNamespace(task=TaskConfig()),
         rng=np.random.default_rng(0),
