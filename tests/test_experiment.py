@@ -32,6 +32,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert again.returncode == 0 and "6 of 6 trainings done; 0 to run" in again.stdout
     assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
     assert json.loads((out / "seed-0" / "provenance.json").read_text())["date"]
+    assert "- seed-0: evaluated " in report  # which code and machine made the numbers
 
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.

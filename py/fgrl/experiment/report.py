@@ -146,6 +146,15 @@ def write_report(out: Path, trainings) -> None:
              f"± standard deviation over the evaluated seeds of {config.get('eval_episodes', '?')} greedy episodes per "
              "model and environment (the same episodes for every model of a seed). The paper's column is its own "
              "figure.", ""]  # fmt: skip
+    for path in sorted(out.glob("seed-*/provenance.json")):
+        try:
+            p = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        dirty = " (with uncommitted changes)" if p.get("uncommitted_changes") else ""
+        parts.append(f"- {path.parent.name}: evaluated {p.get('date')} on {p.get('host')} ({p.get('cpus')} CPUs), "
+                     f"code {str(p.get('commit'))[:12]}{dirty}")  # fmt: skip
+    parts.append("")
     if not evals:
         parts.append("No evaluation yet.")
     else:
