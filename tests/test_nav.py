@@ -365,29 +365,37 @@ def only_parameters_and_two_scalars_leave_the_agents(messages):
 
 
 def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_bus, tmp_path):
+    """Ctrl-C once round 1 is done, then --resume to R rounds: every round 1..R once per agent,
+    every episode once. The run is planned far longer than it is let run, and R is counted
+    from what the first run completed, so the test holds however slow or fast the machine is."""
     import signal
     import time
 
     run_dir = tmp_path / "resumed"
-    args = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "fgrl",
-            "--agents", "2", "--envs", "env1,env2", "--rounds", "3", "--episodes-per-round", "2", "--max-steps", "60",
-            "--round-timeout", "60"]  # fmt: skip
-    first = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def argv(rounds: int) -> list[str]:
+        return [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo",
+                "fgrl", "--agents", "2", "--envs", "env1,env2", "--rounds", str(rounds), "--episodes-per-round", "2",
+                "--max-steps", "60", "--round-timeout", "60"]  # fmt: skip
+
+    first = subprocess.Popen(argv(1000), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     rounds_csv = run_dir / "aggregator" / "rounds.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
+    deadline = time.monotonic() + 600
+    while not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
+        assert time.monotonic() < deadline and first.poll() is None, "round 1 never finished"
         time.sleep(0.1)
-    assert rounds_csv.exists(), "round 1 never finished"
     first.send_signal(signal.SIGINT)
-    assert first.wait(60) == 130
-    done = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=300)
+    assert first.wait(120) == 130
+    completed = max(int(r["round"]) for r in csv.DictReader(rounds_csv.open()))
+    total = completed + 2  # two rounds after the interruption
+    done = subprocess.run([*argv(total), "--resume"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(rounds_csv.open()))
-    assert sorted({int(r["round"]) for r in rows}) == [1, 2, 3]
-    assert len(rows) == 6  # each round once per agent: nothing repeated, nothing lost
+    assert sorted({int(r["round"]) for r in rows}) == list(range(1, total + 1))
+    assert len(rows) == 2 * total  # each round once per agent: nothing repeated, nothing lost
     for k in range(2):
         episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
-        assert episodes == list(range(6))
+        assert episodes == list(range(2 * total))
 
 
 def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():
