@@ -218,3 +218,17 @@ def test_a_model_from_outside_the_roster_is_ignored(lcm_bus, tmp_path):
     assert torch.equal(outcome.global_model["w"], model["w"])  # the intruder's 100s are nowhere
     rows = list(csv.DictReader((tmp_path / "rounds.csv").open()))
     assert [(r["agent"], r["arrived"]) for r in rows] == [("a0", "1")]
+
+
+def test_the_aggregator_cli_refuses_options_out_of_range():
+    import subprocess
+    import sys
+
+    def run(*args):  # memq: LCM's in-process bus, so a regression that starts an aggregator stays private
+        argv = [sys.executable, "-m", "fgrl.federated.aggregator", "--lcm-url", "memq://", "--rounds", "1", *args]
+        return subprocess.run(argv, capture_output=True, text=True, timeout=60)
+
+    for flag in ("--lam", "--psi", "--omega"):
+        bad = run("--agents", "agent0", flag, "1.5")
+        assert bad.returncode == 2 and "must lie in [0, 1]" in bad.stderr
+    assert run("--agents", "", "--lam", "0.5").returncode == 2  # and still refuses an empty roster

@@ -262,6 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
+    if not all(0.0 <= x <= 1.0 for x in (args.lam, args.psi, args.omega)):
+        print("fgrl-aggregator: error: --lam, --psi and --omega must lie in [0, 1]", file=sys.stderr)
+        return 2
     if not agents or args.rounds < 1:
         print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
         return 2
