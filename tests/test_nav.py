@@ -378,14 +378,21 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
                 "fgrl", "--agents", "2", "--envs", "env1,env2", "--rounds", str(rounds), "--episodes-per-round", "2",
                 "--max-steps", "60", "--round-timeout", "60"]  # fmt: skip
 
-    first = subprocess.Popen(argv(1000), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C as at a terminal: a runner started in the background (nohup, `&`) passes SIGINT on
+    # ignored, and Python then never turns it into KeyboardInterrupt (the run went on for 200 rounds).
+    def default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    first = subprocess.Popen(argv(1000), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=default_sigint)  # fmt: skip
     rounds_csv = run_dir / "aggregator" / "rounds.csv"
     deadline = time.monotonic() + 600
     while not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
         assert time.monotonic() < deadline and first.poll() is None, "round 1 never finished"
         time.sleep(0.1)
     first.send_signal(signal.SIGINT)
-    assert first.wait(120) == 130
+    _, err = first.communicate(timeout=300)  # drains stderr: a full pipe must not hold the launcher up
+    assert first.returncode == 130, err
     completed = max(int(r["round"]) for r in csv.DictReader(rounds_csv.open()))
     total = completed + 2  # two rounds after the interruption
     done = subprocess.run([*argv(total), "--resume"], capture_output=True, text=True, timeout=600)
