@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -384,15 +385,19 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
     first = subprocess.Popen(argv(1000), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                             preexec_fn=default_sigint)  # fmt: skip
+                             preexec_fn=default_sigint, start_new_session=True)  # fmt: skip
     rounds_csv = run_dir / "aggregator" / "rounds.csv"
-    deadline = time.monotonic() + 600
-    while not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
-        assert time.monotonic() < deadline and first.poll() is None, "round 1 never finished"
-        time.sleep(0.1)
-    first.send_signal(signal.SIGINT)
-    _, err = first.communicate(timeout=300)  # drains stderr: a full pipe must not hold the launcher up
-    assert first.returncode == 130, err
+    try:
+        deadline = time.monotonic() + 600
+        while not (rounds_csv.exists() and "\n1," in rounds_csv.read_text()):
+            assert time.monotonic() < deadline and first.poll() is None, "round 1 never finished"
+            time.sleep(0.1)
+        first.send_signal(signal.SIGINT)
+        _, err = first.communicate(timeout=300)  # drains stderr: a full pipe must not hold the launcher up
+        assert first.returncode == 130, err
+    finally:  # a failure must not leave a 1,000-round run behind: its whole session, by its id
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
     completed = max(int(r["round"]) for r in csv.DictReader(rounds_csv.open()))
     total = completed + 2  # two rounds after the interruption
     done = subprocess.run([*argv(total), "--resume"], capture_output=True, text=True, timeout=600)
