@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fgrl import channels
 from fgrl.federated import GLOBAL_FILE
-from fgrl.federated.strategy import FGRL
+from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.nav.files import atomic_write_text
 from fgrl.plots import read_episodes
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
@@ -138,8 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.max_restarts < 0 or not args.restart_delay >= 0:
         print("fgrl-launch: error: --max-restarts and --restart-delay must be >= 0", file=sys.stderr)
         return 2
-    if not all(0.0 <= x <= 1.0 for x in (args.lam, args.psi, args.omega)):
-        print("fgrl-launch: error: --lam, --psi and --omega must lie in [0, 1]", file=sys.stderr)
+    problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
+    if problem:
+        print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         return 2
     args.episodes = args.rounds * args.episodes_per_round
     envs = [e.strip() for e in args.envs.split(",") if e.strip()]

@@ -23,7 +23,7 @@ from safetensors.torch import save as save_tensors
 from fgrl import channels, msgs
 from fgrl.federated import GLOBAL_FILE
 from fgrl.federated.exchange import Exchange
-from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy
+from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
 from fgrl.nav.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
 
 ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
@@ -262,8 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
-    if not all(0.0 <= x <= 1.0 for x in (args.lam, args.psi, args.omega)):
-        print("fgrl-aggregator: error: --lam, --psi and --omega must lie in [0, 1]", file=sys.stderr)
+    problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
+    if problem:
+        print(f"fgrl-aggregator: error: {problem}", file=sys.stderr)
         return 2
     if not agents or args.rounds < 1:
         print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)

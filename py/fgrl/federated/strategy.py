@@ -54,6 +54,13 @@ class Strategy(Protocol):
         """The round's global model and what each agent does with it."""
 
 
+def options_problem(*, lam: float, psi: float, omega: float) -> str | None:
+    """Why these eq. 10-13 options cannot be used, or None: each is a weight or a threshold in [0, 1]."""
+    if not all(0.0 <= x <= 1.0 for x in (lam, psi, omega)):
+        return "--lam, --psi and --omega must lie in [0, 1]"
+    return None
+
+
 @dataclass
 class FGRL:
     """Federated growing aggregation, with the paper's Table 1 defaults."""
