@@ -257,11 +257,14 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
 
     logged = {channel for _, channel, _ in read_log(run_dir / "bus.lcmlog")}
     assert {f"fgrl/agent{k}/{kind}" for k in range(2) for kind in ("SCAN", "ODOM", "CMD")} <= logged
-    steps = sum(
-        int(r["steps"]) for k in range(2) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())
-    )
+    rows = [r for k in range(2) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
+    hold = TaskConfig().decision_steps  # one command holds for a decision's steps
     summary = export_mcap(run_dir / "bus.lcmlog", tmp_path / "run.mcap")
-    assert summary.topics["fgrl/agent0/CMD"] + summary.topics["fgrl/agent1/CMD"] == steps
+    # every step and each episode's first observation (and the rest of a hold an episode ended in)
+    scans = summary.topics["fgrl/agent0/SCAN"] + summary.topics["fgrl/agent1/SCAN"]
+    assert sum(int(r["steps"]) + 1 for r in rows) <= scans < sum(int(r["steps"]) + hold for r in rows)
+    decisions = sum(math.ceil(int(r["steps"]) / hold) for r in rows)
+    assert summary.topics["fgrl/agent0/CMD"] + summary.topics["fgrl/agent1/CMD"] == decisions
 
 
 class BusRecorder:
@@ -488,13 +491,14 @@ class _ScriptedEnv:
         self.task = TaskConfig(decision_steps=decision_steps, max_steps=scans)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(28,), dtype=np.float32)
         self._steps = 0
+        self.holds: list[int] = []  # the hold_steps of every command
 
     def reset(self, options=None):
         self._steps = 0
         return np.zeros(28, dtype=np.float32), {"layout": 0}
 
-    def step_async(self, action) -> None:
-        pass
+    def step_async(self, action, hold_steps: int = 1) -> None:
+        self.holds.append(hold_steps)
 
     def step_wait(self):
         self._steps += 1
@@ -517,6 +521,7 @@ def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, ex
     learner = Learner(_ScriptedEnv(scans=6, decision_steps=3), AgentConfig(td3=td3), None)
     record = learner.run_episode()
     assert record["steps"] == 6 and record["outcome"] == "timeout" and learner.buffer.size == 2
+    assert learner.env.holds == [3, 3]  # one command per decision, holding for its three scans
     assert learner.buffer.data["reward"][0, 0] == pytest.approx(expected_reward)
     assert learner.buffer.data["discount"][0, 0] == pytest.approx(expected_discount)
     assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation

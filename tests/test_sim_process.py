@@ -230,6 +230,60 @@ def test_same_seed_same_trajectory_other_seed_diverges(sim_factory, lcm_bus):
     assert trajectory_hash(lcm_bus, seed=2, episode_id=3) != first
 
 
+def decision_hash(lcm_bus, seed, episode_id, *, hold: bool, decisions=50, steps=3):
+    """The reactive policy deciding every `steps` steps: one held command, or `steps` commands."""
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        obs = c.reset(reset_message(one_robot(), episode_id=episode_id, seed=seed))
+        h = hashlib.sha256()
+        for _ in range(decisions):
+            r = obs.ranges
+            v, w = min(1.0, float(r[12]) / 3.5), float(np.clip(r[20] - r[3], -1, 1))
+            if hold:
+                c.step_async(v, w, hold_steps=steps)
+                seen = [c.step_wait() for _ in range(steps)]
+            else:
+                seen = [c.step(v, w) for _ in range(steps)]
+            for obs in seen:
+                h.update(np.array([obs.seq, obs.x, obs.y, obs.yaw, obs.v, obs.w]).tobytes()[8:])
+                h.update(obs.ranges.tobytes())
+        return h.hexdigest()
+
+
+def test_a_held_command_is_that_many_single_steps_bit_for_bit(sim_factory, lcm_bus):
+    sim_factory("--noise-std", "0.03")
+    single = decision_hash(lcm_bus, seed=1, episode_id=1, hold=False)
+    assert decision_hash(lcm_bus, seed=1, episode_id=2, hold=True) == single
+    assert decision_hash(lcm_bus, seed=2, episode_id=3, hold=True) != single
+
+
+def test_a_hold_is_collected_step_by_step_and_its_misuse_is_refused(sim, lcm_bus):
+    with SimClient("r0", lcm_url=lcm_bus) as c:
+        start = c.reset(reset_message(one_robot(obstacles=()), episode_id=1, seed=0))
+        for bad in (0, -1, msgs.velocity_command_t.MAX_HOLD_STEPS + 1):
+            with pytest.raises(ValueError, match="hold_steps"):
+                c.step_async(1.0, 0.0, hold_steps=bad)
+        with pytest.raises(RuntimeError, match="no command in flight"):
+            c.step_wait()
+        c.step_async(1.0, 0.0, hold_steps=3)
+        first = c.step_wait()
+        with pytest.raises(RuntimeError, match="holds until observation"):
+            c.step_async(0.0, 0.0)
+        assert [first.seq, c.step_wait().seq, c.step_wait().seq] == [start.seq + k for k in (1, 2, 3)]
+        with pytest.raises(RuntimeError, match="no command in flight"):
+            c.step_wait()
+        # The hold's last observation was lost: the same command again republishes it, no step.
+        c.send_command(1.0, 0.0, answers_seq=start.seq, hold_steps=3)
+        assert c.wait_for(start.seq + 3, 5.0) is not None
+        assert c.step(0.0, 0.0).seq == start.seq + 4
+        raw = msgs.velocity_command_t()
+        raw.robot, raw.answers_seq, raw.hold_steps = "r0", start.seq + 4, 0  # a hold of nothing
+        c.lc.publish(channels.command("fgrl", "r0"), raw.encode())
+        status = latest_status(c)
+        assert status.robot_steps == 4
+        assert status.rejected_commands == 1
+        assert status.republished_observations >= 1
+
+
 def test_prefix_separates_runs(sim_factory, lcm_bus):
     sim_factory(prefix="runA")
     with SimClient("r0", lcm_url=lcm_bus, prefix="runB", timeout_s=0.2, retries=2) as other:

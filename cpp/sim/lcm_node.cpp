@@ -12,6 +12,9 @@
 namespace fgrl {
 namespace {
 
+static_assert(velocity_command_t::MAX_HOLD_STEPS == kMaxHoldSteps,
+              "the message and the simulation must agree on the longest hold");
+
 std::string regex_escape(const std::string &s) {
   std::string out;
   for (char c : s) {
@@ -177,14 +180,17 @@ void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
          "command on " + channel + " names robot '" + msg.robot + "', dropped");
     return;
   }
-  switch (sim_.command(robot, msg.answers_seq, msg.v, msg.w, wall_seconds())) {
+  switch (sim_.command(robot, msg.answers_seq, msg.hold_steps, msg.v, msg.w,
+                       wall_seconds())) {
   case CommandOutcome::kUnknownRobot:
     warn("unknown:" + robot,
          "command for robot '" + robot + "', which is in no world, ignored");
     break;
   case CommandOutcome::kRejected:
-    warn("nonfinite:" + robot,
-         "non-finite command for robot '" + robot + "' rejected");
+    warn("rejected:" + robot, "command for robot '" + robot +
+                                  "' rejected: a velocity is not finite or "
+                                  "hold_steps is outside [1, " +
+                                  std::to_string(kMaxHoldSteps) + "]");
     break;
   default:
     break;

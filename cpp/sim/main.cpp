@@ -276,7 +276,7 @@ int main(int argc, char **argv) {
   if (!(sim.deadman > 0))
     usage_error("--deadman must be > 0");
 
-  struct sigaction sa{};
+  struct sigaction sa {};
   sa.sa_handler =
       on_signal; // no SA_RESTART: a signal wakes the LCM wait at once
   sigemptyset(&sa.sa_mask);

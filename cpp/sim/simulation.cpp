@@ -79,6 +79,8 @@ ResetOutcome Simulation::reset(const WorldSpec &spec, int64_t episode_id,
   slot->episode_id = episode_id;
   slot->first_seq = slot->seq = seq;
   slot->answered.assign(n, 0);
+  slot->hold_left.assign(n, 0);
+  slot->last_answered.assign(n, seq - 1);
   slot->last_command_s.assign(n, now_s);
   slot->last.resize(n);
   for (size_t i = 0; i < n; ++i) {
@@ -121,14 +123,15 @@ void Simulation::step(Slot &slot, double now_s) {
 }
 
 CommandOutcome Simulation::command(const std::string &robot,
-                                   int64_t answers_seq, double v, double w,
-                                   double now_s) {
+                                   int64_t answers_seq, int32_t hold_steps,
+                                   double v, double w, double now_s) {
   auto it = where_.find(robot);
   if (it == where_.end()) {
     ++counters_.unknown_robot_messages;
     return CommandOutcome::kUnknownRobot;
   }
-  if (!std::isfinite(v) || !std::isfinite(w)) {
+  if (!std::isfinite(v) || !std::isfinite(w) || hold_steps < 1 ||
+      hold_steps > kMaxHoldSteps) {
     ++counters_.rejected_commands;
     return CommandOutcome::kRejected;
   }
@@ -139,8 +142,9 @@ CommandOutcome Simulation::command(const std::string &robot,
     return CommandOutcome::kStale;
   }
   if (config_.clock == Clock::kLockstep) {
-    if (answers_seq == slot.seq - 1) {
-      // The client repeats its last command: the answer to it was lost.
+    if (answers_seq < slot.seq && answers_seq == slot.last_answered[i]) {
+      // The client repeats its last command: the answer to it (the last of
+      // its hold) was lost.
       emit_(slot.last[i]);
       ++counters_.republished_observations;
       return CommandOutcome::kRepublished;
@@ -158,10 +162,25 @@ CommandOutcome Simulation::command(const std::string &robot,
   if (config_.clock == Clock::kRealtime)
     return CommandOutcome::kAccepted;
   slot.answered[i] = 1;
+  slot.hold_left[i] = hold_steps - 1;
+  slot.last_answered[i] = answers_seq;
   if (++slot.answered_count < slot.answered.size())
     return CommandOutcome::kWaiting;
-  step(slot, now_s);
+  step_while_answered(slot, now_s);
   return CommandOutcome::kStepped;
+}
+
+void Simulation::step_while_answered(Slot &slot, double now_s) {
+  do {
+    step(slot, now_s);
+    for (size_t i = 0; i < slot.hold_left.size(); ++i) {
+      if (slot.hold_left[i] > 0) {
+        --slot.hold_left[i];
+        slot.answered[i] = 1;
+        ++slot.answered_count;
+      }
+    }
+  } while (slot.answered_count == slot.answered.size());
 }
 
 void Simulation::tick(double now_s) {

@@ -27,6 +27,10 @@ struct SimConfig {
 
 // One robot's observation of one step: what the scan and odometry messages
 // carry.
+// The most lockstep steps one command may hold: a bound, so that one forged
+// command cannot make a world run for hours.
+constexpr int32_t kMaxHoldSteps = 64;
+
 struct Observation {
   std::string robot;
   int64_t seq = 0;
@@ -51,7 +55,7 @@ enum class CommandOutcome {
   kAccepted,    // realtime: accepted, it holds from the next tick on
   kRepublished, // a repeated command: the current observation was emitted again
   kStale,    // it answered an observation already answered, or an older episode
-  kRejected, // not finite
+  kRejected, // not finite, or hold_steps outside [1, kMaxHoldSteps]
   kUnknownRobot // the robot is in no world
 };
 
@@ -74,8 +78,10 @@ public:
   ResetOutcome reset(const WorldSpec &spec, int64_t episode_id, uint64_t seed,
                      double now_s);
 
+  // Lockstep: the command answers observation answers_seq and stands for the
+  // robot's answer to the next hold_steps - 1 observations too.
   CommandOutcome command(const std::string &robot, int64_t answers_seq,
-                         double v, double w, double now_s);
+                         int32_t hold_steps, double v, double w, double now_s);
 
   // Realtime clock: advances every world one step.
   void tick(double now_s);
@@ -96,6 +102,9 @@ private:
     int64_t seq = 0;       // seq of the current observation
     std::vector<char> answered;
     size_t answered_count = 0;
+    std::vector<int32_t> hold_left; // steps a robot's command still answers
+    std::vector<int64_t>
+        last_answered; // answers_seq of a robot's last accepted command
     std::vector<double> last_command_s;
     std::vector<Observation> last; // the current observation of each robot
   };
@@ -106,6 +115,9 @@ private:
 
   void observe(Slot &slot, double now_s);
   void step(Slot &slot, double now_s);
+  // Steps while every robot has answered, its standing holds counting as
+  // answers.
+  void step_while_answered(Slot &slot, double now_s);
   void remove_worlds_holding(const WorldSpec &spec);
   bool is_repeat(const WorldSpec &spec, int64_t episode_id,
                  uint64_t seed) const;

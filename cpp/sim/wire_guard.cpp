@@ -65,9 +65,9 @@ bool episode_reset_counts_fit(const void *data, int size) {
 bool velocity_command_counts_fit(const void *data, int size) {
   Cursor c(data, size);
   int32_t robot_len = 0;
-  // hash, utime, the robot's name, answers_seq, v, w
+  // hash, utime, the robot's name, answers_seq, hold_steps, v, w
   return c.skip(8 + 8) && c.read_i32(&robot_len) && robot_len >= 1 &&
-         c.skip(robot_len) && c.skip(3 * 8);
+         c.skip(robot_len) && c.skip(8 + 4 + 2 * 8);
 }
 
 int auth_trailer_size(const void *data, int size, int decoded_size) {

@@ -51,23 +51,25 @@ TEST(Lockstep, StepsWhenAnsweredAndRepublishesARepeat) {
   const int64_t s0 = rec.seen[0].seq;
   EXPECT_EQ(rec.seen[0].utime, std::llround(s0 * 1e6 / 30.0));
 
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
   ASSERT_EQ(rec.seen.size(), 2u);
   EXPECT_EQ(rec.seen[1].seq, s0 + 1);
   EXPECT_GT(rec.seen[1].state.x, 2.0);
 
   // The observation s0 + 1 was lost: the client repeats its command.
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0), CommandOutcome::kRepublished);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.5, 0.0, 0.0),
+            CommandOutcome::kRepublished);
   ASSERT_EQ(rec.seen.size(), 3u);
   EXPECT_EQ(rec.seen[2].seq, s0 + 1);
   EXPECT_EQ(rec.seen[2].state.x, rec.seen[1].state.x);
   EXPECT_EQ(rec.seen[2].ranges, rec.seen[1].ranges);
   EXPECT_EQ(sim.counters().republished_observations, 1);
 
-  EXPECT_EQ(sim.command("a", s0 + 1, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0),
+  EXPECT_EQ(sim.command("a", s0 + 1, 1, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.5, 0.0, 0.0),
             CommandOutcome::kStale); // two behind
-  EXPECT_EQ(sim.command("a", s0 + 7, 0.5, 0.0, 0.0),
+  EXPECT_EQ(sim.command("a", s0 + 7, 1, 0.5, 0.0, 0.0),
             CommandOutcome::kStale); // the future
   EXPECT_EQ(sim.counters().stale_commands, 2);
   EXPECT_EQ(sim.counters().robot_steps, 2);
@@ -79,15 +81,60 @@ TEST(Lockstep, AWorldWaitsForAllItsRobots) {
   ASSERT_TRUE(sim.reset(world_of({"a", "b"}), 1, 0, 0.0).accepted);
   ASSERT_EQ(rec.seen.size(), 2u);
   const int64_t s0 = rec.seen[0].seq;
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 0.0), CommandOutcome::kWaiting);
-  EXPECT_EQ(sim.command("a", s0, 0.9, 0.0, 0.0),
+  EXPECT_EQ(sim.command("a", s0, 1, 0.5, 0.0, 0.0), CommandOutcome::kWaiting);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.9, 0.0, 0.0),
             CommandOutcome::kStale); // already answered
   EXPECT_EQ(rec.seen.size(), 2u);
-  EXPECT_EQ(sim.command("b", s0, 0.0, 1.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("b", s0, 1, 0.0, 1.0, 0.0), CommandOutcome::kStepped);
   ASSERT_EQ(rec.seen.size(), 4u);
   EXPECT_NEAR(rec.seen[2].state.v, 0.5,
               1e-4); // the first command held, not the stale one
   EXPECT_NEAR(rec.seen[3].state.w, 1.0, 1e-4);
+}
+
+TEST(Lockstep, AHeldCommandStepsAsOftenAsThatManySingleOnes) {
+  Recorder held, single;
+  Simulation a(config(), held.emit()), b(config(), single.emit());
+  ASSERT_TRUE(a.reset(world_of({"a"}), 1, 7, 0.0).accepted);
+  ASSERT_TRUE(b.reset(world_of({"a"}), 1, 7, 0.0).accepted);
+  const int64_t s0 = held.seen[0].seq;
+  EXPECT_EQ(a.command("a", s0, 3, 0.4, 0.7, 0.0), CommandOutcome::kStepped);
+  for (int k = 0; k < 3; ++k)
+    ASSERT_EQ(b.command("a", s0 + k, 1, 0.4, 0.7, 0.0),
+              CommandOutcome::kStepped);
+  ASSERT_EQ(held.seen.size(), 4u); // every step of the hold is published
+  for (size_t k = 1; k < 4; ++k) {
+    EXPECT_EQ(held.seen[k].seq, s0 + static_cast<int64_t>(k));
+    EXPECT_EQ(held.seen[k].state.x, single.seen[k].state.x); // bit for bit
+    EXPECT_EQ(held.seen[k].state.yaw, single.seen[k].state.yaw);
+    EXPECT_EQ(held.seen[k].ranges, single.seen[k].ranges);
+  }
+  // The last observation of the hold was lost: the command again republishes
+  // it.
+  EXPECT_EQ(a.command("a", s0, 3, 0.4, 0.7, 0.0), CommandOutcome::kRepublished);
+  EXPECT_EQ(held.seen.back().seq, s0 + 3);
+  EXPECT_EQ(a.command("a", s0 + 1, 1, 0.4, 0.7, 0.0),
+            CommandOutcome::kStale); // inside the hold: already answered
+  EXPECT_EQ(a.command("a", s0 + 3, 1, 0.0, 0.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(a.counters().robot_steps, 4);
+}
+
+TEST(Lockstep, AHoldAnswersForItsRobotWhileTheOthersAnswerEachStep) {
+  Recorder rec;
+  Simulation sim(config(), rec.emit());
+  ASSERT_TRUE(sim.reset(world_of({"a", "b"}), 1, 0, 0.0).accepted);
+  const int64_t s0 = rec.seen[0].seq;
+  EXPECT_EQ(sim.command("a", s0, 3, 0.5, 0.0, 0.0), CommandOutcome::kWaiting);
+  for (int64_t k = 0; k < 3; ++k)
+    EXPECT_EQ(sim.command("b", s0 + k, 1, 0.0, 1.0, 0.0),
+              CommandOutcome::kStepped)
+        << k;
+  // The hold is spent: the world now waits for a again.
+  EXPECT_EQ(sim.command("b", s0 + 3, 1, 0.0, 1.0, 0.0),
+            CommandOutcome::kWaiting);
+  EXPECT_EQ(sim.counters().robot_steps, 6);
+  EXPECT_EQ(sim.command("a", s0 + 3, 1, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
 }
 
 TEST(Lockstep, IndependentWorldsDoNotWaitForEachOther) {
@@ -96,7 +143,7 @@ TEST(Lockstep, IndependentWorldsDoNotWaitForEachOther) {
   ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 0.0).accepted);
   ASSERT_TRUE(sim.reset(world_of({"b"}), 2, 0, 0.0).accepted);
   EXPECT_EQ(sim.world_count(), 2u);
-  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 1, 0.5, 0.0, 0.0),
             CommandOutcome::kStepped);
 }
 
@@ -107,14 +154,19 @@ TEST(Lockstep, BadCommands) {
   const int64_t s0 = rec.seen[0].seq;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double inf = std::numeric_limits<double>::infinity();
-  EXPECT_EQ(sim.command("ghost", s0, 0.1, 0.0, 0.0),
+  EXPECT_EQ(sim.command("ghost", s0, 1, 0.1, 0.0, 0.0),
             CommandOutcome::kUnknownRobot);
-  EXPECT_EQ(sim.command("a", s0, nan, 0.0, 0.0), CommandOutcome::kRejected);
-  EXPECT_EQ(sim.command("a", s0, 0.1, inf, 0.0), CommandOutcome::kRejected);
-  EXPECT_EQ(sim.counters().rejected_commands, 2);
+  EXPECT_EQ(sim.command("a", s0, 1, nan, 0.0, 0.0), CommandOutcome::kRejected);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.1, inf, 0.0), CommandOutcome::kRejected);
+  for (int32_t hold : {0, -1, fgrl::kMaxHoldSteps + 1})
+    EXPECT_EQ(sim.command("a", s0, hold, 0.1, 0.0, 0.0),
+              CommandOutcome::kRejected)
+        << hold;
+  EXPECT_EQ(sim.counters().rejected_commands, 5);
   EXPECT_EQ(sim.counters().unknown_robot_messages, 1);
+  EXPECT_EQ(sim.counters().robot_steps, 0);
   // Out of limits: clamped, and the world steps with the limit.
-  EXPECT_EQ(sim.command("a", s0, 5.0, -9.0, 0.0), CommandOutcome::kStepped);
+  EXPECT_EQ(sim.command("a", s0, 1, 5.0, -9.0, 0.0), CommandOutcome::kStepped);
   EXPECT_EQ(sim.counters().clamped_commands, 1);
   EXPECT_NEAR(rec.seen.back().state.v, 1.0, 1e-4);
   EXPECT_NEAR(rec.seen.back().state.w, -1.0, 1e-4);
@@ -130,7 +182,7 @@ TEST(Reset, RejectedResetLeavesEveryWorldServing) {
   EXPECT_FALSE(outcome.accepted);
   EXPECT_NE(outcome.reason.find("goal"), std::string::npos);
   EXPECT_EQ(sim.counters().rejected_resets, 1);
-  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+  EXPECT_EQ(sim.command("a", rec.seen[0].seq, 1, 0.5, 0.0, 0.0),
             CommandOutcome::kStepped);
 }
 
@@ -138,7 +190,7 @@ TEST(Reset, RepeatedResetIsAcknowledgedNotRebuilt) {
   Recorder rec;
   Simulation sim(config(), rec.emit());
   ASSERT_TRUE(sim.reset(world_of({"a"}), 7, 0, 0.0).accepted);
-  ASSERT_EQ(sim.command("a", rec.seen[0].seq, 0.5, 0.0, 0.0),
+  ASSERT_EQ(sim.command("a", rec.seen[0].seq, 1, 0.5, 0.0, 0.0),
             CommandOutcome::kStepped);
   const Observation current = rec.seen.back();
   const auto again = sim.reset(world_of({"a"}), 7, 0, 0.0);
@@ -159,12 +211,14 @@ TEST(Reset, SequenceNumbersOnlyGrowAcrossEpisodes) {
   Simulation sim(config(), rec.emit());
   ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 0.0).accepted);
   const int64_t first = rec.seen[0].seq;
-  ASSERT_EQ(sim.command("a", first, 0.5, 0.0, 0.0), CommandOutcome::kStepped);
+  ASSERT_EQ(sim.command("a", first, 1, 0.5, 0.0, 0.0),
+            CommandOutcome::kStepped);
   ASSERT_TRUE(sim.reset(world_of({"a"}), 2, 0, 0.0).accepted);
   const int64_t second = rec.seen.back().seq;
   EXPECT_GT(second, first + 1);
   // A late command from the old episode cannot move the new one.
-  EXPECT_EQ(sim.command("a", first + 1, 0.5, 0.0, 0.0), CommandOutcome::kStale);
+  EXPECT_EQ(sim.command("a", first + 1, 1, 0.5, 0.0, 0.0),
+            CommandOutcome::kStale);
   EXPECT_EQ(rec.seen.back().state.x, 2.0);
 }
 
@@ -174,7 +228,8 @@ TEST(Reset, AWorldReplacesEveryWorldHoldingItsRobots) {
   ASSERT_TRUE(sim.reset(world_of({"a", "b"}), 1, 0, 0.0).accepted);
   ASSERT_TRUE(sim.reset(world_of({"a"}), 2, 0, 0.0).accepted);
   EXPECT_EQ(sim.world_count(), 1u);
-  EXPECT_EQ(sim.command("b", 0, 0.1, 0.0, 0.0), CommandOutcome::kUnknownRobot);
+  EXPECT_EQ(sim.command("b", 0, 1, 0.1, 0.0, 0.0),
+            CommandOutcome::kUnknownRobot);
   EXPECT_EQ(sim.robot_names(), std::vector<std::string>{"a"});
 }
 
@@ -184,8 +239,9 @@ TEST(Realtime, TicksAtTheRateAndTheDeadmanStopsSilentRobots) {
   ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 100.0).accepted);
   const int64_t s0 = rec.seen[0].seq;
   EXPECT_EQ(rec.seen[0].utime, 100000000); // wall clock in realtime
-  EXPECT_EQ(sim.command("a", s0, 0.5, 0.0, 100.0), CommandOutcome::kAccepted);
-  EXPECT_EQ(sim.command("a", s0, 0.6, 0.0, 100.0),
+  EXPECT_EQ(sim.command("a", s0, 1, 0.5, 0.0, 100.0),
+            CommandOutcome::kAccepted);
+  EXPECT_EQ(sim.command("a", s0, 1, 0.6, 0.0, 100.0),
             CommandOutcome::kAccepted); // latest holds
   sim.tick(100.1);
   EXPECT_EQ(rec.seen.back().seq, s0 + 1);

@@ -47,6 +47,23 @@ class Observation:
     in_contact: bool
 
 
+MAX_HOLD_STEPS = msgs.velocity_command_t.MAX_HOLD_STEPS
+
+
+@dataclass(frozen=True)
+class _Held:
+    """The command in flight: it answers observation `answered` and holds hold_steps steps."""
+
+    v: float
+    w: float
+    answered: int
+    hold_steps: int
+
+    @property
+    def last(self) -> int:
+        return self.answered + self.hold_steps
+
+
 class SimClient:
     """Drives one robot: reset its world, send commands, wait for observations."""
 
@@ -74,7 +91,7 @@ class SimClient:
         self._statuses: deque[msgs.sim_status_t] = deque(maxlen=256)
         self.decode_errors = 0
         self.seq: int | None = None  # the observation the next command answers
-        self._in_flight: tuple[float, float, int] | None = None  # (v, w, answers_seq) of step_async
+        self._in_flight: _Held | None = None  # the command of step_async
         self._cmd_channel = channels.command(prefix, robot)
         self._reset_channel = channels.reset(prefix)
         self._subs = [
@@ -167,6 +184,7 @@ class SimClient:
         data = reset.encode()
         floor = -1 if self.seq is None else self.seq
         self._statuses.clear()
+        self._in_flight = None
         for _ in range(self.retries):
             self.lc.publish(self._reset_channel, data)
             deadline = time.monotonic() + self.timeout_s
@@ -195,16 +213,20 @@ class SimClient:
             if not self._pump(deadline) and time.monotonic() >= deadline:
                 raise SimulatorSilent(self._silence("observation", channels.scan(self.prefix, self.robot)))
 
-    def send_command(self, v: float, w: float, answers_seq: int | None = None) -> None:
-        """Publishes one velocity command answering the current (or given) observation."""
+    def send_command(self, v: float, w: float, answers_seq: int | None = None, hold_steps: int = 1) -> None:
+        """Publishes one velocity command answering the current (or given) observation; in
+        lockstep it holds for hold_steps steps (MAX_HOLD_STEPS at most)."""
         if answers_seq is None:
             if self.seq is None:
                 raise RuntimeError("no observation yet: reset (or observe) first")
             answers_seq = self.seq
+        if not 1 <= hold_steps <= MAX_HOLD_STEPS:
+            raise ValueError(f"hold_steps must be 1 to {MAX_HOLD_STEPS}, got {hold_steps}")
         c = msgs.velocity_command_t()
         c.utime = int(time.time() * 1e6)
         c.robot = self.robot
         c.answers_seq = int(answers_seq)
+        c.hold_steps = int(hold_steps)
         c.v = float(v)
         c.w = float(w)
         self.lc.publish(self._cmd_channel, c.encode())
@@ -214,32 +236,46 @@ class SimClient:
         self.step_async(v, w)
         return self.step_wait()
 
-    def step_async(self, v: float, w: float) -> None:
+    def step_async(self, v: float, w: float, hold_steps: int = 1) -> None:
         """The first half of step(): sends the command and returns at once, so that the caller
-        can compute (a TD3 update, say) while the simulator steps; step_wait() collects."""
+        can compute (a TD3 update, say) while the simulator steps; step_wait() collects, once
+        per step of the hold (one command, hold_steps observations)."""
         if self.seq is None:
             raise RuntimeError("no observation yet: reset first")
-        self._in_flight = (v, w, self.seq)
-        self.send_command(v, w, self.seq)
+        if self._in_flight is not None and self.seq < self._in_flight.last:
+            raise RuntimeError(
+                f"the command in flight holds until observation {self._in_flight.last}; "
+                f"collect it with step_wait() (now at {self.seq}) or reset"
+            )
+        self.send_command(v, w, self.seq, hold_steps)
+        self._in_flight = _Held(v, w, self.seq, hold_steps)
 
     def step_wait(self) -> Observation:
-        """The second half of step(): the observation that answers the command in flight,
-        re-sending the command when it does not come."""
-        v, w, answered = self._in_flight
+        """The second half of step(): the next observation of the command in flight,
+        re-sending the command when it does not come. An observation lost inside a hold is
+        skipped (the simulator republishes only its newest): the next one comes instead."""
+        held = self._in_flight
+        if held is None or self.seq >= held.last:
+            raise RuntimeError("no command in flight: step_async() first")
         for attempt in range(self.retries):
             if attempt:
-                self.send_command(v, w, answered)
-            obs = self.wait_for(answered + 1, self.timeout_s)
+                self.send_command(held.v, held.w, held.answered, held.hold_steps)
+            obs = self.wait_for(self.seq + 1, self.timeout_s, last=held.last)
             if obs is not None:
                 return obs
         raise SimulatorSilent(self._silence("observation", self._cmd_channel))
 
-    def wait_for(self, seq: int, timeout_s: float) -> Observation | None:
-        """The observation with exactly this seq (a republished one too); None on timeout."""
+    def wait_for(self, seq: int, timeout_s: float, last: int | None = None) -> Observation | None:
+        """The observation with this seq (a republished one too), or with the lowest seq up to
+        last that has come; None on timeout."""
+        last = seq if last is None else last
         deadline = time.monotonic() + timeout_s
         while True:
             if seq in self._scans and seq in self._odoms:
                 return self._take(seq)
+            later = [k for k in self._scans if seq < k <= last and k in self._odoms]
+            if later:  # loopback delivers in order: seq was lost
+                return self._take(min(later))
             if not self._pump(deadline) and time.monotonic() >= deadline:
                 return None
 
@@ -261,6 +297,7 @@ class SimClient:
                 f"after it went silent"
             )
         self.seq = None
+        self._in_flight = None
         self._scans.clear()
         self._odoms.clear()
 

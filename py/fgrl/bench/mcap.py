@@ -66,7 +66,7 @@ def synthetic_log(path: Path, seconds: float, seed: int = 0) -> int:
             odom.utime, odom.robot, odom.seq = utime, name, k
             odom.x, odom.y, odom.yaw, odom.v, odom.w = 5.0 + 0.001 * k, 5.0, 0.1, 0.5, 0.1
             cmd = msgs.velocity_command_t()
-            cmd.utime, cmd.robot, cmd.answers_seq, cmd.v, cmd.w = utime, name, k, 0.5, 0.1
+            cmd.utime, cmd.robot, cmd.answers_seq, cmd.hold_steps, cmd.v, cmd.w = utime, name, k, 1, 0.5, 0.1
             log.write_event(utime, f"fgrl/{name}/SCAN", scan.encode())
             log.write_event(utime, f"fgrl/{name}/ODOM", odom.encode())
             log.write_event(utime, f"fgrl/{name}/CMD", cmd.encode())

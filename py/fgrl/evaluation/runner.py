@@ -16,14 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fgrl import channels
 from fgrl.bus import open_lcm
 from fgrl.nav.config import TaskConfig
 from fgrl.nav.env import judge
 from fgrl.nav.observation import action_to_velocity, goal_polar, observation
 from fgrl.nav.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
-from fgrl.simclient import Observation, SimClient, SimulatorSilent
+from fgrl.simclient import Observation, SimClient
 
 EVAL_PREFIX = "fgrl-eval"
 
@@ -46,7 +45,6 @@ class _Active:
     obs: Observation
     steps: int = 0
     held: int = 0  # scans the current action still holds for
-    command: tuple[float, float] = (0.0, 0.0)
     record: bool = False
     poses: list = field(default_factory=list)
     scans: list = field(default_factory=list)
@@ -123,14 +121,13 @@ class Evaluator:
                 obs = np.stack([self._observe(active[k], task) for k in deciding])
                 actions = np.atleast_2d(policy.act(obs))
                 for k, a in zip(deciding, actions, strict=True):
-                    active[k].command, active[k].held = action_to_velocity(a, task), task.decision_steps
-            for k in keys:
-                active[k].held -= 1
-                self.clients[k].send_command(*active[k].command)
+                    active[k].held = task.decision_steps  # one command holds for the decision
+                    self.clients[k].step_async(*action_to_velocity(a, task), hold_steps=task.decision_steps)
             for k in keys:
                 state, client = active[k], self.clients[k]
-                o = self._next(client, state.command)
-                state.obs, state.steps = o, state.steps + 1
+                o = client.step_wait()
+                stepped = o.seq - state.obs.seq  # 1, or 2 where an observation inside a hold was lost
+                state.obs, state.steps, state.held = o, state.steps + stepped, state.held - stepped
                 distance = goal_polar(o.x, o.y, o.yaw, state.layout.goal)[0]
                 d_min = float(np.min(o.ranges))
                 _, _, outcome = judge(
@@ -159,21 +156,6 @@ class Evaluator:
     def _remember(state: _Active, o: Observation) -> None:
         state.poses.append((o.x, o.y, o.yaw))
         state.scans.append((o.angle_min, o.angle_increment, [float(r) for r in o.ranges]))
-
-    @staticmethod
-    def _next(client: SimClient, command: tuple[float, float]) -> Observation:
-        """The observation after the command already sent; re-sends it when one is lost."""
-        answered = client.seq
-        for attempt in range(client.retries):
-            if attempt:
-                client.send_command(*command, answers_seq=answered)
-            o = client.wait_for(answered + 1, client.timeout_s)
-            if o is not None:
-                return o
-        raise SimulatorSilent(
-            f"no observation for {client.robot!r} after {client.retries} sends on "
-            f"{channels.command(client.prefix, client.robot)}"
-        )
 
     def close(self) -> None:
         for c in self.clients:

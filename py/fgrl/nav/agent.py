@@ -208,13 +208,13 @@ class Learner:
         while outcome is None:
             a = self.action(obs, explore=explore)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
-            for scan in range(hold):
-                self.env.step_async(a)
-                if scan == 0 and self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
-                    # The previous decision's updates, while the simulator computes this step:
-                    # the round trip costs nothing then (fgrl-bench train: env_step_overhead).
-                    for _ in range(c.updates_per_step):
-                        self.td3.update(*self.sample(c.batch_size, device))
+            # One command holds for the whole decision, and the previous decision's updates run
+            # while the simulator computes its steps (fgrl-bench train: env_step_overhead).
+            self.env.step_async(a, hold_steps=hold)
+            if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
+                for _ in range(c.updates_per_step):
+                    self.td3.update(*self.sample(c.batch_size, device))
+            for _ in range(hold):
                 next_obs, r, terminated, truncated, step_info = self.env.step_wait()
                 reward += g * (r - c.step_cost) * c.reward_scale
                 g *= per_scan_gamma
@@ -250,8 +250,9 @@ class Learner:
                 done = False
                 while not done:
                     a = self.action(obs, explore=False)
+                    env.step_async(a, hold_steps=env.task.decision_steps)
                     for _ in range(env.task.decision_steps):
-                        obs, _, terminated, truncated, info = env.step(a)
+                        obs, _, terminated, truncated, info = env.step_wait()
                         done = terminated or truncated
                         if done:
                             break

@@ -76,6 +76,7 @@ class NavEnv(gym.Env):
         self._resets = 0
         self._distance = 0.0
         self._steps = 0
+        self._seq = 0  # the simulator's seq of the last observation
         self._velocity = (0.0, 0.0)  # the action in flight between step_async and step_wait [m/s, rad/s]
 
     def _obs(self, o: Observation) -> np.ndarray:
@@ -93,24 +94,27 @@ class NavEnv(gym.Env):
         self._steps = 0
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
+        self._seq = o.seq
         return self._obs(o), {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
 
     def step(self, action):
         self.step_async(action)
         return self.step_wait()
 
-    def step_async(self, action) -> None:
+    def step_async(self, action, hold_steps: int = 1) -> None:
         """Sends the action and returns at once; step_wait() completes the step. Between the
-        two the simulator steps while the caller computes (the learner's TD3 update)."""
+        two the simulator steps while the caller computes (the learner's TD3 update). With
+        hold_steps n the action holds for n steps (a decision): one command, then n step_wait()s."""
         if self.layout is None:
             raise RuntimeError("reset() first")
         self._velocity = action_to_velocity(action, self.task)
-        self.client.step_async(*self._velocity)
+        self.client.step_async(*self._velocity, hold_steps=hold_steps)
 
     def step_wait(self):
         v, w = self._velocity
         o = self.client.step_wait()
-        self._steps += 1
+        self._steps += o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
+        self._seq = o.seq
         distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         d_min = float(np.min(o.ranges))
         arrived, collided, outcome = judge(
