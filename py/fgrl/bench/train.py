@@ -4,9 +4,14 @@ updates_per_s: TD3 updates per second (batch 256, 256-256 networks, one thread).
 gemm_fraction: the update's FLOP rate over the rate of a large single-thread float32
   matrix product measured in the same run (the products' FLOPs counted from the layer
   sizes, only those the update computes: see update_flops).
+gemm_ceiling: the same FLOPs over the time of the update's matrix products alone (recorded
+  from a real update, replayed back to back): what gemm_fraction would be if everything
+  between the products (Adam, ReLU masks, bias sums, Python) took no time.
 env_step_overhead: the fraction of a training step (act, LCM round trip to fgrl-sim,
   observation, reward, replay insert, sample, update) spent outside the TD3 update,
-  measured on a real training loop in env1.
+  measured on a real training loop in env1. sample_fraction: the share of it that is the
+  learner's drawing (and augmenting) of the replay batch, which is learning, not the
+  environment; env_overhead_without_sampling leaves it out.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import subprocess
 import time
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.td3 import TD3
@@ -53,7 +59,24 @@ def gemm_rate(n: int = 2048, repeats: int = 8) -> float:
     return 2.0 * n**3 * repeats / (time.perf_counter() - t0)
 
 
-def measure_updates(config: TD3Config, seconds: float) -> float:
+_PRODUCTS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
+             torch.ops.aten.baddbmm.default}  # fmt: skip
+
+
+class _RecordProducts(TorchDispatchMode):
+    """Every matrix product that runs inside it, with its arguments (to replay them)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in _PRODUCTS:
+            self.calls.append((func, args, kwargs or {}))
+        return func(*args, **(kwargs or {}))
+
+
+def _bench_td3(config: TD3Config) -> tuple[TD3, tuple]:
     task = TaskConfig()
     td3 = TD3(task.observation_size, 2, config, heading_index=task.heading_index if config.heading_features else None)
     b, n_obs = config.batch_size, task.observation_size
@@ -66,11 +89,36 @@ def measure_updates(config: TD3Config, seconds: float) -> float:
     )
     for _ in range(20):
         td3.update(*batch)
+    return td3, batch
+
+
+def measure_updates(config: TD3Config, seconds: float) -> float:
+    td3, batch = _bench_td3(config)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         td3.update(*batch)
         n += 1
     return n / (time.perf_counter() - t0)
+
+
+def measure_products(config: TD3Config, repeats: int = 100) -> float:
+    """Seconds per update of the update's matrix products alone: the products of policy_delay
+    updates (one with the actor's step), recorded and replayed back to back."""
+    td3, batch = _bench_td3(config)
+    with _RecordProducts() as record:
+        for _ in range(config.policy_delay):
+            td3.update(*batch)
+    calls = record.calls
+
+    def replay(n: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            for func, args, kwargs in calls:
+                func(*args, **kwargs)
+        return (time.perf_counter() - t0) / (n * config.policy_delay)
+
+    replay(10)
+    return min(replay(repeats) for _ in range(3))
 
 
 def measure_overhead(steps: int, lcm_url: str | None) -> dict:
@@ -82,21 +130,24 @@ def measure_overhead(steps: int, lcm_url: str | None) -> dict:
         env = NavEnv("env1", robot="bench", lcm_url=lcm_url)
         config = AgentConfig(td3=TD3Config(warmup_steps=256))
         learner = Learner(env, config, None)
-        td3, c = learner.td3, config.td3
-        in_update = 0.0
-        original = td3.update
+        td3 = learner.td3
+        spent = {"update": 0.0, "sample": 0.0}
 
-        def timed(*a):
-            nonlocal in_update
-            t = time.perf_counter()
-            out = original(*a)
-            in_update += time.perf_counter() - t
-            return out
+        def timed(name, f):
+            def run(*a):
+                t = time.perf_counter()
+                out = f(*a)
+                spent[name] += time.perf_counter() - t
+                return out
 
-        # Warm up past the random phase, then time whole episodes.
-        while learner.total_steps < c.warmup_steps + 200:
+            return run
+
+        # Warm up past the random phase and into updating (the buffer must hold a batch of
+        # decisions first), then time whole episodes.
+        while learner.td3.updates < 100:
             learner.run_episode()
-        td3.update = timed
+        td3.update = timed("update", td3.update)
+        learner.sample = timed("sample", learner.sample)
         start_steps, t0 = learner.total_steps, time.perf_counter()
         while learner.total_steps - start_steps < steps:
             learner.run_episode()
@@ -106,7 +157,9 @@ def measure_overhead(steps: int, lcm_url: str | None) -> dict:
     finally:
         sim.stop()
     return {
-        "env_step_overhead": round(1.0 - in_update / total, 4),
+        "env_step_overhead": round(1.0 - spent["update"] / total, 4),
+        "sample_fraction": round(spent["sample"] / total, 4),
+        "env_overhead_without_sampling": round(1.0 - (spent["update"] + spent["sample"]) / total, 4),
         "training_steps_per_s": round(n / total, 1),
         "overhead_steps": n,
     }
@@ -123,14 +176,17 @@ def run(args) -> dict:
     flops = update_flops(config)
     gemm = gemm_rate()
     ups = measure_updates(config, args.seconds)
-    gemm_after = gemm_rate()  # the machine may change pace: take the better of two
+    products_s = measure_products(config)
+    gemm = max(gemm, gemm_rate())  # the machine may change pace: take the better of two
     out = {
         "updates_per_s": round(ups, 1),
         "update_ms": round(1e3 / ups, 3),
         "update_gflop": round(flops / 1e9, 4),
         "update_gflops": round(flops * ups / 1e9, 1),
-        "gemm_gflops": round(max(gemm, gemm_after) / 1e9, 1),
-        "gemm_fraction": round(flops * ups / max(gemm, gemm_after), 3),
+        "gemm_gflops": round(gemm / 1e9, 1),
+        "gemm_fraction": round(flops * ups / gemm, 3),
+        "products_ms": round(products_s * 1e3, 3),
+        "gemm_ceiling": round(flops / products_s / gemm, 3),
         "threads": torch.get_num_threads(),
     }
     with private_network_or_default() as url:
@@ -142,6 +198,9 @@ def report(r: dict) -> list[str]:
     return [
         f"TD3 update (batch 256, 256-256, 1 thread): {r['updates_per_s']:.0f} updates/s ({r['update_ms']:.2f} ms), "
         f"{r['update_gflops']:.0f} GFLOP/s = {r['gemm_fraction']:.2f} of a large GEMM ({r['gemm_gflops']:.0f} GFLOP/s)",
+        f"the update's matrix products alone: {r['products_ms']:.2f} ms = {r['gemm_ceiling']:.2f} of the large GEMM "
+        f"(the most gemm_fraction could be)",
         f"training loop in env1: {r['training_steps_per_s']:.0f} steps/s, "
-        f"{r['env_step_overhead']:.1%} of the time outside the update",
+        f"{r['env_step_overhead']:.1%} of the time outside the update "
+        f"({r['env_overhead_without_sampling']:.1%} without drawing the replay batch)",
     ]

@@ -1,0 +1,27 @@
+"""fgrl-bench's contract: the last line of `--json` is one JSON object with the figures the docs name."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_train_bench_json_reports_every_figure_and_they_add_up():
+    done = subprocess.run(
+        [sys.executable, "-m", "fgrl.bench.cli", "train", "--json", "--seconds", "0.2", "--steps", "60"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    assert r["benchmark"] == "train"
+    for key in ("updates_per_s", "gemm_fraction", "gemm_ceiling", "products_ms", "env_step_overhead",
+                "sample_fraction", "env_overhead_without_sampling", "training_steps_per_s"):  # fmt: skip
+        assert isinstance(r[key], float) and r[key] > 0.0, key
+    assert r["update_gflop"] == 0.4207  # the products of the 256-256 update, counted (and recorded: see the bench)
+    assert 0.0 < r["env_overhead_without_sampling"] < r["env_step_overhead"] < 1.0
+    assert r["env_overhead_without_sampling"] + r["sample_fraction"] == __import__("pytest").approx(
+        r["env_step_overhead"], abs=2e-4
+    )
