@@ -110,3 +110,15 @@ def test_a_terminated_experiment_stops_every_training_it_started(tmp_path):
     for p in alive:  # the test's own leftovers, by pid, so a failure leaves nothing behind
         os.kill(p, signal.SIGKILL)
     assert not alive, f"left running: {alive}"
+
+
+def test_a_runs_own_record_is_not_an_uncommitted_change_of_the_code(tmp_path):
+    from fgrl.experiment.paper import changed_besides
+
+    record = tmp_path / "experiments" / "paper"
+    own = " M experiments/paper/report.md\n M experiments/paper/seed-2/eval.json"
+    assert not changed_besides(own, tmp_path, record)
+    assert changed_besides(own + "\n M py/fgrl/nav/td3.py", tmp_path, record)
+    assert changed_besides(" M experiments/paper-old/x.md", tmp_path, record)  # a sibling is not the record
+    assert changed_besides(own, tmp_path, None)
+    assert not changed_besides("", tmp_path, record)

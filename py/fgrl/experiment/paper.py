@@ -90,8 +90,22 @@ def write_gitignore(out: Path) -> None:
     atomic_write_text(out / ".gitignore", "\n".join(lines) + "\n")
 
 
-def provenance() -> dict:
-    """Which code produced a seed's numbers: the git commit (and whether the tree had changes)."""
+def changed_besides(status: str, top: Path, record: Path | None) -> bool:
+    """Whether `git status --porcelain` (run at the repository's top, top) lists a change
+    outside the directory record: a run changes its own committed record as it goes."""
+    inside = None
+    if record is not None:
+        try:
+            inside = Path(record).resolve().relative_to(top.resolve()).as_posix() + "/"
+        except ValueError:  # the record lies outside the repository
+            pass
+    # porcelain lines are "XY path", the path from the top
+    return any(line and not (inside and line[3:].startswith(inside)) for line in status.splitlines())
+
+
+def provenance(record: Path | None = None) -> dict:
+    """Which code produced a seed's numbers: the git commit (and whether the tree had changes
+    other than to the experiment's own record, the directory `record`)."""
     here = Path(__file__).resolve().parent
 
     def git(*a: str) -> str | None:
@@ -102,9 +116,10 @@ def provenance() -> dict:
         return done.stdout.strip() if done.returncode == 0 else None
 
     status = git("status", "--porcelain", "--untracked-files=no")
+    top = git("rev-parse", "--show-toplevel")
     return {
         "commit": git("rev-parse", "HEAD"),
-        "uncommitted_changes": bool(status) if status is not None else None,
+        "uncommitted_changes": changed_besides(status, Path(top), record) if status is not None and top else None,
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "host": platform.node(),
         "cpus": os.cpu_count(),
@@ -208,7 +223,7 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             argv += ["--max-steps", str(args.max_steps)]
         print(f"evaluating seed {seed}: {len(paths)} models in env1-env6", flush=True)
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
-        atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(), indent=2) + "\n")
+        atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(out), indent=2) + "\n")
 
 
 def _interrupt(signum, frame):
