@@ -338,3 +338,20 @@ def test_signals_stop_the_simulator_cleanly(sim_factory, lcm_bus, sig):
         child.popen.send_signal(sig)
         assert child.popen.wait(10) == 0
         assert c.wait_status(msgs.sim_status_t.SHUTDOWN, 3.0) is not None
+
+
+def test_an_observation_lost_inside_a_hold_is_skipped_not_waited_for():
+    """memq: LCM's in-process bus; this test plays the simulator, which lost seq + 1."""
+    with SimClient("r0", lcm_url="memq://", timeout_s=0.2, retries=2) as c:
+        c.seq = 10  # as after a reset whose first observation was seq 10
+        c.step_async(0.5, 0.0, hold_steps=3)
+        for seq in (12, 13):
+            odom, scan = msgs.odometry_t(), msgs.laser_scan_t()
+            odom.robot = scan.robot = "r0"
+            odom.seq = scan.seq = seq
+            scan.ranges, scan.num_ranges = [1.0] * 24, 24
+            c.lc.publish(channels.odometry("fgrl", "r0"), odom.encode())
+            c.lc.publish(channels.scan("fgrl", "r0"), scan.encode())
+        assert [c.step_wait().seq, c.step_wait().seq] == [12, 13]
+        with pytest.raises(RuntimeError, match="no command in flight"):
+            c.step_wait()
