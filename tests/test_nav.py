@@ -485,8 +485,11 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
 class _ScriptedEnv:
     """Every scan pays 1.0; the episode times out after `scans` scans (no simulator)."""
 
-    def __init__(self, scans: int, decision_steps: int) -> None:
+    def __init__(self, scans: int, decision_steps: int, lost: frozenset[int] = frozenset()) -> None:
+        """lost: the scans whose observation never comes (the next one comes instead)."""
         import gymnasium as gym
+
+        self.lost = lost
 
         self.task = TaskConfig(decision_steps=decision_steps, max_steps=scans)
         self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(28,), dtype=np.float32)
@@ -499,9 +502,16 @@ class _ScriptedEnv:
 
     def step_async(self, action, hold_steps: int = 1) -> None:
         self.holds.append(hold_steps)
+        self._hold_end = self._steps + hold_steps
+
+    @property
+    def holding(self) -> bool:
+        return self._steps < self._hold_end
 
     def step_wait(self):
         self._steps += 1
+        while self._steps in self.lost:
+            self._steps += 1
         done = self._steps >= self.task.max_steps
         info = {"outcome": "timeout" if done else None, "steps": self._steps}
         return np.full(28, self._steps / 100, dtype=np.float32), 1.0, False, done, info
@@ -525,6 +535,17 @@ def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, ex
     assert learner.buffer.data["reward"][0, 0] == pytest.approx(expected_reward)
     assert learner.buffer.data["discount"][0, 0] == pytest.approx(expected_discount)
     assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation
+
+
+def test_a_scan_lost_inside_a_decision_ends_the_decision_on_time_and_counts_its_step():
+    td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
+                    discount_per_decision=False)  # fmt: skip
+    learner = Learner(_ScriptedEnv(scans=6, decision_steps=3, lost=frozenset({4})), AgentConfig(td3=td3), None)
+    record = learner.run_episode()
+    assert record["steps"] == 6 and learner.total_steps == 6 and learner.env.holds == [3, 3]
+    assert learner.buffer.size == 2  # the second decision ended after two observations, not three
+    assert learner.buffer.data["reward"][1, 0] == pytest.approx(1.0 + 0.25)  # scans 5 and 6: gamma^0, gamma^2
+    assert learner.buffer.data["discount"][1, 0] == pytest.approx(0.125)  # gamma^3: the lost scan's time passed too
 
 
 def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bus):

@@ -242,7 +242,7 @@ class SimClient:
         per step of the hold (one command, hold_steps observations)."""
         if self.seq is None:
             raise RuntimeError("no observation yet: reset first")
-        if self._in_flight is not None and self.seq < self._in_flight.last:
+        if self.holding:
             raise RuntimeError(
                 f"the command in flight holds until observation {self._in_flight.last}; "
                 f"collect it with step_wait() (now at {self.seq}) or reset"
@@ -250,13 +250,18 @@ class SimClient:
         self.send_command(v, w, self.seq, hold_steps)
         self._in_flight = _Held(v, w, self.seq, hold_steps)
 
+    @property
+    def holding(self) -> bool:
+        """Whether the command in flight has observations still to come (step_wait them)."""
+        return self._in_flight is not None and self.seq < self._in_flight.last
+
     def step_wait(self) -> Observation:
         """The second half of step(): the next observation of the command in flight,
         re-sending the command when it does not come. An observation lost inside a hold is
         skipped (the simulator republishes only its newest): the next one comes instead."""
-        held = self._in_flight
-        if held is None or self.seq >= held.last:
+        if not self.holding:
             raise RuntimeError("no command in flight: step_async() first")
+        held = self._in_flight
         for attempt in range(self.retries):
             if attempt:
                 self.send_command(held.v, held.w, held.answered, held.hold_steps)

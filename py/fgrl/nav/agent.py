@@ -205,6 +205,7 @@ class Learner:
         per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
         greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
         explore = not (greedy and self.total_steps >= c.warmup_steps)
+        scans = 0  # the episode's steps so far
         while outcome is None:
             a = self.action(obs, explore=explore)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
@@ -214,13 +215,15 @@ class Learner:
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
                 for _ in range(c.updates_per_step):
                     self.td3.update(*self.sample(c.batch_size, device))
-            for _ in range(hold):
+            while True:
                 next_obs, r, terminated, truncated, step_info = self.env.step_wait()
                 reward += g * (r - c.step_cost) * c.reward_scale
-                g *= per_scan_gamma
                 ret += r
-                self.total_steps += 1
-                if terminated or truncated:
+                # by the simulator's count: 2 where an observation inside the hold was lost
+                stepped, scans = step_info["steps"] - scans, step_info["steps"]
+                g *= per_scan_gamma**stepped
+                self.total_steps += stepped
+                if terminated or truncated or not self.env.holding:
                     break
             if c.discount_per_decision:
                 g = c.gamma
@@ -251,10 +254,10 @@ class Learner:
                 while not done:
                     a = self.action(obs, explore=False)
                     env.step_async(a, hold_steps=env.task.decision_steps)
-                    for _ in range(env.task.decision_steps):
+                    while True:
                         obs, _, terminated, truncated, info = env.step_wait()
                         done = terminated or truncated
-                        if done:
+                        if done or not env.holding:
                             break
                 counts[info["outcome"]] += 1
                 if info["outcome"] == "success":

@@ -110,6 +110,12 @@ class NavEnv(gym.Env):
         self._velocity = action_to_velocity(action, self.task)
         self.client.step_async(*self._velocity, hold_steps=hold_steps)
 
+    @property
+    def holding(self) -> bool:
+        """Whether the action in flight holds for steps still to come (step_wait them). Fewer
+        step_wait()s than hold_steps complete a hold when an observation inside it was lost."""
+        return self.client.holding
+
     def step_wait(self):
         v, w = self._velocity
         o = self.client.step_wait()
