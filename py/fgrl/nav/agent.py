@@ -21,7 +21,7 @@ import torch
 from fgrl import channels
 from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv
+from fgrl.nav.env import NavEnv, held_steps
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
 from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy
@@ -215,16 +215,15 @@ class Learner:
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
                 for _ in range(c.updates_per_step):
                     self.td3.update(*self.sample(c.batch_size, device))
-            while True:
-                next_obs, r, terminated, truncated, step_info = self.env.step_wait()
+            for result in held_steps(self.env):
+                _, r, _, _, step_info = result
                 reward += g * (r - c.step_cost) * c.reward_scale
                 ret += r
                 # by the simulator's count: 2 where an observation inside the hold was lost
                 stepped, scans = step_info["steps"] - scans, step_info["steps"]
                 g *= per_scan_gamma**stepped
                 self.total_steps += stepped
-                if terminated or truncated or not self.env.holding:
-                    break
+            next_obs, _, terminated, truncated, _ = result  # the decision's last step
             if c.discount_per_decision:
                 g = c.gamma
             pending.append((obs, a, reward, g))
@@ -254,11 +253,8 @@ class Learner:
                 while not done:
                     a = self.action(obs, explore=False)
                     env.step_async(a, hold_steps=env.task.decision_steps)
-                    while True:
-                        obs, _, terminated, truncated, info = env.step_wait()
-                        done = terminated or truncated
-                        if done or not env.holding:
-                            break
+                    *_, (obs, _, terminated, truncated, info) = held_steps(env)  # the decision's last step
+                    done = terminated or truncated
                 counts[info["outcome"]] += 1
                 if info["outcome"] == "success":
                     steps.append(info["steps"])

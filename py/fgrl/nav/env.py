@@ -34,6 +34,17 @@ def judge(
     return False, False, "timeout" if steps >= task.max_steps else None
 
 
+def held_steps(env):
+    """env.step_wait() for each step of the action in flight (env.step_async(action,
+    hold_steps=n)), until its hold is spent or the episode ends: the step results, in order."""
+    while True:
+        result = env.step_wait()
+        yield result
+        terminated, truncated = result[2], result[3]
+        if terminated or truncated or not env.holding:
+            return
+
+
 class NavEnv(gym.Env):
     """Mapless navigation to a goal among obstacles, from a 2D LiDAR alone."""
 
