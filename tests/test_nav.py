@@ -509,11 +509,12 @@ class _ScriptedEnv:
         return self._steps < self._hold_end
 
     def step_wait(self):
+        before = self._steps
         self._steps += 1
         while self._steps in self.lost:
             self._steps += 1
         done = self._steps >= self.task.max_steps
-        info = {"outcome": "timeout" if done else None, "steps": self._steps}
+        info = {"outcome": "timeout" if done else None, "steps": self._steps, "stepped": self._steps - before}
         return np.full(28, self._steps / 100, dtype=np.float32), 1.0, False, done, info
 
 

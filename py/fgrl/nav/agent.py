@@ -205,7 +205,6 @@ class Learner:
         per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
         greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
         explore = not (greedy and self.total_steps >= c.warmup_steps)
-        scans = 0  # the episode's steps so far
         while outcome is None:
             a = self.action(obs, explore=explore)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
@@ -220,9 +219,8 @@ class Learner:
                 reward += g * (r - c.step_cost) * c.reward_scale
                 ret += r
                 # by the simulator's count: 2 where an observation inside the hold was lost
-                stepped, scans = step_info["steps"] - scans, step_info["steps"]
-                g *= per_scan_gamma**stepped
-                self.total_steps += stepped
+                g *= per_scan_gamma ** step_info["stepped"]
+                self.total_steps += step_info["stepped"]
             next_obs, _, terminated, truncated, _ = result  # the decision's last step
             if c.discount_per_decision:
                 g = c.gamma

@@ -130,7 +130,8 @@ class NavEnv(gym.Env):
     def step_wait(self):
         v, w = self._velocity
         o = self.client.step_wait()
-        self._steps += o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
+        stepped = o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
+        self._steps += stepped
         self._seq = o.seq
         distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         d_min = float(np.min(o.ranges))
@@ -146,7 +147,7 @@ class NavEnv(gym.Env):
                 arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
             ).total  # fmt: skip
             self._distance = distance  # progress counts from the last scan that was rewarded
-        info = {"outcome": outcome, "steps": self._steps, "distance": distance, "d_min": d_min}
+        info = {"outcome": outcome, "steps": self._steps, "stepped": stepped, "distance": distance, "d_min": d_min}
         return self._obs(o), float(r), terminated, truncated, info
 
     def close(self) -> None:
