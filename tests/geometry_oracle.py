@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import math
 
+from fgrl.nav.config import TaskConfig
 from fgrl.world import Circle, ClosedLoop, ConvexPolygon, WorldSpec
+
+SIM_RAYS_PER_BEAM = TaskConfig().rays_per_beam  # fgrl-sim's default (tests/test_sim_process.py)
 
 
 def _ray_segment(ox, oy, dx, dy, ax, ay, bx, by):
@@ -28,8 +31,19 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, r):
 
 
 def expected_scan(
-    spec: WorldSpec, x, y, yaw, *, beams=24, fov=math.pi, range_max=3.5, other_robots=(), robot_radius=0.2
+    spec: WorldSpec,
+    x,
+    y,
+    yaw,
+    *,
+    beams=24,
+    fov=math.pi,
+    range_max=3.5,
+    other_robots=(),
+    robot_radius=0.2,
+    rays_per_beam=SIM_RAYS_PER_BEAM,
 ):
+    """Each beam: the nearest hit of rays_per_beam rays spread evenly over its sector (fgrl-sim's default)."""
     a = spec.arena
     segments = [
         ((a.min_x, a.min_y), (a.max_x, a.min_y)),
@@ -45,13 +59,15 @@ def expected_scan(
             v = list(o.vertices)
             segments += [(v[i], v[(i + 1) % len(v)]) for i in range(len(v))]
     out = []
+    spacing = fov / (beams - 1)
     for k in range(beams):
-        angle = yaw - fov / 2 + k * fov / (beams - 1)
-        dx, dy = math.cos(angle), math.sin(angle)
         best = range_max
-        for (ax, ay), (bx, by) in segments:
-            best = min(best, _ray_segment(x, y, dx, dy, ax, ay, bx, by))
-        for (cx, cy), r in circles:
-            best = min(best, _ray_circle(x, y, dx, dy, cx, cy, r))
+        for j in range(rays_per_beam):
+            angle = yaw - fov / 2 + (k + (j + 0.5) / rays_per_beam - 0.5) * spacing
+            dx, dy = math.cos(angle), math.sin(angle)
+            for (ax, ay), (bx, by) in segments:
+                best = min(best, _ray_segment(x, y, dx, dy, ax, ay, bx, by))
+            for (cx, cy), r in circles:
+                best = min(best, _ray_circle(x, y, dx, dy, cx, cy, r))
         out.append(best)
     return out

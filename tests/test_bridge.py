@@ -115,7 +115,8 @@ def test_ros2_bridge_converts_both_ways_with_the_safety_rules(lcm_bus, tmp_path,
     bridge = Child([*BRIDGE, *args], stderr=log.open("w"))
     bus = BusListener(lcm_bus, "tb3_0")
     try:
-        left = ring(lambda a: 0.8 if 85 <= a <= 95 else (0.0 if a == 180 else 3.0))
+        # An obstacle inside the last beam's sector only (86-94 degrees): both beam models see it there alone.
+        left = ring(lambda a: 0.8 if 88 <= a <= 92 else (0.0 if a == 180 else 3.0))
         assert wait_for(lambda: bool(bus.scans), 20, step=lambda: (robot.publish(left), bus.pump(0.1)))
         s, o = bus.scans[-1], bus.odoms[-1]
         assert s.seq == o.seq and s.num_ranges == 24 and s.angle_min == pytest.approx(-math.pi / 2)
@@ -259,7 +260,7 @@ class OpenCrEmulator(threading.Thread):
 
 def test_serial_bridge_against_lds01_and_opencr_emulators(lcm_bus, tmp_path):
     lidar_pty, opencr_pty = Pty(tmp_path / "lidar"), Pty(tmp_path / "opencr")
-    geometry = lambda a: 800 if 85 <= a <= 95 else (0 if 175 <= a <= 185 else 3000)  # noqa: E731
+    geometry = lambda a: 800 if 88 <= a <= 92 else (0 if 175 <= a <= 185 else 3000)  # noqa: E731
     lidar, opencr = Lds01Emulator(lidar_pty, geometry), OpenCrEmulator(opencr_pty)
     lidar.start()
     opencr.start()
@@ -275,7 +276,8 @@ def test_serial_bridge_against_lds01_and_opencr_emulators(lcm_bus, tmp_path):
         s = bus.scans[-1]
         assert s.ranges[-1] == pytest.approx(0.8) and np.allclose(s.ranges[:-1], 3.0)
         assert (dxl.TORQUE_ENABLE, b"\x01") in opencr.writes
-        assert len(set(opencr.values_written(dxl.HEARTBEAT))) >= 3  # a changing heartbeat
+        # A changing heartbeat (one write per 100 ms: waited for, a loaded machine may be slow).
+        assert wait_for(lambda: len(set(opencr.values_written(dxl.HEARTBEAT))) >= 3, 20)
 
         per_metre = 4096 / (2 * math.pi * 0.033)
         opencr.set_ticks(round(per_metre), round(per_metre))  # both wheels rolled one metre

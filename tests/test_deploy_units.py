@@ -64,6 +64,28 @@ def test_a_partial_scan_reads_no_return_outside_its_field_of_view():
     assert np.allclose(beams[12:], 1.0) and np.allclose(beams[:12], 3.5)
 
 
+def test_a_thin_post_between_beams_is_seen_only_with_sectors():
+    # A post 2 degrees wide straight ahead, between beam 11 (-3.9 deg) and beam 12 (+3.9 deg).
+    ranges = full_scan(lambda a: 1.0 if a <= 1 or a >= 359 else 3.0)
+    nearest = policy_beams(ranges, 0.0, math.radians(1.0))
+    sector = policy_beams(ranges, 0.0, math.radians(1.0), sector=True)
+    assert np.allclose(nearest, 3.0)
+    assert sector[11] == pytest.approx(1.0) and sector[12] == pytest.approx(1.0)
+    assert np.allclose(np.delete(sector, [11, 12]), 3.0)
+
+
+def test_sectors_skip_no_returns_and_match_nearest_on_a_smooth_scan():
+    fn = lambda a: 1.0 + 0.5 * math.cos(math.radians(a))  # noqa: E731
+    ranges = full_scan(fn)
+    ranges[0] = 0.0  # no return straight ahead: the sector's other readings stand
+    sector = policy_beams(ranges, 0.0, math.radians(1.0), sector=True)
+    nearest = policy_beams(full_scan(fn), 0.0, math.radians(1.0))
+    assert np.all(sector <= nearest + 1e-6)
+    assert sector == pytest.approx(nearest, abs=0.04)  # 0.5 sin(4 deg) at most over half a sector
+    partial = policy_beams([1.0] * 91, 0.0, math.radians(1.0), sector=True)
+    assert np.allclose(partial[12:], 1.0) and np.allclose(partial[:11], 3.5)
+
+
 # -- the speed convention ---------------------------------------------------------------
 def test_speeds_keep_the_paths_curvature_and_the_robots_limits():
     k = time_scale(PAPER, BURGER)

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from fgrl.nav.agent import Learner, train
+from fgrl.nav.agent import Learner, ResumeMismatch, train
 from fgrl.nav.config import AgentConfig, RewardConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv
 from fgrl.nav.observation import action_to_velocity, goal_polar, observation
@@ -163,7 +163,27 @@ def test_training_checkpoints_and_resumes(sim, lcm_bus, tmp_path):
     policy = load_policy(tmp_path / "policy.pt")
     assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,)
     assert policy.task.beams == 24 and policy.meta["episodes"] == 4
+    assert policy.task.max_steps == 60  # the env's task, not the default, in the policy and the checkpoint
+    assert load_policy(tmp_path / "checkpoint.pt").task == task
+    # A checkpoint resumes only with the LiDAR model it learned from.
+    rays = task.rays_per_beam
+    other = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=dataclasses.replace(task, rays_per_beam=rays + 1))
+    with pytest.raises(ResumeMismatch, match=f"--rays-per-beam {rays}, not {rays + 1}"):
+        Learner(other, small_config(), tmp_path).load()
+    other.close()
     env.close()
+
+
+def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_path):
+    from fgrl.nav.networks import Actor
+    from fgrl.nav.policy import save_policy
+
+    save_policy(tmp_path / "p.pt", Actor(28, 2, (8,)), TaskConfig(rays_per_beam=8), (8,))
+    assert load_policy(tmp_path / "p.pt").task.rays_per_beam == 8
+    blob = torch.load(tmp_path / "p.pt")
+    del blob["task"]["rays_per_beam"]  # what files written before the field hold
+    torch.save(blob, tmp_path / "old.pt")
+    assert load_policy(tmp_path / "old.pt").task.rays_per_beam == 1
 
 
 def test_bad_policy_files_are_refused(tmp_path):
@@ -203,6 +223,7 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         ("--velocity-augmentation", "-0.1"),
         ("--greedy-every", "-1"),
         ("--heading-potential", "-1"),
+        ("--rays-per-beam", "0"),
     )
     for flag, value in bad_values:
         bad = run(flag, value)
@@ -224,6 +245,9 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
         bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", flag, "1.5", timeout=60)
         assert bad.returncode == 2 and "--lam, --psi and --omega must lie in [0, 1]" in bad.stderr
         assert not (tmp_path / "never").exists()  # refused before anything is written or started
+    bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", "--rays-per-beam", "0", timeout=60)
+    assert bad.returncode == 2 and "--rays-per-beam must be in [1, 64]" in bad.stderr
+    assert not (tmp_path / "never").exists()
 
 
 def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
@@ -310,7 +334,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         "80",
         "--round-timeout",
         "60",
-        *(["--lam", "0.5"] if algo == "fgrl" else []),
+        *(["--lam", "0.5"] if algo == "fgrl" else ["--rays-per-beam", "2"]),
     )
     assert done.returncode == 0, done.stderr
     assert "round 1: agent0 zeta" in done.stdout and "eta 1.00" in done.stdout  # the live round display
@@ -330,6 +354,12 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         assert len(list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))) == 4
     policy = load_policy(run_dir / "aggregator" / "global-policy.pt")
     assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,) and policy.meta["algo"] == algo
+    # Every model records the task the agents ran: the LiDAR model fgrl-sim was started with, the step limit.
+    rays = 2 if algo == "fedavg" else TaskConfig().rays_per_beam
+    for model in ("aggregator/global-policy.pt", "agent0/policy.pt", "agent1/policy.pt"):
+        task = load_policy(run_dir / model).task
+        assert (task.rays_per_beam, task.max_steps) == (rays, 80), model
+    assert json.loads((run_dir / "config.json").read_text())["rays_per_beam"] == rays
     bus.close()
     only_parameters_and_two_scalars_leave_the_agents(bus.messages)
 
@@ -403,6 +433,10 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
             os.killpg(first.pid, signal.SIGKILL)
     completed = max(int(r["round"]) for r in csv.DictReader(rounds_csv.open()))
     total = completed + 2  # two rounds after the interruption
+    rays = json.loads((run_dir / "config.json").read_text())["rays_per_beam"]
+    other = subprocess.run([*argv(total), "--resume", "--rays-per-beam", str(rays + 1)], capture_output=True,
+                           text=True, timeout=60)  # fmt: skip
+    assert other.returncode == 2 and f"trained with --rays-per-beam {rays}" in other.stderr
     done = subprocess.run([*argv(total), "--resume"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(rounds_csv.open()))

@@ -56,6 +56,7 @@ def test_help_documents_every_option(lcm_bus):
         "--range-max",
         "--noise-std",
         "--dropout",
+        "--rays-per-beam",
         "--heartbeat",
         "--verbose",
         "--robots",
@@ -63,6 +64,10 @@ def test_help_documents_every_option(lcm_bus):
         "--version",
     ]:
         assert option in done.stdout, option
+    # The agents' task assumes the simulator's LiDAR model: a policy records it, fgrl-eval replays it.
+    from fgrl.nav.config import TaskConfig
+
+    assert f"(default: {TaskConfig().rays_per_beam};" in " ".join(done.stdout.split())
 
 
 @pytest.mark.parametrize(
@@ -71,6 +76,7 @@ def test_help_documents_every_option(lcm_bus):
         (["--bogus"], "unknown option --bogus"),
         (["--clock", "sometimes"], "--clock is lockstep or realtime"),
         (["--beams", "2.5"], "--beams must be an integer"),
+        (["--rays-per-beam", "0"], "--rays-per-beam must be an integer in [1, 64]"),
         (["--rate", "nan"], "--rate needs a finite number"),
         (["--profile", "tank"], "unknown --profile 'tank'"),
         (["--range-min", "5"], "range_min"),

@@ -58,6 +58,9 @@ lidar:
   --range-max M        longest range; no return reads this (default: 3.5)
   --noise-std M        Gaussian range noise, seeded by each reset (default: 0)
   --dropout P          probability a return reads range-max (default: 0)
+  --rays-per-beam N    rays cast across each beam's sector; the beam reads
+                       the nearest hit, so thin obstacles between beams are
+                       seen (default: 8; 1: one ray at the beam's angle)
 
 other:
   --heartbeat S        seconds between status heartbeats (default: 1)
@@ -114,6 +117,7 @@ int main(int argc, char **argv) {
     kRangeMax,
     kNoise,
     kDropout,
+    kRaysPerBeam,
     kHeartbeat,
     kVerbose,
     kRobots,
@@ -138,6 +142,7 @@ int main(int argc, char **argv) {
       {"range-max", required_argument, nullptr, kRangeMax},
       {"noise-std", required_argument, nullptr, kNoise},
       {"dropout", required_argument, nullptr, kDropout},
+      {"rays-per-beam", required_argument, nullptr, kRaysPerBeam},
       {"heartbeat", required_argument, nullptr, kHeartbeat},
       {"verbose", no_argument, nullptr, kVerbose},
       {"robots", required_argument, nullptr, kRobots},
@@ -220,6 +225,13 @@ int main(int argc, char **argv) {
     case kDropout:
       sim.lidar.dropout = parse_number(name, optarg);
       break;
+    case kRaysPerBeam: {
+      const double n = parse_number(name, optarg);
+      if (n != std::floor(n) || n < 1 || n > 64)
+        usage_error("--rays-per-beam must be an integer in [1, 64]");
+      sim.lidar.rays_per_beam = static_cast<int>(n);
+      break;
+    }
     case kHeartbeat:
       node.heartbeat_s = parse_number(name, optarg);
       if (node.heartbeat_s <= 0)

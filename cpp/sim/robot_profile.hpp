@@ -33,6 +33,13 @@ struct LidarConfig {
   double range_max = 3.5;              // [m]; a beam with no return reads this
   double noise_std = 0.0;              // [m], Gaussian noise on every return
   double dropout = 0.0; // probability that a beam reads range_max
+  // Rays cast across each beam's sector (its angle +- half the beam spacing);
+  // the beam reads the nearest of their hits. 1: one ray at the beam's angle,
+  // blind to a thin obstacle (a shelf leg, the end of a partition) between two
+  // beams. 8 rays over a 24-beam half circle are 1 degree apart, the sampling
+  // of a TurtleBot3's LDS, whose sector minimum the bridge takes likewise
+  // (docs/simulator.md; fgrl.nav.config.TaskConfig.rays_per_beam).
+  int rays_per_beam = 8;
 
   // Beam 0 points to the robot's right, the last to its left (REP 103).
   double angle_min() const { return -fov / 2.0; }

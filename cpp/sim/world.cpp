@@ -248,14 +248,22 @@ void World::scan(size_t i, float *out) {
   const double yaw = r.body->GetAngle();
   const double range_max = lidar_.range_max;
   const bool noisy = lidar_.noise_std > 0.0 || lidar_.dropout > 0.0;
+  const int rays = lidar_.rays_per_beam;
+  const double sector = lidar_.angle_increment();
   for (int k = 0; k < lidar_.beams; ++k) {
-    const double a = yaw + lidar_.angle_min() + k * lidar_.angle_increment();
-    const b2Vec2 end(origin.x + float(range_max * std::cos(a)),
-                     origin.y + float(range_max * std::sin(a)));
-    ClosestHit hit(r.fixture);
-    world_->RayCast(&hit, origin, end);
-    double range = hit.fraction() * range_max;
-    if (noisy && hit.fraction() < 1.0f) {
+    const double centre = yaw + lidar_.angle_min() + k * sector;
+    float fraction = 1.0f;
+    for (int j = 0; j < rays; ++j) {
+      // Evenly over the sector; with one ray exactly at the beam's angle.
+      const double a = centre + ((j + 0.5) / rays - 0.5) * sector;
+      const b2Vec2 end(origin.x + float(range_max * std::cos(a)),
+                       origin.y + float(range_max * std::sin(a)));
+      ClosestHit hit(r.fixture);
+      world_->RayCast(&hit, origin, end);
+      fraction = std::min(fraction, hit.fraction());
+    }
+    double range = fraction * range_max;
+    if (noisy && fraction < 1.0f) {
       if (lidar_.dropout > 0.0 && rng_.uniform() < lidar_.dropout)
         range = range_max;
       else if (lidar_.noise_std > 0.0)

@@ -84,13 +84,17 @@ std::vector<double> analytic_scan(const WorldSpec &spec, Vec2 o, double yaw,
   }
   std::vector<double> out;
   for (int k = 0; k < l.beams; ++k) {
-    const double a = yaw + l.angle_min() + k * l.angle_increment();
-    const Vec2 d{std::cos(a), std::sin(a)};
     double best = l.range_max;
-    for (const auto &[p, q] : segments)
-      best = std::min(best, ray_segment(o, d, p, q));
-    for (const auto &[c, r] : circles)
-      best = std::min(best, ray_circle(o, d, c, r));
+    for (int j = 0; j < l.rays_per_beam; ++j) {
+      const double a =
+          yaw + l.angle_min() +
+          (k + (j + 0.5) / l.rays_per_beam - 0.5) * l.angle_increment();
+      const Vec2 d{std::cos(a), std::sin(a)};
+      for (const auto &[p, q] : segments)
+        best = std::min(best, ray_segment(o, d, p, q));
+      for (const auto &[c, r] : circles)
+        best = std::min(best, ray_circle(o, d, c, r));
+    }
     out.push_back(best);
   }
   return out;
@@ -128,6 +132,7 @@ TEST(RayCast, BeamZeroLooksRightTheLastLeft) {
 
 TEST(RayCast, Circle) {
   LidarConfig lidar;
+  lidar.rays_per_beam = 1; // the beam's own ray, against the hand-worked hit
   lidar.beams = 25; // beam 12 points straight ahead
   const WorldSpec spec = arena_with({circle(4.0, 5.0, 0.5)}, 2.0, 5.0, 0.0);
   expect_scan_matches(spec, lidar);
@@ -137,8 +142,46 @@ TEST(RayCast, Circle) {
   EXPECT_NEAR(r[12], 1.5, kExact);
 }
 
+// A post 6 cm wide, 2 m ahead, halfway between two beams: one ray per beam
+// misses it; rays across each beam's sector see it in both neighbours.
+TEST(RayCast, AThinPostBetweenBeamsIsSeenOnlyWithRaysAcrossTheSector) {
+  LidarConfig single;
+  single.rays_per_beam = 1;
+  const double between = single.angle_min() + 11.5 * single.angle_increment();
+  const double x = 5.0, y = 5.0, yaw = 0.3;
+  const WorldSpec spec = arena_with(
+      {circle(x + 2.0 * std::cos(yaw + between),
+              y + 2.0 * std::sin(yaw + between), 0.03)},
+      x, y, yaw);
+  std::vector<float> one(24), eight(24);
+  World(spec, paper(), single, 1).scan(0, one.data());
+  LidarConfig sector = single;
+  sector.rays_per_beam = 8;
+  World(spec, paper(), sector, 1).scan(0, eight.data());
+  EXPECT_GT(one[11], 2.5);
+  EXPECT_GT(one[12], 2.5);
+  EXPECT_NEAR(eight[11], 1.97, 0.01);
+  EXPECT_NEAR(eight[12], 1.97, 0.01);
+  // Elsewhere the sector's nearest hit is at most the single ray's.
+  for (int k = 0; k < 24; ++k)
+    EXPECT_LE(eight[k], one[k] + 1e-6f) << "beam " << k;
+  expect_scan_matches(spec, sector);
+}
+
+TEST(RayCast, RaysAcrossTheSectorMatchTheGeometry) {
+  LidarConfig lidar;
+  lidar.rays_per_beam = 5;
+  for (double yaw : {0.0, 0.7, -2.0})
+    expect_scan_matches(
+        arena_with({circle(3.0, 2.5, 0.4),
+                    polygon({{5.0, 1.0}, {6.0, 1.2}, {5.5, 2.0}})},
+                   1.3, 2.1, yaw),
+        lidar);
+}
+
 TEST(RayCast, PolygonCornerHitExactly) {
   LidarConfig lidar;
+  lidar.rays_per_beam = 1; // the beam's own ray, against the hand-worked hit
   lidar.beams = 25;
   // A square with a corner at (4, 4); the robot at (2, 2) faces it at 45
   // degrees.
@@ -176,6 +219,7 @@ TEST(RayCast, ManyShapesAtOnce) {
 
 TEST(RayCast, RobotsSeeEachOtherButNotThemselves) {
   LidarConfig lidar;
+  lidar.rays_per_beam = 1; // the beam's own ray, against the hand-worked hit
   lidar.beams = 25;
   WorldSpec spec = arena_with({}, 3.0, 5.0, 0.0);
   spec.robots.push_back({"r1", 5.0, 5.0, M_PI, 1.0, 1.0});

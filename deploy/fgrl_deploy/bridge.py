@@ -27,10 +27,19 @@ import lcm
 from fgrl import channels, msgs
 from fgrl.auth import AuthError, AuthLCM, host_local, key_from_environment, load_key
 from fgrl.bus import open_lcm
+from fgrl.nav.config import TaskConfig
 
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
 from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
+
+
+def beam_model(rays_per_beam: int) -> str:
+    """The bridge's --beam-model that gives a real scan what fgrl-sim --rays-per-beam N gave in training."""
+    return "sector" if rays_per_beam > 1 else "nearest"
+
+
+DEFAULT_BEAM_MODEL = beam_model(TaskConfig().rays_per_beam)
 
 
 class Bridge:
@@ -48,10 +57,11 @@ class Bridge:
         safety: SafetyConfig | None = None,
         beams: int = 24,
         range_max: float = 3.5,
+        sector: bool = False,
     ) -> None:
         self.transport, self.robot, self.lc, self.prefix = transport, robot, lc, prefix
         self.limits, self.train, self.safety = limits, train, safety or SafetyConfig()
-        self.beams, self.range_max = beams, range_max
+        self.beams, self.range_max, self.sector = beams, range_max, sector
         self.counters: Counter[str] = Counter()
         self.deadman = Deadman(self.safety.deadman_s)
         self.seq = 0
@@ -95,7 +105,13 @@ class Bridge:
         arrived = time.monotonic()
         self._last_full = (s.ranges, s.angle_min, s.angle_increment)
         beams = policy_beams(
-            s.ranges, s.angle_min, s.angle_increment, beams=self.beams, range_max=self.range_max, range_min=s.range_min
+            s.ranges,
+            s.angle_min,
+            s.angle_increment,
+            beams=self.beams,
+            range_max=self.range_max,
+            range_min=s.range_min,
+            sector=self.sector,
         )
         utime = int(s.t * 1e6)
         v, w = to_policy(s.v, s.w, self.train, self.limits)
@@ -151,6 +167,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--insecure", action="store_true", help="accept unauthenticated commands on a network URL")
     p.add_argument("--lidar", choices=["lds01", "lds02"], default="lds01", help="serial: the LiDAR model")
+    p.add_argument(
+        "--beam-model",
+        choices=["nearest", "sector"],
+        default=DEFAULT_BEAM_MODEL,
+        help="each policy beam is the scan's reading nearest its angle, or the nearest hit within its sector; "
+        "match the policy's training: fgrl-sim --rays-per-beam 1 is nearest, more is sector "
+        f"(default: {DEFAULT_BEAM_MODEL}, fgrl-sim's default)",
+    )
     p.add_argument("--lidar-port", default="/dev/ttyUSB0", help="serial: the LiDAR's port")
     p.add_argument("--opencr-port", default="/dev/ttyACM0", help="serial: the OpenCR board's port")
     p.add_argument("--namespace", default="", help="ros2: the robot's ROS namespace (topics rt/<ns>/scan, ...)")
@@ -209,7 +233,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     lc = open_lcm(args.lcm_url, key=key)
     safety = SafetyConfig(deadman_s=args.deadman, stop_distance=args.stop_distance)
-    bridge = Bridge(transport, robot=args.robot, lc=lc, prefix=args.prefix, limits=PROFILES[args.model], safety=safety)
+    bridge = Bridge(
+        transport,
+        robot=args.robot,
+        lc=lc,
+        prefix=args.prefix,
+        limits=PROFILES[args.model],
+        safety=safety,
+        sector=args.beam_model == "sector",
+    )
     stopping = False
 
     def stop(*_):

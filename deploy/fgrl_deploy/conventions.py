@@ -6,8 +6,11 @@ last at its left (+90 deg), counter-clockwise, REP 103 (x forward, y left); a be
 no return reads range_max (3.5 m). A full scan arrives as ranges[i] at angle
 angle_min + i * angle_increment (counter-clockwise, radians; ROS's LaserScan and the
 bridge's LDS drivers both deliver this order). Each policy beam takes the reading whose
-angle is nearest to its own (what the simulator's ray does); 0, negative, NaN and
-infinite readings, and readings below the sensor's range_min, are "no return".
+angle is nearest to its own (what fgrl-sim's single ray per beam does) or, with
+`sector=True`, the nearest of all readings within half a beam spacing of its angle (what
+`fgrl-sim --rays-per-beam N` does: a chair leg between two beams is still seen); 0,
+negative, NaN and infinite readings, and readings below the sensor's range_min, are
+"no return".
 
 Speed: the policy acts in the training profile's units (paper: v in [0, 1] m/s,
 w in [-1, 1] rad/s); a Burger tops out at 0.22 m/s and 2.84 rad/s. The bridge scales
@@ -33,6 +36,7 @@ def policy_beams(
     fov: float = math.pi,
     range_max: float = 3.5,
     range_min: float = 0.0,
+    sector: bool = False,
 ) -> np.ndarray:
     """The policy's `beams` readings [m] over the front `fov`, beam 0 at -fov/2, from a full scan."""
     r = np.asarray(ranges, dtype=np.float64)
@@ -41,18 +45,28 @@ def policy_beams(
         raise ValueError("an empty scan")
     if not (math.isfinite(angle_increment) and angle_increment > 0):
         raise ValueError(f"angle_increment must be positive (counter-clockwise), got {angle_increment}")
-    targets = -fov / 2 + np.arange(beams) * (fov / (beams - 1))
+    valid = np.isfinite(r) & (r > 0) & (r >= range_min)
+    clean = np.where(valid, np.minimum(r, range_max), range_max)
+    spacing = fov / (beams - 1) if beams > 1 else 0.0
+    targets = -fov / 2 + np.arange(beams) * spacing
+    covered = n * angle_increment >= 2 * math.pi - 1e-6
+    if sector:
+        # Signed angle of every reading from every beam, on the circle: (beams, n).
+        angles = angle_min + np.arange(n) * angle_increment
+        offset = np.mod(angles[None, :] - targets[:, None] + math.pi, 2 * math.pi) - math.pi
+        inside = np.abs(offset) <= spacing / 2 + 1e-9
+        # A beam narrower than the scan's own spacing still takes its nearest reading.
+        nearest = np.argmin(np.abs(offset), axis=1)
+        inside[np.arange(beams), nearest] |= np.abs(offset[np.arange(beams), nearest]) <= angle_increment / 2 + 1e-9
+        out = np.where(inside, clean[None, :], range_max).min(axis=1)
+        return out.astype(np.float32)
     # Index of the reading nearest each target angle, on the circle.
     offsets = np.mod(targets - angle_min, 2 * math.pi)
     index = np.rint(offsets / angle_increment).astype(np.int64)
-    covered = n * angle_increment >= 2 * math.pi - 1e-6
     index = np.mod(index, n) if covered else index
     out = np.full(beams, range_max, dtype=np.float64)
     inside = (index >= 0) & (index < n)
-    picked = r[index[inside]]
-    valid = np.isfinite(picked) & (picked > 0) & (picked >= range_min)
-    values = np.where(valid, np.minimum(picked, range_max), range_max)
-    out[inside] = values
+    out[inside] = clean[index[inside]]
     return out.astype(np.float32)
 
 

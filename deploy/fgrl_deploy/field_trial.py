@@ -32,6 +32,8 @@ from fgrl.processes import Child, start_sim
 from fgrl.simclient import SimClient
 from fgrl.world import Arena, Circle, RobotStart, WorldSpec, reset_message
 
+from fgrl_deploy.bridge import beam_model
+
 
 def layout(
     size: float, margin: float
@@ -124,7 +126,7 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        load_policy(args.policy)
+        task = load_policy(args.policy).task
     except PolicyError as exc:
         print(f"fgrl-field-trial: error: {exc}", file=sys.stderr)
         return 2
@@ -136,7 +138,18 @@ def main(argv: list[str] | None = None) -> int:
     bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
     sim = None
     if args.sim:
-        sim = start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=subprocess.DEVNULL)
+        sim = start_sim(
+            lcm_url=args.lcm_url,
+            prefix=args.prefix,
+            stderr=subprocess.DEVNULL,
+            extra_args=["--rays-per-beam", str(task.rays_per_beam)],
+        )
+    else:
+        print(
+            f"fgrl-field-trial: the policy learned from fgrl-sim --rays-per-beam {task.rays_per_beam}: "
+            f"each fgrl-bridge must run with --beam-model {beam_model(task.rays_per_beam)}",
+            flush=True,
+        )
     records = []
     try:
         for k in range(args.trials):

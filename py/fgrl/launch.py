@@ -19,6 +19,7 @@ from pathlib import Path
 from fgrl import channels
 from fgrl.federated import GLOBAL_FILE
 from fgrl.federated.strategy import FGRL, options_problem
+from fgrl.nav.config import TaskConfig
 from fgrl.nav.files import atomic_write_text
 from fgrl.plots import read_episodes
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
@@ -76,6 +77,22 @@ def _next_free(path: Path) -> Path:
     return candidate
 
 
+def _rays_per_beam(args, run_dir: Path) -> tuple[int, str]:
+    """The run's LiDAR model: a resumed run's own (runs from before the option had 1), else the flag's."""
+    flag = args.rays_per_beam
+    if flag is not None and not 1 <= flag <= 64:
+        return 0, f"--rays-per-beam must be in [1, 64], not {flag}"
+    saved = None
+    if args.resume and (run_dir / "config.json").is_file():
+        try:
+            saved = int(json.loads((run_dir / "config.json").read_text()).get("rays_per_beam", 1))
+        except (ValueError, TypeError, AttributeError) as exc:
+            return 0, f"{run_dir / 'config.json'} is not a run configuration ({exc})"
+    if saved is not None and flag is not None and flag != saved:
+        return 0, f"{run_dir} was trained with --rays-per-beam {saved}: resume it with that, not {flag}"
+    return (saved or flag or TaskConfig().rays_per_beam), ""
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-launch", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
@@ -92,6 +109,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--psi", type=float, default=FGRL.psi, help="--algo fgrl: eq. 10's weight psi of the success rate")
     p.add_argument("--omega", type=float, default=FGRL.omega, help="--algo fgrl: threshold Omega on eta")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
+    p.add_argument(
+        "--rays-per-beam",
+        type=int,
+        default=None,
+        help="rays fgrl-sim casts across each LiDAR beam's sector, the beam reading the nearest hit; "
+        f"a resumed run keeps its own (default: {TaskConfig().rays_per_beam})",
+    )
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
@@ -174,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
     if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
         return 2
+    rays, problem = _rays_per_beam(args, run_dir)
+    if problem:
+        print(f"fgrl-launch: error: {problem}", file=sys.stderr)
+        return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     agents = [f"agent{k}" for k in range(args.agents)]
     config = {
@@ -189,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         "omega": args.omega,
         "prefix": args.prefix,
         "lcm_url": args.lcm_url,
+        "rays_per_beam": rays,
     }
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
 
@@ -229,7 +258,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
         if observers:
             time.sleep(0.5)  # let them subscribe before the first message
-        served = ["--robots", ",".join(agents[k] for k in here)] if args.role == "sim" and args.agent_ids else []
+        served = ["--rays-per-beam", str(rays)]
+        if args.role == "sim" and args.agent_ids:
+            served += ["--robots", ",".join(agents[k] for k in here)]
         if args.role in ("all", "sim"):
             sim_log = open(run_dir / "sim.log", "a")
             procs.append(
@@ -238,12 +269,15 @@ def main(argv: list[str] | None = None) -> int:
                     lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log, extra_args=served),
                 )
             )
+        # What the agents' TaskConfig differs in, for the aggregator's global-policy.pt.
+        agent_task = {"rays_per_beam": rays, **({"max_steps": args.max_steps} if args.max_steps else {})}
         if args.algo != "td3" and args.role in ("all", "aggregator"):
             agg = [
                 sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
                 "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
                 "--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega),
                 "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args,
+                "--task", json.dumps(agent_task),
             ]  # fmt: skip
             (run_dir / "aggregator").mkdir(exist_ok=True)
             agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
@@ -257,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                 "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
                 "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args,
             ]  # fmt: skip
+            argv_k += ["--rays-per-beam", str(rays)]
             if args.max_steps:
                 argv_k += ["--max-steps", str(args.max_steps)]
             if args.algo != "td3":

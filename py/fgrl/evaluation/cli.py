@@ -105,47 +105,60 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     results: dict[str, dict[str, dict]] = {name: {} for name in policies}
     started = time.monotonic()
+    # One simulator per LiDAR model among the policies (each saw the scans it was trained on).
+    by_sensor: dict[int, list[str]] = {}
+    for name, policy in policies.items():
+        by_sensor.setdefault(policy.task.rays_per_beam, []).append(name)
     with private_network_or_default() as url:
-        sim = start_sim(lcm_url=url, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
-        evaluator = Evaluator(worlds=args.worlds, lcm_url=url)
-        try:
-            for name, policy in policies.items():
-                task = policy.task
-                if args.max_steps:
-                    from dataclasses import replace
-
-                    task = replace(task, max_steps=args.max_steps)
-                for env in envs:
-
-                    def progress(done, total, name=name, env=env):
-                        if not args.quiet and sys.stderr.isatty():
-                            print(f"\r{name} {env}: {done}/{total}", end="", file=sys.stderr, flush=True)
-
-                    episodes = evaluator.run(
-                        policy, env, episodes=args.episodes, seed=args.seed, task=task, record=render, progress=progress
-                    )
-                    summary = summarize(episodes)
-                    low, high = wilson_interval(round(summary["success_rate"] * args.episodes), args.episodes)
-                    summary["success_rate_95ci"] = [round(low, 3), round(high, 3)]
-                    results[name][env] = summary
-                    if not args.quiet:
-                        print(
-                            f"\r{name} {env}: success {summary['success_rate']:.0%} "
-                            f"[{time.monotonic() - started:.0f} s]          ",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-                    if args.render:
-                        _render(args.render, name, env, [e for e in episodes if e.index in render])
-        finally:
-            evaluator.close()
-            sim.stop()
+        for rays, names in by_sensor.items():
+            sim = start_sim(
+                lcm_url=url, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL, extra_args=["--rays-per-beam", str(rays)]
+            )
+            evaluator = Evaluator(worlds=args.worlds, lcm_url=url)
+            try:
+                for name in names:
+                    results[name] = _evaluate(evaluator, name, policies[name], envs, args, render, started)
+            finally:
+                evaluator.close()
+                sim.stop()
     print(table(results))
     wall = time.monotonic() - started
     print(f"\n{len(policies)} model(s) x {len(envs)} environment(s) x {args.episodes} episodes in {wall:.0f} s")
     if args.json:
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
     return 0
+
+
+def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, render: set[int], started: float):
+    """One model in every environment: {env: summary}."""
+    task = policy.task
+    if args.max_steps:
+        from dataclasses import replace
+
+        task = replace(task, max_steps=args.max_steps)
+    out = {}
+    for env in envs:
+
+        def progress(done, total, env=env):
+            if not args.quiet and sys.stderr.isatty():
+                print(f"\r{name} {env}: {done}/{total}", end="", file=sys.stderr, flush=True)
+
+        episodes = evaluator.run(
+            policy, env, episodes=args.episodes, seed=args.seed, task=task, record=render, progress=progress
+        )
+        summary = summarize(episodes)
+        low, high = wilson_interval(round(summary["success_rate"] * args.episodes), args.episodes)
+        summary["success_rate_95ci"] = [round(low, 3), round(high, 3)]
+        out[env] = summary
+        if not args.quiet:
+            print(
+                f"\r{name} {env}: success {summary['success_rate']:.0%} [{time.monotonic() - started:.0f} s]          ",
+                file=sys.stderr,
+                flush=True,
+            )
+        if args.render:
+            _render(args.render, name, env, [e for e in episodes if e.index in render])
+    return out
 
 
 def _render(directory: Path, model: str, env: str, episodes) -> None:

@@ -54,8 +54,10 @@ class Aggregator:
         prefix: str = channels.DEFAULT_PREFIX,
         drop: float = 0.0,
         max_model_norm: float = 1e4,
+        task=None,
     ) -> None:
         self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
+        self.task = task  # the agents' TaskConfig, recorded in global-policy.pt (None: the default)
         self.max_model_norm = max_model_norm
         self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
         self.exchange = Exchange(
@@ -215,11 +217,13 @@ class Aggregator:
                 )
         model = getattr(self.strategy, "global_model", None)
         if self.run_dir and model is not None:
-            save_global_policy(self.run_dir / "global-policy.pt", model, rounds=self.rounds, algo=self.strategy.name)
+            save_global_policy(
+                self.run_dir / "global-policy.pt", model, task=self.task, rounds=self.rounds, algo=self.strategy.name
+            )
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps({"rounds": self.rounds}) + "\n")
 
 
-def save_global_policy(path: Path, model: dict, **meta) -> None:
+def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
     """The global model's actor as a policy file (the same format as an agent's policy.pt)."""
     from fgrl.nav.config import TaskConfig
     from fgrl.nav.networks import Actor
@@ -228,13 +232,35 @@ def save_global_policy(path: Path, model: dict, **meta) -> None:
     weights = {k[len("actor.") :]: v for k, v in model.items() if k.startswith("actor.")}
     layers = sorted(int(k.split(".")[1]) for k in weights if k.endswith(".weight"))
     shapes = [tuple(weights[f"net.{i}.weight"].shape) for i in layers]  # (out, in) per layer
-    task = TaskConfig()
+    task = task or TaskConfig()
     # The model carries weights only: an actor with heading features has one input more
     # than the observation (fgrl.nav.networks.heading_features).
     heading = task.heading_index if shapes[0][1] == task.observation_size + 1 else None
     actor = Actor(shapes[0][1] - (heading is not None), shapes[-1][0], tuple(out for out, _ in shapes[:-1]), heading)
     actor.load_state_dict(weights)
     save_policy(path, actor, task, tuple(out for out, _ in shapes[:-1]), **meta)
+
+
+def task_from_json(text: str):
+    """A TaskConfig from a JSON object of the fields that differ from the defaults."""
+    import dataclasses
+
+    from fgrl.nav.config import TaskConfig
+
+    try:
+        fields = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc})") from None
+    if not isinstance(fields, dict):
+        raise ValueError("not a JSON object")
+    known = {f.name for f in dataclasses.fields(TaskConfig)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(f"no such task field(s): {', '.join(unknown)}")
+    try:
+        return dataclasses.replace(TaskConfig(), **fields)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def round_(x: float) -> float:
@@ -256,6 +282,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trim", type=int, default=1, help="--robust: values dropped at each end per coordinate")
     p.add_argument("--clip-factor", type=float, default=3.0, help="--robust: norms clipped to this x the median")
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
+    p.add_argument(
+        "--task",
+        default="{}",
+        metavar="JSON",
+        help="the agents' task fields that differ from the defaults, recorded in global-policy.pt "
+        "(fgrl-launch passes them), e.g. '{\"rays_per_beam\": 8}'",
+    )
     p.add_argument("--run-dir", type=Path, default=None)
     p.add_argument("--lcm-url", default=None)
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
@@ -268,6 +301,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not agents or args.rounds < 1:
         print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
+        return 2
+    try:
+        task = task_from_json(args.task)
+    except ValueError as exc:
+        print(f"fgrl-aggregator: error: --task: {exc}", file=sys.stderr)
         return 2
     options = (
         {"psi": args.psi, "omega": args.omega, "lam": args.lam, "robust": args.robust, "trim": args.trim,
@@ -284,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         lcm_url=args.lcm_url,
         prefix=args.prefix,
         max_model_norm=args.max_model_norm,
+        task=task,
     )
     try:
         agg.run(quiet=args.quiet)

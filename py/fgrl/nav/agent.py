@@ -24,7 +24,7 @@ from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
 from fgrl.nav.outcomes import ABORTED
-from fgrl.nav.policy import save_policy
+from fgrl.nav.policy import save_policy, task_from_dict
 from fgrl.nav.replay import ReplayBuffer
 from fgrl.nav.td3 import TD3
 from fgrl.simclient import SimulatorSilent
@@ -32,11 +32,16 @@ from fgrl.simclient import SimulatorSilent
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 
 
+class ResumeMismatch(ValueError):
+    """A checkpoint that was trained on another task than the one asked to resume it."""
+
+
 class Learner:
     """A TD3 agent and its replay buffer, episode by episode, with checkpoints."""
 
     def __init__(self, env: NavEnv, config: AgentConfig, run_dir: Path | None) -> None:
-        self.env, self.config, self.run_dir = env, config, run_dir
+        # The checkpoint records the task the env really runs (its TaskConfig, not the default).
+        self.env, self.config, self.run_dir = env, dataclasses.replace(config, task=env.task), run_dir
         torch.set_num_threads(config.threads)
         obs_dim = env.observation_space.shape[0]
         heading = env.task.heading_index if config.td3.heading_features else None
@@ -89,6 +94,12 @@ class Learner:
         if not (self.run_dir and self.checkpoint_path.exists()):
             return False
         state = torch.load(self.checkpoint_path, map_location=self.td3.device, weights_only=False)
+        saved = task_from_dict(state["config"]["task"]).rays_per_beam
+        if saved != self.env.task.rays_per_beam:
+            raise ResumeMismatch(
+                f"{self.checkpoint_path} was trained with --rays-per-beam {saved}, "
+                f"not {self.env.task.rays_per_beam}: resume it with the sensor it learned"
+            )
         self.td3.load_state_dict(state["td3"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -473,6 +484,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=TaskConfig().decision_steps,
         help="scans per policy decision (the action holds in between)",
     )
+    p.add_argument(
+        "--rays-per-beam",
+        type=int,
+        default=TaskConfig().rays_per_beam,
+        help="the simulator's --rays-per-beam (recorded in the policy; fgrl-launch and fgrl-eval pass it on)",
+    )
     p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
@@ -496,6 +513,9 @@ def main(argv: list[str] | None = None) -> int:
             "fgrl-agent: error: --episodes, --eval-episodes must be >= 0, --threads and --decision-steps >= 1",
             file=sys.stderr,
         )
+        return 2
+    if not 1 <= args.rays_per_beam <= 64:
+        print(f"fgrl-agent: error: --rays-per-beam must be in [1, 64], not {args.rays_per_beam}", file=sys.stderr)
         return 2
     fractions = {"--mirror-augmentation": args.mirror_augmentation}
     fractions["--velocity-augmentation"] = args.velocity_augmentation
@@ -524,7 +544,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         task = dataclasses.replace(
-            TaskConfig(), decision_steps=args.decision_steps, reward_per_decision=args.reward_per_decision
+            TaskConfig(),
+            decision_steps=args.decision_steps,
+            reward_per_decision=args.reward_per_decision,
+            rays_per_beam=args.rays_per_beam,
         )
         if args.max_steps is not None:
             task = dataclasses.replace(task, max_steps=args.max_steps)
@@ -539,7 +562,13 @@ def main(argv: list[str] | None = None) -> int:
         if not args.run_dir:
             print("fgrl-agent: error: --resume needs --run-dir", file=sys.stderr)
             return 2
-        if learner.load() and not args.quiet:
+        try:
+            resumed = learner.load()
+        except ResumeMismatch as exc:
+            print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+            env.close()
+            return 2
+        if resumed and not args.quiet:
             print(f"resumed at episode {learner.episode} ({learner.total_steps} steps)", flush=True)
     elif args.run_dir and learner.checkpoint_path.exists():
         print(

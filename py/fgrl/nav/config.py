@@ -38,6 +38,13 @@ class TaskConfig:
     """d_s: the LiDAR's range, and what a beam with no return reads [m]."""
     beams: int = 24
     """LiDAR beams in the observation (front 180 degrees)."""
+    rays_per_beam: int = 8
+    """Rays the simulator casts across each beam's sector (its angle +- half the beam spacing),
+    the beam reading the nearest hit (`fgrl-sim --rays-per-beam`, whose default this must
+    equal; the bridge's `--beam-model sector` does the same with a real scan's 1-degree
+    readings). 1: one ray at the beam's angle, blind to a shelf leg between two beams (env6:
+    60-67% success, 83% with 8; docs/results.md). A policy file records it; files from before
+    it existed mean 1."""
     collision_distance: float = 0.5
     """d_lim: a reading at or below this is a collision [m]."""
     arrival_distance: float = 0.5

@@ -53,6 +53,17 @@ def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, .
     )
 
 
+# What a field absent from an older file meant then (not today's default).
+_BEFORE_THE_FIELD = {"rays_per_beam": 1}
+
+
+def task_from_dict(saved: dict) -> TaskConfig:
+    """The TaskConfig a file recorded; unknown keys dropped, missing ones as they were before them."""
+    fields = {f.name for f in dataclasses.fields(TaskConfig)}
+    values = {**_BEFORE_THE_FIELD, **{k: v for k, v in saved.items() if k in fields}}
+    return TaskConfig(**values)
+
+
 def load_policy(path: str | Path) -> Policy:
     path = Path(path)
     try:
@@ -69,9 +80,7 @@ def load_policy(path: str | Path) -> Policy:
         raise PolicyError(
             f"{path}: not a policy file (format {blob.get('format') if isinstance(blob, dict) else None!r})"
         )
-    task = TaskConfig(
-        **{k: v for k, v in blob["task"].items() if k in {f.name for f in dataclasses.fields(TaskConfig)}}
-    )
+    task = task_from_dict(blob["task"])
     heading = blob.get("heading_index")  # absent in files from before heading features: None
     actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]), heading)
     try:
@@ -84,8 +93,7 @@ def load_policy(path: str | Path) -> Policy:
 def _from_checkpoint(path: Path, blob: dict) -> Policy:
     """The actor of a training checkpoint (fgrl-agent's checkpoint.pt), to evaluate a run in flight."""
     config = blob["config"]
-    fields = {f.name for f in dataclasses.fields(TaskConfig)}
-    task = TaskConfig(**{k: v for k, v in config["task"].items() if k in fields})
+    task = task_from_dict(config["task"])
     heading = task.heading_index if config["td3"].get("heading_features") else None
     actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]), heading)
     try:
