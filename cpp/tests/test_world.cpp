@@ -133,7 +133,7 @@ TEST(RayCast, BeamZeroLooksRightTheLastLeft) {
 TEST(RayCast, Circle) {
   LidarConfig lidar;
   lidar.rays_per_beam = 1; // the beam's own ray, against the hand-worked hit
-  lidar.beams = 25; // beam 12 points straight ahead
+  lidar.beams = 25;        // beam 12 points straight ahead
   const WorldSpec spec = arena_with({circle(4.0, 5.0, 0.5)}, 2.0, 5.0, 0.0);
   expect_scan_matches(spec, lidar);
   World world(spec, paper(), lidar, 1);
@@ -149,10 +149,10 @@ TEST(RayCast, AThinPostBetweenBeamsIsSeenOnlyWithRaysAcrossTheSector) {
   single.rays_per_beam = 1;
   const double between = single.angle_min() + 11.5 * single.angle_increment();
   const double x = 5.0, y = 5.0, yaw = 0.3;
-  const WorldSpec spec = arena_with(
-      {circle(x + 2.0 * std::cos(yaw + between),
-              y + 2.0 * std::sin(yaw + between), 0.03)},
-      x, y, yaw);
+  const WorldSpec spec =
+      arena_with({circle(x + 2.0 * std::cos(yaw + between),
+                         y + 2.0 * std::sin(yaw + between), 0.03)},
+                 x, y, yaw);
   std::vector<float> one(24), eight(24);
   World(spec, paper(), single, 1).scan(0, one.data());
   LidarConfig sector = single;
