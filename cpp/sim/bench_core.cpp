@@ -1,6 +1,6 @@
 // Core speed of the physics: robot-steps per second (one step of Box2D plus
-// one 24-beam scan) among 30 obstacles, one thread, no transport. Prints one
-// JSON object on one line.
+// one 24-beam scan, RAYS rays per beam) among 30 obstacles, one thread, no
+// transport. Prints one JSON object on one line.
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -39,13 +39,15 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 } // namespace
 
 int main(int argc, char **argv) {
+  fgrl::LidarConfig lidar;
   const long steps = argc > 1 ? std::atol(argv[1]) : 200000;
-  if (steps <= 0) {
-    std::fprintf(stderr, "usage: fgrl-sim-bench [STEPS]\n");
+  if (argc > 2)
+    lidar.rays_per_beam = std::atoi(argv[2]);
+  if (steps <= 0 || !fgrl::validate(lidar).empty()) {
+    std::fprintf(stderr, "usage: fgrl-sim-bench [STEPS [RAYS_PER_BEAM]]\n");
     return 2;
   }
   const fgrl::RobotProfile profile = *fgrl::robot_profile_by_name("paper");
-  const fgrl::LidarConfig lidar;
   const fgrl::WorldSpec spec = thirty_boxes(7);
   std::vector<float> ranges(static_cast<size_t>(lidar.beams));
   double checksum = 0.0;
@@ -72,8 +74,9 @@ int main(int argc, char **argv) {
   std::printf(
       "{\"core_steps_per_s\": %.0f, \"step_and_scan_us\": %.3f, \"scan_us\": "
       "%.3f, "
-      "\"steps\": %ld, \"obstacles\": 30, \"beams\": %d, \"checksum\": %.3f}\n",
+      "\"steps\": %ld, \"obstacles\": 30, \"beams\": %d, \"rays_per_beam\": "
+      "%d, \"checksum\": %.3f}\n",
       steps / total_s, 1e6 * total_s / steps, 1e6 * scan_s / steps, steps,
-      lidar.beams, checksum);
+      lidar.beams, lidar.rays_per_beam, checksum);
   return 0;
 }

@@ -1,7 +1,8 @@
 """fgrl-bench sim: the simulator's speed, without and with LCM.
 
 core_steps_per_s: robot-steps per second of Box2D plus a 24-beam scan among
-30 obstacles, one thread, no transport (cpp/build/fgrl-sim-bench).
+30 obstacles, one thread, no transport (cpp/build/fgrl-sim-bench), with the
+default rays per beam; core_steps_per_s_1ray the same with one ray per beam.
 lcm_steps_per_s_1: lockstep steps per second seen by one Python client.
 lcm_steps_per_s_4: the sum over four clients, one process and one world each.
 """
@@ -23,8 +24,9 @@ from fgrl.world import reset_message
 EPISODE_STEPS = 500  # reset every so often, as training does
 
 
-def core(steps: int) -> dict:
-    out = subprocess.run([str(paths.sim_bench_binary()), str(steps)], capture_output=True, text=True, check=True)
+def core(steps: int, *rays_per_beam: int) -> dict:
+    argv = [str(paths.sim_bench_binary()), str(steps), *map(str, rays_per_beam)]
+    out = subprocess.run(argv, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -73,6 +75,7 @@ def many(clients: int, lcm_url: str | None, duration_s: float) -> float:
 def run(args) -> dict:
     results = {"core": core(args.core_steps)}
     results["core_steps_per_s"] = results["core"]["core_steps_per_s"]
+    results["core_steps_per_s_1ray"] = core(args.core_steps, 1)["core_steps_per_s"]
     with private_network_or_default() as lcm_url:
         sim = start_sim(lcm_url=lcm_url, prefix="fgrl", stderr=subprocess.DEVNULL)
         try:
@@ -92,9 +95,10 @@ def add_arguments(p) -> None:
 
 def report(r: dict) -> list[str]:
     return [
-        "core (Box2D step + 24-beam scan, 30 obstacles, 1 thread): "
+        f"core (Box2D step + 24-beam scan of {r['core']['rays_per_beam']} rays per beam, 30 obstacles, 1 thread): "
         f"{r['core_steps_per_s']:,.0f} robot-steps/s "
-        f"({r['core']['step_and_scan_us']:.2f} us per step, of which scan {r['core']['scan_us']:.2f} us)",
+        f"({r['core']['step_and_scan_us']:.2f} us per step, of which scan {r['core']['scan_us']:.2f} us); "
+        f"one ray per beam {r['core_steps_per_s_1ray']:,.0f}",
         f"lockstep over LCM, 1 Python client:  {r['lcm_steps_per_s_1']:,} steps/s",
         f"lockstep over LCM, 4 Python clients: {r['lcm_steps_per_s_4']:,} steps/s in all",
     ]
