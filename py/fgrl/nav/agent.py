@@ -187,7 +187,7 @@ class Learner:
             width = 2 if self.config.td3.velocity_augmentation_turn else 1  # (v, w) or v alone
             draw = self.rng.uniform((0.0, -1.0)[:width], (1.0, 1.0)[:width], size=(n, width)).astype(np.float32)
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
-            obs = obs.clone()
+            # In place: obs is this batch's own tensor (a fresh gather from the buffer, or mirror_some's).
             obs[rows, beams + 2 : beams + 2 + width] = torch.from_numpy(draw).to(obs.device)
         return obs, action, reward, next_obs, discount
 

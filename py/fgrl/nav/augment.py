@@ -13,6 +13,8 @@ dithered between the two directions at the boundary (docs/results.md).
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 
@@ -24,15 +26,28 @@ def mirror_permutation(beams: int) -> tuple[list[int], list[float]]:
     return index, sign
 
 
+@functools.lru_cache(maxsize=8)
+def _mirror_tensors(beams: int, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
+    # Built once: a Python-list index and a fresh sign tensor per batch cost more than the
+    # arithmetic (143 against 55 us per 256-transition batch; docs/benchmarks.md).
+    index, sign = mirror_permutation(beams)
+    return torch.tensor(index, device=device), torch.tensor(sign, dtype=dtype, device=device)
+
+
+@functools.lru_cache(maxsize=8)
+def _action_sign(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    return torch.tensor([1.0, -1.0], dtype=dtype, device=device)
+
+
 def mirror_observations(obs: torch.Tensor, beams: int) -> torch.Tensor:
     """The mirror image of a batch of observations, shape (n, beams + 4)."""
-    index, sign = mirror_permutation(beams)
-    return obs[:, index] * obs.new_tensor(sign)
+    index, sign = _mirror_tensors(beams, obs.dtype, obs.device)
+    return obs.index_select(1, index) * sign
 
 
 def mirror_actions(action: torch.Tensor) -> torch.Tensor:
     """(v, w) -> (v, -w), on the policy's [-1, 1] scale (v's mapping is symmetric in w)."""
-    return action * action.new_tensor([1.0, -1.0])
+    return action * _action_sign(action.dtype, action.device)
 
 
 def mirror_some(obs, action, next_obs, rows: torch.Tensor, beams: int):
