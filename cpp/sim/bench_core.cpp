@@ -66,17 +66,34 @@ int main(int argc, char **argv) {
   }
   const double total_s = seconds_since(t0);
 
-  const auto t1 = std::chrono::steady_clock::now();
-  for (long i = 0; i < steps; ++i)
+  // Scans along a second drive, each state scanned twice, with the culled
+  // scan() and with b2World::RayCast for every ray, timed apart: the speed-up
+  // of culling on the same states, and a check that both read the same.
+  std::vector<float> reference(ranges.size());
+  double culled_s = 0.0, unculled_s = 0.0;
+  long differing = 0;
+  world = std::make_unique<fgrl::World>(spec, profile, lidar, 1);
+  for (long i = 0; i < steps; ++i) {
+    if (i % 500 == 0)
+      world = std::make_unique<fgrl::World>(spec, profile, lidar, i);
+    world->set_command(0, 0.6, std::sin(i * 0.01));
+    world->step(1.0 / 30.0);
+    const auto a = std::chrono::steady_clock::now();
     world->scan(0, ranges.data());
-  const double scan_s = seconds_since(t1);
+    const auto b = std::chrono::steady_clock::now();
+    world->scan_unculled(0, reference.data());
+    culled_s += std::chrono::duration<double>(b - a).count();
+    unculled_s += seconds_since(b);
+    differing += ranges != reference;
+  }
 
   std::printf(
       "{\"core_steps_per_s\": %.0f, \"step_and_scan_us\": %.3f, \"scan_us\": "
-      "%.3f, "
+      "%.3f, \"unculled_scan_us\": %.3f, \"scans_differing\": %ld, "
       "\"steps\": %ld, \"obstacles\": 30, \"beams\": %d, \"rays_per_beam\": "
       "%d, \"checksum\": %.3f}\n",
-      steps / total_s, 1e6 * total_s / steps, 1e6 * scan_s / steps, steps,
-      lidar.beams, lidar.rays_per_beam, checksum);
+      steps / total_s, 1e6 * total_s / steps, 1e6 * culled_s / steps,
+      1e6 * unculled_s / steps, differing, steps, lidar.beams,
+      lidar.rays_per_beam, checksum);
   return 0;
 }

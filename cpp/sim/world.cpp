@@ -242,26 +242,164 @@ void World::step(double dt) {
                kPositionIterations);
 }
 
+namespace {
+
+// Every fixture whose bounding box overlaps a box, but one, with each child
+// shape (a chain's edges) apart.
+class Overlapping : public b2QueryCallback {
+public:
+  Overlapping(const b2Fixture *ignore,
+              std::vector<std::pair<b2Fixture *, int>> &out)
+      : ignore_(ignore), out_(out) {}
+  bool ReportFixture(b2Fixture *fixture) override {
+    if (fixture == ignore_)
+      return true;
+    for (int c = 0; c < fixture->GetShape()->GetChildCount(); ++c)
+      out_.emplace_back(fixture, c);
+    return true;
+  }
+
+private:
+  const b2Fixture *ignore_;
+  std::vector<std::pair<b2Fixture *, int>> &out_;
+};
+
+} // namespace
+
 void World::scan(size_t i, float *out) {
+  const Robot &r = robots_[i];
+  const int rays = lidar_.rays_per_beam;
+  const int total = lidar_.beams * rays;
+  const double sector = lidar_.angle_increment();
+  cast_.assign(static_cast<size_t>(total), 1.0f);
+  cast_rays(r, total, sector, rays);
+  finish_scan(cast_.data(), out);
+}
+
+void World::scan_unculled(size_t i, float *out) {
   const Robot &r = robots_[i];
   const b2Vec2 origin = r.body->GetPosition();
   const double yaw = r.body->GetAngle();
   const double range_max = lidar_.range_max;
-  const bool noisy = lidar_.noise_std > 0.0 || lidar_.dropout > 0.0;
   const int rays = lidar_.rays_per_beam;
   const double sector = lidar_.angle_increment();
-  for (int k = 0; k < lidar_.beams; ++k) {
-    const double centre = yaw + lidar_.angle_min() + k * sector;
-    float fraction = 1.0f;
+  cast_.assign(static_cast<size_t>(lidar_.beams * rays), 1.0f);
+  for (int k = 0; k < lidar_.beams; ++k)
     for (int j = 0; j < rays; ++j) {
-      // Evenly over the sector; with one ray exactly at the beam's angle.
-      const double a = centre + ((j + 0.5) / rays - 0.5) * sector;
+      const double a = ray_angle(yaw, k, j, sector, rays);
       const b2Vec2 end(origin.x + float(range_max * std::cos(a)),
                        origin.y + float(range_max * std::sin(a)));
       ClosestHit hit(r.fixture);
       world_->RayCast(&hit, origin, end);
-      fraction = std::min(fraction, hit.fraction());
+      cast_[size_t(k * rays + j)] = hit.fraction();
     }
+  finish_scan(cast_.data(), out);
+}
+
+double World::ray_angle(double yaw, int k, int j, double sector,
+                        int rays) const {
+  // Evenly over beam k's sector; with one ray exactly at the beam's angle.
+  const double centre = yaw + lidar_.angle_min() + k * sector;
+  return centre + ((j + 0.5) / rays - 0.5) * sector;
+}
+
+// The same rays as b2World::RayCast would cast, against only the shapes whose
+// bounding box each ray can meet: the rays are evenly spaced in angle, so a
+// box seen from the robot covers a run of them. Each hit is the shape's own
+// b2Fixture::RayCast, so the fractions are those of the world's ray cast to
+// the bit (tests: RayCast.TheCulledScanIsTheWorldsRayCastBitForBit).
+void World::cast_rays(const Robot &r, int total, double sector, int rays) {
+  const b2Vec2 origin = r.body->GetPosition();
+  const double yaw = r.body->GetAngle();
+  const double range_max = lidar_.range_max;
+  const float reach = static_cast<float>(range_max);
+  b2AABB box;
+  box.lowerBound = origin - b2Vec2(reach, reach);
+  box.upperBound = origin + b2Vec2(reach, reach);
+  candidates_.clear();
+  Overlapping query(r.fixture, candidates_);
+  world_->QueryAABB(&query, box);
+  // Nearest first: a ray that already hit something closer than a shape's
+  // box skips that shape.
+  reachable_.clear();
+  for (const auto &[fixture, child] : candidates_) {
+    b2AABB aabb;
+    fixture->GetShape()->ComputeAABB(&aabb, fixture->GetBody()->GetTransform(),
+                                     child);
+    const double lx = aabb.lowerBound.x - origin.x,
+                 ly = aabb.lowerBound.y - origin.y;
+    const double ux = aabb.upperBound.x - origin.x,
+                 uy = aabb.upperBound.y - origin.y;
+    const double nx = std::max({lx, 0.0, -ux}), ny = std::max({ly, 0.0, -uy});
+    const double nearest = std::sqrt(nx * nx + ny * ny);
+    if (nearest <= range_max)
+      reachable_.push_back({nearest, lx, ly, ux, uy, fixture, child});
+  }
+  std::sort(reachable_.begin(), reachable_.end(),
+            [](const Reachable &a, const Reachable &b) {
+              return a.nearest < b.nearest;
+            });
+  const double step = sector / rays; // angle between neighbouring rays
+  // Ray m points at first + m * step (relative to the heading), up to rounding.
+  const double first = lidar_.angle_min() - sector / 2.0 + step / 2.0;
+  const double margin = 1e-3; // [rad], far above float rounding of a ray
+  std::vector<float> &best = cast_;
+  ends_.assign(static_cast<size_t>(total),
+               b2Vec2(NAN, NAN)); // made when needed
+  for (const Reachable &c : reachable_) {
+    int m_lo = 0, m_hi = total - 1;
+    if (c.nearest > 0.0) {
+      // The origin is outside the box: a circle around it spans
+      // +-asin(radius / distance), less than pi, seen from the origin.
+      const double cx = 0.5 * (c.lx + c.ux), cy = 0.5 * (c.ly + c.uy);
+      const double d = std::hypot(cx, cy);
+      const double radius = 0.5 * std::hypot(c.ux - c.lx, c.uy - c.ly);
+      if (radius < d) {
+        const double half = std::asin(radius / d) + margin;
+        const double centre = wrap_angle(std::atan2(cy, cx) - yaw);
+        m_lo = total;
+        m_hi = -1;
+        for (double shift : {-2.0 * M_PI, 0.0, 2.0 * M_PI}) {
+          const double a0 = centre + shift - half - first;
+          const double a1 = centre + shift + half - first;
+          const int from = std::max(0, int(std::ceil(a0 / step)));
+          const int to = std::min(total - 1, int(std::floor(a1 / step)));
+          if (from <= to) {
+            m_lo = std::min(m_lo, from);
+            m_hi = std::max(m_hi, to);
+          }
+        }
+      }
+    }
+    const float skip = static_cast<float>(c.nearest / range_max);
+    for (int m = m_lo; m <= m_hi; ++m) {
+      if (best[size_t(m)] < skip)
+        continue; // this ray hit something nearer than the whole box
+      b2Vec2 &end = ends_[size_t(m)];
+      if (std::isnan(end.x)) {
+        const double a = ray_angle(yaw, m / rays, m % rays, sector, rays);
+        end = b2Vec2(origin.x + float(range_max * std::cos(a)),
+                     origin.y + float(range_max * std::sin(a)));
+      }
+      b2RayCastInput input;
+      input.p1 = origin;
+      input.p2 = end;
+      input.maxFraction = best[size_t(m)];
+      b2RayCastOutput hit;
+      if (c.fixture->RayCast(&hit, input, c.child))
+        best[size_t(m)] = std::min(best[size_t(m)], hit.fraction);
+    }
+  }
+}
+
+void World::finish_scan(const float *fractions, float *out) {
+  const int rays = lidar_.rays_per_beam;
+  const double range_max = lidar_.range_max;
+  const bool noisy = lidar_.noise_std > 0.0 || lidar_.dropout > 0.0;
+  for (int k = 0; k < lidar_.beams; ++k) {
+    float fraction = 1.0f;
+    for (int j = 0; j < rays; ++j)
+      fraction = std::min(fraction, fractions[k * rays + j]);
     double range = fraction * range_max;
     if (noisy && fraction < 1.0f) {
       if (lidar_.dropout > 0.0 && rng_.uniform() < lidar_.dropout)

@@ -6,6 +6,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "rng.hpp"
@@ -15,6 +16,7 @@
 class b2World;
 class b2Body;
 class b2Fixture;
+struct b2Vec2;
 
 namespace fgrl {
 
@@ -62,6 +64,9 @@ public:
 
   // Writes lidar().beams ranges of robot i into out [m].
   void scan(size_t i, float *out);
+  // The same scan, every ray cast through the whole world (b2World::RayCast):
+  // the reference scan() is tested against, and the benchmark's baseline.
+  void scan_unculled(size_t i, float *out);
 
   RobotState state(size_t i) const;
 
@@ -75,6 +80,9 @@ private:
     double drive_yaw = 0.0;  // heading the last step drove along [rad]
   };
 
+  double ray_angle(double yaw, int k, int j, double sector, int rays) const;
+  void cast_rays(const Robot &r, int total, double sector, int rays);
+  void finish_scan(const float *fractions, float *out);
   void add_arena(const WorldSpec &spec);
   void add_obstacle(const ObstacleSpec &o);
   void check_starts(const WorldSpec &spec);
@@ -85,6 +93,16 @@ private:
   std::unique_ptr<b2World> world_;
   b2Body *ground_ = nullptr;
   std::vector<Robot> robots_;
+  std::vector<float> cast_; // a scan's ray fractions, reused
+  std::vector<std::pair<b2Fixture *, int>> candidates_; // what a scan may hit
+  struct Reachable {
+    double nearest;        // distance from the LiDAR to the box [m]
+    double lx, ly, ux, uy; // the box, relative to the LiDAR [m]
+    b2Fixture *fixture;
+    int child;
+  };
+  std::vector<Reachable> reachable_; // of those, what is in range
+  std::vector<b2Vec2> ends_;         // where each ray of a scan ends [m]
   std::vector<std::vector<Vec2>>
       loops_; // CLOSED_LOOP outlines, for start checks
 };

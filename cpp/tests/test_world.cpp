@@ -217,6 +217,59 @@ TEST(RayCast, ManyShapesAtOnce) {
   expect_scan_matches(spec, lidar);
 }
 
+// scan() casts each ray only against the shapes whose box it can meet; what
+// it reads must be b2World::RayCast's answer to the bit, for every LiDAR.
+TEST(RayCast, TheCulledScanIsTheWorldsRayCastBitForBit) {
+  fgrl::Rng rng(5);
+  struct Lidar {
+    int beams, rays;
+    double fov;
+  };
+  for (const Lidar &l : {Lidar{24, 8, M_PI}, Lidar{24, 1, M_PI},
+                         Lidar{180, 3, 2 * M_PI}, Lidar{7, 5, 4.0}}) {
+    LidarConfig lidar;
+    lidar.beams = l.beams;
+    lidar.rays_per_beam = l.rays;
+    lidar.fov = l.fov;
+    for (int trial = 0; trial < 20; ++trial) {
+      std::vector<ObstacleSpec> obstacles;
+      for (int n = 0; n < 12; ++n) {
+        const double cx = 0.7 + 8.6 * rng.uniform(),
+                     cy = 0.7 + 8.6 * rng.uniform();
+        if (std::hypot(cx - 5.0, cy - 5.0) < 1.8)
+          continue; // keep the robots' starts clear
+        const double h = 0.02 + 0.4 * rng.uniform();
+        if (n % 3 == 0)
+          obstacles.push_back(circle(cx, cy, h));
+        else if (n % 3 == 1)
+          obstacles.push_back(polygon({{cx - h, cy - h},
+                                       {cx + h, cy - 0.5 * h},
+                                       {cx + 0.3 * h, cy + h}}));
+        else
+          obstacles.push_back(loop({{cx - h, cy - h},
+                                    {cx + h, cy - h},
+                                    {cx + h, cy + h},
+                                    {cx, cy},
+                                    {cx - h, cy + h}}));
+      }
+      WorldSpec spec =
+          arena_with(obstacles, 5.0, 5.0, 2 * M_PI * rng.uniform());
+      spec.robots.push_back({"r1", 5.0 + 0.6, 5.0 - 0.6, 0.0, 1.0, 1.0});
+      World world(spec, paper(), lidar, 1);
+      std::vector<float> culled(size_t(l.beams)), reference(size_t(l.beams));
+      for (int s = 0; s < 40; ++s) { // drive about, so that poses vary
+        world.set_command(0, 0.8, std::sin(0.3 * s + trial));
+        world.step(kDt);
+        world.scan(0, culled.data());
+        world.scan_unculled(0, reference.data());
+        ASSERT_EQ(culled, reference)
+            << l.beams << " beams, " << l.rays << " rays, trial " << trial
+            << ", step " << s;
+      }
+    }
+  }
+}
+
 TEST(RayCast, RobotsSeeEachOtherButNotThemselves) {
   LidarConfig lidar;
   lidar.rays_per_beam = 1; // the beam's own ray, against the hand-worked hit

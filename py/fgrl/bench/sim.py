@@ -3,6 +3,9 @@
 core_steps_per_s: robot-steps per second of Box2D plus a 24-beam scan among
 30 obstacles, one thread, no transport (cpp/build/fgrl-sim-bench), with the
 default rays per beam; core_steps_per_s_1ray the same with one ray per beam.
+core.unculled_scan_us: the same scans with every ray cast through the whole
+world (b2World::RayCast), the baseline of the culled scan (core.scan_us);
+core.scans_differing must be 0.
 lcm_steps_per_s_1: lockstep steps per second seen by one Python client.
 lcm_steps_per_s_4: the sum over four clients, one process and one world each.
 """
@@ -97,7 +100,8 @@ def report(r: dict) -> list[str]:
     return [
         f"core (Box2D step + 24-beam scan of {r['core']['rays_per_beam']} rays per beam, 30 obstacles, 1 thread): "
         f"{r['core_steps_per_s']:,.0f} robot-steps/s "
-        f"({r['core']['step_and_scan_us']:.2f} us per step, of which scan {r['core']['scan_us']:.2f} us); "
+        f"({r['core']['step_and_scan_us']:.2f} us per step; a scan {r['core']['scan_us']:.2f} us, "
+        f"{r['core']['unculled_scan_us']:.2f} us unculled, {r['core']['scans_differing']} differing); "
         f"one ray per beam {r['core_steps_per_s_1ray']:,.0f}",
         f"lockstep over LCM, 1 Python client:  {r['lcm_steps_per_s_1']:,} steps/s",
         f"lockstep over LCM, 4 Python clients: {r['lcm_steps_per_s_4']:,} steps/s in all",
