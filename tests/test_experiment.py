@@ -33,6 +33,9 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
     assert json.loads((out / "seed-0" / "provenance.json").read_text())["date"]
     assert "- seed-0: evaluated " in report  # which code and machine made the numbers
+    from fgrl.nav.config import TaskConfig
+
+    assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the models learned with
 
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.

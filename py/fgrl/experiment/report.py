@@ -135,6 +135,19 @@ def ordering(evals) -> list[str]:
     return lines
 
 
+def _lidar_models(out: Path) -> list[int]:
+    """The rays per beam the experiment's models learned with (docs/simulator.md)."""
+    from fgrl.nav.policy import PolicyError, load_policy
+
+    found = set()
+    for path in sorted(out.glob("seed-*/models/*.pt")):
+        try:
+            found.add(load_policy(path).task.rays_per_beam)
+        except PolicyError:
+            continue
+    return sorted(found)
+
+
 def write_report(out: Path, trainings) -> None:
     evals = load_evaluations(out)
     seeds = sorted({t.seed for t in trainings})
@@ -154,6 +167,10 @@ def write_report(out: Path, trainings) -> None:
         dirty = " (with uncommitted changes)" if p.get("uncommitted_changes") else ""
         parts.append(f"- {path.parent.name}: evaluated {p.get('date')} on {p.get('host')} ({p.get('cpus')} CPUs), "
                      f"code {str(p.get('commit'))[:12]}{dirty}")  # fmt: skip
+    rays = _lidar_models(out)
+    if rays:
+        parts.append(f"- LiDAR: {' and '.join(map(str, rays))} ray(s) per beam (`fgrl-sim --rays-per-beam`, "
+                     "as the models' files record it)")  # fmt: skip
     parts.append("")
     if not evals:
         parts.append("No evaluation yet.")
