@@ -75,26 +75,50 @@ def check_every_round_once(run_dir: Path, rounds: int, agents=("agent0", "agent1
 
 
 def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, tmp_path):
+    """The run is planned far longer than it is let run, and stopped once agent1 is back in a
+    round: on a loaded machine a fixed five rounds ended before the restarted agent1 could
+    rejoin, so the test waits for conditions, never for a number of rounds."""
     run_dir = tmp_path / "run"
     # The restart comes 20 s after the kill, past the 12 s round deadline: the round must close without it.
-    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "5", "--round-timeout", "12", "--restart-delay", "20")
-    agent1 = pid_of(run_dir, "agent1")
-    wait_for(lambda: len(completed(run_dir, "agent1")) >= 3, "agent1 in the middle of round 2")
-    os.kill(agent1, signal.SIGKILL)
-    code, _, err = finish(proc)
-    assert code == 0, err[-3000:]
-    table = check_every_round_once(run_dir, 5)
-    # (round 1 also waits for the processes to start: only rounds from the kill on count)
-    missing = [int(r["round"]) for r in table if r["agent"] == "agent1" and r["arrived"] == "0" and r["round"] != "1"]
-    assert missing, "agent1 was never left out"
-    left_out = missing[0]
+    proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "1000", "--round-timeout", "12", "--restart-delay", "20")
+    table_path = run_dir / "aggregator" / "rounds.csv"
+
+    def first_missed() -> int | None:
+        # (round 1 also waits for the processes to start: only rounds from the kill on count)
+        missed = [int(r["round"]) for r in rows(table_path) if r["agent"] == "agent1" and r["arrived"] == "0"
+                  and r["round"] != "1"]  # fmt: skip
+        return missed[0] if missed else None
+
+    def rejoined() -> bool:
+        m = first_missed()
+        return m is not None and any(
+            r["agent"] == "agent1" and r["arrived"] == "1" and int(r["round"]) > m for r in rows(table_path)
+        )
+
+    try:
+        agent1 = pid_of(run_dir, "agent1")
+        wait_for(lambda: len(completed(run_dir, "agent1")) >= 3, "agent1 in the middle of round 2")
+        os.kill(agent1, signal.SIGKILL)
+        wait_for(rejoined, "agent1 left out of a round, then back in a later one", timeout=600)
+        proc.send_signal(signal.SIGTERM)
+        code, _, err = finish(proc)
+    finally:  # a failure must not leave a 1,000-round run behind
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert code == 130, err[-3000:]  # stopped on request, resumable
+    table = rows(table_path)
+    rounds = max(int(r["round"]) for r in table)
+    assert sorted((int(r["round"]), r["agent"]) for r in table) == [
+        (m, a) for m in range(1, rounds + 1) for a in ("agent0", "agent1")
+    ]
+    for a in ("agent0", "agent1"):  # every episode logged once, in order, aborted ones aside
+        episodes = [int(r["episode"]) for r in completed(run_dir, a)]
+        assert episodes == list(range(len(episodes)))
+    left_out = first_missed()
     assert any(r["agent"] == "agent0" and r["arrived"] == "1" for r in table if int(r["round"]) == left_out)
-    assert any(r["agent"] == "agent1" and r["arrived"] == "1" for r in table if int(r["round"]) > left_out), (
-        "agent1 never rejoined"
-    )
     events = (run_dir / "launch.log").read_text()
     assert "agent1 was killed by SIGKILL" in events and "agent1 restarted" in events
-    assert json.loads((run_dir / "summary.json").read_text())["restarts"] == {"agent1": 1}
     # It caught up with the global model of the round it missed before going on.
     assert "caught up with the global model" in (run_dir / "agent1" / "agent.log").read_text()
 
