@@ -35,7 +35,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert "- seed-0: evaluated " in report  # which code and machine made the numbers
     from fgrl.nav.config import TaskConfig
 
-    assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the models learned with
+    assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
 
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.

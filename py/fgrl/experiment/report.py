@@ -136,14 +136,13 @@ def ordering(evals) -> list[str]:
 
 
 def _lidar_models(out: Path) -> list[int]:
-    """The rays per beam the experiment's models learned with (docs/simulator.md)."""
-    from fgrl.nav.policy import PolicyError, load_policy
-
+    """The rays per beam the experiment's trainings ran with (each run's config.json; runs
+    from before the option had 1; docs/simulator.md)."""
     found = set()
-    for path in sorted(out.glob("seed-*/models/*.pt")):
+    for path in sorted(out.glob("seed-*/*/config.json")):
         try:
-            found.add(load_policy(path).task.rays_per_beam)
-        except PolicyError:
+            found.add(int(json.loads(path.read_text()).get("rays_per_beam", 1)))
+        except (OSError, ValueError, TypeError, AttributeError):
             continue
     return sorted(found)
 
@@ -170,7 +169,7 @@ def write_report(out: Path, trainings) -> None:
     rays = _lidar_models(out)
     if rays:
         parts.append(f"- LiDAR: {' and '.join(map(str, rays))} ray(s) per beam (`fgrl-sim --rays-per-beam`, "
-                     "as the models' files record it)")  # fmt: skip
+                     "as each run's config.json records it)")  # fmt: skip
     parts.append("")
     if not evals:
         parts.append("No evaluation yet.")
