@@ -12,6 +12,7 @@ import lcm
 import numpy as np
 import pytest
 from fgrl import channels, msgs, paths
+from fgrl.nav.config import MAX_RAYS_PER_BEAM
 from fgrl.simclient import ResetRejected, SimClient, SimulatorSilent
 from fgrl.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
 from geometry_oracle import expected_scan
@@ -76,7 +77,8 @@ def test_help_documents_every_option(lcm_bus):
         (["--bogus"], "unknown option --bogus"),
         (["--clock", "sometimes"], "--clock is lockstep or realtime"),
         (["--beams", "2.5"], "--beams must be an integer"),
-        (["--rays-per-beam", "0"], "--rays-per-beam must be an integer in [1, 64]"),
+        (["--rays-per-beam", "0"], f"--rays-per-beam must be an integer in [1, {MAX_RAYS_PER_BEAM}]"),
+        (["--rays-per-beam", str(MAX_RAYS_PER_BEAM + 1)], "--rays-per-beam must be an integer in"),
         (["--rate", "nan"], "--rate needs a finite number"),
         (["--profile", "tank"], "unknown --profile 'tank'"),
         (["--range-min", "5"], "range_min"),

@@ -227,8 +227,9 @@ int main(int argc, char **argv) {
       break;
     case kRaysPerBeam: {
       const double n = parse_number(name, optarg);
-      if (n != std::floor(n) || n < 1 || n > 64)
-        usage_error("--rays-per-beam must be an integer in [1, 64]");
+      if (n != std::floor(n) || n < 1 || n > fgrl::kMaxRaysPerBeam)
+        usage_error("--rays-per-beam must be an integer in [1, " +
+                    std::to_string(fgrl::kMaxRaysPerBeam) + "]");
       sim.lidar.rays_per_beam = static_cast<int>(n);
       break;
     }

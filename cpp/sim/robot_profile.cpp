@@ -42,8 +42,9 @@ std::string validate(const LidarConfig &l) {
     return "lidar noise_std must be >= 0";
   if (!(std::isfinite(l.dropout) && l.dropout >= 0.0 && l.dropout <= 1.0))
     return "lidar dropout must be in [0, 1]";
-  if (l.rays_per_beam < 1 || l.rays_per_beam > 64)
-    return "lidar rays_per_beam must be in [1, 64]";
+  if (l.rays_per_beam < 1 || l.rays_per_beam > kMaxRaysPerBeam)
+    return "lidar rays_per_beam must be in [1, " +
+           std::to_string(kMaxRaysPerBeam) + "]";
   return "";
 }
 

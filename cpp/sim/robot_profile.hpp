@@ -25,6 +25,9 @@ struct RobotProfile {
 std::optional<RobotProfile> robot_profile_by_name(const std::string &name);
 std::vector<std::string> robot_profile_names();
 
+// The most rays per beam (fgrl.nav.config.MAX_RAYS_PER_BEAM says the same).
+inline constexpr int kMaxRaysPerBeam = 64;
+
 // A planar LiDAR mounted at the robot's centre.
 struct LidarConfig {
   int beams = 24;

@@ -19,7 +19,7 @@ from pathlib import Path
 from fgrl import channels
 from fgrl.federated import GLOBAL_FILE
 from fgrl.federated.strategy import FGRL, options_problem
-from fgrl.nav.config import TaskConfig
+from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
 from fgrl.nav.files import atomic_write_text
 from fgrl.plots import read_episodes
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
@@ -80,8 +80,8 @@ def _next_free(path: Path) -> Path:
 def _rays_per_beam(args, run_dir: Path) -> tuple[int, str]:
     """The run's LiDAR model: a resumed run's own (runs from before the option had 1), else the flag's."""
     flag = args.rays_per_beam
-    if flag is not None and not 1 <= flag <= 64:
-        return 0, f"--rays-per-beam must be in [1, 64], not {flag}"
+    if flag is not None and not 1 <= flag <= MAX_RAYS_PER_BEAM:
+        return 0, f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {flag}"
     saved = None
     if args.resume and (run_dir / "config.json").is_file():
         try:

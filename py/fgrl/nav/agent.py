@@ -20,7 +20,7 @@ import torch
 
 from fgrl import channels
 from fgrl.nav.augment import mirror_some
-from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
+from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
 from fgrl.nav.outcomes import ABORTED
@@ -514,8 +514,11 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    if not 1 <= args.rays_per_beam <= 64:
-        print(f"fgrl-agent: error: --rays-per-beam must be in [1, 64], not {args.rays_per_beam}", file=sys.stderr)
+    if not 1 <= args.rays_per_beam <= MAX_RAYS_PER_BEAM:
+        print(
+            f"fgrl-agent: error: --rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {args.rays_per_beam}",
+            file=sys.stderr,
+        )
         return 2
     fractions = {"--mirror-augmentation": args.mirror_augmentation}
     fractions["--velocity-augmentation"] = args.velocity_augmentation

@@ -9,6 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+MAX_RAYS_PER_BEAM = 64
+"""The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
+
 
 @dataclass(frozen=True)
 class RewardConfig:
