@@ -8,7 +8,8 @@ steps of successful episodes, as a table and, with --json, as
 {model: {env: {success_rate, collision_rate, timeout_rate, avg_success_steps, episodes}}}.
 
 fgrl-eval starts its own simulator (in a private network namespace when it may),
-so it never disturbs a training on the same machine.
+so it never disturbs a training on the same machine, with the LiDAR model each policy
+file records (fgrl-sim --rays-per-beam; one simulator per model among the policies).
 """
 
 from __future__ import annotations
