@@ -82,15 +82,19 @@ def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, 
     # The restart comes 20 s after the kill, past the 12 s round deadline: the round must close without it.
     proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "1000", "--round-timeout", "12", "--restart-delay", "20")
     table_path = run_dir / "aggregator" / "rounds.csv"
+    killed_after = 0  # the last round closed when agent1 was killed
 
-    def first_missed() -> int | None:
-        # (round 1 also waits for the processes to start: only rounds from the kill on count)
-        missed = [int(r["round"]) for r in rows(table_path) if r["agent"] == "agent1" and r["arrived"] == "0"
-                  and r["round"] != "1"]  # fmt: skip
-        return missed[0] if missed else None
+    def left_out() -> int | None:
+        """The first round after the kill that closed with agent0's model and without agent1's (on a
+        loaded machine the first rounds may close without either: slow starts are not the kill)."""
+        table = rows(table_path)
+        arrived = {(int(r["round"]), r["agent"]) for r in table if r["arrived"] == "1"}
+        closed = sorted({int(r["round"]) for r in table})
+        return next((m for m in closed if m > killed_after and (m, "agent0") in arrived
+                     and (m, "agent1") not in arrived), None)  # fmt: skip
 
     def rejoined() -> bool:
-        m = first_missed()
+        m = left_out()
         return m is not None and any(
             r["agent"] == "agent1" and r["arrived"] == "1" and int(r["round"]) > m for r in rows(table_path)
         )
@@ -98,8 +102,9 @@ def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, 
     try:
         agent1 = pid_of(run_dir, "agent1")
         wait_for(lambda: len(completed(run_dir, "agent1")) >= 3, "agent1 in the middle of round 2")
+        killed_after = max((int(r["round"]) for r in rows(table_path)), default=0)
         os.kill(agent1, signal.SIGKILL)
-        wait_for(rejoined, "agent1 left out of a round, then back in a later one", timeout=600)
+        wait_for(rejoined, "a round closed without agent1, then agent1 back in a later one", timeout=600)
         proc.send_signal(signal.SIGTERM)
         code, _, err = finish(proc)
     finally:  # a failure must not leave a 1,000-round run behind
@@ -115,8 +120,6 @@ def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, 
     for a in ("agent0", "agent1"):  # every episode logged once, in order, aborted ones aside
         episodes = [int(r["episode"]) for r in completed(run_dir, a)]
         assert episodes == list(range(len(episodes)))
-    left_out = first_missed()
-    assert any(r["agent"] == "agent0" and r["arrived"] == "1" for r in table if int(r["round"]) == left_out)
     events = (run_dir / "launch.log").read_text()
     assert "agent1 was killed by SIGKILL" in events and "agent1 restarted" in events
     # It caught up with the global model of the round it missed before going on.
