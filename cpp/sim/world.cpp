@@ -242,65 +242,33 @@ void World::step(double dt) {
                kPositionIterations);
 }
 
-namespace {
-
-// Every fixture whose bounding box overlaps a box, but one, with each child
-// shape (a chain's edges) apart.
-class Overlapping : public b2QueryCallback {
-public:
-  Overlapping(const b2Fixture *ignore,
-              std::vector<std::pair<b2Fixture *, int>> &out)
-      : ignore_(ignore), out_(out) {}
-  bool ReportFixture(b2Fixture *fixture) override {
-    if (fixture == ignore_)
-      return true;
-    for (int c = 0; c < fixture->GetShape()->GetChildCount(); ++c)
-      out_.emplace_back(fixture, c);
-    return true;
-  }
-
-private:
-  const b2Fixture *ignore_;
-  std::vector<std::pair<b2Fixture *, int>> &out_;
-};
-
-} // namespace
-
 void World::scan(size_t i, float *out) {
-  const Robot &r = robots_[i];
-  const int rays = lidar_.rays_per_beam;
-  const int total = lidar_.beams * rays;
-  const double sector = lidar_.angle_increment();
-  cast_.assign(static_cast<size_t>(total), 1.0f);
-  cast_rays(r, total, sector, rays);
-  finish_scan(cast_.data(), out);
+  cast_rays(robots_[i]);
+  finish_scan(out);
 }
 
 void World::scan_unculled(size_t i, float *out) {
   const Robot &r = robots_[i];
   const b2Vec2 origin = r.body->GetPosition();
-  const double yaw = r.body->GetAngle();
-  const double range_max = lidar_.range_max;
-  const int rays = lidar_.rays_per_beam;
-  const double sector = lidar_.angle_increment();
-  cast_.assign(static_cast<size_t>(lidar_.beams * rays), 1.0f);
-  for (int k = 0; k < lidar_.beams; ++k)
-    for (int j = 0; j < rays; ++j) {
-      const double a = ray_angle(yaw, k, j, sector, rays);
-      const b2Vec2 end(origin.x + float(range_max * std::cos(a)),
-                       origin.y + float(range_max * std::sin(a)));
-      ClosestHit hit(r.fixture);
-      world_->RayCast(&hit, origin, end);
-      cast_[size_t(k * rays + j)] = hit.fraction();
-    }
-  finish_scan(cast_.data(), out);
+  cast_.resize(size_t(lidar_.beams * lidar_.rays_per_beam));
+  for (size_t m = 0; m < cast_.size(); ++m) {
+    ClosestHit hit(r.fixture);
+    world_->RayCast(&hit, origin, ray_end(origin, r.body->GetAngle(), int(m)));
+    cast_[m] = hit.fraction();
+  }
+  finish_scan(out);
 }
 
-double World::ray_angle(double yaw, int k, int j, double sector,
-                        int rays) const {
-  // Evenly over beam k's sector; with one ray exactly at the beam's angle.
-  const double centre = yaw + lidar_.angle_min() + k * sector;
-  return centre + ((j + 0.5) / rays - 0.5) * sector;
+b2Vec2 World::ray_end(const b2Vec2 &origin, double yaw, int m) const {
+  // Ray j of beam k (m = k * rays + j), evenly over the beam's sector; with
+  // one ray exactly at the beam's angle.
+  const int rays = lidar_.rays_per_beam;
+  const double sector = lidar_.angle_increment();
+  const double centre = yaw + lidar_.angle_min() + (m / rays) * sector;
+  const double a = centre + ((m % rays + 0.5) / rays - 0.5) * sector;
+  const double range_max = lidar_.range_max;
+  return b2Vec2(origin.x + float(range_max * std::cos(a)),
+                origin.y + float(range_max * std::sin(a)));
 }
 
 // The same rays as b2World::RayCast would cast, against only the shapes whose
@@ -308,44 +276,67 @@ double World::ray_angle(double yaw, int k, int j, double sector,
 // box seen from the robot covers a run of them. Each hit is the shape's own
 // b2Fixture::RayCast, so the fractions are those of the world's ray cast to
 // the bit (tests: RayCast.TheCulledScanIsTheWorldsRayCastBitForBit).
-void World::cast_rays(const Robot &r, int total, double sector, int rays) {
+void World::cast_rays(const Robot &r) {
   const b2Vec2 origin = r.body->GetPosition();
   const double yaw = r.body->GetAngle();
   const double range_max = lidar_.range_max;
+  const int rays = lidar_.rays_per_beam;
+  const int total = lidar_.beams * rays;
+  const double sector = lidar_.angle_increment();
+
+  // Every shape (each child of a chain apart) within range, but the robot's.
+  class InRange : public b2QueryCallback {
+  public:
+    InRange(const Robot &r, const b2Vec2 &origin, double range_max,
+            std::vector<Reachable> &out)
+        : r_(r), origin_(origin), range_max_(range_max), out_(out) {}
+    bool ReportFixture(b2Fixture *fixture) override {
+      if (fixture == r_.fixture)
+        return true;
+      for (int c = 0; c < fixture->GetShape()->GetChildCount(); ++c) {
+        b2AABB aabb;
+        fixture->GetShape()->ComputeAABB(&aabb,
+                                         fixture->GetBody()->GetTransform(), c);
+        const double lx = aabb.lowerBound.x - origin_.x,
+                     ly = aabb.lowerBound.y - origin_.y;
+        const double ux = aabb.upperBound.x - origin_.x,
+                     uy = aabb.upperBound.y - origin_.y;
+        const double nx = std::max({lx, 0.0, -ux}),
+                     ny = std::max({ly, 0.0, -uy});
+        const double nearest = std::sqrt(nx * nx + ny * ny);
+        if (nearest <= range_max_)
+          out_.push_back({nearest, lx, ly, ux, uy, fixture, c});
+      }
+      return true;
+    }
+
+  private:
+    const Robot &r_;
+    const b2Vec2 origin_;
+    const double range_max_;
+    std::vector<Reachable> &out_;
+  };
   const float reach = static_cast<float>(range_max);
   b2AABB box;
   box.lowerBound = origin - b2Vec2(reach, reach);
   box.upperBound = origin + b2Vec2(reach, reach);
-  candidates_.clear();
-  Overlapping query(r.fixture, candidates_);
+  reachable_.clear();
+  InRange query(r, origin, range_max, reachable_);
   world_->QueryAABB(&query, box);
   // Nearest first: a ray that already hit something closer than a shape's
   // box skips that shape.
-  reachable_.clear();
-  for (const auto &[fixture, child] : candidates_) {
-    b2AABB aabb;
-    fixture->GetShape()->ComputeAABB(&aabb, fixture->GetBody()->GetTransform(),
-                                     child);
-    const double lx = aabb.lowerBound.x - origin.x,
-                 ly = aabb.lowerBound.y - origin.y;
-    const double ux = aabb.upperBound.x - origin.x,
-                 uy = aabb.upperBound.y - origin.y;
-    const double nx = std::max({lx, 0.0, -ux}), ny = std::max({ly, 0.0, -uy});
-    const double nearest = std::sqrt(nx * nx + ny * ny);
-    if (nearest <= range_max)
-      reachable_.push_back({nearest, lx, ly, ux, uy, fixture, child});
-  }
   std::sort(reachable_.begin(), reachable_.end(),
             [](const Reachable &a, const Reachable &b) {
               return a.nearest < b.nearest;
             });
+
   const double step = sector / rays; // angle between neighbouring rays
   // Ray m points at first + m * step (relative to the heading), up to rounding.
   const double first = lidar_.angle_min() - sector / 2.0 + step / 2.0;
   const double margin = 1e-3; // [rad], far above float rounding of a ray
   std::vector<float> &best = cast_;
-  ends_.assign(static_cast<size_t>(total),
-               b2Vec2(NAN, NAN)); // made when needed
+  best.assign(size_t(total), 1.0f);
+  ends_.assign(size_t(total), b2Vec2(NAN, NAN)); // made when first needed
   for (const Reachable &c : reachable_) {
     int m_lo = 0, m_hi = total - 1;
     if (c.nearest > 0.0) {
@@ -376,11 +367,8 @@ void World::cast_rays(const Robot &r, int total, double sector, int rays) {
       if (best[size_t(m)] < skip)
         continue; // this ray hit something nearer than the whole box
       b2Vec2 &end = ends_[size_t(m)];
-      if (std::isnan(end.x)) {
-        const double a = ray_angle(yaw, m / rays, m % rays, sector, rays);
-        end = b2Vec2(origin.x + float(range_max * std::cos(a)),
-                     origin.y + float(range_max * std::sin(a)));
-      }
+      if (std::isnan(end.x))
+        end = ray_end(origin, yaw, m);
       b2RayCastInput input;
       input.p1 = origin;
       input.p2 = end;
@@ -392,7 +380,8 @@ void World::cast_rays(const Robot &r, int total, double sector, int rays) {
   }
 }
 
-void World::finish_scan(const float *fractions, float *out) {
+void World::finish_scan(float *out) {
+  const float *fractions = cast_.data();
   const int rays = lidar_.rays_per_beam;
   const double range_max = lidar_.range_max;
   const bool noisy = lidar_.noise_std > 0.0 || lidar_.dropout > 0.0;

@@ -6,7 +6,6 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "rng.hpp"
@@ -80,9 +79,12 @@ private:
     double drive_yaw = 0.0;  // heading the last step drove along [rad]
   };
 
-  double ray_angle(double yaw, int k, int j, double sector, int rays) const;
-  void cast_rays(const Robot &r, int total, double sector, int rays);
-  void finish_scan(const float *fractions, float *out);
+  // Where ray m of a scan from origin at heading yaw ends [m].
+  b2Vec2 ray_end(const b2Vec2 &origin, double yaw, int m) const;
+  // Fills cast_ with the fraction of the range each ray reaches.
+  void cast_rays(const Robot &r);
+  // The beams from cast_: each its rays' nearest hit, then noise and limits.
+  void finish_scan(float *out);
   void add_arena(const WorldSpec &spec);
   void add_obstacle(const ObstacleSpec &o);
   void check_starts(const WorldSpec &spec);
@@ -94,14 +96,13 @@ private:
   b2Body *ground_ = nullptr;
   std::vector<Robot> robots_;
   std::vector<float> cast_; // a scan's ray fractions, reused
-  std::vector<std::pair<b2Fixture *, int>> candidates_; // what a scan may hit
   struct Reachable {
     double nearest;        // distance from the LiDAR to the box [m]
     double lx, ly, ux, uy; // the box, relative to the LiDAR [m]
     b2Fixture *fixture;
     int child;
   };
-  std::vector<Reachable> reachable_; // of those, what is in range
+  std::vector<Reachable> reachable_; // the shapes a scan may hit
   std::vector<b2Vec2> ends_;         // where each ray of a scan ends [m]
   std::vector<std::vector<Vec2>>
       loops_; // CLOSED_LOOP outlines, for start checks

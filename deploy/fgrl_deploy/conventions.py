@@ -49,7 +49,6 @@ def policy_beams(
     clean = np.where(valid, np.minimum(r, range_max), range_max)
     spacing = fov / (beams - 1) if beams > 1 else 0.0
     targets = -fov / 2 + np.arange(beams) * spacing
-    covered = n * angle_increment >= 2 * math.pi - 1e-6
     if sector:
         # Signed angle of every reading from every beam, on the circle: (beams, n).
         angles = angle_min + np.arange(n) * angle_increment
@@ -63,6 +62,7 @@ def policy_beams(
     # Index of the reading nearest each target angle, on the circle.
     offsets = np.mod(targets - angle_min, 2 * math.pi)
     index = np.rint(offsets / angle_increment).astype(np.int64)
+    covered = n * angle_increment >= 2 * math.pi - 1e-6
     index = np.mod(index, n) if covered else index
     out = np.full(beams, range_max, dtype=np.float64)
     inside = (index >= 0) & (index < n)
