@@ -8,7 +8,7 @@ import time
 
 import torch
 from fgrl import channels, msgs
-from fgrl.federated.exchange import Exchange, pack_model, unpack_model
+from fgrl.federated.exchange import GAP_S, Exchange, pack_model, unpack_model
 from fgrl.nav.config import TD3Config
 from fgrl.nav.td3 import TD3
 
@@ -105,3 +105,89 @@ def test_a_corrupt_transfer_is_rejected_not_delivered(lcm_bus):
     t.join(10)
     assert got == []
     assert tr.rejected == {"aggregator"} and not tr.confirmed
+
+
+class ScriptedBus:
+    """An in-process stand-in for lcm.LCM: what is published is recorded, and handle_timeout
+    delivers the messages queued by the test (and, when `flood` is set, a fresh one every call:
+    a peer that never stops asking)."""
+
+    class _Sub:
+        def set_queue_capacity(self, n):
+            pass
+
+    def __init__(self):
+        self.handlers, self.queue, self.published, self.flood = {}, [], [], None
+
+    def subscribe(self, channel, handler):
+        self.handlers[channel] = handler
+        return self._Sub()
+
+    def unsubscribe(self, sub):
+        pass
+
+    def publish(self, channel, data):
+        self.published.append((channel, data))
+
+    def handle_timeout(self, ms):
+        if not self.queue and self.flood is None:
+            return 0
+        channel, data = self.queue.pop(0) if self.queue else self.flood()
+        self.handlers[channel](channel, data)
+        return 1
+
+
+def a_request(requester, sender, tid, kind, missing=()):
+    r = msgs.transfer_request_t()
+    r.utime, r.requester, r.sender, r.transfer_id, r.kind = 0, requester, sender, tid, kind
+    r.missing, r.num_missing = list(missing), len(missing)
+    return channels.transfer_requests("fgrl"), r.encode()
+
+
+def test_a_sender_asked_for_the_same_chunks_again_and_again_sends_each_once_and_keeps_its_deadline():
+    """Every receiver asks again each GAP_S while a resend is on its way; a sender that answered
+    each request in full, inside one loop that ran while requests came, never left that loop
+    (an aggregator stuck for minutes in one round, seen in CI under load)."""
+    bus = ScriptedBus()
+    sender = Exchange("aggregator", lc=bus, rate_bytes_per_s=1e12)
+    payload = pack_model({"w": torch.arange(40_000, dtype=torch.float32)})  # 10 chunks
+    tr = sender.start("GLOBAL", payload, kind=2, round=2, receivers={"agent0"})
+    tid, n = tr.chunks[0].transfer_id, len(tr.chunks)
+    bus.published.clear()
+    bus.queue = [a_request("agent0", "aggregator", tid, msgs.transfer_request_t.MISSING, range(n))] * 200
+    sender.poll(0)
+    resent = [msgs.model_chunk_t.decode(d).chunk_index for ch, d in bus.published if ch == "GLOBAL"]
+    assert sorted(resent) == list(range(n))  # 200 requests for every chunk: each sent once
+    # A peer that never stops asking: wait() still returns at its deadline.
+    bus.flood = lambda: a_request("agent0", "aggregator", tid, msgs.transfer_request_t.MISSING, range(n))
+    done = threading.Event()
+    threading.Thread(target=lambda: (sender.wait(tr, 0.2), done.set()), daemon=True).start()
+    assert done.wait(60), "wait() never returned while requests kept coming"
+
+
+def test_a_receiver_forgets_a_transfer_of_a_round_it_no_longer_takes():
+    """An agent that gave up on round 2's global model (its wait ended first) must not ask for
+    the rest of it from round 3 on: it would never take those chunks, and its requests kept the
+    aggregator re-sending forever."""
+    bus = ScriptedBus()
+    receiver = Exchange("agent0", lc=bus, receive=(channels.global_model("fgrl"),))
+    wanted = {"round": 2}
+    receiver.accept = lambda c: c.round == wanted["round"]
+    sender = Exchange("aggregator", lc=ScriptedBus(), rate_bytes_per_s=1e12)
+    tr = sender.start("unused", pack_model({"w": torch.zeros(40_000)}), kind=2, round=2, receivers={"agent0"})
+    bus.queue = [(channels.global_model("fgrl"), tr.chunks[0].encode())]  # the rest is lost
+    receiver.poll(0)
+    time.sleep(GAP_S * 2)
+    receiver.poll(0)
+
+    def missing_requests():
+        return [d for ch, d in bus.published if ch == channels.transfer_requests("fgrl")
+                and msgs.transfer_request_t.decode(d).kind == msgs.transfer_request_t.MISSING]  # fmt: skip
+
+    assert missing_requests(), "the receiver should ask for the chunks of a transfer it still takes"
+    bus.published.clear()
+    wanted["round"] = 3
+    for _ in range(3):
+        time.sleep(GAP_S * 2)
+        receiver.poll(0)
+    assert missing_requests() == [] and receiver.incoming == {}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -14,8 +16,27 @@ from fgrl import channels, msgs, paths
 from fgrl.simclient import SimClient
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _end_with_parent(parent: int) -> Callable[[], None] | None:
+    """A preexec_fn that has the kernel send the child SIGTERM when this process dies: a
+    program killed with SIGKILL (or crashing) cannot stop its children, and a run's simulator
+    and agents left behind would go on training and holding the bus."""
+    if not sys.platform.startswith("linux"):
+        return None
+
+    def arm() -> None:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # it died before the line above: nobody will send the signal
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return arm
+
+
 class Child:
-    """A process this program started; stop() ends it and only it."""
+    """A process this program started; stop() ends it and only it. It ends with this process,
+    too, however this process ends."""
 
     def __init__(
         self,
@@ -26,7 +47,14 @@ class Child:
         env: dict[str, str] | None = None,
     ) -> None:
         self.argv = list(argv)
-        self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr, env=env)
+        self.popen = subprocess.Popen(
+            self.argv,
+            stdin=subprocess.DEVNULL,
+            stdout=stdout,
+            stderr=stderr,
+            env=env,
+            preexec_fn=_end_with_parent(os.getpid()),
+        )
 
     @property
     def pid(self) -> int:

@@ -39,13 +39,23 @@ def finish(proc: subprocess.Popen, timeout: float = 300) -> tuple[int, str, str]
     return proc.returncode, out, err
 
 
-def wait_for(condition, what: str, timeout: float = 120) -> None:
+def wait_for(condition, what: str, timeout: float = 120, run_dir: Path | None = None) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if condition():
             return
         time.sleep(0.05)
-    pytest.fail(f"timed out waiting for {what}")
+    pytest.fail(f"timed out waiting for {what}" + (run_state(run_dir) if run_dir else ""))
+
+
+def run_state(run_dir: Path) -> str:
+    """The tails of a run's round table and logs, for a failure's message."""
+    parts = []
+    for name in ("aggregator/rounds.csv", "launch.log", "agent0/agent.log", "agent1/agent.log", "agent1/episodes.csv"):
+        path = run_dir / name
+        text = path.read_text(errors="replace") if path.exists() else "(none)"
+        parts.append(f"--- {name} (last 40 lines)\n" + "\n".join(text.splitlines()[-40:]))
+    return "\n" + "\n".join(parts)
 
 
 def rows(path: Path) -> list[dict]:
@@ -104,7 +114,7 @@ def test_a_killed_agent_is_left_out_of_its_round_restarted_and_rejoins(lcm_bus, 
         wait_for(lambda: len(completed(run_dir, "agent1")) >= 3, "agent1 in the middle of round 2")
         killed_after = max((int(r["round"]) for r in rows(table_path)), default=0)
         os.kill(agent1, signal.SIGKILL)
-        wait_for(rejoined, "a round closed without agent1, then agent1 back in a later one", timeout=600)
+        wait_for(rejoined, "a round closed without agent1, then agent1 back in a later one", 600, run_dir)
         proc.send_signal(signal.SIGTERM)
         code, _, err = finish(proc)
     finally:  # a failure must not leave a 1,000-round run behind

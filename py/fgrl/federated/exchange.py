@@ -34,6 +34,11 @@ GAP_S = 0.03  # a receiver asks for missing chunks after this long without news
 NUDGE_S = 0.25  # a sender repeats its last chunk after this long without an answer
 MAX_PAYLOAD_BYTES = 256 << 20  # far above any model here; a forged size is refused, not allocated
 TRANSFERS_PER_SENDER = 8  # incoming transfers remembered per sender; forged ids cannot fill memory
+# Messages handled per poll and seconds of re-sending per poll: a flood of requests (every
+# receiver asks again each GAP_S while a resend is still on its way) must never keep the loop
+# from its deadlines.
+MESSAGES_PER_POLL = 512
+RESEND_S_PER_POLL = 0.05
 
 
 def pack_model(tensors: dict[str, torch.Tensor]) -> bytes:
@@ -76,6 +81,9 @@ class Transfer:
     confirmed: set[str] = field(default_factory=set)
     rejected: set[str] = field(default_factory=set)
     last_news: float = 0.0
+    # Chunks asked for and not yet sent again, in the order asked (a dict as an ordered set):
+    # receivers that ask for the same chunks again and again get each one once.
+    requested: dict[int, None] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -179,9 +187,17 @@ class Exchange:
         elif r.kind == msgs.transfer_request_t.REJECTED:
             t.rejected.add(r.requester)
         elif r.kind == msgs.transfer_request_t.MISSING:
-            for i in r.missing:
-                if 0 <= i < len(t.chunks):
-                    self._send_chunk(t, t.chunks[i])
+            t.requested.update((i, None) for i in r.missing if 0 <= i < len(t.chunks))
+
+    def _send_requested(self) -> None:
+        """Sends requested chunks for at most RESEND_S_PER_POLL (paced, so this is also the
+        limit on what one poll sends); the rest wait for the next poll."""
+        end = time.monotonic() + RESEND_S_PER_POLL
+        for t in list(self.outgoing.values()):
+            while t.requested and time.monotonic() < end:
+                i = next(iter(t.requested))
+                del t.requested[i]
+                self._send_chunk(t, t.chunks[i])
 
     # -- receiving ---------------------------------------------------------------------
     def _answer(self, sender: str, tid: int, kind: int, missing: list[int] = ()) -> None:
@@ -252,14 +268,19 @@ class Exchange:
 
     # -- the loop ----------------------------------------------------------------------
     def _pump_nowait(self) -> None:
-        while self.lc.handle_timeout(0) > 0:
-            pass
+        for _ in range(MESSAGES_PER_POLL):
+            if self.lc.handle_timeout(0) <= 0:
+                return
 
     def poll(self, timeout_s: float = 0.01) -> None:
         """Handles what arrived (waiting up to timeout_s for the first), then the timers."""
         if self.lc.handle_timeout(max(0, int(timeout_s * 1000))) > 0:
             self._pump_nowait()
+        self._send_requested()
         now = time.monotonic()
+        # A transfer this receiver would no longer take (its round has passed) is forgotten, not
+        # asked for: asking for it again and again kept its sender busy forever.
+        self.incoming = {k: inc for k, inc in self.incoming.items() if inc.done or self.accept(inc.first)}
         for (sender, tid), inc in self.incoming.items():
             if not inc.done and now - inc.last_news > GAP_S:
                 missing = list(itertools.islice((i for i in range(inc.first.num_chunks) if i not in inc.chunks), 4000))
