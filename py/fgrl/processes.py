@@ -15,7 +15,6 @@ from typing import IO
 from fgrl import channels, msgs, paths
 from fgrl.simclient import SimClient
 
-
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
