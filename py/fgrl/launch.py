@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from fgrl import channels
-from fgrl.federated import GLOBAL_FILE
+from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
 from fgrl.nav.files import atomic_write_text
@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.algo != "td3":
                 argv_k += [
                     "--federated", "--episodes-per-round", str(args.episodes_per_round),
-                    "--round-timeout", str(args.round_timeout),
+                    "--round-timeout", str(global_model_wait_s(args.round_timeout)),
                     "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
                     "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
                 ]  # fmt: skip

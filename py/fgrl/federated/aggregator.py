@@ -21,7 +21,7 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
 from fgrl import channels, msgs
-from fgrl.federated import GLOBAL_FILE
+from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated.exchange import Exchange
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
 from fgrl.nav.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
@@ -180,7 +180,7 @@ class Aggregator:
             round=m,
             receivers=set(results) | set(rejected),  # a rejected agent still gets the global model
         )
-        self.exchange.wait(transfer, timeout_s=max(5.0, self.round_timeout_s / 4))
+        self.exchange.wait(transfer, timeout_s=confirmation_wait_s(self.round_timeout_s))
         self.exchange.forget(transfer)
         self._log(m, results, outcome, time.monotonic() - started, rejected=rejected)
         self._save(m)
