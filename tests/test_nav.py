@@ -469,6 +469,9 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
     for k in range(2):
         episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
         assert episodes == list(range(2 * total))
+    # The wall time counts both runs (the refused one started nothing and is not counted).
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["runs"] == 2 and summary["wall_s"] > summary["wall_s_last_run"] > 0
 
 
 def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():

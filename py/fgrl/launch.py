@@ -26,6 +26,31 @@ from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.scenarios import ScenarioError, resolve
 
 
+class RunClock:
+    """A run's wall time over all its runs (an interrupted run resumed with --resume goes on
+    counting), kept in RUN_DIR/wall.json every progress line and at the end."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.started = path, time.monotonic()
+        try:
+            saved = json.loads(path.read_text())
+            self.before_s, self.runs = float(saved["wall_s"]), int(saved["runs"]) + 1
+        except (OSError, ValueError, KeyError, TypeError):  # a first run (or a damaged file: start over)
+            self.before_s, self.runs = 0.0, 1
+
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self.started
+
+    def total_s(self) -> float:
+        return self.before_s + self.elapsed_s()
+
+    def save(self) -> None:
+        try:
+            atomic_write_text(self.path, json.dumps({"wall_s": round(self.total_s(), 1), "runs": self.runs}) + "\n")
+        except OSError:
+            pass  # a record of time, not of training: a full disk is reported by the checkpoints
+
+
 def _progress(run_dir: Path, agents: list[str], episodes: int, per_round: int) -> str:
     """Per agent: round, episodes done, success over its last 20 episodes."""
     parts = []
@@ -230,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
 
     signal.signal(signal.SIGTERM, stop)
-    started = time.monotonic()
+    clock = RunClock(run_dir / "wall.json")
     code = 0
     try:
         bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
@@ -332,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             for line in finished_rounds:
                 print(("\r" if sys.stdout.isatty() else "") + line, flush=True)
             if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
+                clock.save()
                 line = _progress(run_dir, agents, args.episodes, args.episodes_per_round)
                 print(
                     ("\r" + line) if sys.stdout.isatty() else line,
@@ -359,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
             proc.stop()
         for c in reversed(observers):
             c.stop()
+        clock.save()
     if stopping and code == 0:
         if args.role == "sim":
             print("\nfgrl-launch: simulator stopped", file=sys.stderr)
@@ -370,7 +397,9 @@ def main(argv: list[str] | None = None) -> int:
         "algo": args.algo,
         "agents": args.agents,
         "episodes": args.episodes,
-        "wall_s": round(time.monotonic() - started, 1),
+        "wall_s": round(clock.total_s(), 1),
+        "wall_s_last_run": round(clock.elapsed_s(), 1),
+        "runs": clock.runs,
         "restarts": {p.name: p.restarts for p in procs if p.restarts},
         "per_agent": {},
     }
