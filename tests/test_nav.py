@@ -174,30 +174,6 @@ def test_training_checkpoints_and_resumes(sim, lcm_bus, tmp_path):
     env.close()
 
 
-def a_training(lcm_bus, *, seed: int, update_thread: bool) -> tuple[list, dict]:
-    """Three short episodes from scratch: each episode's (outcome, steps, return), and the actor."""
-    env = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=TaskConfig(max_steps=90), layout_seed=seed)
-    config = dataclasses.replace(small_config(), seed=seed, update_thread=update_thread)
-    learner = Learner(env, config, None)
-    episodes = [learner.run_episode() for _ in range(3)]
-    learner.close()
-    env.close()
-    assert learner.td3.updates > 50  # the update thread had work to do
-    return [(e["outcome"], e["steps"], e["return"]) for e in episodes], learner.td3.actor.state_dict()
-
-
-def test_training_is_the_same_to_the_bit_with_the_updates_on_their_own_thread(sim, lcm_bus):
-    """The update thread and the one reading the scans meet before anything else touches the
-    networks, the replay or the random generator: the same seed gives the same episodes and
-    weights either way, and another seed another training."""
-    episodes, actor = a_training(lcm_bus, seed=5, update_thread=True)
-    inline_episodes, inline_actor = a_training(lcm_bus, seed=5, update_thread=False)
-    assert episodes == inline_episodes
-    assert all(torch.equal(actor[k], inline_actor[k]) for k in actor)
-    other_episodes, other_actor = a_training(lcm_bus, seed=6, update_thread=True)
-    assert other_episodes != episodes and not torch.equal(other_actor["net.0.weight"], actor["net.0.weight"])
-
-
 def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_path):
     from fgrl.nav.networks import Actor
     from fgrl.nav.policy import save_policy

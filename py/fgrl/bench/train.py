@@ -9,16 +9,13 @@ gemm_ceiling: the same FLOPs over the time of the update's matrix products alone
   between the products (Adam, ReLU masks, bias sums, Python) took no time.
 env_step_overhead: the fraction of a training step (act, LCM round trip to fgrl-sim,
   observation, reward, replay insert, sample, update) spent outside the TD3 update,
-  measured on a real training loop in env1: the wall time during which no update runs (the
-  updates run on their own thread while the scans are read, as fgrl-agent runs them;
-  --no-update-thread: in line). sample_fraction: the share of it that is the
+  measured on a real training loop in env1. sample_fraction: the share of it that is the
   learner's drawing (and augmenting) of the replay batch, which is learning, not the
   environment; env_overhead_without_sampling leaves it out.
 """
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import time
 
@@ -129,14 +126,14 @@ def measure_products(config: TD3Config, repeats: int = 100) -> float:
     return min(replay(repeats) for _ in range(3))
 
 
-def measure_overhead(steps: int, lcm_url: str | None, update_thread: bool = True) -> dict:
+def measure_overhead(steps: int, lcm_url: str | None) -> dict:
     from fgrl.nav.agent import Learner
     from fgrl.nav.env import NavEnv
 
     sim = start_sim(lcm_url=lcm_url, stderr=subprocess.DEVNULL)
     try:
         env = NavEnv("env1", robot="bench", lcm_url=lcm_url)
-        config = AgentConfig(td3=TD3Config(warmup_steps=256), update_thread=update_thread)
+        config = AgentConfig(td3=TD3Config(warmup_steps=256))
         learner = Learner(env, config, None)
         td3 = learner.td3
         spent = {"update": 0.0, "sample": 0.0}
@@ -161,7 +158,6 @@ def measure_overhead(steps: int, lcm_url: str | None, update_thread: bool = True
             learner.run_episode()
         total = time.perf_counter() - t0
         n = learner.total_steps - start_steps
-        learner.close()
         env.close()
     finally:
         sim.stop()
@@ -171,19 +167,12 @@ def measure_overhead(steps: int, lcm_url: str | None, update_thread: bool = True
         "env_overhead_without_sampling": round(1.0 - (spent["update"] + spent["sample"]) / total, 4),
         "training_steps_per_s": round(n / total, 1),
         "overhead_steps": n,
-        "update_thread": update_thread,
     }
 
 
 def add_arguments(p) -> None:
     p.add_argument("--seconds", type=float, default=10.0, help="length of the update measurement")
     p.add_argument("--steps", type=int, default=2000, help="training steps of the overhead measurement")
-    p.add_argument(
-        "--update-thread",
-        action=argparse.BooleanOptionalAction,
-        default=AgentConfig().update_thread,
-        help="the training loop's updates on their own thread, as fgrl-agent runs them (--no-update-thread: in line)",
-    )
 
 
 def run(args) -> dict:
@@ -206,7 +195,7 @@ def run(args) -> dict:
         "threads": torch.get_num_threads(),
     }
     with private_network_or_default() as url:
-        out.update(measure_overhead(args.steps, url, args.update_thread))
+        out.update(measure_overhead(args.steps, url))
     return out
 
 

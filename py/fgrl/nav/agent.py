@@ -13,7 +13,6 @@ import dataclasses
 import json
 import sys
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +64,6 @@ class Learner:
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
         self.global_round = 0  # the round of the last global model mixed in
-        self._update_thread: ThreadPoolExecutor | None = None  # started by the first update
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
 
@@ -193,31 +191,6 @@ class Learner:
             obs[rows, beams + 2 : beams + 2 + width] = torch.from_numpy(draw).to(obs.device)
         return obs, action, reward, next_obs, discount
 
-    def _updates(self, count: int, batch: int, device) -> None:
-        for _ in range(count):
-            self.td3.update(*self.sample(batch, device))
-
-    def _start_updates(self, count: int, batch: int, device) -> Future:
-        """The decision's updates, on the update thread (or done here: AgentConfig.update_thread
-        False); the caller waits for the result before the next action or replay insert."""
-        if not self.config.update_thread:
-            done: Future = Future()
-            self._updates(count, batch, device)
-            done.set_result(None)
-            return done
-        if self._update_thread is None:
-            # torch's thread count is per OS thread: the update thread must be told it too.
-            self._update_thread = ThreadPoolExecutor(
-                1, thread_name_prefix="td3-update", initializer=torch.set_num_threads, initargs=(self.config.threads,)
-            )
-        return self._update_thread.submit(self._updates, count, batch, device)
-
-    def close(self) -> None:
-        """Ends the update thread (the process's exit would wait for it anyway)."""
-        if self._update_thread is not None:
-            self._update_thread.shutdown()
-            self._update_thread = None
-
     def run_episode(self) -> dict:
         """One training episode on layout number self.episode; returns its record. If the
         simulator falls silent the record's outcome is ABORTED and self.episode stays."""
@@ -249,20 +222,16 @@ class Learner:
             # One command holds for the whole decision, and the previous decision's updates run
             # while the simulator computes its steps (fgrl-bench train: env_step_overhead).
             self.env.step_async(a, hold_steps=hold)
-            updating = None
             if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
-                updating = self._start_updates(c.updates_per_step, c.batch_size, device)
-            try:
-                for result in held_steps(self.env):
-                    _, r, _, _, step_info = result
-                    reward += g * (r - c.step_cost) * c.reward_scale
-                    ret += r
-                    # by the simulator's count: 2 where an observation inside the hold was lost
-                    g *= per_scan_gamma ** step_info["stepped"]
-                    self.total_steps += step_info["stepped"]
-            finally:  # the updates are done before anything reads the networks or writes the buffer
-                if updating is not None:
-                    updating.result()
+                for _ in range(c.updates_per_step):
+                    self.td3.update(*self.sample(c.batch_size, device))
+            for result in held_steps(self.env):
+                _, r, _, _, step_info = result
+                reward += g * (r - c.step_cost) * c.reward_scale
+                ret += r
+                # by the simulator's count: 2 where an observation inside the hold was lost
+                g *= per_scan_gamma ** step_info["stepped"]
+                self.total_steps += step_info["stepped"]
             next_obs, _, terminated, truncated, _ = result  # the decision's last step
             if c.discount_per_decision:
                 g = c.gamma
@@ -493,12 +462,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training")
     p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
     p.add_argument("--threads", type=int, default=d.threads, help="torch threads")
-    p.add_argument(
-        "--update-thread",
-        action=argparse.BooleanOptionalAction,
-        default=d.update_thread,
-        help="run the updates on a second thread while the scans arrive (the same training to the bit)",
-    )
     for name, kind, text in TD3_FLAGS:
         flag = "--" + name.replace("_", "-")
         if kind is bool:
@@ -575,7 +538,6 @@ def main(argv: list[str] | None = None) -> int:
         init_seed=args.init_seed,
         device=args.device,
         threads=args.threads,
-        update_thread=args.update_thread,
         eval_episodes=args.eval_episodes,
         td3=dataclasses.replace(
             TD3Config(),
@@ -644,7 +606,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
-        learner.close()
         env.close()
     return 0
 

@@ -196,11 +196,6 @@ class AgentConfig:
     """torch device: cpu or cuda."""
     threads: int = 1
     """torch threads (one agent per core)."""
-    update_thread: bool = True
-    """Run each decision's gradient updates on a second Python thread while this one waits for
-    and reads the decision's scans (torch releases the GIL inside its kernels). The two share
-    nothing until they meet before the transition is stored and the next action is chosen, so
-    training is the same to the bit either way (tests/test_nav.py); False: in line."""
     eval_episodes: int = 0
     """Greedy evaluation episodes after training (0: none)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
