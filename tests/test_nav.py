@@ -174,6 +174,27 @@ def test_training_checkpoints_and_resumes(sim, lcm_bus, tmp_path):
     env.close()
 
 
+def a_training(lcm_bus, seed: int) -> tuple[list, dict]:
+    """Three short episodes from scratch: each episode's (outcome, steps, return), and the actor."""
+    env = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=TaskConfig(max_steps=90), layout_seed=seed)
+    learner = Learner(env, dataclasses.replace(small_config(), seed=seed), None)
+    episodes = [learner.run_episode() for _ in range(3)]
+    env.close()
+    assert learner.td3.updates > 50  # it learned, not only acted
+    return [(e["outcome"], e["steps"], e["return"]) for e in episodes], learner.td3.actor.state_dict()
+
+
+def test_a_training_is_reproduced_to_the_bit_by_its_seed_and_not_by_another(sim, lcm_bus):
+    """Layouts, exploration noise, replay draws, target noise and the simulator's steps all
+    follow the seed: the same seed gives the same episodes and weights, another seed others."""
+    episodes, actor = a_training(lcm_bus, seed=5)
+    again_episodes, again_actor = a_training(lcm_bus, seed=5)
+    assert episodes == again_episodes
+    assert all(torch.equal(actor[k], again_actor[k]) for k in actor)
+    other_episodes, other_actor = a_training(lcm_bus, seed=6)
+    assert other_episodes != episodes and not torch.equal(other_actor["net.0.weight"], actor["net.0.weight"])
+
+
 def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_path):
     from fgrl.nav.networks import Actor
     from fgrl.nav.policy import save_policy
