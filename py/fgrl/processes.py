@@ -18,7 +18,7 @@ from fgrl.simclient import SimClient
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
-def _end_with_parent(parent: int) -> Callable[[], None] | None:
+def end_with_parent(parent: int) -> Callable[[], None] | None:
     """A preexec_fn that has the kernel send the child SIGTERM when this process dies: a
     program killed with SIGKILL (or crashing) cannot stop its children, and a run's simulator
     and agents left behind would go on training and holding the bus."""
@@ -52,7 +52,7 @@ class Child:
             stdout=stdout,
             stderr=stderr,
             env=env,
-            preexec_fn=_end_with_parent(os.getpid()),
+            preexec_fn=end_with_parent(os.getpid()),
         )
 
     @property

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fgrl.nav.files import atomic_write_text
+from fgrl.processes import end_with_parent
 
 
 @dataclass(frozen=True)
@@ -186,7 +187,14 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
             discard_if_stale(t, out)
             t.run_dir(out).mkdir(parents=True, exist_ok=True)
             log = (t.run_dir(out) / "launch.log").open("a")
-            proc = subprocess.Popen([*prefix, *launch_argv(t, out, args)], stdout=log, stderr=subprocess.STDOUT)
+            # A training ends with this runner, however it ends: one left behind would train on
+            # while a resumed runner started the same training again.
+            proc = subprocess.Popen(
+                [*prefix, *launch_argv(t, out, args)],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                preexec_fn=end_with_parent(os.getpid()),
+            )
             running.append((t, proc))
             busy += t.agents
             print(f"started  seed {t.seed} {t.name} ({t.agents} agents)", flush=True)
