@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 
 def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     out = tmp_path / "paper"
@@ -125,3 +127,25 @@ def test_a_runs_own_record_is_not_an_uncommitted_change_of_the_code(tmp_path):
     assert changed_besides(" M experiments/paper-old/x.md", tmp_path, record)  # a sibling is not the record
     assert changed_besides(own, tmp_path, None)
     assert not changed_besides("", tmp_path, record)
+
+
+def test_growth_summary_measures_how_far_the_weighting_is_from_a_plain_average():
+    from fgrl.experiment.report import growth_summary
+
+    def row(m, agent, g, eta, kept, arrived="1"):
+        return {"round": str(m), "agent": agent, "arrived": arrived, "g": g, "eta": eta, "kept": kept}
+
+    rows = [
+        row(1, "a", "", "1.0", "1"), row(1, "b", "", "1.0", "1"),  # round 1: a plain average, not counted
+        row(2, "a", "0.2", "0.55", "1"), row(2, "b", "-0.4", "0.40", "1"),
+        row(11, "a", "0.4", "0.6", "1"), row(11, "b", "-2.5", "0.076", "0"),
+        row(12, "a", "", "0.0", "0"), row(12, "b", "", "", "0", arrived="0"),  # degraded; missing
+    ]  # fmt: skip
+    s = growth_summary(rows)
+    assert set(s) == {"rounds 2-10", "rounds 11-"}
+    early, late = s["rounds 2-10"], s["rounds 11-"]
+    assert early["median_abs_g"] == pytest.approx(0.3) and early["median_top_share"] == pytest.approx(0.55 / 0.95)
+    assert early["left_out"] == 0.0 and early["agent_rounds"] == 2
+    # round 11: |g| 0.4 and 2.5, b left out; round 12: a arrived and was left out without a g, b missing
+    assert late["median_abs_g"] == pytest.approx(1.45) and late["median_top_share"] == pytest.approx(1.0)
+    assert late["left_out"] == pytest.approx(2 / 3) and late["agent_rounds"] == 3

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import statistics
 from pathlib import Path
 
 import matplotlib
@@ -135,6 +137,64 @@ def ordering(evals) -> list[str]:
     return lines
 
 
+def growth_summary(rows: list[dict], early_rounds: int = 10) -> dict[str, dict[str, float]]:
+    """How far FGRL's growth weighting (eq. 10-12) is from a plain average, from one run's
+    rounds.csv rows: per phase (rounds 2..early_rounds, and the rest), the median |g|, the
+    median share of the global model that the round's most-weighted agent got (1/K would be
+    a plain average), and the fraction of agent-rounds left out. Round 1 is a plain average
+    by definition (eta_1 = 1) and is not counted."""
+    phases: dict[str, dict[str, list[float]]] = {}
+    by_round: dict[int, list[dict]] = {}
+    for r in rows:
+        by_round.setdefault(int(r["round"]), []).append(r)
+    for m, rs in sorted(by_round.items()):
+        if m == 1:
+            continue
+        phase = phases.setdefault(f"rounds 2-{early_rounds}" if m <= early_rounds else f"rounds {early_rounds + 1}-",
+                                  {"g": [], "top": [], "left": []})  # fmt: skip
+        arrived = [r for r in rs if r["arrived"] == "1"]
+        # g is empty where eq. 10 has no value (an agent whose success fell to 0 is left out)
+        phase["g"] += [abs(float(r["g"])) for r in arrived if r["g"] not in ("", None)]
+        phase["left"] += [float(r["kept"] != "1") for r in arrived]
+        etas = [float(r["eta"]) for r in arrived if r["kept"] == "1"]
+        if etas and sum(etas) > 0:
+            phase["top"].append(max(etas) / sum(etas))
+    return {
+        name: {
+            "median_abs_g": statistics.median(v["g"]) if v["g"] else float("nan"),
+            "median_top_share": statistics.median(v["top"]) if v["top"] else float("nan"),
+            "left_out": sum(v["left"]) / len(v["left"]) if v["left"] else float("nan"),
+            "agent_rounds": len(v["left"]),
+        }
+        for name, v in phases.items()
+    }
+
+
+def growth_lines(out: Path) -> list[str]:
+    """The growth weights of every seed's FGRL run, for the report."""
+    lines = []
+    for path in sorted(out.glob("seed-*/fgrl/aggregator/rounds.csv")):
+        try:
+            with path.open() as f:
+                rows = list(csv.DictReader(f))
+            agents = len({r["agent"] for r in rows})
+            summary = growth_summary(rows)
+        except (OSError, ValueError, KeyError):
+            continue
+        for phase, v in summary.items():
+            lines.append(f"| {path.parents[2].name} | {phase} | {v['agent_rounds']} | {v['median_abs_g']:.3f} | "
+                         f"{v['median_top_share']:.3f} (plain average: {1 / max(1, agents):.3f}) | "
+                         f"{v['left_out']:.0%} |")  # fmt: skip
+    if not lines:
+        return []
+    return ["## FGRL's growth weights", "",
+            "How far the growth-weighted average (eq. 10-12) is from a plain one: the median |g| of the agents' "
+            "models, the median share of the round's global model that its most-weighted agent got, and the "
+            "agent-rounds left out (eta <= Omega), from each seed's rounds.csv.", "",
+            "| seed | rounds | agent-rounds | median abs(g) | median top share | left out |",
+            "|---|---|---|---|---|---|", *lines, ""]  # fmt: skip
+
+
 def _lidar_models(out: Path) -> list[int]:
     """The rays per beam the experiment's trainings ran with (each run's config.json; runs
     from before the option had 1; docs/simulator.md)."""
@@ -177,7 +237,7 @@ def write_report(out: Path, trainings) -> None:
         parts += ["## Table 2: familiar environments", "", table(evals, FAMILIAR, "familiar"), "",
                   "## Table 3: env5 (unfamiliar)", "", table(evals, ("env5",), "env5"), "",
                   "## Table 4: env6 (unfamiliar factory)", "", table(evals, ("env6",), "env6"), "",
-                  "## The paper's ordering", "", *ordering(evals), ""]  # fmt: skip
+                  "## The paper's ordering", "", *ordering(evals), "", *growth_lines(out)]  # fmt: skip
         bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
         bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
         bars(evals, ("env6",), out / "figure9.png", "Figure 9: env6")
