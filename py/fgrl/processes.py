@@ -21,7 +21,8 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h
 def end_with_parent(parent: int) -> Callable[[], None] | None:
     """A preexec_fn that has the kernel send the child SIGTERM when this process dies: a
     program killed with SIGKILL (or crashing) cannot stop its children, and a run's simulator
-    and agents left behind would go on training and holding the bus."""
+    and agents left behind would go on training and holding the bus. The kernel sends it when
+    the thread that started the child ends, so children are started from the main thread."""
     if not sys.platform.startswith("linux"):
         return None
 
