@@ -25,7 +25,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
     report = (out / "report.md").read_text()
-    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering"):
+    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering", "How the other episodes ended"):
         assert heading in report
     for k in (6, 7, 8, 9):
         assert (out / f"figure{k}.png").read_bytes()[:4] == b"\x89PNG"

@@ -66,6 +66,19 @@ def table(evals, envs: tuple[str, ...], paper_key: str) -> str:
     return "\n".join(lines)
 
 
+def failures_table(evals, envs: tuple[str, ...]) -> str:
+    """How the episodes that did not succeed ended: collision % / timeout %, means over seeds."""
+    lines = ["| model | " + " | ".join(envs) + " |", "|" + "---|" * (len(envs) + 1)]
+    for label in [m for m in ORDER if m in evals]:
+        cells = []
+        for e in envs:
+            rs = evals[label].get(e, [])
+            c, t = _stat(rs, "collision_rate", 100), _stat(rs, "timeout_rate", 100)
+            cells.append("-" if c is None or t is None else f"{c[0]:.0f} / {t[0]:.0f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def training_figure(out: Path, trainings, path: Path) -> None:
     """Figure 6: success rate per round, mean and standard deviation over seeds, per training."""
     by_name: dict[str, list[np.ndarray]] = {}
@@ -237,7 +250,10 @@ def write_report(out: Path, trainings) -> None:
         parts += ["## Table 2: familiar environments", "", table(evals, FAMILIAR, "familiar"), "",
                   "## Table 3: env5 (unfamiliar)", "", table(evals, ("env5",), "env5"), "",
                   "## Table 4: env6 (unfamiliar factory)", "", table(evals, ("env6",), "env6"), "",
-                  "## The paper's ordering", "", *ordering(evals), "", *growth_lines(out)]  # fmt: skip
+                  "## The paper's ordering", "", *ordering(evals), "",
+                  "## How the other episodes ended", "",
+                  "Collision % / timeout % (means over seeds; success is the rest).", "",
+                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *growth_lines(out)]  # fmt: skip
         bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
         bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
         bars(evals, ("env6",), out / "figure9.png", "Figure 9: env6")
