@@ -243,6 +243,7 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         ("--mirror-augmentation", "1.5"),
         ("--velocity-augmentation", "-0.1"),
         ("--greedy-every", "-1"),
+        ("--greedy-patience", "-1"),
         ("--heading-potential", "-1"),
         ("--rays-per-beam", "0"),
     )
@@ -785,3 +786,17 @@ def test_heading_features_make_behind_left_and_behind_right_neighbours(tmp_path)
     model = {f"actor.{k}": v for k, v in actor.state_dict().items()}
     save_global_policy(tmp_path / "g.pt", model)
     assert torch.allclose(load_policy(tmp_path / "g.pt").actor(x), actor(x))
+
+
+def test_a_noise_free_episode_gets_its_noise_back_after_greedy_patience_decisions_without_progress():
+    """The scripted env's goal distance only grows (obs[24] = scans / 100): the first three
+    decisions are the actor's own, every later one has exploration noise on it."""
+    td3 = TD3Config(warmup_steps=0, greedy_every=1, greedy_patience=3, batch_size=10**6)  # no updates
+    env = _ScriptedEnv(scans=30, decision_steps=3)
+    actions = []
+    env.step_async = lambda a, hold_steps=1, f=env.step_async: (actions.append(np.array(a)), f(a, hold_steps))
+    learner = Learner(env, AgentConfig(td3=td3), None)
+    learner.run_episode()
+    greedy = [learner.td3.act(np.full(28, 3 * k / 100, dtype=np.float32)) for k in range(len(actions))]
+    same = [bool(np.allclose(a, np.clip(g, -1, 1))) for a, g in zip(actions, greedy, strict=True)]
+    assert same[:3] == [True, True, True] and not any(same[3:]) and len(same) == 10

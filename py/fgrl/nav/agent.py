@@ -11,6 +11,7 @@ import argparse
 import csv
 import dataclasses
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -216,7 +217,12 @@ class Learner:
         per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
         greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
         explore = not (greedy and self.total_steps >= c.warmup_steps)
+        nearest, stalled = math.inf, 0  # greedy_patience: the best goal distance so far, decisions since
         while outcome is None:
+            if not explore and c.greedy_patience > 0:
+                distance = float(obs[self.env.task.beams]) * self.env.task.distance_scale
+                nearest, stalled = (distance, 0) if distance < nearest - 0.1 else (nearest, stalled + 1)
+                explore = stalled >= c.greedy_patience
             a = self.action(obs, explore=explore)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
             # One command holds for the whole decision, and the previous decision's updates run
@@ -440,6 +446,7 @@ TD3_FLAGS = (
     ("heading_features", bool, "the networks take the goal's heading offset as its sine and cosine"),
     ("heading_potential", float, "learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)"),
     ("greedy_every", int, "every k-th training episode without noise (0: none)"),
+    ("greedy_patience", int, "decisions without progress before a noise-free episode gets its noise (0: never)"),
     ("n_step", int, "n-step returns (1: plain TD3)"),
     ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
     ("step_cost", float, "learner's cost per scan (0: off)"),
@@ -526,8 +533,11 @@ def main(argv: list[str] | None = None) -> int:
         if not 0.0 <= value <= 1.0:
             print(f"fgrl-agent: error: {flag} is a fraction in [0, 1], not {value}", file=sys.stderr)
             return 2
-    if args.greedy_every < 0 or args.heading_potential < 0:
-        print("fgrl-agent: error: --greedy-every and --heading-potential must be >= 0", file=sys.stderr)
+    if args.greedy_every < 0 or args.greedy_patience < 0 or args.heading_potential < 0:
+        print(
+            "fgrl-agent: error: --greedy-every, --greedy-patience and --heading-potential must be >= 0",
+            file=sys.stderr,
+        )
         return 2
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)

@@ -132,6 +132,11 @@ class TD3Config:
     """Every this many training episodes, one without exploration noise, learned from like the
     rest: the critic then sees what the greedy policy does (a turn that flips back and forth
     between two decisions, say, which noise breaks and so hides from the replay). 0: never."""
+    greedy_patience: int = 0
+    """In a noise-free training episode (greedy_every), the decisions without 0.1 m of progress
+    toward the goal after which the noise comes back for the rest of the episode (0: never): the
+    replay gets the greedy policy's own stalls, briefly, and then a noisy way on, where a whole
+    noise-free episode fills it with standing still. 0: off."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
