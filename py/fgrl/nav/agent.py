@@ -446,7 +446,7 @@ TD3_FLAGS = (
     ("heading_features", bool, "the networks take the goal's heading offset as its sine and cosine"),
     ("heading_potential", float, "learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)"),
     ("greedy_every", int, "every k-th training episode without noise (0: none)"),
-    ("greedy_patience", int, "decisions without progress before a noise-free episode gets its noise (0: never)"),
+    ("greedy_patience", int, "decisions without progress before a noise-free episode gets noise back (0: never)"),
     ("n_step", int, "n-step returns (1: plain TD3)"),
     ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
     ("step_cost", float, "learner's cost per scan (0: off)"),
