@@ -169,10 +169,12 @@ class TD3Config:
     """Subtracted by the learner from every scan's reward before scaling (the environment's
     reward, the logged returns and every reported number stay the paper's). Under eq. 4-9
     standing still is worth 0; with a cost it is worth less than moving on. 0: off."""
-    preactivation_penalty: float = 0.0
+    preactivation_penalty: float = 0.1
     """Weight of the mean squared pre-tanh output in the actor's loss. An actor whose output
     sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
-    and stays there; the penalty keeps outputs off the tails. 0: off (plain TD3)."""
+    and stays there; the penalty keeps outputs off the tails (greedy success in env1 96/91/87%
+    -> 98/97/92% for seeds 0/1/2, timeouts down and collisions up elsewhere; docs/results.md,
+    session 8). 0: off (plain TD3)."""
     heading_potential: float = 0.0
     """Potential-based shaping (Ng, Harada and Russell 1999) by the learner: each replayed
     transition's reward gets k (|h| - gamma^n |h'|), h the goal's heading offset / pi (scaled
