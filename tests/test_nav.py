@@ -195,6 +195,18 @@ def test_a_training_is_reproduced_to_the_bit_by_its_seed_and_not_by_another(sim,
     assert other_episodes != episodes and not torch.equal(other_actor["net.0.weight"], actor["net.0.weight"])
 
 
+def test_a_resumed_training_keeps_its_own_td3_settings(sim, lcm_bus, tmp_path, capfd):
+    """A default that changed between the runs (or a flag) does not change a training halfway."""
+    env = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=TaskConfig(max_steps=60), layout_seed=3)
+    first = Learner(env, small_config(preactivation_penalty=0.0, n_step=3), tmp_path)
+    train(first, episodes=1, eval_episodes=0, quiet=True)
+    again = Learner(env, small_config(), tmp_path)  # the defaults: penalty 0.1, n-step 5
+    assert again.load()
+    assert again.config.td3 == first.config.td3 and again.td3.config == first.config.td3
+    assert "settings: n_step 3, preactivation_penalty 0.0" in capfd.readouterr().err
+    env.close()
+
+
 def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_path):
     from fgrl.nav.networks import Actor
     from fgrl.nav.policy import save_policy

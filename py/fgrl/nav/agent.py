@@ -101,6 +101,18 @@ class Learner:
                 f"{self.checkpoint_path} was trained with --rays-per-beam {saved}, "
                 f"not {self.env.task.rays_per_beam}: resume it with the sensor it learned"
             )
+        saved_td3 = td3_from_dict(state["config"].get("td3", {}), self.config.td3)
+        if saved_td3 != self.config.td3:
+            # A resumed training ends as an uninterrupted one would: with its own settings (a
+            # default that changed since, say), not this command's.
+            changed = ", ".join(
+                f"{f.name} {getattr(saved_td3, f.name)!r}"
+                for f in dataclasses.fields(TD3Config)
+                if getattr(saved_td3, f.name) != getattr(self.config.td3, f.name)
+            )
+            print(f"fgrl-agent: resuming with the checkpoint's TD3 settings: {changed}", file=sys.stderr)
+            self.config = dataclasses.replace(self.config, td3=saved_td3)
+            self.td3.config = saved_td3
         self.td3.load_state_dict(state["td3"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -307,6 +319,14 @@ class EpisodeLog:
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, EPISODE_FIELDS).writerow({k: record[k] for k in EPISODE_FIELDS})
             f.flush()
+
+
+def td3_from_dict(saved: dict, base: TD3Config) -> TD3Config:
+    """The TD3Config a checkpoint recorded over `base`: unknown keys dropped, fields newer than
+    the checkpoint as in base, lists back to tuples."""
+    known = {f.name for f in dataclasses.fields(TD3Config)}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items() if k in known}
+    return dataclasses.replace(base, **values)
 
 
 def catch_up(learner: Learner, global_file: Path | None) -> bool:
