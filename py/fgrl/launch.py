@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import signal
 import sys
@@ -30,8 +31,10 @@ class RunClock:
     """A run's wall time over all its runs (an interrupted run resumed with --resume goes on
     counting), kept in RUN_DIR/wall.json every progress line and at the end."""
 
+    SAVE_EVERY_S = 30.0  # a terminal's progress line comes every second; the file need not
+
     def __init__(self, path: Path) -> None:
-        self.path, self.started = path, time.monotonic()
+        self.path, self.started, self.saved_at = path, time.monotonic(), -math.inf
         try:
             saved = json.loads(path.read_text())
             self.before_s, self.runs = float(saved["wall_s"]), int(saved["runs"]) + 1
@@ -44,7 +47,10 @@ class RunClock:
     def total_s(self) -> float:
         return self.before_s + self.elapsed_s()
 
-    def save(self) -> None:
+    def save(self, *, force: bool = False) -> None:
+        if not force and time.monotonic() - self.saved_at < self.SAVE_EVERY_S:
+            return
+        self.saved_at = time.monotonic()
         try:
             atomic_write_text(self.path, json.dumps({"wall_s": round(self.total_s(), 1), "runs": self.runs}) + "\n")
         except OSError:
@@ -385,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
             proc.stop()
         for c in reversed(observers):
             c.stop()
-        clock.save()
+        clock.save(force=True)
     if stopping and code == 0:
         if args.role == "sim":
             print("\nfgrl-launch: simulator stopped", file=sys.stderr)

@@ -24,6 +24,7 @@ from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
+from fgrl.nav.observation import goal_distance
 from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy, task_from_dict
 from fgrl.nav.replay import ReplayBuffer
@@ -232,7 +233,7 @@ class Learner:
         nearest, stalled = math.inf, 0  # greedy_patience: the best goal distance so far, decisions since
         while outcome is None:
             if not explore and c.greedy_patience > 0:
-                distance = float(obs[self.env.task.beams]) * self.env.task.distance_scale
+                distance = goal_distance(obs, self.env.task)
                 nearest, stalled = (distance, 0) if distance < nearest - 0.1 else (nearest, stalled + 1)
                 explore = stalled >= c.greedy_patience
             a = self.action(obs, explore=explore)

@@ -45,6 +45,11 @@ def observation(
     return out
 
 
+def goal_distance(obs: np.ndarray, task: TaskConfig) -> float:
+    """The distance to the goal [m] that an observation holds (s2's first number)."""
+    return float(obs[task.beams]) * task.distance_scale
+
+
 def action_to_velocity(action: np.ndarray, task: TaskConfig) -> tuple[float, float]:
     """Policy action in [-1, 1]^2 to (v [m/s], w [rad/s])."""
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
