@@ -720,14 +720,16 @@ def test_mirror_augmentation_mirrors_the_chosen_rows_only():
     assert all(torch.equal(x, y) for x, y in zip(twice, (obs, action, next_obs), strict=True))
 
 
-@pytest.mark.parametrize("penalty,heading", [(0.0, None), (0.01, None), (0.0, 25)])
-def test_hand_written_gradients_are_autograds(penalty, heading):
+@pytest.mark.parametrize(
+    "penalty,heading,layer_norm", [(0.0, None, False), (0.01, None, False), (0.0, 25, False), (0.01, None, True)]
+)
+def test_hand_written_gradients_are_autograds(penalty, heading, layer_norm):
     """fgrl.nav.gradients against autograd on the same networks and batch: both losses and
     every parameter's gradient (not the weights after Adam, which forgives a scaled gradient)."""
     from fgrl.nav.gradients import actor_loss_and_grads, critic_loss_and_grads
     from fgrl.nav.networks import heading_features
 
-    td3 = TD3(28, 2, TD3Config(), heading_index=heading)
+    td3 = TD3(28, 2, TD3Config(critic_layer_norm=layer_norm), heading_index=heading)
     gen = torch.Generator().manual_seed(5)
     obs, action = torch.rand(64, 28, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1
     y = torch.randn(64, 1, generator=gen)

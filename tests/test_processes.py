@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 START_A_CHILD = """
 import sys, time
 from fgrl.processes import Child
@@ -40,3 +42,19 @@ def test_a_program_killed_with_sigkill_leaves_no_child_behind():
     finally:
         if not ended(child):
             os.kill(child, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("module", ["fgrl.launch", "fgrl.nav.agent", "fgrl.federated.aggregator"])
+def test_help_names_each_default_once(module):
+    """An option whose help states its default, or that has none (None), gets no second
+    "(default: None)" from argparse; the others still show theirs."""
+    text = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, check=True).stdout
+    options: list[str] = []
+    for line in text.splitlines():
+        if line.startswith("  -"):
+            options.append(line)
+        elif options and line.startswith("      "):
+            options[-1] += " " + line.strip()
+    assert len(options) > 5
+    assert not [o for o in options if "(default: None)" in o or o.count("default:") > 1]
+    assert all("default:" in o for o in options if "--help" not in o and "--agents " not in o)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from fgrl import channels
+from fgrl.argformat import DefaultsHelpFormatter
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
@@ -125,9 +126,7 @@ def _rays_per_beam(args, run_dir: Path) -> tuple[int, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="fgrl-launch", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    p = argparse.ArgumentParser(prog="fgrl-launch", description=__doc__, formatter_class=DefaultsHelpFormatter)
     p.add_argument("--algo", choices=["fgrl", "fedavg", "td3"], default="fgrl", help="training algorithm")
     p.add_argument("--agents", type=int, default=4, help="number of agents K")
     p.add_argument("--envs", default="env1,env2,env3,env4", help="scenarios; agent k gets env k (cycling)")
@@ -180,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", action="store_true", help="record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)")
     p.add_argument(
         "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
-        help="serve the live bus to Foxglove on ws://127.0.0.1:PORT (default port 8765)",
+        help="serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)",
     )  # fmt: skip
     return p
 

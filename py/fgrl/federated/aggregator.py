@@ -21,6 +21,7 @@ from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
 from fgrl import channels, msgs
+from fgrl.argformat import DefaultsHelpFormatter
 from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated.exchange import Exchange
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
@@ -268,10 +269,8 @@ def round_(x: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="fgrl-aggregator", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
-    p.add_argument("--algo", choices=["fgrl", "fedavg"], default="fgrl")
+    p = argparse.ArgumentParser(prog="fgrl-aggregator", description=__doc__, formatter_class=DefaultsHelpFormatter)
+    p.add_argument("--algo", choices=["fgrl", "fedavg"], default="fgrl", help="growth-weighted (fgrl) or plain average")
     p.add_argument("--agents", required=True, help="comma-separated roster of agent names")
     p.add_argument("--rounds", type=int, default=40, help="M")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
@@ -289,10 +288,16 @@ def main(argv: list[str] | None = None) -> int:
         help="the agents' task fields that differ from the defaults, recorded in global-policy.pt "
         "(fgrl-launch passes them), e.g. '{\"rays_per_beam\": 8}'",
     )
-    p.add_argument("--run-dir", type=Path, default=None)
-    p.add_argument("--lcm-url", default=None)
-    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--run-dir",
+        type=Path,
+        default=None,
+        help="rounds.csv, the checkpoint, the global model and global-policy.pt go here (default: nowhere: "
+        "the global model goes over LCM only and a restarted aggregator starts from round 1)",
+    )
+    p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
+    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
+    p.add_argument("--quiet", action="store_true", help="no line per round on stdout")
     args = p.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
     problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from fgrl import channels
+from fgrl.argformat import DefaultsHelpFormatter
 from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
@@ -471,21 +472,22 @@ TD3_FLAGS = (
     ("n_step", int, "n-step returns (1: plain TD3)"),
     ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
     ("step_cost", float, "learner's cost per scan (0: off)"),
+    ("critic_layer_norm", bool, "normalise the critics' hidden layers (LayerNorm without gain or bias)"),
     ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
     d, t = AgentConfig(), TD3Config()
-    p = argparse.ArgumentParser(
-        prog="fgrl-agent", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
     p.add_argument("--robot", default="r0", help="robot name in the simulator (its channels)")
     p.add_argument("--env", default="env1", help="scenario: env1..env6 or a scenario file")
     p.add_argument("--episodes", type=int, default=d.episodes, help="training episodes")
     p.add_argument("--seed", type=int, default=d.seed, help="seeds torch, exploration and layouts")
     p.add_argument("--init-seed", type=int, default=None, help="seeds the initial weights (default: --seed)")
-    p.add_argument("--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here")
+    p.add_argument(
+        "--run-dir", type=Path, default=None, help="episodes.csv, checkpoint.pt, policy.pt go here (default: nowhere)"
+    )
     p.add_argument("--resume", action="store_true", help="go on from the run directory's checkpoint")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="greedy episodes after training")
     p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
@@ -496,7 +498,12 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(t, name), help=text)
         else:
             p.add_argument(flag, type=kind, default=getattr(t, name), help=text)
-    p.add_argument("--final-noise", type=float, default=None, help="noise std at the end (linear decay)")
+    p.add_argument(
+        "--final-noise",
+        type=float,
+        default=None,
+        help="noise std at the end, reached by a linear decay (default: constant noise)",
+    )
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
@@ -525,7 +532,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--global-model",
         type=Path,
         default=None,
-        help="the aggregator's global.safetensors: catch up from it after a restart or a missed round",
+        help="the aggregator's global.safetensors: catch up from it after a restart or a missed round "
+        "(default: none; over LCM only)",
     )
     p.add_argument(
         "--simulator-wait", type=float, default=120.0, help="seconds to wait for a silent simulator to come back"

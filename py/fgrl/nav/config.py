@@ -103,6 +103,11 @@ class TD3Config:
     input range."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of actor and critics."""
+    critic_layer_norm: bool = False
+    """Normalise each hidden layer of the critics over its units before the ReLU (LayerNorm
+    without gain or bias; Ball et al. 2023): a critic's output is then bounded by the norm of
+    its last layer, so its values at actions and states it never saw cannot run off. Off:
+    TD3's plain critics."""
     batch_size: int = 256
     """Transitions per update."""
     tau: float = 0.005

@@ -22,6 +22,17 @@ from fgrl.nav.networks import Actor, TwinCritic, heading_features
 _relu_grad = torch.ops.aten.threshold_backward.default
 
 
+def _hidden_grad(critic: TwinCritic, g: torch.Tensor, layer: int, hidden: list, normed: list) -> torch.Tensor:
+    """From the gradient at hidden layer `layer`'s output (after its ReLU) to its pre-activation:
+    the ReLU's mask, and with layer_norm the normalisation's Jacobian, (g - mean g - y mean(g y))
+    / std per row, y the normalised output."""
+    g = _relu_grad(g, hidden[layer], 0.0)
+    if critic.layer_norm:
+        y, rstd = normed[layer]
+        g = (g - g.mean(dim=-1, keepdim=True) - y * (g * y).mean(dim=-1, keepdim=True)).mul_(rstd)
+    return g
+
+
 def actor_layers(actor: Actor) -> list[tuple[torch.Tensor, torch.Tensor]]:
     return [(m.weight, m.bias) for m in actor.net if isinstance(m, torch.nn.Linear)]
 
@@ -30,7 +41,7 @@ def actor_layers(actor: Actor) -> list[tuple[torch.Tensor, torch.Tensor]]:
 def critic_loss_and_grads(critic: TwinCritic, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """TD3's critic loss, sum over the two critics of mean (Q_k(x) - y)^2, x = critic.input(obs,
     action); sets every critic parameter's .grad to its gradient. y: (B, 1)."""
-    q, hidden = critic.layers(x)
+    q, hidden, normed = critic.layers(x)
     batch = x.shape[0]
     err = q - y
     loss = err.pow(2).mean(dim=(1, 2)).sum()
@@ -42,7 +53,7 @@ def critic_loss_and_grads(critic: TwinCritic, x: torch.Tensor, y: torch.Tensor) 
         w.grad = torch.matmul(x.t(), g) if i == 0 else torch.bmm(inputs[i].transpose(1, 2), g)
         b.grad = g.sum(dim=1, keepdim=True)
         if i > 0:
-            g = _relu_grad(torch.bmm(g, w.transpose(1, 2)), inputs[i], 0.0)
+            g = _hidden_grad(critic, torch.bmm(g, w.transpose(1, 2)), i - 1, hidden, normed)
     return loss
 
 
@@ -61,7 +72,7 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
             acts.append(x)
     pre = x
     action = torch.tanh(pre)
-    h, c_hidden = critic.layers(critic.input(obs, action), only=0)
+    h, c_hidden, c_normed = critic.layers(critic.input(obs, action), only=0)
     c_last = len(critic.weights) - 1
     batch = obs.shape[0]
     loss = -h.mean()
@@ -69,7 +80,7 @@ def actor_loss_and_grads(actor: Actor, critic: TwinCritic, obs: torch.Tensor, pr
     g = torch.full_like(h, -1.0 / batch)
     act_dim = action.shape[1]
     for i in range(c_last, 0, -1):
-        g = _relu_grad(torch.mm(g, critic.weights[i][0].t()), c_hidden[i - 1], 0.0)
+        g = _hidden_grad(critic, torch.mm(g, critic.weights[i][0].t()), i - 1, c_hidden, c_normed)
     g = torch.mm(g, critic.weights[0][0][-act_dim:].t())  # the first layer's action rows only
     g = g * (1.0 - action * action)  # through the tanh
     if preactivation_penalty > 0.0:

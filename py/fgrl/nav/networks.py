@@ -8,6 +8,7 @@ halves the kernel launches and the Python overhead of an update on a CPU.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -53,12 +54,35 @@ class Actor(nn.Module):
         return self.net[:-1](heading_features(obs, self.heading_index))
 
 
-class TwinCritic(nn.Module):
-    """(obs, action) -> (Q1, Q2), shape (2, batch, 1)."""
+LAYER_NORM_EPS = 1e-5
+"""The variance floor of the critics' layer normalisation (torch.nn.LayerNorm's)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], heading_index: int | None = None) -> None:
+
+class Normalised(NamedTuple):
+    """What a normalised layer keeps for its backward pass: its normalised output (before the
+    ReLU) and 1 / its standard deviation per row."""
+
+    value: torch.Tensor
+    rstd: torch.Tensor
+
+
+class TwinCritic(nn.Module):
+    """(obs, action) -> (Q1, Q2), shape (2, batch, 1). layer_norm: every hidden layer's
+    pre-activation is normalised over its units (LayerNorm without a gain or bias of its own)
+    before the ReLU."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        heading_index: int | None = None,
+        *,
+        layer_norm: bool = False,
+    ) -> None:
         super().__init__()
         self.heading_index = heading_index
+        self.layer_norm = layer_norm
         sizes = [obs_dim + (heading_index is not None) + act_dim, *hidden, 1]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -70,18 +94,29 @@ class TwinCritic(nn.Module):
         """The first layer's input, shape (B, in)."""
         return torch.cat([heading_features(obs, self.heading_index), action], dim=-1)
 
-    def layers(self, x: torch.Tensor, only: int | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """(the output, the hidden activations) on input x: both critics, shape (2, B, 1), or
-        with only = k the k-th alone, shape (B, 1). The backward pass needs the activations."""
+    def layers(
+        self, x: torch.Tensor, only: int | None = None
+    ) -> tuple[torch.Tensor, list[torch.Tensor], list[Normalised]]:
+        """(the output, the hidden activations, the normalised layers' caches: empty without
+        layer_norm) on input x: both critics, shape (2, B, 1), or with only = k the k-th alone,
+        shape (B, 1). The backward pass needs the activations and the caches."""
         last = len(self.weights) - 1
         h = x.expand(2, -1, -1) if only is None else x
-        hidden = []
+        hidden: list[torch.Tensor] = []
+        normed: list[Normalised] = []
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             h = torch.baddbmm(b, h, w) if only is None else torch.addmm(b[only], h, w[only])
             if i < last:
-                h = h.relu_()  # in place: no product's backward needs its own output
+                if self.layer_norm:
+                    var, mean = torch.var_mean(h, dim=-1, keepdim=True, correction=0)
+                    rstd = (var + LAYER_NORM_EPS).rsqrt()
+                    value = (h - mean) * rstd  # not in place: autograd (the tests' reference) needs h
+                    normed.append(Normalised(value, rstd))
+                    h = value.relu()  # a copy: the backward pass needs the values below 0 too
+                else:
+                    h = h.relu_()  # in place: no product's backward needs its own output
                 hidden.append(h)
-        return h, hidden
+        return h, hidden, normed
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.layers(self.input(obs, action))[0]

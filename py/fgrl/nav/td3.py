@@ -42,7 +42,9 @@ class TD3:
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         torch.manual_seed(seed if init_seed is None else init_seed)
         self.actor = Actor(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
-        self.critic = TwinCritic(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
+        self.critic = TwinCritic(
+            obs_dim, act_dim, config.hidden, heading_index, layer_norm=config.critic_layer_norm
+        ).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = _adam(self.actor.parameters(), config.learning_rate)
