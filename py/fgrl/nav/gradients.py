@@ -20,16 +20,16 @@ import torch
 from fgrl.nav.networks import Actor, TwinCritic, heading_features
 
 _relu_grad = torch.ops.aten.threshold_backward.default
+_layer_norm_grad = torch.ops.aten.native_layer_norm_backward.default
 
 
 def _hidden_grad(critic: TwinCritic, g: torch.Tensor, layer: int, hidden: list, normed: list) -> torch.Tensor:
     """From the gradient at hidden layer `layer`'s output (after its ReLU) to its pre-activation:
-    the ReLU's mask, and with layer_norm the normalisation's Jacobian, (g - mean g - y mean(g y))
-    / std per row, y the normalised output."""
+    the ReLU's mask, and with layer_norm the normalisation's Jacobian (the kernel autograd uses)."""
     g = _relu_grad(g, hidden[layer], 0.0)
     if critic.layer_norm:
-        y, rstd = normed[layer]
-        g = (g - g.mean(dim=-1, keepdim=True) - y * (g * y).mean(dim=-1, keepdim=True)).mul_(rstd)
+        x, mean, rstd = normed[layer]
+        g = _layer_norm_grad(g, x, x.shape[-1:], mean, rstd, None, None, [True, False, False])[0]
     return g
 
 

@@ -59,10 +59,11 @@ LAYER_NORM_EPS = 1e-5
 
 
 class Normalised(NamedTuple):
-    """What a normalised layer keeps for its backward pass: its normalised output (before the
-    ReLU) and 1 / its standard deviation per row."""
+    """What a normalised layer keeps for its backward pass (aten.native_layer_norm_backward's
+    arguments): its input, and its rows' means and 1 / standard deviations."""
 
-    value: torch.Tensor
+    input: torch.Tensor
+    mean: torch.Tensor
     rstd: torch.Tensor
 
 
@@ -108,11 +109,10 @@ class TwinCritic(nn.Module):
             h = torch.baddbmm(b, h, w) if only is None else torch.addmm(b[only], h, w[only])
             if i < last:
                 if self.layer_norm:
-                    var, mean = torch.var_mean(h, dim=-1, keepdim=True, correction=0)
-                    rstd = (var + LAYER_NORM_EPS).rsqrt()
-                    value = (h - mean) * rstd  # not in place: autograd (the tests' reference) needs h
-                    normed.append(Normalised(value, rstd))
-                    h = value.relu()  # a copy: the backward pass needs the values below 0 too
+                    # one kernel, where var_mean, a subtraction and a product are three passes
+                    y, mean, rstd = torch.native_layer_norm(h, h.shape[-1:], None, None, LAYER_NORM_EPS)
+                    normed.append(Normalised(h, mean, rstd))
+                    h = y.relu_()  # in place: the normalisation's backward needs its input, not y
                 else:
                     h = h.relu_()  # in place: no product's backward needs its own output
                 hidden.append(h)
