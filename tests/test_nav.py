@@ -258,6 +258,8 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         ("--greedy-patience", "-1"),
         ("--heading-potential", "-1"),
         ("--rays-per-beam", "0"),
+        ("--n-step", "0"),
+        ("--updates-per-step", "0"),
     )
     for flag, value in bad_values:
         bad = run(flag, value)

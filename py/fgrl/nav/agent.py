@@ -470,6 +470,7 @@ TD3_FLAGS = (
     ("greedy_every", int, "every k-th training episode without noise (0: none)"),
     ("greedy_patience", int, "decisions without progress before a noise-free episode gets noise back (0: never)"),
     ("n_step", int, "n-step returns (1: plain TD3)"),
+    ("updates_per_step", int, "TD3 updates per policy decision"),
     ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
     ("step_cost", float, "learner's cost per scan (0: off)"),
     ("critic_layer_norm", bool, "normalise the critics' hidden layers (LayerNorm without gain or bias)"),
@@ -544,9 +545,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.episodes < 0 or args.eval_episodes < 0 or args.threads < 1 or args.decision_steps < 1:
+    at_least_one = {
+        "--threads": args.threads, "--decision-steps": args.decision_steps, "--n-step": args.n_step,
+        "--updates-per-step": args.updates_per_step,
+    }  # fmt: skip
+    if args.episodes < 0 or args.eval_episodes < 0 or min(at_least_one.values()) < 1:
         print(
-            "fgrl-agent: error: --episodes, --eval-episodes must be >= 0, --threads and --decision-steps >= 1",
+            f"fgrl-agent: error: --episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1",
             file=sys.stderr,
         )
         return 2
