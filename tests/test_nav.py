@@ -284,6 +284,26 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
     bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", "--rays-per-beam", "0", timeout=60)
     assert bad.returncode == 2 and "--rays-per-beam must be in [1, 64]" in bad.stderr
     assert not (tmp_path / "never").exists()
+    wrong_agent_args = {
+        "--robot r9": "not a learner flag",  # the launcher's to set
+        "--bogus 1": "not a learner flag",
+        "--n-step 0": "--n-step",
+        "--n-step": "expected one argument",
+        "--n-step two": "invalid int value",
+        "--n-step '3": "--agent-args",  # an unclosed quote
+    }
+    for flags, why in wrong_agent_args.items():
+        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", "--agent-args", flags, timeout=60)
+        assert bad.returncode == 2 and why in bad.stderr, (flags, bad.stderr)
+        assert not (tmp_path / "never").exists()
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    (resumed / "config.json").write_text(json.dumps({"rays_per_beam": 8, "agent_args": ["--n-step", "3"]}))
+    bad = launch("udpm://239.255.76.67:7667?ttl=0", resumed, "--resume", "--agent-args", "--n-step 4", timeout=60)
+    assert bad.returncode == 2 and "was trained with --agent-args '--n-step 3'" in bad.stderr
+    (resumed / "config.json").write_text("[1, 2]")
+    bad = launch("udpm://239.255.76.67:7667?ttl=0", resumed, "--resume", timeout=60)
+    assert bad.returncode == 2 and "is not a run configuration" in bad.stderr
 
 
 def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
@@ -302,8 +322,13 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
         "--episodes-per-round",
         "2",
         "--log",
+        "--agent-args",
+        "--updates-per-step 2",
     )
     assert done.returncode == 0, done.stderr
+    assert json.loads((run_dir / "config.json").read_text())["agent_args"] == ["--updates-per-step", "2"]
+    checkpoint = torch.load(run_dir / "agent1" / "checkpoint.pt", weights_only=False)
+    assert checkpoint["config"]["td3"]["updates_per_step"] == 2  # every agent learned with it
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["algo"] == "td3" and summary["agents"] == 2 and summary["wall_s"] > 0
     for k, env in enumerate(["env1", "env2"]):

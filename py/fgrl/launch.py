@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import os
+import shlex
 import signal
 import sys
 import time
@@ -109,20 +110,68 @@ def _next_free(path: Path) -> Path:
     return candidate
 
 
-def _rays_per_beam(args, run_dir: Path) -> tuple[int, str]:
+def _saved_config(args, run_dir: Path) -> tuple[dict | None, str]:
+    """A resumed run's config.json (None when not resuming or not there yet), or what is wrong with it."""
+    if not (args.resume and (run_dir / "config.json").is_file()):
+        return None, ""
+    try:
+        saved = json.loads((run_dir / "config.json").read_text())
+    except ValueError as exc:
+        return None, f"{run_dir / 'config.json'} is not a run configuration ({exc})"
+    if not isinstance(saved, dict):
+        return None, f"{run_dir / 'config.json'} is not a run configuration (not an object)"
+    return saved, ""
+
+
+def _agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
+    """The learner flags every agent gets: a resumed run's own, else --agent-args', checked as
+    fgrl-agent would check them, before anything starts."""
+    from fgrl.nav.agent import arguments_problem, learner_flags
+    from fgrl.nav.agent import build_parser as agent_parser
+
+    try:
+        flags = shlex.split(args.agent_args or "")
+    except ValueError as exc:
+        return [], f"--agent-args: {exc}"
+    kept = saved.get("agent_args") if saved else None
+    if kept is not None:
+        if args.agent_args is not None and flags != kept:
+            return [], f"{run_dir} was trained with --agent-args {shlex.join(kept)!r}: resume it with that"
+        flags = list(kept)
+    allowed = learner_flags()
+    for token in flags:
+        if token.startswith("-") and token.split("=", 1)[0] not in allowed:
+            return (
+                [],
+                f"--agent-args: {token} is not a learner flag of fgrl-agent (those of fgrl-agent --help "
+                "that set TD3; the launcher sets the rest itself)",
+            )
+    parser = agent_parser()
+    parser.exit_on_error = False
+    try:
+        parsed, extra = parser.parse_known_args(flags)
+    except argparse.ArgumentError as exc:
+        return [], f"--agent-args: {exc}"
+    if extra:
+        return [], f"--agent-args: cannot read {shlex.join(extra)!r}"
+    problem = arguments_problem(parsed)
+    return (flags, "") if not problem else ([], f"--agent-args: {problem}")
+
+
+def _rays_per_beam(args, saved: dict | None, run_dir: Path) -> tuple[int, str]:
     """The run's LiDAR model: a resumed run's own (runs from before the option had 1), else the flag's."""
     flag = args.rays_per_beam
     if flag is not None and not 1 <= flag <= MAX_RAYS_PER_BEAM:
         return 0, f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {flag}"
-    saved = None
-    if args.resume and (run_dir / "config.json").is_file():
+    kept = None
+    if saved is not None:
         try:
-            saved = int(json.loads((run_dir / "config.json").read_text()).get("rays_per_beam", 1))
-        except (ValueError, TypeError, AttributeError) as exc:
+            kept = int(saved.get("rays_per_beam", 1))
+        except (ValueError, TypeError) as exc:
             return 0, f"{run_dir / 'config.json'} is not a run configuration ({exc})"
-    if saved is not None and flag is not None and flag != saved:
-        return 0, f"{run_dir} was trained with --rays-per-beam {saved}: resume it with that, not {flag}"
-    return (saved or flag or TaskConfig().rays_per_beam), ""
+    if kept is not None and flag is not None and flag != kept:
+        return 0, f"{run_dir} was trained with --rays-per-beam {kept}: resume it with that, not {flag}"
+    return (kept or flag or TaskConfig().rays_per_beam), ""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="rays fgrl-sim casts across each LiDAR beam's sector, the beam reading the nearest hit; "
         f"a resumed run keeps its own (default: {TaskConfig().rays_per_beam})",
+    )
+    p.add_argument(
+        "--agent-args",
+        default=None,
+        metavar="FLAGS",
+        help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' (those "
+        "of fgrl-agent --help that set TD3); recorded in config.json, and a resumed run keeps its own "
+        "(default: the TD3 defaults)",
     )
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
@@ -228,7 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
         return 2
-    rays, problem = _rays_per_beam(args, run_dir)
+    saved, problem = _saved_config(args, run_dir)
+    rays, problem = (0, problem) if problem else _rays_per_beam(args, saved, run_dir)
+    agent_args, problem = ([], problem) if problem else _agent_args(args, saved, run_dir)
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         return 2
@@ -248,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         "prefix": args.prefix,
         "lcm_url": args.lcm_url,
         "rays_per_beam": rays,
+        "agent_args": agent_args,
     }
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
 
@@ -321,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
                 "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
                 "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args,
             ]  # fmt: skip
-            argv_k += ["--rays-per-beam", str(rays)]
+            argv_k += ["--rays-per-beam", str(rays), *agent_args]
             if args.max_steps:
                 argv_k += ["--max-steps", str(args.max_steps)]
             if args.algo != "td3":

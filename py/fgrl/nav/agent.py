@@ -543,38 +543,42 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def arguments_problem(args: argparse.Namespace) -> str | None:
+    """What is wrong with parsed fgrl-agent arguments (values argparse's types let through), or None."""
     at_least_one = {
         "--threads": args.threads, "--decision-steps": args.decision_steps, "--n-step": args.n_step,
         "--updates-per-step": args.updates_per_step,
     }  # fmt: skip
     if args.episodes < 0 or args.eval_episodes < 0 or min(at_least_one.values()) < 1:
-        print(
-            f"fgrl-agent: error: --episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1",
-            file=sys.stderr,
-        )
-        return 2
+        return f"--episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1"
     if not 1 <= args.rays_per_beam <= MAX_RAYS_PER_BEAM:
-        print(
-            f"fgrl-agent: error: --rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {args.rays_per_beam}",
-            file=sys.stderr,
-        )
-        return 2
+        return f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {args.rays_per_beam}"
     fractions = {"--mirror-augmentation": args.mirror_augmentation}
     fractions["--velocity-augmentation"] = args.velocity_augmentation
     for flag, value in fractions.items():
         if not 0.0 <= value <= 1.0:
-            print(f"fgrl-agent: error: {flag} is a fraction in [0, 1], not {value}", file=sys.stderr)
-            return 2
+            return f"{flag} is a fraction in [0, 1], not {value}"
     if args.greedy_every < 0 or args.greedy_patience < 0 or args.heading_potential < 0:
-        print(
-            "fgrl-agent: error: --greedy-every, --greedy-patience and --heading-potential must be >= 0",
-            file=sys.stderr,
-        )
-        return 2
+        return "--greedy-every, --greedy-patience and --heading-potential must be >= 0"
     if args.device.startswith("cuda") and not torch.cuda.is_available():
-        print("fgrl-agent: error: --device cuda, but torch sees no CUDA device", file=sys.stderr)
+        return "--device cuda, but torch sees no CUDA device"
+    return None
+
+
+def learner_flags() -> set[str]:
+    """The flags that set how an agent learns (TD3Config), which fgrl-launch --agent-args passes on."""
+    flags = {"--final-noise"}
+    for name, kind, _ in TD3_FLAGS:
+        flag = "--" + name.replace("_", "-")
+        flags |= {flag, "--no-" + flag[2:]} if kind is bool else {flag}
+    return flags
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    problem = arguments_problem(args)
+    if problem:
+        print(f"fgrl-agent: error: {problem}", file=sys.stderr)
         return 2
     config = AgentConfig(
         episodes=args.episodes,
