@@ -288,12 +288,12 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
         "--robot r9": "not a learner flag",  # the launcher's to set
         "--bogus 1": "not a learner flag",
         "--n-step 0": "--n-step",
-        "--n-step": "expected one argument",
+        "--n-step": "--n-step: expected one argument",  # fgrl-agent's parser's words
         "--n-step two": "invalid int value",
         "--n-step '3": "--agent-args",  # an unclosed quote
     }
     for flags, why in wrong_agent_args.items():
-        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", "--agent-args", flags, timeout=60)
+        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", f"--agent-args={flags}", timeout=60)
         assert bad.returncode == 2 and why in bad.stderr, (flags, bad.stderr)
         assert not (tmp_path / "never").exists()
     resumed = tmp_path / "resumed"

@@ -199,9 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--agent-args",
         default=None,
         metavar="FLAGS",
-        help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' (those "
-        "of fgrl-agent --help that set TD3); recorded in config.json, and a resumed run keeps its own "
-        "(default: the TD3 defaults)",
+        help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' or, for "
+        "one flag alone, --agent-args=--critic-layer-norm (those of fgrl-agent --help that set TD3); "
+        "recorded in config.json, and a resumed run keeps its own (default: the TD3 defaults)",
     )
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
