@@ -17,9 +17,11 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     out = tmp_path / "paper"
     argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "1",
             "--episodes-per-round", "1", "--max-steps", "30", "--eval-episodes", "2", "--jobs", "2",
-            "--out", str(out)]  # fmt: skip
+            "--agent-args", "--n-step 3", "--out", str(out)]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
+    for run in ("td3-env2", "fgrl"):  # every training's agents got the experiment's learner flags
+        assert json.loads((out / "seed-0" / run / "config.json").read_text())["agent_args"] == ["--n-step", "3"]
     assert "seed 0 evaluated" in done.stdout  # as soon as its trainings were done
     evaluation = json.loads((out / "seed-0" / "eval.json").read_text())
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
@@ -57,6 +59,19 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert resumed.returncode == 0 and "6 of 6 trainings done; 0 to run" in resumed.stdout, resumed.stderr
     table = report[report.index("## Table 2") : report.index("## Figure 6") if "## Figure 6" in report else None]
     assert table in (clone / "report.md").read_text()
+
+
+def test_agent_args_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
+    def experiment(*args):
+        argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--out", str(tmp_path / "paper"), *args]
+        return subprocess.run(argv, capture_output=True, text=True, timeout=60)
+
+    bad = experiment("--agent-args", "--robot r9")
+    assert bad.returncode == 2 and "not a learner flag" in bad.stderr and not (tmp_path / "paper").exists()
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "paper" / "experiment.json").write_text(json.dumps({"agent_args": "--n-step 3"}))
+    other = experiment("--report-only")
+    assert other.returncode == 2 and "was started with --agent-args '--n-step 3'" in other.stderr
 
 
 def test_a_kept_record_without_its_model_is_trained_again(tmp_path):

@@ -123,9 +123,10 @@ def _saved_config(args, run_dir: Path) -> tuple[dict | None, str]:
     return saved, ""
 
 
-def _agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
-    """The learner flags every agent gets: a resumed run's own, else --agent-args', checked as
-    fgrl-agent would check them, before anything starts."""
+def resolve_agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
+    """The learner flags every agent gets (args.agent_args: one string or None): a resumed run's own
+    (saved: its config.json), else args', checked as fgrl-agent would check them, before anything
+    starts; or what is wrong with them."""
     from fgrl.nav.agent import arguments_problem, learner_flags
     from fgrl.nav.agent import build_parser as agent_parser
 
@@ -287,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     saved, problem = _saved_config(args, run_dir)
     rays, problem = (0, problem) if problem else _rays_per_beam(args, saved, run_dir)
-    agent_args, problem = ([], problem) if problem else _agent_args(args, saved, run_dir)
+    agent_args, problem = ([], problem) if problem else resolve_agent_args(args, saved, run_dir)
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         return 2

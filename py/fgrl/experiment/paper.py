@@ -152,6 +152,8 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
             "--episodes-per-round", str(args.episodes_per_round), "--prefix", f"fgrl-{t.seed}-{t.name}"]  # fmt: skip
     if args.max_steps:
         argv += ["--max-steps", str(args.max_steps)]
+    if args.agent_args:
+        argv.append(f"--agent-args={args.agent_args}")
     if d.exists() and any(d.iterdir()):
         argv.append("--resume")
     return argv
@@ -251,6 +253,13 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--episodes-per-round", type=int, default=10, help="E (default: the paper's 10)")
     q.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
     q.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per model and environment")
+    q.add_argument(
+        "--agent-args",
+        default="",
+        metavar="FLAGS",
+        help="fgrl-agent's learner flags for every agent of every training, as fgrl-launch --agent-args takes "
+        "them; an experiment resumed keeps its own (default: none, the TD3 defaults)",
+    )
     q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     return p
 
@@ -262,6 +271,22 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     out = args.out
+    started = out / "experiment.json"
+    try:
+        before = json.loads(started.read_text()).get("agent_args", "") if started.is_file() else args.agent_args
+    except (ValueError, AttributeError) as exc:
+        print(f"fgrl-experiment: error: {started} is not an experiment's configuration ({exc})", file=sys.stderr)
+        return 2
+    if before != args.agent_args:
+        print(f"fgrl-experiment: error: {out} was started with --agent-args {before!r}: go on with that",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    from fgrl.launch import resolve_agent_args
+
+    _, problem = resolve_agent_args(argparse.Namespace(agent_args=args.agent_args, resume=False), None, out)
+    if problem:
+        print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     write_gitignore(out)
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "report_only"}
