@@ -123,23 +123,18 @@ def _saved_config(args, run_dir: Path) -> tuple[dict | None, str]:
     return saved, ""
 
 
-def resolve_agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
-    """The learner flags every agent gets (args.agent_args: one string or None): a resumed run's own
-    (saved: its config.json), else args', checked as fgrl-agent would check them, before anything
-    starts; or what is wrong with them."""
+def parse_agent_args(text: str) -> tuple[list[str], str]:
+    """fgrl-agent learner flags given as one string (--agent-args), split and checked as
+    fgrl-agent itself would check them; or what is wrong with them."""
     from fgrl.nav.agent import arguments_problem, learner_flags
     from fgrl.nav.agent import build_parser as agent_parser
 
     try:
-        flags = shlex.split(args.agent_args or "")
+        flags = shlex.split(text)
     except ValueError as exc:
         return [], f"--agent-args: {exc}"
-    kept = saved.get("agent_args") if saved else None
-    if kept is not None:
-        if args.agent_args is not None and flags != kept:
-            return [], f"{run_dir} was trained with --agent-args {shlex.join(kept)!r}: resume it with that"
-        flags = list(kept)
-    allowed = learner_flags()
+    parser = agent_parser()
+    allowed = learner_flags(parser)
     for token in flags:
         if token.startswith("-") and token.split("=", 1)[0] not in allowed:
             return (
@@ -147,7 +142,6 @@ def resolve_agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[st
                 f"--agent-args: {token} is not a learner flag of fgrl-agent (those of fgrl-agent --help "
                 "that set TD3; the launcher sets the rest itself)",
             )
-    parser = agent_parser()
     parser.exit_on_error = False
     try:
         parsed, extra = parser.parse_known_args(flags)
@@ -157,6 +151,19 @@ def resolve_agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[st
         return [], f"--agent-args: cannot read {shlex.join(extra)!r}"
     problem = arguments_problem(parsed)
     return (flags, "") if not problem else ([], f"--agent-args: {problem}")
+
+
+def _agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
+    """The learner flags every agent gets: a resumed run's own (saved: its config.json), else
+    --agent-args' (parse_agent_args), before anything starts; or what is wrong with them."""
+    kept = saved.get("agent_args") if saved else None
+    if kept is None:
+        return parse_agent_args(args.agent_args or "")
+    if args.agent_args is not None:
+        flags, problem = parse_agent_args(args.agent_args)
+        if problem or flags != kept:
+            return [], problem or f"{run_dir} was trained with --agent-args {shlex.join(kept)!r}: resume it with that"
+    return parse_agent_args(shlex.join(kept))
 
 
 def _rays_per_beam(args, saved: dict | None, run_dir: Path) -> tuple[int, str]:
@@ -288,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     saved, problem = _saved_config(args, run_dir)
     rays, problem = (0, problem) if problem else _rays_per_beam(args, saved, run_dir)
-    agent_args, problem = ([], problem) if problem else resolve_agent_args(args, saved, run_dir)
+    agent_args, problem = ([], problem) if problem else _agent_args(args, saved, run_dir)
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         return 2

@@ -281,9 +281,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fgrl-experiment: error: {out} was started with --agent-args {before!r}: go on with that",
               file=sys.stderr)  # fmt: skip
         return 2
-    from fgrl.launch import resolve_agent_args
+    from fgrl.launch import parse_agent_args
 
-    _, problem = resolve_agent_args(argparse.Namespace(agent_args=args.agent_args, resume=False), None, out)
+    _, problem = parse_agent_args(args.agent_args)
     if problem:
         print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
         return 2

@@ -565,13 +565,11 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
     return None
 
 
-def learner_flags() -> set[str]:
-    """The flags that set how an agent learns (TD3Config), which fgrl-launch --agent-args passes on."""
-    flags = {"--final-noise"}
-    for name, kind, _ in TD3_FLAGS:
-        flag = "--" + name.replace("_", "-")
-        flags |= {flag, "--no-" + flag[2:]} if kind is bool else {flag}
-    return flags
+def learner_flags(parser: argparse.ArgumentParser) -> set[str]:
+    """The flags of fgrl-agent's parser that set how an agent learns (TD3Config: those of
+    TD3_FLAGS, --no-... included, and --final-noise), which fgrl-launch --agent-args passes on."""
+    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise"}
+    return {flag for action in parser._actions if action.dest in learning for flag in action.option_strings}
 
 
 def main(argv: list[str] | None = None) -> int:
