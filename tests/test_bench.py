@@ -17,9 +17,12 @@ def test_train_bench_json_reports_every_figure_and_they_add_up():
     assert done.returncode == 0, done.stderr
     r = json.loads(done.stdout.strip().splitlines()[-1])
     assert r["benchmark"] == "train"
-    for key in ("updates_per_s", "gemm_fraction", "gemm_ceiling", "products_ms", "env_step_overhead",
-                "sample_fraction", "env_overhead_without_sampling", "training_steps_per_s"):  # fmt: skip
+    for key in ("updates_per_s", "gemm_fraction", "gemm_ceiling", "products_ms", "optimiser_ms", "gemm_bound",
+                "env_step_overhead", "sample_fraction", "env_overhead_without_sampling",
+                "training_steps_per_s"):  # fmt: skip
         assert isinstance(r[key], float) and r[key] > 0.0, key
+    # the same FLOPs over more time: the products and the optimiser take longer than the products
+    assert r["gemm_bound"] < r["gemm_ceiling"]
     assert r["update_gflop"] == 0.4207  # the products of the 256-256 update, counted (and recorded: see the bench)
     assert 0.0 < r["env_overhead_without_sampling"] < r["env_step_overhead"] < 1.0
     assert r["env_overhead_without_sampling"] + r["sample_fraction"] == __import__("pytest").approx(

@@ -786,6 +786,33 @@ def test_hand_written_gradients_are_autograds(penalty, heading, layer_norm):
         assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k
 
 
+@pytest.mark.parametrize("heading", [None, 25])
+def test_acting_in_numpy_is_the_actor_and_follows_its_updates(heading):
+    """TD3.act reads the actor's own weights (numpy views): the same action as the torch
+    forward, before and after an update has changed them in place, and after a load."""
+    td3 = TD3(28, 2, TD3Config(policy_delay=1), heading_index=heading)
+    obs = np.linspace(-0.9, 0.9, 28, dtype=np.float32)
+
+    def forward():
+        with torch.no_grad():
+            return td3.actor(torch.from_numpy(obs).unsqueeze(0))[0].numpy()
+
+    before = td3.act(obs)
+    assert before.dtype == np.float32 and before.shape == (2,)
+    np.testing.assert_allclose(before, forward(), atol=1e-6)
+    gen = torch.Generator().manual_seed(1)
+    batch = (torch.rand(8, 28, generator=gen), torch.rand(8, 2, generator=gen), torch.randn(8, 1, generator=gen),
+             torch.rand(8, 28, generator=gen), torch.full((8, 1), 0.99))  # fmt: skip
+    for _ in range(20):
+        td3.update(*batch)
+    after = td3.act(obs)
+    assert np.abs(after - before).max() > 1e-4  # the update moved the actor, and act sees it
+    np.testing.assert_allclose(after, forward(), atol=1e-6)
+    other = TD3(28, 2, TD3Config(), heading_index=heading, seed=7)
+    other.load_state_dict(td3.state_dict())
+    np.testing.assert_allclose(other.act(obs), after, atol=1e-6)
+
+
 def test_heading_potential_adds_k_times_abs_h_minus_discounted_abs_h_next():
     from types import SimpleNamespace
 

@@ -7,6 +7,9 @@ gemm_fraction: the update's FLOP rate over the rate of a large single-thread flo
 gemm_ceiling: the same FLOPs over the time of the update's matrix products alone (recorded
   from a real update, replayed back to back): what gemm_fraction would be if everything
   between the products (Adam, ReLU masks, bias sums, Python) took no time.
+optimiser_ms, gemm_bound: the two Adam steps and the targets' soft update of one update,
+  timed alone on warm caches (a lower bound of what they cost inside an update), and the
+  gemm_fraction of an update that were its products and those steps and nothing else.
 env_step_overhead: the fraction of a training step (act, LCM round trip to fgrl-sim,
   observation, reward, replay insert, sample, update) spent outside the TD3 update,
   measured on a real training loop in env1. sample_fraction: the share of it that is the
@@ -126,6 +129,35 @@ def measure_products(config: TD3Config, repeats: int = 100) -> float:
     return min(replay(repeats) for _ in range(3))
 
 
+def measure_optimiser(config: TD3Config, repeats: int = 300) -> float:
+    """Seconds per update of the memory-bound steps every TD3 update must take besides its
+    products: the critics' Adam step, and every policy_delay-th the actor's and the targets'
+    soft update, each timed alone and back to back (warm caches: their least cost)."""
+    td3, _ = _bench_td3(config)
+
+    def critic() -> None:
+        td3.critic_opt.step()
+
+    def actor_and_targets() -> None:
+        td3.actor_opt.step()
+        with torch.no_grad():
+            for net, target in ((td3.actor, td3.actor_target), (td3.critic, td3.critic_target)):
+                torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), config.tau)
+
+    def best(f) -> float:
+        for _ in range(20):
+            f()
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                f()
+            times.append((time.perf_counter() - t0) / repeats)
+        return min(times)
+
+    return best(critic) + best(actor_and_targets) / config.policy_delay
+
+
 def measure_overhead(steps: int, lcm_url: str | None) -> dict:
     from fgrl.nav.agent import Learner
     from fgrl.nav.env import NavEnv
@@ -182,6 +214,7 @@ def run(args) -> dict:
     gemm = gemm_rate()
     ups = measure_updates(config, args.seconds)
     products_s = measure_products(config)
+    optimiser_s = measure_optimiser(config)
     gemm = max(gemm, gemm_rate())  # the machine may change pace: take the better of two
     out = {
         "updates_per_s": round(ups, 1),
@@ -192,6 +225,8 @@ def run(args) -> dict:
         "gemm_fraction": round(flops * ups / gemm, 3),
         "products_ms": round(products_s * 1e3, 3),
         "gemm_ceiling": round(flops / products_s / gemm, 3),
+        "optimiser_ms": round(optimiser_s * 1e3, 3),
+        "gemm_bound": round(flops / (products_s + optimiser_s) / gemm, 3),
         "threads": torch.get_num_threads(),
     }
     with private_network_or_default() as url:
@@ -204,7 +239,8 @@ def report(r: dict) -> list[str]:
         f"TD3 update (batch 256, 256-256, 1 thread): {r['updates_per_s']:.0f} updates/s ({r['update_ms']:.2f} ms), "
         f"{r['update_gflops']:.0f} GFLOP/s = {r['gemm_fraction']:.2f} of a large GEMM ({r['gemm_gflops']:.0f} GFLOP/s)",
         f"the update's matrix products alone: {r['products_ms']:.2f} ms = {r['gemm_ceiling']:.2f} of the large GEMM "
-        f"(the most gemm_fraction could be)",
+        f"(the most gemm_fraction could be); with the Adam steps and the targets' update "
+        f"({r['optimiser_ms']:.2f} ms) {r['gemm_bound']:.2f}",
         f"training loop in env1: {r['training_steps_per_s']:.0f} steps/s, "
         f"{r['env_step_overhead']:.1%} of the time outside the update "
         f"({r['env_overhead_without_sampling']:.1%} without drawing the replay batch)",

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from fgrl import channels
 from fgrl.argformat import DefaultsHelpFormatter
@@ -46,6 +47,9 @@ class Learner:
         # The checkpoint records the task the env really runs (its TaskConfig, not the default).
         self.env, self.config, self.run_dir = env, dataclasses.replace(config, task=env.task), run_dir
         torch.set_num_threads(config.threads)
+        # numpy's BLAS too: acting is a numpy product (TD3.act), and OpenBLAS would otherwise
+        # hand it to a worker thread per core, beside the other agents' processes.
+        threadpool_limits(config.threads, user_api="blas")
         obs_dim = env.observation_space.shape[0]
         heading = env.task.heading_index if config.td3.heading_features else None
         self.td3 = TD3(

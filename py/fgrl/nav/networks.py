@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -24,6 +25,17 @@ def heading_features(obs: torch.Tensor, heading_index: int | None) -> torch.Tens
         return obs
     angle = obs[..., heading_index : heading_index + 1] * math.pi
     return torch.cat([obs[..., :heading_index], torch.sin(angle), obs[..., heading_index + 1 :], torch.cos(angle)], -1)
+
+
+def heading_features_numpy(obs: np.ndarray, heading_index: int | None) -> np.ndarray:
+    """heading_features of one observation (1-D), in numpy: the agent's acting (TD3.act)."""
+    if heading_index is None:
+        return obs
+    angle = float(obs[heading_index]) * math.pi
+    x = np.empty(obs.shape[0] + 1, dtype=np.float32)
+    x[:heading_index], x[heading_index + 1 : -1] = obs[:heading_index], obs[heading_index + 1 :]
+    x[heading_index], x[-1] = math.sin(angle), math.cos(angle)
+    return x
 
 
 def _uniform_(t: torch.Tensor, fan_in: int) -> torch.Tensor:

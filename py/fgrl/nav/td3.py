@@ -9,7 +9,7 @@ import torch
 
 from fgrl.nav.config import TD3Config
 from fgrl.nav.gradients import actor_layers, actor_loss_and_grads, critic_loss_and_grads
-from fgrl.nav.networks import Actor, TwinCritic, heading_features
+from fgrl.nav.networks import Actor, TwinCritic, heading_features, heading_features_numpy
 
 
 def _adam(params, lr: float) -> torch.optim.Optimizer:
@@ -53,12 +53,25 @@ class TD3:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The actor's action for one observation: the layers called directly, not through
-        nn.Sequential (after an update's cache misses that is 95 us instead of 150 per decision)."""
-        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        x = heading_features(x, self.actor.heading_index)
+        """The actor's action for one observation. On the CPU in numpy, on views of the actor's
+        own weights (no copy; the optimiser updates them in place): a matrix-vector product
+        there is one BLAS call, where torch pays its dispatch for each of the ~8 operations,
+        and acting runs once per decision right after an update has evicted the weights from
+        the cache (fgrl-bench train: env_step_overhead; about half the time of the torch path)."""
         layers = actor_layers(self.actor)  # looked up each time: a loaded state may bring new tensors
         last = len(layers) - 1
+        if self.device.type == "cpu":
+            x = heading_features_numpy(np.asarray(obs, dtype=np.float32), self.actor.heading_index)
+            for i, (w, b) in enumerate(layers):
+                x = w.detach().numpy() @ x
+                x += b.detach().numpy()
+                if i < last:
+                    np.maximum(x, 0.0, out=x)
+                else:
+                    np.tanh(x, out=x)
+            return x
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+        x = heading_features(x, self.actor.heading_index)
         for i, (w, b) in enumerate(layers):
             x = torch.addmm(b, x, w.t())
             x = x.relu_() if i < last else x.tanh_()
