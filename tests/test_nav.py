@@ -813,6 +813,16 @@ def test_acting_in_numpy_is_the_actor_and_follows_its_updates(heading):
     np.testing.assert_allclose(other.act(obs), after, atol=1e-6)
 
 
+def test_a_learner_holds_numpys_blas_to_its_threads_as_it_does_torch():
+    """Acting is a numpy product: without the limit OpenBLAS would spread it over every core,
+    beside the other agents' processes."""
+    from threadpoolctl import threadpool_info
+
+    Learner(_ScriptedEnv(scans=3, decision_steps=3), AgentConfig(), None)
+    blas = [pool for pool in threadpool_info() if pool["user_api"] == "blas"]
+    assert blas and all(pool["num_threads"] == 1 for pool in blas)
+
+
 def test_heading_potential_adds_k_times_abs_h_minus_discounted_abs_h_next():
     from types import SimpleNamespace
 
