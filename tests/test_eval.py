@@ -69,7 +69,18 @@ def test_a_policy_that_never_moves_times_out_every_episode(lcm_bus):
         sim.stop()
     s = summarize(results)
     assert (s["timeout_rate"], s["success_rate"], s["collision_rate"], s["avg_success_steps"]) == (1.0, 0, 0, None)
+    assert s["outcomes"] == "ttttt"
     assert all(r.steps == 40 for r in results)
+
+
+def test_summary_rates_and_one_outcome_letter_per_episode_in_order():
+    from fgrl.evaluation.runner import EpisodeResult
+
+    outcomes = ["success", "collision", "success", "timeout"]
+    s = summarize(EpisodeResult("env1", i, o, 100 + i) for i, o in enumerate(outcomes))
+    assert s["outcomes"] == "scst" and s["episodes"] == 4
+    assert (s["success_rate"], s["collision_rate"], s["timeout_rate"]) == (0.5, 0.25, 0.25)
+    assert s["avg_success_steps"] == 101.0  # episodes 0 and 2: 100 and 102 steps
 
 
 def test_wilson_interval():

@@ -27,8 +27,10 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
     report = (out / "report.md").read_text()
-    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering", "How the other episodes ended"):
+    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering", "How the other episodes ended",
+                    "Paired comparisons"):  # fmt: skip
         assert heading in report
+    assert all(len(r["outcomes"]) == 2 for per_env in evaluation.values() for r in per_env.values())
     for k in (6, 7, 8, 9):
         assert (out / f"figure{k}.png").read_bytes()[:4] == b"\x89PNG"
     stamp = (out / "seed-0" / "eval.json").stat().st_mtime_ns
@@ -164,3 +166,27 @@ def test_growth_summary_measures_how_far_the_weighting_is_from_a_plain_average()
     # round 11: |g| 0.4 and 2.5, b left out; round 12: a arrived and was left out without a g, b missing
     assert late["median_abs_g"] == pytest.approx(1.45) and late["median_top_share"] == pytest.approx(1.0)
     assert late["left_out"] == pytest.approx(2 / 3) and late["agent_rounds"] == 3
+
+
+def test_paired_comparison_counts_the_episodes_one_model_won_and_tests_the_split(tmp_path):
+    from fgrl.experiment.report import paired_counts, paired_lines, sign_test_p
+
+    # episode by episode: both, first only (s/t), second only (c/s), both, neither (t/t), first only (s/c)
+    assert paired_counts("sscsts", "stsstc") == (2, 1)
+    assert paired_counts("sscts", "stssc") == (2, 2)
+    with pytest.raises(ValueError):
+        paired_counts("ss", "sss")
+    assert sign_test_p(9, 1) == pytest.approx(2 * 11 / 1024)  # 2 * P(X >= 9), X ~ Bin(10, 1/2)
+    assert sign_test_p(3, 3) == 1.0 and sign_test_p(0, 0) == 1.0
+    # pooled over the seeds that have outcomes: seed-0 and seed-1; seed-2 is a record without them
+    for k, (fgrl, fl) in enumerate([("ssssc", "sccct"), ("sssss", "ssscs"), (None, None)]):
+        d = tmp_path / f"seed-{k}"
+        d.mkdir()
+        cell = {"success_rate": 0.5} if fgrl is None else None
+        e = {m: {"env5": cell or {"success_rate": 0.5, "outcomes": o}} for m, o in (("FGRL", fgrl), ("FL-TD3", fl))}
+        (d / "eval.json").write_text(json.dumps(e))
+    lines = paired_lines(tmp_path, envs=("env5",))
+    row = [line for line in lines if "FGRL vs FL-TD3" in line]
+    p = sign_test_p(4, 0)
+    assert row == [f"| env5 | FGRL vs FL-TD3 | 2 | 10 | 4 | 0 | {p:.3f} |"]
+    assert not [line for line in lines if "TD3-env1" in line]  # no TD3 model in these records

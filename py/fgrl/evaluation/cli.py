@@ -5,7 +5,9 @@ holding policy.pt or global-policy.pt) runs N episodes in each environment. Epis
 is the same layout for every model at a given --seed, so models are compared on
 identical episodes. Reports success, collision and timeout rates and the average
 steps of successful episodes, as a table and, with --json, as
-{model: {env: {success_rate, collision_rate, timeout_rate, avg_success_steps, episodes}}}.
+{model: {env: {success_rate, collision_rate, timeout_rate, avg_success_steps, episodes,
+success_rate_95ci, outcomes}}}, outcomes being one letter per episode in episode order
+(s success, c collision, t timeout): two models' outcomes pair up episode by episode.
 
 fgrl-eval starts its own simulator (in a private network namespace when it may),
 so it never disturbs a training on the same machine, with the LiDAR model each policy

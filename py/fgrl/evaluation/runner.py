@@ -50,8 +50,14 @@ class _Active:
     scans: list = field(default_factory=list)
 
 
+OUTCOME_LETTERS = {"success": "s", "collision": "c", "timeout": "t"}
+"""summarize's `outcomes`: one letter per episode."""
+
+
 def summarize(results: Iterable[EpisodeResult]) -> dict:
-    """Success, collision and timeout rates and average successful steps (paper section 4.1)."""
+    """Success, collision and timeout rates and average successful steps (paper section 4.1),
+    and `outcomes`, every episode's outcome as one letter (OUTCOME_LETTERS) in the results'
+    order: episode order for Evaluator.run, so that two models' episodes pair up."""
     results = list(results)
     n = len(results)
     counts = {k: sum(r.outcome == k for r in results) for k in ("success", "collision", "timeout")}
@@ -62,6 +68,7 @@ def summarize(results: Iterable[EpisodeResult]) -> dict:
         "timeout_rate": counts["timeout"] / n if n else 0.0,
         "avg_success_steps": float(np.mean(steps)) if steps else None,
         "episodes": n,
+        "outcomes": "".join(OUTCOME_LETTERS[r.outcome] for r in results),
     }
 
 

@@ -150,6 +150,62 @@ def ordering(evals) -> list[str]:
     return lines
 
 
+def paired_counts(a: str, b: str) -> tuple[int, int]:
+    """(episodes model a succeeded in and b did not, and the other way round), from two
+    outcome strings of the same episodes (fgrl-eval's `outcomes`: one letter per episode)."""
+    if len(a) != len(b):
+        raise ValueError(f"outcomes of {len(a)} and {len(b)} episodes do not pair up")
+    a_only = sum(x == "s" and y != "s" for x, y in zip(a, b, strict=True))
+    b_only = sum(y == "s" and x != "s" for x, y in zip(a, b, strict=True))
+    return a_only, b_only
+
+
+def sign_test_p(a_only: int, b_only: int) -> float:
+    """McNemar's exact test on the discordant episodes (a two-sided sign test): the chance of a
+    split at least this uneven if each model were as likely as the other to be the one that
+    succeeded. The episodes both models succeed or fail in say nothing about which is better."""
+    from scipy.stats import binomtest
+
+    n = a_only + b_only
+    return 1.0 if n == 0 else float(binomtest(a_only, n, 0.5).pvalue)
+
+
+def paired_lines(out: Path, envs: tuple[str, ...] = ("env5", "env6")) -> list[str]:
+    """FGRL against FL-TD3 and every TD3 model, and FL-TD3 against every TD3 model, on the
+    very same episodes, pooled over the seeds whose eval.json has every episode's outcome."""
+    seeds = []
+    for path in sorted(out.glob("seed-*/eval.json")):
+        try:
+            seeds.append(json.loads(path.read_text()))
+        except (OSError, ValueError):
+            continue
+    td3 = [m for m in ORDER if m.startswith("TD3")]
+    pairs = [("FGRL", "FL-TD3"), *(("FGRL", t) for t in td3), *(("FL-TD3", t) for t in td3)]
+    rows = []
+    for env in envs:
+        for a, b in pairs:
+            a_only = b_only = episodes = used = 0
+            for e in seeds:
+                oa, ob = (e.get(m, {}).get(env, {}).get("outcomes") for m in (a, b))
+                if oa is None or ob is None or len(oa) != len(ob):
+                    continue
+                x, y = paired_counts(oa, ob)
+                a_only, b_only, episodes, used = a_only + x, b_only + y, episodes + len(oa), used + 1
+            if used:
+                rows.append(f"| {env} | {a} vs {b} | {used} | {episodes} | {a_only} | {b_only} | "
+                            f"{sign_test_p(a_only, b_only):.3f} |")  # fmt: skip
+    if not rows:
+        return []
+    return ["## Paired comparisons: the same episodes", "",
+            "Every model of a seed meets the same episodes, so two models can be compared episode by episode: "
+            "the episodes where one succeeded and the other did not decide which is better (McNemar's exact "
+            "test, two-sided; pooled over the seeds with every episode's outcome in their eval.json). A small p "
+            "says the difference is unlikely to be the luck of the episodes; it says nothing about other seeds' "
+            "trainings, whose spread the tables' standard deviations show.", "",
+            "| env | comparison | seeds | episodes | first succeeds, second fails | second succeeds, first fails "
+            "| p |", "|---|---|---|---|---|---|---|", *rows, ""]  # fmt: skip
+
+
 def growth_summary(rows: list[dict], early_rounds: int = 10) -> dict[str, dict[str, float]]:
     """How far FGRL's growth weighting (eq. 10-12) is from a plain average, from one run's
     rounds.csv rows: per phase (rounds 2..early_rounds, and the rest), the median |g|, the
@@ -253,7 +309,8 @@ def write_report(out: Path, trainings) -> None:
                   "## The paper's ordering", "", *ordering(evals), "",
                   "## How the other episodes ended", "",
                   "Collision % / timeout % (means over seeds; success is the rest).", "",
-                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *growth_lines(out)]  # fmt: skip
+                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *paired_lines(out),
+                  *growth_lines(out)]  # fmt: skip
         bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
         bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
         bars(evals, ("env6",), out / "figure9.png", "Figure 9: env6")
