@@ -140,9 +140,7 @@ def measure_optimiser(config: TD3Config, repeats: int = 300) -> float:
 
     def actor_and_targets() -> None:
         td3.actor_opt.step()
-        with torch.no_grad():
-            for net, target in ((td3.actor, td3.actor_target), (td3.critic, td3.critic_target)):
-                torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), config.tau)
+        td3.soft_update_targets()  # the update's own code, not a copy of it
 
     def best(f) -> float:
         for _ in range(20):

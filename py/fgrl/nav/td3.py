@@ -94,10 +94,14 @@ class TD3:
         if self.updates % c.policy_delay == 0:
             actor_loss_and_grads(self.actor, self.critic, obs, c.preactivation_penalty)
             self.actor_opt.step()
-            with torch.no_grad():
-                for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
-                    torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), c.tau)
+            self.soft_update_targets()
         return out
+
+    @torch.no_grad()
+    def soft_update_targets(self) -> None:
+        """target <- target + tau (online - target), for the actor and both critics."""
+        for net, target in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+            torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), self.config.tau)
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
