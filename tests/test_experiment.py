@@ -17,11 +17,13 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     out = tmp_path / "paper"
     argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "1",
             "--episodes-per-round", "1", "--max-steps", "30", "--eval-episodes", "2", "--jobs", "2",
-            "--agent-args", "--n-step 3", "--out", str(out)]  # fmt: skip
+            "--agent-args", "--n-step 3", "--lam", "0.5", "--out", str(out)]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     for run in ("td3-env2", "fgrl"):  # every training's agents got the experiment's learner flags
         assert json.loads((out / "seed-0" / run / "config.json").read_text())["agent_args"] == ["--n-step", "3"]
+    assert json.loads((out / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.5  # FGRL's trainings only
+    assert json.loads((out / "seed-0" / "fedavg" / "config.json").read_text())["algo"] == "fedavg"
     assert "seed 0 evaluated" in done.stdout  # as soon as its trainings were done
     evaluation = json.loads((out / "seed-0" / "eval.json").read_text())
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
@@ -42,6 +44,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     from fgrl.nav.config import TaskConfig
 
     assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
+    assert "- FGRL's soft-update weight lambda (eq. 13): 0.5\n" in report
 
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.
@@ -63,17 +66,31 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert table in (clone / "report.md").read_text()
 
 
-def test_agent_args_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
+def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
     def experiment(*args):
         argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--out", str(tmp_path / "paper"), *args]
         return subprocess.run(argv, capture_output=True, text=True, timeout=60)
 
     bad = experiment("--agent-args", "--robot r9")
     assert bad.returncode == 2 and "not a learner flag" in bad.stderr and not (tmp_path / "paper").exists()
+    bad = experiment("--lam", "1.5")
+    assert bad.returncode == 2 and "--lam" in bad.stderr and not (tmp_path / "paper").exists()
     (tmp_path / "paper").mkdir()
-    (tmp_path / "paper" / "experiment.json").write_text(json.dumps({"agent_args": "--n-step 3"}))
-    other = experiment("--report-only")
+    record = tmp_path / "paper" / "experiment.json"
+    record.write_text(json.dumps({"agent_args": "--n-step 3", "rounds": 40}))  # from before --lam existed
+    other = experiment("--report-only", "--agent-args", "--n-step 4")
     assert other.returncode == 2 and "was started with --agent-args '--n-step 3'" in other.stderr
+    other = experiment("--report-only", "--lam", "0.5")  # the record's FGRL ran with the paper's 0.9
+    assert other.returncode == 2 and "was started with --lam 0.9" in other.stderr
+    other = experiment("--report-only", "--rounds", "20")
+    assert other.returncode == 2 and "was started with --rounds 40" in other.stderr
+    same = experiment("--report-only", "--rounds", "40")  # given as recorded, or left out: it goes on
+    assert same.returncode == 0, same.stderr
+    kept = json.loads(record.read_text())
+    assert kept["agent_args"] == "--n-step 3" and kept["lam"] == 0.9 and kept["episodes_per_round"] == 10
+    record.write_text("[1, 2]")
+    broken = experiment("--report-only")
+    assert broken.returncode == 2 and "is not an experiment's configuration" in broken.stderr
 
 
 def test_a_kept_record_without_its_model_is_trained_again(tmp_path):

@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.nav.files import atomic_write_text
 from fgrl.processes import end_with_parent
 
@@ -154,6 +155,8 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
         argv += ["--max-steps", str(args.max_steps)]
     if args.agent_args:
         argv.append(f"--agent-args={args.agent_args}")
+    if t.algo == "fgrl":  # FL-TD3's average replaces the local models: lambda is FGRL's alone
+        argv += ["--lam", repr(args.lam)]
     if d.exists() and any(d.iterdir()):
         argv.append("--resume")
     return argv
@@ -236,6 +239,37 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
         atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(out), indent=2) + "\n")
 
 
+TRAINING_SETTINGS = {"rounds": 40, "episodes_per_round": 10, "max_steps": None, "eval_episodes": 100,
+                     "agent_args": "", "lam": FGRL.lam}  # fmt: skip
+"""What makes an experiment's trainings and evaluations, with the defaults (the paper's). A record
+from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9)."""
+
+
+def resolve_settings(args, started: Path) -> str | None:
+    """Fills args' TRAINING_SETTINGS from the experiment started in `started` (experiment.json) or
+    from the defaults; returns why it cannot go on (a setting given that differs from the record's,
+    an unreadable record), or None."""
+    recorded: dict = {}
+    if started.is_file():
+        try:
+            recorded = json.loads(started.read_text())
+            if not isinstance(recorded, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            return f"{started} is not an experiment's configuration ({exc})"
+    for name, default in TRAINING_SETTINGS.items():
+        given = getattr(args, name)
+        if started.is_file():
+            kept = recorded.get(name, default)
+            if given is not None and given != kept:
+                flag = "--" + name.replace("_", "-")
+                return f"{started.parent} was started with {flag} {kept!r}: leave {flag} out to go on with that"
+            setattr(args, name, kept)
+        elif given is None:
+            setattr(args, name, default)
+    return None
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -249,37 +283,47 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=3, help="independent repetitions (default: 3)")
     q.add_argument("--out", type=Path, default=Path("runs/paper"), help="experiment directory (default: runs/paper)")
     q.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="agents at once (default: the cores)")
-    q.add_argument("--rounds", type=int, default=40, help="M (default: the paper's 40)")
-    q.add_argument("--episodes-per-round", type=int, default=10, help="E (default: the paper's 10)")
-    q.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
-    q.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per model and environment")
+    # The settings that make the trainings default to None here: a resumed experiment takes its
+    # own from experiment.json, and one given that differs from it is an error (TRAINING_SETTINGS).
+    q.add_argument("--rounds", type=int, help="M (default: the paper's 40)")
+    q.add_argument("--episodes-per-round", type=int, help="E (default: the paper's 10)")
+    q.add_argument("--max-steps", type=int, help="episode step limit (default: the task's 1000)")
+    q.add_argument("--eval-episodes", type=int, help="evaluation episodes per model and environment (default: 100)")
     q.add_argument(
         "--agent-args",
-        default="",
         metavar="FLAGS",
         help="fgrl-agent's learner flags for every agent of every training, as fgrl-launch --agent-args takes "
-        "them; an experiment resumed keeps its own (default: none, the TD3 defaults)",
+        "them (default: none, the TD3 defaults)",
+    )
+    q.add_argument(
+        "--lam",
+        type=float,
+        help=f"FGRL's soft-update weight lambda of eq. 13, for the FGRL trainings (default: the paper's {FGRL.lam}; "
+        "FL-TD3's average replaces the local models)",
     )
     q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
+    q.epilog = (
+        "An experiment resumed keeps the settings it was started with (--rounds, --episodes-per-round, "
+        "--max-steps, --eval-episodes, --agent-args, --lam; DIR/experiment.json): leave them out to go on, "
+        "one given that differs is refused."
+    )
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    out = args.out
+    problem = resolve_settings(args, out / "experiment.json")
+    if problem:
+        print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
+        return 2
     if args.seeds < 1 or args.jobs < 1 or args.rounds < 1 or args.episodes_per_round < 1 or args.eval_episodes < 1:
         print("fgrl-experiment: error: --seeds, --jobs, --rounds, --episodes-per-round, --eval-episodes must be >= 1",
               file=sys.stderr)  # fmt: skip
         return 2
-    out = args.out
-    started = out / "experiment.json"
-    try:
-        before = json.loads(started.read_text()).get("agent_args", "") if started.is_file() else args.agent_args
-    except (ValueError, AttributeError) as exc:
-        print(f"fgrl-experiment: error: {started} is not an experiment's configuration ({exc})", file=sys.stderr)
-        return 2
-    if before != args.agent_args:
-        print(f"fgrl-experiment: error: {out} was started with --agent-args {before!r}: go on with that",
-              file=sys.stderr)  # fmt: skip
+    problem = options_problem(lam=args.lam, psi=FGRL.psi, omega=FGRL.omega)
+    if problem:
+        print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
         return 2
     from fgrl.launch import parse_agent_args
 

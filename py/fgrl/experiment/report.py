@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fgrl.federated.strategy import FGRL  # noqa: E402
 from fgrl.nav.files import atomic_write_text  # noqa: E402
 from fgrl.plots import read_episodes  # noqa: E402
 
@@ -299,6 +300,8 @@ def write_report(out: Path, trainings) -> None:
     if rays:
         parts.append(f"- LiDAR: {' and '.join(map(str, rays))} ray(s) per beam (`fgrl-sim --rays-per-beam`, "
                      "as each run's config.json records it)")  # fmt: skip
+    lam = config.get("lam", FGRL.lam)  # a record from before --lam ran with the paper's value
+    parts.append(f"- FGRL's soft-update weight lambda (eq. 13): {lam}" + (" (the paper's)" if lam == FGRL.lam else ""))
     parts.append("")
     if not evals:
         parts.append("No evaluation yet.")
