@@ -305,3 +305,99 @@ def test_cli_check_list_render(tmp_path, capsys):
     bad = write(tmp_path, GOOD + "colour = 1\n", name="bad.toml")
     assert scenario_cli(["check", str(bad)]) == 2
     assert "bad.toml: obstacles[0].colour: unknown key" in capsys.readouterr().err
+
+
+# -- detours (fgrl.scenarios.detour, fgrl-scenario detours) -----------------------------
+
+
+def detour_layout(goal, obstacles=()):
+    from fgrl.scenarios.generator import Layout, PlacedObstacle
+    from fgrl.world import Arena
+
+    placed = []
+    for cx, cy, r in obstacles:  # discs, as the generator places cylinders
+        t = np.linspace(0.0, 2 * math.pi, 256, endpoint=False)
+        ring = np.stack([cx + r * np.cos(t), cy + r * np.sin(t)], axis=1)
+        placed.append(PlacedObstacle("cylinder", cx, cy, 0.0, 2 * r, 2 * r, (ring,), (cx, cy, r)))
+    return Layout("t", 0, 0, 0, (5.0, 5.0, 0.0), goal, tuple(placed), Arena(), 1)
+
+
+@pytest.mark.parametrize("goal", [(9.0, 5.0), (8.5, 8.5), (9.0, 6.0), (8.0, 6.5), (6.0, 9.0)])
+def test_a_free_straight_line_is_no_detour_in_any_direction(goal):
+    from fgrl.scenarios.detour import detour_ratio
+
+    assert 1.0 <= detour_ratio(detour_layout(goal), 0.7) <= 1.03  # the grid's worst direction, 13 degrees: +2.75%
+
+
+def test_the_way_round_a_disc_is_its_tangents_and_arc():
+    from fgrl.scenarios.detour import shortest_path_length
+
+    # Start and goal 3 m either side of a disc of radius 0.5 on the line between them: the
+    # shortest way keeping c = 0.7 runs along the tangents to the grown disc (R = 1.2) and
+    # its arc between them.
+    d, R = 3.0, 0.5 + 0.7
+    tangent, arc = math.sqrt(d * d - R * R), R * (math.pi - 2 * math.acos(R / d))
+    layout = replace_start(detour_layout((8.0, 5.0), [(5.0, 5.0, 0.5)]), (2.0, 5.0))
+    assert shortest_path_length(layout, 0.7) == pytest.approx(2 * tangent + arc, rel=0.03)
+    assert shortest_path_length(layout, 0.7) > 6.0 * 1.03  # and it is a detour
+
+
+def replace_start(layout, xy):
+    from dataclasses import replace
+
+    return replace(layout, start=(*xy, 0.0))
+
+
+def test_no_way_at_the_clearance_is_an_infinite_detour():
+    from fgrl.scenarios.detour import detour_bin, detour_ratio
+
+    # Discs 1 m apart in a ring round the start: a gap of 1 m minus their width, too narrow for c = 0.7.
+    ring = [
+        (5 + 1.6 * math.cos(a), 5 + 1.6 * math.sin(a), 0.3) for a in np.linspace(0, 2 * math.pi, 10, endpoint=False)
+    ]
+    layout = detour_layout((8.5, 8.5), ring)
+    assert detour_ratio(layout, 0.7) == math.inf and detour_bin(math.inf) == 4
+    assert detour_ratio(layout, 0.1) < 1.1  # a thinner robot passes between them (gaps of 0.4 m)
+
+
+def test_every_generated_layout_has_a_finite_detour_at_its_clearance():
+    from fgrl.scenarios.detour import detour_ratio
+
+    for name in ("env4", "env6"):
+        s = resolve(name)
+        gen = LayoutGenerator(s, seed=3)
+        # The grid differs from the generator's exact check by its 3% and half a cell.
+        assert all(1.0 <= detour_ratio(gen.layout(i), s.path_clearance - 0.05) < math.inf for i in range(4))
+
+
+def test_detours_cli_tables_layouts_and_models_and_refuses_what_does_not_fit(tmp_path, capsys):
+    import json
+
+    from fgrl.scenarios.detour import detour_bin, detour_ratio
+
+    s = resolve("env4")
+    gen = LayoutGenerator(s, seed=7)
+    bins = [detour_bin(detour_ratio(gen.layout(i), s.path_clearance)) for i in range(4)]
+    evaluation = {"A": {"env4": {"outcomes": "scst", "layout_seed": 7}}, "B": {"env4": {"outcomes": "ssss"}}}
+    path = tmp_path / "eval.json"
+    path.write_text(json.dumps(evaluation))
+    out = tmp_path / "detours.json"
+    assert (
+        scenario_cli(["detours", "env4", "--seed", "7", "--layouts", "4", "--eval", str(path), "--json", str(out)]) == 0
+    )
+    report = json.loads(out.read_text())
+    for k in range(5):  # each class: A's share of successes among its layouts, B won them all
+        where = [i for i, b in enumerate(bins) if b == k]
+        won = sum("scst"[i] == "s" for i in where)
+        assert report["success_by_bin"]["A"][k] == (f"{100 * won / len(where):.0f}%" if where else "-")
+        assert report["success_by_bin"]["B"][k] == ("100%" if where else "-")
+    assert "does not say its layout seed" in capsys.readouterr().err  # B's entry, from an older fgrl-eval
+    assert scenario_cli(["detours", "env4", "--seed", "8", "--layouts", "4", "--eval", str(path)]) == 2
+    assert "layout seed 7, not --seed 8" in capsys.readouterr().err
+    assert scenario_cli(["detours", "env4", "--seed", "7", "--layouts", "5", "--eval", str(path)]) == 2
+    assert "fewer than --layouts 5" in capsys.readouterr().err
+    path.write_text("[1]")
+    assert scenario_cli(["detours", "env4", "--layouts", "4", "--eval", str(path)]) == 2
+    assert "is not an fgrl-eval JSON" in capsys.readouterr().err
+    assert scenario_cli(["detours", "env4", "--eval", str(tmp_path / "none.json")]) == 2
+    assert scenario_cli(["detours", "env4", "--layouts", "0"]) == 2

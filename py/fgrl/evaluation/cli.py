@@ -6,8 +6,9 @@ is the same layout for every model at a given --seed, so models are compared on
 identical episodes. Reports success, collision and timeout rates and the average
 steps of successful episodes, as a table and, with --json, as
 {model: {env: {success_rate, collision_rate, timeout_rate, avg_success_steps, episodes,
-success_rate_95ci, outcomes}}}, outcomes being one letter per episode in episode order
-(s success, c collision, t timeout): two models' outcomes pair up episode by episode.
+success_rate_95ci, outcomes, layout_seed}}}, outcomes being one letter per episode in
+episode order (s success, c collision, t timeout): two models' outcomes pair up episode by
+episode, and episode i was layout i of layout_seed (fgrl-scenario detours reads them so).
 
 fgrl-eval starts its own simulator (in a private network namespace when it may),
 so it never disturbs a training on the same machine, with the LiDAR model each policy
@@ -152,6 +153,7 @@ def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, re
         summary = summarize(episodes)
         low, high = wilson_interval(round(summary["success_rate"] * args.episodes), args.episodes)
         summary["success_rate_95ci"] = [round(low, 3), round(high, 3)]
+        summary["layout_seed"] = args.seed  # episode i was layout i of this seed (fgrl-scenario detours)
         out[env] = summary
         if not args.quiet:
             print(

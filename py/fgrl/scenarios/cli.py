@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import textwrap
+from pathlib import Path
 
 from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, resolve
 
@@ -55,6 +57,77 @@ def _check(args) -> int:
     return 0
 
 
+def _detours(args) -> int:
+    from fgrl.nav.files import atomic_write_text
+    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, detour_ratio
+
+    s = resolve(args.scenario)
+    if args.layouts < 1 or not args.cell > 0:
+        print("fgrl-scenario: error: --layouts must be >= 1 and --cell > 0", file=sys.stderr)
+        return 2
+    clearance = s.path_clearance if args.clearance is None else args.clearance
+    models = _outcomes(args, s.name) if args.eval else {}
+    if models is None:
+        return 2
+    gen = LayoutGenerator(s, seed=args.seed)
+    ratios = []
+    for i in range(args.layouts):
+        ratios.append(detour_ratio(gen.layout(i), clearance, cell=args.cell))
+        if sys.stderr.isatty():
+            print(f"\r{s.name}: layout {i + 1}/{args.layouts}", end="", file=sys.stderr, flush=True)
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    bins = [detour_bin(r) for r in ratios]
+    names = list(models)
+    print(f"{s.name}, seed {args.seed}, {args.layouts} layouts: shortest way to the goal keeping {clearance:g} m "
+          "over the straight distance (detour)" + (", and each model's success there" if names else ""))  # fmt: skip
+    header = ["detour", "layouts", *names]
+    rows = []
+    for k in range(len(DETOUR_BINS)):
+        where = [i for i, b in enumerate(bins) if b == k]
+        cells = [bin_label(k), f"{len(where)} ({100 * len(where) / len(ratios):.0f}%)"]
+        for name in names:
+            won = sum(models[name][i] == "s" for i in where)
+            cells.append(f"{100 * won / len(where):.0f}%" if where else "-")
+        rows.append(cells)
+    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows, strict=True)]
+    for line in (header, *rows):
+        print("  ".join(str(c).rjust(w) for c, w in zip(line, widths, strict=True)))
+    if args.json:
+        report = {"scenario": s.name, "seed": args.seed, "clearance": clearance, "cell": args.cell,
+                  "bins": list(DETOUR_BINS), "detour_ratio": [r if r != float("inf") else None for r in ratios],
+                  "success_by_bin": {n: [r[2 + j] for r in rows] for j, n in enumerate(names)}}  # fmt: skip
+        atomic_write_text(args.json, json.dumps(report) + "\n")
+    return 0
+
+
+def _outcomes(args, scenario: str) -> dict[str, str] | None:
+    """Each model's outcome letters in `scenario` from an fgrl-eval JSON, or None (said why)."""
+    try:
+        evaluation = json.loads(Path(args.eval).read_text())
+        found = {m: per_env[scenario] for m, per_env in evaluation.items() if scenario in per_env}
+        letters = {m: r["outcomes"] for m, r in found.items()}
+    except (OSError, ValueError, AttributeError, TypeError, KeyError) as exc:
+        print(f"fgrl-scenario: error: {args.eval} is not an fgrl-eval JSON with outcomes ({exc!r})", file=sys.stderr)
+        return None
+    if not letters:
+        print(f"fgrl-scenario: error: {args.eval} has no model evaluated in {scenario}", file=sys.stderr)
+        return None
+    for m, r in found.items():
+        if len(letters[m]) < args.layouts:
+            print(f"fgrl-scenario: error: {m} ran {len(letters[m])} episodes of {scenario} in {args.eval}, "
+                  f"fewer than --layouts {args.layouts}", file=sys.stderr)  # fmt: skip
+            return None
+        if r.get("layout_seed", args.seed) != args.seed:
+            print(f"fgrl-scenario: error: {args.eval} evaluated {m} on layout seed {r['layout_seed']}, not --seed "
+                  f"{args.seed}: its episodes are other layouts", file=sys.stderr)  # fmt: skip
+            return None
+    if any("layout_seed" not in r for r in found.values()):
+        print(f"fgrl-scenario: note: {args.eval} does not say its layout seed (an fgrl-eval from before it did): "
+              f"its episodes are taken to be those of --seed {args.seed}", file=sys.stderr)  # fmt: skip
+    return letters
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fgrl-scenario", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -74,6 +147,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--layouts", type=int, default=20, help="layouts to draw (default 20)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(run=_check)
+    p = sub.add_parser(
+        "detours",
+        help="how far each layout's shortest way to the goal is from the straight line, and (--eval) where models fail",
+        description="For each layout: the shortest path of the robot's centre from the start to the goal keeping "
+        "--clearance from every obstacle and wall (a grid search, at most 3%% longer than the true one) over the "
+        "straight distance. Prints how many layouts fall in each detour class and, with --eval, each model's "
+        "success in each class (the episodes of an fgrl-eval run with the same --seed, episode i being layout i).",
+    )
+    p.add_argument("scenario", help="a shipped scenario (env1..env6) or a scenario file")
+    p.add_argument("--seed", type=int, default=0, help="layout seed (fgrl-eval --seed; default 0)")
+    p.add_argument("--layouts", type=int, default=100, help="layouts 0..N-1 (default 100)")
+    p.add_argument("--clearance", type=float, default=None,
+                   help="what the centre keeps from obstacles [m] (default: the scenario's robot radius + "
+                   "collision distance, the generator's feasibility rule)")  # fmt: skip
+    p.add_argument("--cell", type=float, default=0.05, help="grid cell [m] (default 0.05)")
+    p.add_argument("--eval", metavar="JSON", help="an fgrl-eval --json file: each model's success per class")
+    p.add_argument("--json", type=Path, help="write the ratios and the table here")
+    p.set_defaults(run=_detours)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

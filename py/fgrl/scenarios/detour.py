@@ -1,0 +1,117 @@
+"""How far a layout makes the robot go round: its shortest way to the goal against the straight line.
+
+A memoryless policy that sees the front half-plane heads for the goal unless an obstacle is in
+the way; a layout whose only way to the goal starts by going away from it asks for more than
+that. detour_ratio measures it: the shortest path of the robot's centre from the start to the
+goal keeping `clearance` from every obstacle piece and wall, over the straight distance (1 when
+the straight line is free).
+
+The path is a shortest path on a grid of `cell` metres with 16 neighbours per cell (the
+8 neighbours and the knight's moves), whose lengths are at most 2.8% longer than the Euclidean ones
+in any direction (exact at 0, 26.6, 45 degrees and their mirror images; the corner goals of
+the shipped scenarios lie at 45 degrees from the start). Why a grid and not a visibility
+graph over the grown obstacles: the grown shapes of env6's shelves and racks are unions of
+rounded pieces with hundreds of vertices, where a grid's cost does not depend on the shapes
+(about 0.3 s per layout at 5 cm, scipy's Dijkstra).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from fgrl.scenarios.generator import Layout
+
+# (di, dj) and the cells a move crosses besides its ends, for half of the 16 neighbours
+# (the other half are the same moves backwards: the graph is undirected).
+_MOVES = (
+    ((1, 0), ()),
+    ((0, 1), ()),
+    ((1, 1), ()),
+    ((1, -1), ()),
+    ((2, 1), ((1, 0), (1, 1))),
+    ((1, 2), ((0, 1), (1, 1))),
+    ((2, -1), ((1, 0), (1, -1))),
+    ((1, -2), ((0, -1), (1, -1))),
+)
+
+
+def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cell centres (x, y: (nx, ny) each) and whether each is more than `clearance` from every
+    obstacle piece and wall."""
+    a = layout.arena
+    xs = np.arange(a.min_x + cell / 2, a.max_x, cell)
+    ys = np.arange(a.min_y + cell / 2, a.max_y, cell)
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    occupied = np.zeros(x.shape, bool)
+    for ob in layout.obstacles:
+        occupied |= shapely.contains_xy(ob.geometry(), x, y)
+    # Distance from a free cell's centre to the nearest occupied one, less half a cell: the
+    # obstacle's boundary lies somewhere inside that cell.
+    to_obstacle = ndimage.distance_transform_edt(~occupied) * cell - cell / 2 if occupied.any() else np.inf
+    to_wall = np.minimum(np.minimum(x - a.min_x, a.max_x - x), np.minimum(y - a.min_y, a.max_y - y))
+    return x, y, np.minimum(to_obstacle, to_wall) > clearance
+
+
+def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
+    """The shortest way of the robot's centre from the start to the goal keeping `clearance` [m]
+    from every obstacle piece and wall, on the grid; inf when there is none at that clearance
+    (or the start or the goal is closer than it to something)."""
+    x, y, free = free_cells(layout, clearance, cell)
+    nx, ny = free.shape
+    index = np.full(free.shape, -1)
+    index[free] = np.arange(int(free.sum()))
+
+    def at(i0, i1, j0, j1, di, dj):
+        return (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
+
+    rows, cols, lengths = [], [], []
+    for (di, dj), via in _MOVES:
+        i0, i1 = 0, nx - di
+        j0, j1 = max(0, -dj), ny - max(0, dj)
+        here = at(i0, i1, j0, j1, 0, 0)
+        there = at(i0, i1, j0, j1, di, dj)
+        ok = free[here] & free[there]
+        for vi, vj in via:
+            ok &= free[at(i0, i1, j0, j1, vi, vj)]
+        rows.append(index[here][ok])
+        cols.append(index[there][ok])
+        lengths.append(np.full(int(ok.sum()), cell * math.hypot(di, dj)))
+    n = int(free.sum())
+    graph = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+    def node(px: float, py: float) -> int:
+        i = min(max(int((px - layout.arena.min_x) / cell), 0), nx - 1)
+        j = min(max(int((py - layout.arena.min_y) / cell), 0), ny - 1)
+        return int(index[i, j])
+
+    start, goal = node(*layout.start[:2]), node(*layout.goal)
+    if start < 0 or goal < 0:
+        return math.inf
+    return float(dijkstra(graph.tocsr(), directed=False, indices=start)[goal])
+
+
+def detour_ratio(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
+    """shortest_path_length over the straight distance from the start to the goal (>= 1; inf: no way)."""
+    straight = math.dist(layout.start[:2], layout.goal)
+    # On the grid a free straight line can come out a hair longer or shorter than itself.
+    return max(1.0, shortest_path_length(layout, clearance, cell=cell) / straight)
+
+
+DETOUR_BINS = (1.0, 1.05, 1.2, 1.5, 2.0)
+"""Lower edges of the detour classes fgrl-scenario detours reports (the last is open)."""
+
+
+def detour_bin(ratio: float) -> int:
+    """Which of DETOUR_BINS a ratio falls in."""
+    return max(k for k, lo in enumerate(DETOUR_BINS) if ratio >= lo)
+
+
+def bin_label(k: int) -> str:
+    lo = DETOUR_BINS[k]
+    return f">= {lo:g}" if k == len(DETOUR_BINS) - 1 else f"{lo:g}-{DETOUR_BINS[k + 1]:g}"
