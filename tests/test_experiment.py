@@ -30,7 +30,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
     report = (out / "report.md").read_text()
     for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering", "How the other episodes ended",
-                    "Paired comparisons"):  # fmt: skip
+                    "Paired comparisons", "Where the models fail: success by detour"):  # fmt: skip
         assert heading in report
     assert all(len(r["outcomes"]) == 2 for per_env in evaluation.values() for r in per_env.values())
     for k in (6, 7, 8, 9):
@@ -55,7 +55,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     git("add", "-A")
     git("-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-qm", "record")
     kept = git("ls-files").split()
-    assert "seed-0/eval.json" in kept and "seed-0/fgrl/agent0/episodes.csv" in kept
+    assert "seed-0/eval.json" in kept and "seed-0/fgrl/agent0/episodes.csv" in kept and "seed-0/detours.json" in kept
     assert not [f for f in kept if f.endswith((".pt", ".log")) or "/replay/" in f], kept
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(out), str(clone)], check=True)
@@ -207,3 +207,22 @@ def test_paired_comparison_counts_the_episodes_one_model_won_and_tests_the_split
     p = sign_test_p(4, 0)
     assert row == [f"| env5 | FGRL vs FL-TD3 | 2 | 10 | 4 | 0 | {p:.3f} |"]
     assert not [line for line in lines if "TD3-env1" in line]  # no TD3 model in these records
+
+
+def test_success_by_detour_pools_the_seeds_by_each_episodes_class(tmp_path):
+    from fgrl.experiment.report import detour_lines
+
+    # Two seeds' evaluations and their layouts' detour ratios (kept, so nothing is computed).
+    for seed, ratios, outcomes in ((0, [1.0, 1.1, 1.3, 2.5], "ssct"), (1, [1.0, 1.0, 1.0, 1.0], "sctt")):
+        d = tmp_path / f"seed-{seed}"
+        d.mkdir()
+        (d / "eval.json").write_text(json.dumps({"FGRL": {"env4": {"outcomes": outcomes}}}))
+        (d / "detours.json").write_text(json.dumps({"layout_seed": 10_000 + seed, "ratios": {"env4": ratios}}))
+    lines = detour_lines(tmp_path, envs=("env4",))
+    assert "| env4 | 1-1.05 (5) | 1.05-1.2 (1) | 1.2-1.5 (1) | 1.5-2 (0) | >= 2 (1) |" in lines
+    assert "| FGRL | 40 | 100 | 0 | - | 0 |" in lines  # 2 of 5, 1 of 1, 0 of 1, none, 0 of 1
+    # A cache of other layouts is not used: seed 1's is computed again for its own layout seed.
+    (tmp_path / "seed-1" / "detours.json").write_text(json.dumps({"layout_seed": 5, "ratios": {"env4": [9.0] * 4}}))
+    detour_lines(tmp_path, envs=("env4",))
+    again = json.loads((tmp_path / "seed-1" / "detours.json").read_text())
+    assert again["layout_seed"] == 10_001 and len(again["ratios"]["env4"]) == 4 and min(again["ratios"]["env4"]) >= 1

@@ -79,11 +79,14 @@ def finished(t: Training, out: Path) -> bool:
     return (t.run_dir(out) / "summary.json").exists() and (t.model(out).exists() or evaluated(t, out))
 
 
+EVAL_LAYOUT_SEED = 10_000
+"""Seed S's models are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S (never trained on)."""
+
 # What an experiment directory keeps under version control (its own .gitignore): the record
 # that the report is made of and that tells a later session or machine what is done. The
 # checkpoints, replay buffers and models are the heavy part, rebuilt by training.
 KEPT_FILES = ("experiment.json", "report.md", "figure*.png", "eval.json", "provenance.json", "summary.json",
-              "config.json", "episodes.csv", "rounds.csv")  # fmt: skip
+              "config.json", "episodes.csv", "rounds.csv", "detours.json")  # fmt: skip
 
 
 def write_gitignore(out: Path) -> None:
@@ -217,7 +220,7 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
 
 
 def evaluate(trainings: list[Training], out: Path, args) -> None:
-    """fgrl-eval of every model of a seed on that seed's episodes (layout seed 10000 + seed)."""
+    """fgrl-eval of every model of a seed on that seed's episodes (layout seed EVAL_LAYOUT_SEED + seed)."""
     for seed in sorted({t.seed for t in trainings}):
         target = out / f"seed-{seed}" / "eval.json"
         models = [t for t in trainings if t.seed == seed]
@@ -231,7 +234,7 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             shutil.copyfile(t.model(out), p)
             paths.append(str(p))
         argv = [sys.executable, "-m", "fgrl.evaluation.cli", *paths, "--episodes", str(args.eval_episodes),
-                "--seed", str(10_000 + seed), "--json", str(target), "--quiet"]  # fmt: skip
+                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(target), "--quiet"]  # fmt: skip
         if args.max_steps:
             argv += ["--max-steps", str(args.max_steps)]
         print(f"evaluating seed {seed}: {len(paths)} models in env1-env6", flush=True)

@@ -207,6 +207,78 @@ def paired_lines(out: Path, envs: tuple[str, ...] = ("env5", "env6")) -> list[st
             "| p |", "|---|---|---|---|---|---|---|", *rows, ""]  # fmt: skip
 
 
+def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[str, list[float]]:
+    """The detour ratio (fgrl.scenarios.detour) of each evaluation layout of a seed, per env, kept in
+    seed-S/detours.json: a seed's ratios are computed once (about 0.1 s a layout)."""
+    from fgrl.experiment.paper import EVAL_LAYOUT_SEED
+    from fgrl.scenarios import LayoutGenerator, resolve
+    from fgrl.scenarios.detour import detour_ratio
+
+    seed = int(seed_dir.name.removeprefix("seed-"))
+    cache = seed_dir / "detours.json"
+    try:
+        kept = json.loads(cache.read_text())
+    except (OSError, ValueError):
+        kept = {}
+    if not isinstance(kept, dict) or kept.get("layout_seed") != EVAL_LAYOUT_SEED + seed:
+        kept = {"layout_seed": EVAL_LAYOUT_SEED + seed, "ratios": {}}
+    ratios = kept.setdefault("ratios", {})
+    changed = False
+    for env in envs:
+        if len(ratios.get(env, [])) < episodes:
+            s = resolve(env)
+            gen = LayoutGenerator(s, seed=EVAL_LAYOUT_SEED + seed)
+            ratios[env] = [min(detour_ratio(gen.layout(i), s.path_clearance), 1e9) for i in range(episodes)]
+            changed = True
+    if changed:
+        kept["clearance"] = "the scenario's robot radius + collision distance"
+        atomic_write_text(cache, json.dumps(kept) + "\n")
+    return {env: ratios[env][:episodes] for env in envs}
+
+
+def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6")) -> list[str]:
+    """Each model's success by how far the episode's shortest way to the goal is from the straight
+    line (fgrl-scenario detours), pooled over the seeds whose eval.json has every outcome."""
+    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin
+
+    won: dict[tuple[str, str, int], int] = {}
+    layouts: dict[tuple[str, int], int] = {}
+    for path in sorted(out.glob("seed-*/eval.json")):
+        try:
+            evaluation = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        lengths = {len(r.get("outcomes", "")) for per_env in evaluation.values() for r in per_env.values()}
+        if len(lengths) != 1 or 0 in lengths:
+            continue  # an evaluation from before the outcomes were kept
+        ratios = seed_detours(path.parent, envs, lengths.pop())
+        for env in envs:
+            bins = [detour_bin(r) for r in ratios[env]]
+            for k in bins:
+                layouts[env, k] = layouts.get((env, k), 0) + 1
+            for model, per_env in evaluation.items():
+                for i, letter in enumerate(per_env.get(env, {}).get("outcomes", "")):
+                    won[model, env, bins[i]] = won.get((model, env, bins[i]), 0) + (letter == "s")
+    if not layouts:
+        return []
+    classes = range(len(DETOUR_BINS))
+    parts = ["## Where the models fail: success by detour", "",
+             "Each evaluation episode's detour: its shortest way from the start to the goal keeping the robot's "
+             "radius + collision distance from everything (0.7 m), over the straight distance (`fgrl-scenario "
+             "detours`: 1 is a free straight line). Success % of each model in each class, pooled over the seeds; "
+             "the header gives the episodes in the class.", ""]  # fmt: skip
+    models = [m for m in ORDER if any((m, e, k) in won for e in envs for k in classes)]
+    for env in envs:
+        header = [f"{bin_label(k)} ({layouts.get((env, k), 0)})" for k in classes]
+        parts += [f"| {env} | " + " | ".join(header) + " |", "|---" * (len(header) + 1) + "|"]
+        for m in models:
+            cells = [f"{100 * won.get((m, env, k), 0) / layouts[env, k]:.0f}" if layouts.get((env, k)) else "-"
+                     for k in classes]  # fmt: skip
+            parts.append(f"| {m} | " + " | ".join(cells) + " |")
+        parts.append("")
+    return parts
+
+
 def growth_summary(rows: list[dict], early_rounds: int = 10) -> dict[str, dict[str, float]]:
     """How far FGRL's growth weighting (eq. 10-12) is from a plain average, from one run's
     rounds.csv rows: per phase (rounds 2..early_rounds, and the rest), the median |g|, the
@@ -312,7 +384,7 @@ def write_report(out: Path, trainings) -> None:
                   "## The paper's ordering", "", *ordering(evals), "",
                   "## How the other episodes ended", "",
                   "Collision % / timeout % (means over seeds; success is the rest).", "",
-                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *paired_lines(out),
+                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *paired_lines(out), *detour_lines(out),
                   *growth_lines(out)]  # fmt: skip
         bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
         bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
