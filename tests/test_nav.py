@@ -590,6 +590,7 @@ class _ScriptedEnv:
         self.lost = lost
 
         self.task = TaskConfig(decision_steps=decision_steps, max_steps=scans)
+        self.reward_config = RewardConfig()
         self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(28,), dtype=np.float32)
         self._steps = 0
         self.holds: list[int] = []  # the hold_steps of every command
@@ -617,16 +618,22 @@ class _ScriptedEnv:
 
 
 @pytest.mark.parametrize(
-    "per_decision, step_cost, expected_reward, expected_discount",
+    "per_decision, step_cost, correction, expected_reward, expected_discount",
     [
-        (False, 0.0, 1.0 + 0.5 + 0.25, 0.125),  # gamma per scan: 1 + g + g^2, bootstrap g^3
-        (True, 0.0, 3.0, 0.5),  # gamma per decision: the three scans add up, bootstrap g
-        (False, 0.5, 0.5 * (1.0 + 0.5 + 0.25), 0.125),  # the learner's cost comes off every scan
+        (False, 0.0, False, 1.0 + 0.5 + 0.25, 0.125),  # gamma per scan: 1 + g + g^2, bootstrap g^3
+        (True, 0.0, False, 3.0, 0.5),  # gamma per decision: the three scans add up, bootstrap g
+        (False, 0.5, False, 0.5 * (1.0 + 0.5 + 0.25), 0.125),  # the learner's cost comes off every scan
+        # progress_discount_correction: + mu (1 - discount) d', d' = 0.3 m after the first decision
+        (True, 0.0, True, 3.0 + 500 * (1 - 0.5) * 0.3, 0.5),
+        (False, 0.0, True, 1.75 + 500 * (1 - 0.125) * 0.3, 0.125),
     ],
 )
-def test_a_decision_of_three_scans_is_one_transition(per_decision, step_cost, expected_reward, expected_discount):
+def test_a_decision_of_three_scans_is_one_transition(
+    per_decision, step_cost, correction, expected_reward, expected_discount
+):
     td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
-                    discount_per_decision=per_decision, step_cost=step_cost)  # fmt: skip
+                    discount_per_decision=per_decision, step_cost=step_cost,
+                    progress_discount_correction=correction)  # fmt: skip
     learner = Learner(_ScriptedEnv(scans=6, decision_steps=3), AgentConfig(td3=td3), None)
     record = learner.run_episode()
     assert record["steps"] == 6 and record["outcome"] == "timeout" and learner.buffer.size == 2

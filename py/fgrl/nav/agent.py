@@ -259,6 +259,9 @@ class Learner:
             next_obs, _, terminated, truncated, _ = result  # the decision's last step
             if c.discount_per_decision:
                 g = c.gamma
+            if c.progress_discount_correction:
+                mu = self.env.reward_config.mu
+                reward += mu * (1.0 - g) * goal_distance(next_obs, self.env.task) * c.reward_scale
             pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs = next_obs
@@ -479,6 +482,7 @@ TD3_FLAGS = (
     ("step_cost", float, "learner's cost per scan (0: off)"),
     ("critic_layer_norm", bool, "normalise the critics' hidden layers (LayerNorm without gain or bias)"),
     ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
+    ("progress_discount_correction", bool, "learner adds mu (1 - gamma) d' to each decision's reward"),
 )
 
 

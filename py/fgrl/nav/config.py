@@ -186,6 +186,16 @@ class TD3Config:
     units; 0 after a terminal state). Shaping of this form leaves the optimal policy as it is;
     it makes turning toward the goal the short way pay at once, where the plain critic must
     tell the two ways round apart from a discount alone. 0: off."""
+    progress_discount_correction: bool = False
+    """The learner adds mu (1 - gamma) d' to each decision's reward, d' the goal distance after it:
+    eq. 7's progress mu (d - d') becomes mu (d - gamma d'), so the discounted sum of the progress
+    rewards over an episode is mu (d_0 - gamma^T d_T) whatever way the robot took. Discounted as it
+    is, eq. 7 also charges mu (1 - gamma) d for every decision spent d from the goal (25 per decision
+    5 m away): a way round an obstacle that first leads away from the goal costs more than the
+    straight line by that alone, and the models fail most where the shortest way is a detour
+    (fgrl-scenario detours). The reward reported stays the paper's. Tried in env4 (docs/results.md,
+    session 11) and not kept: alone it takes the hurry out of eq. 7 and the robots dawdle
+    (timeouts), with --step-cost 10 they crash more; neither solves more detours. Off: plain eq. 7."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the

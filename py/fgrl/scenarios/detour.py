@@ -12,7 +12,7 @@ in any direction (exact at 0, 26.6, 45 degrees and their mirror images; the corn
 the shipped scenarios lie at 45 degrees from the start). Why a grid and not a visibility
 graph over the grown obstacles: the grown shapes of env6's shelves and racks are unions of
 rounded pieces with hundreds of vertices, where a grid's cost does not depend on the shapes
-(about 0.3 s per layout at 5 cm, scipy's Dijkstra).
+(about 0.1 s per layout at 5 cm, scipy's Dijkstra).
 """
 
 from __future__ import annotations
