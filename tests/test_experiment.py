@@ -33,7 +33,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
                     "Paired comparisons", "Where the models fail: success by detour"):  # fmt: skip
         assert heading in report
     assert all(len(r["outcomes"]) == 2 for per_env in evaluation.values() for r in per_env.values())
-    for k in (6, 7, 8, 9):
+    for k in ("6", "7", "8", "9", "-detours"):
         assert (out / f"figure{k}.png").read_bytes()[:4] == b"\x89PNG"
     stamp = (out / "seed-0" / "eval.json").stat().st_mtime_ns
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)

@@ -268,6 +268,8 @@ def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6"))
              "detours`: 1 is a free straight line). Success % of each model in each class, pooled over the seeds; "
              "the header gives the episodes in the class.", ""]  # fmt: skip
     models = [m for m in ORDER if any((m, e, k) in won for e in envs for k in classes)]
+    detour_figure(won, layouts, models, envs, out / "figure-detours.png")
+    parts += ["![Success by detour](figure-detours.png)", ""]
     for env in envs:
         header = [f"{bin_label(k)} ({layouts.get((env, k), 0)})" for k in classes]
         parts += [f"| {env} | " + " | ".join(header) + " |", "|---" * (len(header) + 1) + "|"]
@@ -277,6 +279,33 @@ def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6"))
             parts.append(f"| {m} | " + " | ".join(cells) + " |")
         parts.append("")
     return parts
+
+
+def detour_figure(won: dict, layouts: dict, models: list[str], envs: tuple[str, ...], path: Path) -> None:
+    """Success % against the detour class, a line per model, a panel per scenario."""
+    from fgrl.scenarios.detour import DETOUR_BINS, bin_label
+
+    cols = min(len(envs), 3)
+    rows = -(-len(envs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 2.9 * rows), dpi=110, sharey=True, squeeze=False)
+    for ax in axes.flat[len(envs) :]:
+        ax.set_visible(False)
+    for ax, env in zip(axes.flat, envs, strict=False):
+        shown = [k for k in range(len(DETOUR_BINS)) if layouts.get((env, k))]
+        for m in models:
+            ax.plot(range(len(shown)), [100 * won.get((m, env, k), 0) / layouts[env, k] for k in shown], marker="o",
+                    lw=2 if not m.startswith("TD3") else 1, label=m)  # fmt: skip
+        ax.set_xticks(range(len(shown)), [f"{bin_label(k)}\n({layouts[env, k]})" for k in shown], fontsize=6)
+        ax.set_title(env, fontsize=9)
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    for row in axes:
+        row[0].set_ylabel("success [%]")
+    axes.flat[0].legend(fontsize=6, loc="lower left")
+    fig.suptitle("Success by detour: shortest way to the goal / straight distance (episodes)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def growth_summary(rows: list[dict], early_rounds: int = 10) -> dict[str, dict[str, float]]:
