@@ -211,13 +211,15 @@ def test_paired_comparison_counts_the_episodes_one_model_won_and_tests_the_split
 
 def test_success_by_detour_pools_the_seeds_by_each_episodes_class(tmp_path):
     from fgrl.experiment.report import detour_lines
+    from fgrl.scenarios.detour import METHOD
 
     # Two seeds' evaluations and their layouts' detour ratios (kept, so nothing is computed).
     for seed, ratios, outcomes in ((0, [1.0, 1.1, 1.3, 2.5], "ssct"), (1, [1.0, 1.0, 1.0, 1.0], "sctt")):
         d = tmp_path / f"seed-{seed}"
         d.mkdir()
         (d / "eval.json").write_text(json.dumps({"FGRL": {"env4": {"outcomes": outcomes}}}))
-        (d / "detours.json").write_text(json.dumps({"layout_seed": 10_000 + seed, "ratios": {"env4": ratios}}))
+        kept = {"layout_seed": 10_000 + seed, "method": METHOD, "ratios": {"env4": ratios}}
+        (d / "detours.json").write_text(json.dumps(kept))
     lines = detour_lines(tmp_path, envs=("env4",))
     assert "| env4 | 1-1.05 (5) | 1.05-1.2 (1) | 1.2-1.5 (1) | 1.5-2 (0) | >= 2 (1) |" in lines
     assert "| FGRL | 40 | 100 | 0 | - | 0 |" in lines  # 2 of 5, 1 of 1, 0 of 1, none, 0 of 1

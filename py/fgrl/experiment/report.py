@@ -212,7 +212,7 @@ def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[s
     seed-S/detours.json: a seed's ratios are computed once (about 0.1 s a layout)."""
     from fgrl.experiment.paper import EVAL_LAYOUT_SEED
     from fgrl.scenarios import LayoutGenerator, resolve
-    from fgrl.scenarios.detour import detour_ratio
+    from fgrl.scenarios.detour import METHOD, detour_ratio
 
     seed = int(seed_dir.name.removeprefix("seed-"))
     cache = seed_dir / "detours.json"
@@ -220,8 +220,8 @@ def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[s
         kept = json.loads(cache.read_text())
     except (OSError, ValueError):
         kept = {}
-    if not isinstance(kept, dict) or kept.get("layout_seed") != EVAL_LAYOUT_SEED + seed:
-        kept = {"layout_seed": EVAL_LAYOUT_SEED + seed, "ratios": {}}
+    if not isinstance(kept, dict) or (kept.get("layout_seed"), kept.get("method")) != (EVAL_LAYOUT_SEED + seed, METHOD):
+        kept = {"layout_seed": EVAL_LAYOUT_SEED + seed, "method": METHOD, "ratios": {}}
     ratios = kept.setdefault("ratios", {})
     changed = False
     for env in envs:

@@ -48,13 +48,17 @@ def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarra
     xs = np.arange(a.min_x + cell / 2, a.max_x, cell)
     ys = np.arange(a.min_y + cell / 2, a.max_y, cell)
     x, y = np.meshgrid(xs, ys, indexing="ij")
-    occupied = np.zeros(x.shape, bool)
-    for ob in layout.obstacles:
-        occupied |= shapely.contains_xy(ob.geometry(), x, y)
-    # Distance from a free cell's centre to the nearest occupied one, less half a cell: the
-    # obstacle's boundary lies somewhere inside that cell.
-    to_obstacle = ndimage.distance_transform_edt(~occupied) * cell - cell / 2 if occupied.any() else np.inf
     to_wall = np.minimum(np.minimum(x - a.min_x, a.max_x - x), np.minimum(y - a.min_y, a.max_y - y))
+    if not layout.obstacles:
+        return x, y, to_wall > clearance
+    pieces = shapely.union_all([ob.geometry() for ob in layout.obstacles])
+    occupied = shapely.contains_xy(pieces, x, y)
+    # The raster's distance transform is off by up to a cell either way (a thin piece can miss
+    # every cell centre); within two cells of the clearance the exact distance decides.
+    to_obstacle = ndimage.distance_transform_edt(~occupied) * cell
+    near = ~occupied & (to_obstacle < clearance + 2 * cell)
+    to_obstacle[near] = shapely.distance(shapely.points(x[near], y[near]), pieces)
+    to_obstacle[occupied] = 0.0
     return x, y, np.minimum(to_obstacle, to_wall) > clearance
 
 
@@ -97,11 +101,20 @@ def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05
 
 
 def detour_ratio(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
-    """shortest_path_length over the straight distance from the start to the goal (>= 1; inf: no way)."""
+    """shortest_path_length over the straight distance from the start to the goal (>= 1; inf: no way).
+    Where the grid finds no way, a grid 2.5 times finer looks again: a passage only just as wide
+    as the clearance holds no cell centre of the coarse one (the generator lets such a passage
+    through, its check being exact)."""
     straight = math.dist(layout.start[:2], layout.goal)
+    length = shortest_path_length(layout, clearance, cell=cell)
+    if math.isinf(length):
+        length = shortest_path_length(layout, clearance, cell=cell / 2.5)
     # On the grid a free straight line can come out a hair longer or shorter than itself.
-    return max(1.0, shortest_path_length(layout, clearance, cell=cell) / straight)
+    return max(1.0, length / straight)
 
+
+METHOD = "grid16-exact-near-refined/1"
+"""How detour ratios are computed (kept beside cached ratios: another method's are computed again)."""
 
 DETOUR_BINS = (1.0, 1.05, 1.2, 1.5, 2.0)
 """Lower edges of the detour classes fgrl-scenario detours reports (the last is open)."""
