@@ -286,8 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=3, help="independent repetitions (default: 3)")
     q.add_argument("--out", type=Path, default=Path("runs/paper"), help="experiment directory (default: runs/paper)")
     q.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="agents at once (default: the cores)")
-    # The settings that make the trainings default to None here: a resumed experiment takes its
-    # own from experiment.json, and one given that differs from it is an error (TRAINING_SETTINGS).
+    # The settings that shape the trainings have no default here (None): a resumed experiment takes
+    # its own from experiment.json, a new one the paper's (TRAINING_SETTINGS).
     q.add_argument("--rounds", type=int, help="M (default: the paper's 40)")
     q.add_argument("--episodes-per-round", type=int, help="E (default: the paper's 10)")
     q.add_argument("--max-steps", type=int, help="episode step limit (default: the task's 1000)")

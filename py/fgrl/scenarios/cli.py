@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         "detours",
         help="how far each layout's shortest way to the goal is from the straight line, and (--eval) where models fail",
         description="For each layout: the shortest path of the robot's centre from the start to the goal keeping "
-        "--clearance from every obstacle and wall (a grid search, at most 3%% longer than the true one) over the "
+        "--clearance from every obstacle and wall (a grid search, at most 3% longer than the true one) over the "
         "straight distance. Prints how many layouts fall in each detour class and, with --eval, each model's "
         "success in each class (the episodes of an fgrl-eval run with the same --seed, episode i being layout i).",
     )
