@@ -401,3 +401,20 @@ def test_detours_cli_tables_layouts_and_models_and_refuses_what_does_not_fit(tmp
     assert "is not an fgrl-eval JSON" in capsys.readouterr().err
     assert scenario_cli(["detours", "env4", "--eval", str(tmp_path / "none.json")]) == 2
     assert scenario_cli(["detours", "env4", "--layouts", "0"]) == 2
+
+
+def test_the_shortest_way_is_a_chain_of_free_cells_from_start_to_goal_as_long_as_it_says(tmp_path):
+    from fgrl.scenarios.detour import shortest_way
+
+    layout = replace_start(detour_layout((8.0, 5.0), [(5.0, 5.0, 0.5)]), (2.0, 5.0))
+    length, way = shortest_way(layout, 0.7)
+    assert np.linalg.norm(way[0] - (2.0, 5.0)) < 0.05 and np.linalg.norm(way[-1] - (8.0, 5.0)) < 0.05
+    assert float(np.linalg.norm(np.diff(way, axis=0), axis=1).sum()) == pytest.approx(length)
+    assert np.linalg.norm(way - (5.0, 5.0), axis=1).min() > 0.5 + 0.7  # it keeps the clearance all the way
+    ring = [
+        (5 + 1.6 * math.cos(a), 5 + 1.6 * math.sin(a), 0.3) for a in np.linspace(0, 2 * math.pi, 10, endpoint=False)
+    ]
+    assert shortest_way(detour_layout((8.5, 8.5), ring), 0.7) == (math.inf, None)
+    out = tmp_path / "way.png"
+    assert scenario_cli(["render", "env4", "--seed", "10000", "--way", "-o", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"

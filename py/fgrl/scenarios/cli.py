@@ -26,10 +26,20 @@ def _render(args) -> int:
 
     s = resolve(args.scenario)
     layout = LayoutGenerator(s, seed=args.seed).layout(args.index)
-    render(layout, args.output, description=s.description)
+    way, detour = None, ""
+    if args.way:
+        import math
+
+        from fgrl.scenarios.detour import way_with_refinement
+
+        length, way = way_with_refinement(layout, s.path_clearance)
+        straight = math.dist(layout.start[:2], layout.goal)
+        ratio = max(1.0, length / straight)
+        detour = f"; shortest way {length:.2f} m keeping {s.path_clearance:g} m (detour {ratio:.2f})"
+    render(layout, args.output, description=s.description, way=way)
     print(
         f"wrote {args.output}: {s.name}, seed {args.seed}, layout {args.index}, "
-        f"{len(layout.obstacles)} obstacles, goal {layout.goal}"
+        f"{len(layout.obstacles)} obstacles, goal {layout.goal}{detour}"
     )
     return 0
 
@@ -137,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
     p.add_argument("--index", type=int, default=0, help="which layout of that seed (default 0)")
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.add_argument(
+        "--way", action="store_true", help="draw the shortest way to the goal at the robot's clearance (see detours)"
+    )
     p.set_defaults(run=_render)
     p = sub.add_parser("gallery", help="a PNG of one layout of each shipped scenario")
     p.add_argument("--seed", type=int, default=0)

@@ -62,10 +62,11 @@ def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarra
     return x, y, np.minimum(to_obstacle, to_wall) > clearance
 
 
-def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
+def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tuple[float, np.ndarray | None]:
     """The shortest way of the robot's centre from the start to the goal keeping `clearance` [m]
-    from every obstacle piece and wall, on the grid; inf when there is none at that clearance
-    (or the start or the goal is closer than it to something)."""
+    from every obstacle piece and wall, on the grid: its length and its cell centres from the
+    start's to the goal's ((n, 2) [m]); (inf, None) when there is none at that clearance (or the
+    start or the goal is closer than it to something)."""
     x, y, free = free_cells(layout, clearance, cell)
     nx, ny = free.shape
     index = np.full(free.shape, -1)
@@ -96,8 +97,20 @@ def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05
 
     start, goal = node(*layout.start[:2]), node(*layout.goal)
     if start < 0 or goal < 0:
-        return math.inf
-    return float(dijkstra(graph.tocsr(), directed=False, indices=start)[goal])
+        return math.inf, None
+    distances, previous = dijkstra(graph.tocsr(), directed=False, indices=start, return_predecessors=True)
+    if math.isinf(distances[goal]):
+        return math.inf, None
+    chain = [goal]
+    while chain[-1] != start:
+        chain.append(int(previous[chain[-1]]))
+    centres = np.stack([x[free], y[free]], axis=1)
+    return float(distances[goal]), centres[chain[::-1]]
+
+
+def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
+    """shortest_way's length alone [m] (inf: no way at that clearance)."""
+    return shortest_way(layout, clearance, cell=cell)[0]
 
 
 def detour_ratio(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
@@ -105,12 +118,15 @@ def detour_ratio(layout: Layout, clearance: float, *, cell: float = 0.05) -> flo
     Where the grid finds no way, a grid 2.5 times finer looks again: a passage only just as wide
     as the clearance holds no cell centre of the coarse one (the generator lets such a passage
     through, its check being exact)."""
-    straight = math.dist(layout.start[:2], layout.goal)
-    length = shortest_path_length(layout, clearance, cell=cell)
-    if math.isinf(length):
-        length = shortest_path_length(layout, clearance, cell=cell / 2.5)
+    length, _ = way_with_refinement(layout, clearance, cell=cell)
     # On the grid a free straight line can come out a hair longer or shorter than itself.
-    return max(1.0, length / straight)
+    return max(1.0, length / math.dist(layout.start[:2], layout.goal))
+
+
+def way_with_refinement(layout: Layout, clearance: float, *, cell: float = 0.05) -> tuple[float, np.ndarray | None]:
+    """shortest_way, and on a grid 2.5 times finer where it finds none (see detour_ratio)."""
+    length, way = shortest_way(layout, clearance, cell=cell)
+    return (length, way) if way is not None else shortest_way(layout, clearance, cell=cell / 2.5)
 
 
 METHOD = "grid16-exact-near-refined/1"

@@ -89,9 +89,12 @@ def draw_layout(ax, layout: Layout, *, title: str | None = None, robot_radius: f
     ax.set_title(title or f"{layout.scenario}  (seed {layout.seed}, layout {layout.index})", fontsize=10)
 
 
-def render(layout: Layout, path: str, *, description: str = "") -> None:
+def render(layout: Layout, path: str, *, description: str = "", way: np.ndarray | None = None) -> None:
+    """A PNG of the layout; `way`, the cell centres of a path ((n, 2) [m]), dashed over it."""
     fig, ax = plt.subplots(figsize=(5, 5.3), dpi=120)
     draw_layout(ax, layout)
+    if way is not None:
+        ax.plot(way[:, 0], way[:, 1], color="#2060c0", linewidth=1.6, linestyle="--", zorder=4)
     if description:
         fig.text(0.5, 0.02, description, ha="center", fontsize=8, wrap=True)
     fig.savefig(path, bbox_inches="tight")
