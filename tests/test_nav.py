@@ -244,13 +244,15 @@ def test_twin_critic_is_two_independent_critics():
 # -- the command lines -------------------------------------------------------------------------
 
 
-def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
+def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
+    from fgrl.nav.agent import main as agent_main
+
     def run(*args):
         return subprocess.run(
             [sys.executable, "-m", "fgrl.nav.agent", *args], capture_output=True, text=True, timeout=60
         )
 
-    assert run("--episodes", "-1").returncode == 2
+    assert run("--episodes", "-1").returncode == 2  # the command itself exits 2
     bad_values = (
         ("--mirror-augmentation", "1.5"),
         ("--velocity-augmentation", "-0.1"),
@@ -261,9 +263,8 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path):
         ("--n-step", "0"),
         ("--updates-per-step", "0"),
     )
-    for flag, value in bad_values:
-        bad = run(flag, value)
-        assert bad.returncode == 2 and flag in bad.stderr
+    for flag, value in bad_values:  # in this process: each is refused before anything starts
+        assert agent_main([flag, value, "--lcm-url", lcm_bus]) == 2 and flag in capsys.readouterr().err
     nowhere = run("--env", "nowhere", "--lcm-url", lcm_bus)
     assert nowhere.returncode == 2 and "nowhere" in nowhere.stderr
     (tmp_path / "checkpoint.pt").write_bytes(b"x")
