@@ -28,14 +28,10 @@ def _render(args) -> int:
     layout = LayoutGenerator(s, seed=args.seed).layout(args.index)
     way, detour = None, ""
     if args.way:
-        import math
-
-        from fgrl.scenarios.detour import way_with_refinement
+        from fgrl.scenarios.detour import ratio_of, way_with_refinement
 
         length, way = way_with_refinement(layout, s.path_clearance)
-        straight = math.dist(layout.start[:2], layout.goal)
-        ratio = max(1.0, length / straight)
-        detour = f"; shortest way {length:.2f} m keeping {s.path_clearance:g} m (detour {ratio:.2f})"
+        detour = f"; shortest way {length:.2f} m keeping {s.path_clearance:g} m (detour {ratio_of(layout, length):.2f})"
     render(layout, args.output, description=s.description, way=way)
     print(
         f"wrote {args.output}: {s.name}, seed {args.seed}, layout {args.index}, "

@@ -118,7 +118,11 @@ def detour_ratio(layout: Layout, clearance: float, *, cell: float = 0.05) -> flo
     Where the grid finds no way, a grid 2.5 times finer looks again: a passage only just as wide
     as the clearance holds no cell centre of the coarse one (the generator lets such a passage
     through, its check being exact)."""
-    length, _ = way_with_refinement(layout, clearance, cell=cell)
+    return ratio_of(layout, way_with_refinement(layout, clearance, cell=cell)[0])
+
+
+def ratio_of(layout: Layout, length: float) -> float:
+    """A way's length [m] over the layout's straight distance from the start to the goal (>= 1)."""
     # On the grid a free straight line can come out a hair longer or shorter than itself.
     return max(1.0, length / math.dist(layout.start[:2], layout.goal))
 
