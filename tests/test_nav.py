@@ -644,6 +644,57 @@ def test_a_decision_of_three_scans_is_one_transition(
     assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation
 
 
+class _TrackEnv(_ScriptedEnv):
+    """A scripted track past a disc between the start and the goal (no simulator): each scan moves
+    the robot to the next point and pays eq. 7's straight-line progress."""
+
+    def __init__(self, track, decision_steps: int = 3) -> None:
+        from fgrl.scenarios.generator import Layout, PlacedObstacle
+        from fgrl.world import Arena
+
+        super().__init__(scans=len(track) - 1, decision_steps=decision_steps)
+        t = np.linspace(0.0, 2 * math.pi, 256, endpoint=False)
+        ring = np.stack([5.0 + 0.5 * np.cos(t), 5.0 + 0.5 * np.sin(t)], axis=1)
+        disc = PlacedObstacle("cylinder", 5.0, 5.0, 0.0, 1.0, 1.0, (ring,), (5.0, 5.0, 0.5))
+        self.layout = Layout("t", 0, 0, 0, (*track[0], 0.0), (8.0, 5.0), (disc,), Arena(), 1)
+        self.track = track
+
+    def _at(self, k):
+        x, y = self.track[k]
+        return {"x": x, "y": y, "distance": math.dist((x, y), self.layout.goal)}
+
+    def reset(self, options=None):
+        obs, info = super().reset(options)
+        return obs, info | self._at(0)
+
+    def step_wait(self):
+        before = self._steps
+        obs, _, terminated, truncated, info = super().step_wait()
+        then, now = self._at(before), self._at(self._steps)
+        paid = self.reward_config.mu * (then["distance"] - now["distance"])
+        return obs, paid, terminated, truncated, info | now
+
+
+def test_geodesic_progress_pays_the_way_round_where_eq_7_charges_it():
+    from fgrl.scenarios.detour import DistanceField
+
+    # From behind the disc, first sideways (further from the goal in a straight line), then on.
+    track = [(2.0, 5.0), (2.0, 5.2), (2.0, 5.4), (2.0, 5.6), (2.5, 5.6), (3.0, 5.6), (3.5, 5.7)]
+    base = dict(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0)
+    rewards = {}
+    for geodesic in (False, True):
+        learner = Learner(_TrackEnv(track), AgentConfig(td3=TD3Config(**base, geodesic_progress=geodesic)), None)
+        record = learner.run_episode()
+        assert record["return"] == pytest.approx(500 * (6.0 - math.dist(track[-1], (8.0, 5.0))), abs=1e-3)
+        rewards[geodesic] = learner.buffer.data["reward"][:2, 0].tolist()
+    way = DistanceField(_TrackEnv(track).layout, TaskConfig().collision_distance)
+    straight = [500 * (math.dist(a, (8.0, 5.0)) - math.dist(b, (8.0, 5.0))) for a, b in [track[0:4:3], track[3:7:3]]]
+    assert rewards[False] == pytest.approx(straight, abs=1e-3)  # eq. 7: the sideways decision costs
+    along = [500 * (way(*a) - way(*b)) for a, b in [track[0:4:3], track[3:7:3]]]
+    assert rewards[True] == pytest.approx(along, abs=1e-3)
+    assert rewards[False][0] < 0 < rewards[True][0]  # along the way round it earns
+
+
 def test_a_scan_lost_inside_a_decision_ends_the_decision_on_time_and_counts_its_step():
     td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
                     discount_per_decision=False)  # fmt: skip

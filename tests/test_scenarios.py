@@ -418,3 +418,44 @@ def test_the_shortest_way_is_a_chain_of_free_cells_from_start_to_goal_as_long_as
     out = tmp_path / "way.png"
     assert scenario_cli(["render", "env4", "--seed", "10000", "--way", "-o", str(out)]) == 0
     assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_distance_field_is_the_straight_distance_in_the_open_and_the_way_round_behind_a_disc():
+    from fgrl.scenarios.detour import DistanceField, shortest_path_length
+
+    open_field = DistanceField(detour_layout((8.0, 5.0)), 0.5)
+    assert open_field(8.0, 5.0) == pytest.approx(0.0, abs=0.05)  # bilinear at the cone's tip: within a cell
+    for p in [(2.0, 5.0), (4.3, 7.1), (8.0, 2.0), (1.1, 1.3)]:
+        straight = math.dist(p, (8.0, 5.0))
+        assert straight - 0.03 <= open_field(*p) <= straight * 1.03 + 0.03
+    layout = replace_start(detour_layout((8.0, 5.0), [(5.0, 5.0, 0.5)]), (2.0, 5.0))
+    way = DistanceField(layout, 0.7)
+    assert way(2.0, 5.0) == pytest.approx(shortest_path_length(layout, 0.7), abs=0.05)
+    assert way(2.0, 5.0) > 6.0 * 1.03  # behind the disc the way goes round it
+    # inside the clearance (and inside the disc) the field goes on from the nearest free cell
+    near, inside = way(5.0, 5.0 - 1.1), way(5.0, 5.0)
+    assert math.isfinite(near) and math.isfinite(inside) and abs(near - way(5.0, 5.0 - 1.25)) < 0.2
+    # continuous, inside the clearance too: along a line 0.3 m from the disc no 5 cm step changes it by
+    # more than 20 cm (there the field follows the grown disc's arc, up to 1.5 times faster than the line)
+    track = [way(x, 5.8) for x in np.arange(1.0, 9.0, 0.05)]
+    assert max(abs(b - a) for a, b in zip(track, track[1:], strict=False)) < 0.2
+
+
+def test_the_distance_field_goes_on_from_the_nearest_cell_that_has_a_way_where_none_does():
+    from fgrl.scenarios.detour import DistanceField
+
+    ring = [
+        (8.5 + 1.6 * math.cos(a), 8.5 + 1.6 * math.sin(a), 0.3) for a in np.linspace(0, 2 * math.pi, 10, endpoint=False)
+    ]
+    field = DistanceField(detour_layout((8.5, 8.5), ring), 0.7)  # the goal in a ring no 0.7 m disc leaves
+    assert field.reachable and field(8.5, 8.5) == pytest.approx(0.0, abs=0.05)
+    straight = math.dist((2.0, 2.0), (8.5, 8.5))
+    assert straight - 0.05 <= field(2.0, 2.0) <= straight * 1.05  # the ring's inside, then straight on
+    nowhere = DistanceField(replace_goal(detour_layout((8.5, 8.5), ring), (7.3, 8.5)), 0.7)  # the goal by a disc
+    assert not nowhere.reachable and nowhere(2.0, 2.0) == pytest.approx(math.dist((2.0, 2.0), (7.3, 8.5)), abs=1e-3)
+
+
+def replace_goal(layout, xy):
+    from dataclasses import replace
+
+    return replace(layout, goal=xy)

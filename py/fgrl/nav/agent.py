@@ -31,6 +31,7 @@ from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy, task_from_dict
 from fgrl.nav.replay import ReplayBuffer
 from fgrl.nav.td3 import TD3
+from fgrl.scenarios.detour import DistanceField
 from fgrl.simclient import SimulatorSilent
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
@@ -236,6 +237,8 @@ class Learner:
         greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
         explore = not (greedy and self.total_steps >= c.warmup_steps)
         nearest, stalled = math.inf, 0  # greedy_patience: the best goal distance so far, decisions since
+        way = DistanceField(self.env.layout, self.env.task.collision_distance) if c.geodesic_progress else None
+        progress_from = (way(info["x"], info["y"]), info["distance"]) if way else None  # (D, d) [m]
         while outcome is None:
             if not explore and c.greedy_patience > 0:
                 distance = goal_distance(obs, self.env.task)
@@ -262,6 +265,11 @@ class Learner:
             if c.progress_discount_correction:
                 mu = self.env.reward_config.mu
                 reward += mu * (1.0 - g) * goal_distance(next_obs, self.env.task) * c.reward_scale
+            if way:  # the env paid mu (d - d') over the decision; it is owed mu (D - D')
+                reached = (way(step_info["x"], step_info["y"]), step_info["distance"])
+                along, straight = progress_from[0] - reached[0], progress_from[1] - reached[1]
+                reward += self.env.reward_config.mu * (along - straight) * c.reward_scale
+                progress_from = reached
             pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs = next_obs
@@ -483,6 +491,7 @@ TD3_FLAGS = (
     ("critic_layer_norm", bool, "normalise the critics' hidden layers (LayerNorm without gain or bias)"),
     ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
     ("progress_discount_correction", bool, "learner adds mu (1 - gamma) d' to each decision's reward"),
+    ("geodesic_progress", bool, "learner's progress reward along the shortest way round obstacles (not straight)"),
 )
 
 

@@ -196,6 +196,16 @@ class TD3Config:
     (fgrl-scenario detours). The reward reported stays the paper's. Tried in env4 (docs/results.md,
     session 11) and not kept: alone it takes the hurry out of eq. 7 and the robots dawdle
     (timeouts), with --step-cost 10 they crash more; neither solves more detours. Off: plain eq. 7."""
+    geodesic_progress: bool = False
+    """The learner replaces eq. 7's progress mu (d - d') by mu (D - D'), D the length of the shortest
+    way to the goal keeping d_lim from every obstacle (fgrl.scenarios.detour.DistanceField, computed
+    from the layout at each training episode's start: a simulator's privilege, as the geodesic
+    distance of Habitat's PointNav reward is; the policy still sees the straight distance and
+    heading alone, and nothing of it is needed to act). Under eq. 7 a way round an obstacle that
+    first leads away from the goal is paid for with negative progress, and the models fail where
+    layouts ask for such a way (fgrl-scenario detours); under D it earns as any way does that
+    brings the robot nearer along its shortest way. The reward the environment reports, the
+    logged returns and every reported number stay the paper's. Off: plain eq. 7."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the

@@ -106,7 +106,8 @@ class NavEnv(gym.Env):
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         self._seq = o.seq
-        return self._obs(o), {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
+        info = {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
+        return self._obs(o), info | {"x": o.x, "y": o.y, "distance": self._distance}
 
     def step(self, action):
         self.step_async(action)
@@ -148,6 +149,7 @@ class NavEnv(gym.Env):
             ).total  # fmt: skip
             self._distance = distance  # progress counts from the last scan that was rewarded
         info = {"outcome": outcome, "steps": self._steps, "stepped": stepped, "distance": distance, "d_min": d_min}
+        info |= {"x": o.x, "y": o.y}  # the simulator's pose [m]: for the learner's geodesic progress
         return self._obs(o), float(r), terminated, truncated, info
 
     def close(self) -> None:

@@ -62,12 +62,9 @@ def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarra
     return x, y, np.minimum(to_obstacle, to_wall) > clearance
 
 
-def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tuple[float, np.ndarray | None]:
-    """The shortest way of the robot's centre from the start to the goal keeping `clearance` [m]
-    from every obstacle piece and wall, on the grid: its length and its cell centres from the
-    start's to the goal's ((n, 2) [m]); (inf, None) when there is none at that clearance (or the
-    start or the goal is closer than it to something)."""
-    x, y, free = free_cells(layout, clearance, cell)
+def _grid_graph(free: np.ndarray, cell: float):
+    """The 16-neighbour graph over the free cells (csr, edge lengths [m]) and each cell's node
+    number (-1: not free)."""
     nx, ny = free.shape
     index = np.full(free.shape, -1)
     index[free] = np.arange(int(free.sum()))
@@ -89,16 +86,27 @@ def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tup
         lengths.append(np.full(int(ok.sum()), cell * math.hypot(di, dj)))
     n = int(free.sum())
     graph = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    return graph.tocsr(), index
 
-    def node(px: float, py: float) -> int:
-        i = min(max(int((px - layout.arena.min_x) / cell), 0), nx - 1)
-        j = min(max(int((py - layout.arena.min_y) / cell), 0), ny - 1)
-        return int(index[i, j])
 
-    start, goal = node(*layout.start[:2]), node(*layout.goal)
+def _cell_of(layout: Layout, shape: tuple[int, int], cell: float, px: float, py: float) -> tuple[int, int]:
+    i = min(max(int((px - layout.arena.min_x) / cell), 0), shape[0] - 1)
+    j = min(max(int((py - layout.arena.min_y) / cell), 0), shape[1] - 1)
+    return i, j
+
+
+def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tuple[float, np.ndarray | None]:
+    """The shortest way of the robot's centre from the start to the goal keeping `clearance` [m]
+    from every obstacle piece and wall, on the grid: its length and its cell centres from the
+    start's to the goal's ((n, 2) [m]); (inf, None) when there is none at that clearance (or the
+    start or the goal is closer than it to something)."""
+    x, y, free = free_cells(layout, clearance, cell)
+    graph, index = _grid_graph(free, cell)
+    start = int(index[_cell_of(layout, free.shape, cell, *layout.start[:2])])
+    goal = int(index[_cell_of(layout, free.shape, cell, *layout.goal)])
     if start < 0 or goal < 0:
         return math.inf, None
-    distances, previous = dijkstra(graph.tocsr(), directed=False, indices=start, return_predecessors=True)
+    distances, previous = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
     if math.isinf(distances[goal]):
         return math.inf, None
     chain = [goal]
@@ -106,6 +114,59 @@ def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tup
         chain.append(int(previous[chain[-1]]))
     centres = np.stack([x[free], y[free]], axis=1)
     return float(distances[goal]), centres[chain[::-1]]
+
+
+class DistanceField:
+    """The length of the shortest way to a layout's goal from any point of its arena [m]: on the
+    grid of shortest_way's cells from the goal's, interpolated bilinearly between cell centres.
+    A point where no such way starts (closer than the clearance to something, or in a pocket
+    cut off from the goal) takes the nearest cell's that has one, plus the straight distance to
+    that cell: the field is continuous everywhere, so its differences along a robot's track
+    stay small. Where the straight line to the goal keeps clear the field is the straight distance
+    to within the grid's 2.8% (its steepest way down then points up to 13 degrees off the goal's
+    direction, costing at most 2.7% of the progress of a step straight at it)."""
+
+    def __init__(self, layout: Layout, clearance: float, *, cell: float = 0.05) -> None:
+        x, y, free = free_cells(layout, clearance, cell)
+        graph, index = _grid_graph(free, cell)
+        self._origin = (float(x[0, 0]), float(y[0, 0]))
+        self._cell = cell
+        # The way starts at the goal itself, not at its cell's centre: a node of its own, joined
+        # straight to the free cells within three cells of it (their line to it keeps clear
+        # when they are free and the goal is).
+        gx, gy = layout.goal
+        near = free & (np.hypot(x - gx, y - gy) <= 3 * cell)
+        field = np.full(free.shape, np.inf)
+        if near.any():
+            n = graph.shape[0]
+            joined = graph.tocoo()
+            ends = index[near]
+            rows = np.concatenate([joined.row, np.full(ends.size, n)])
+            cols = np.concatenate([joined.col, ends])
+            lengths = np.concatenate([joined.data, np.hypot(x[near] - gx, y[near] - gy) + 1e-9])
+            graph = coo_matrix((lengths, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+            field[free] = dijkstra(graph, directed=False, indices=n)[:n]
+        reachable = np.isfinite(field)
+        self.reachable = bool(reachable.any())
+        if not self.reachable:  # no way at all at this clearance: the straight distance
+            field = np.hypot(x - layout.goal[0], y - layout.goal[1])
+        elif not reachable.all():
+            gap, (ni, nj) = ndimage.distance_transform_edt(~reachable, return_indices=True)
+            field = np.where(reachable, field, field[ni, nj] + gap * cell)
+        self.field = field
+
+    def __call__(self, px: float, py: float) -> float:
+        fi = (px - self._origin[0]) / self._cell
+        fj = (py - self._origin[1]) / self._cell
+        nx, ny = self.field.shape
+        fi = min(max(fi, 0.0), nx - 1.0)
+        fj = min(max(fj, 0.0), ny - 1.0)
+        i, j = min(int(fi), nx - 2), min(int(fj), ny - 2)
+        a, b = fi - i, fj - j
+        f = self.field
+        return float(
+            (1 - a) * ((1 - b) * f[i, j] + b * f[i, j + 1]) + a * ((1 - b) * f[i + 1, j] + b * f[i + 1, j + 1])
+        )
 
 
 def shortest_path_length(layout: Layout, clearance: float, *, cell: float = 0.05) -> float:
