@@ -239,7 +239,7 @@ def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[s
 def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6")) -> list[str]:
     """Each model's success by how far the episode's shortest way to the goal is from the straight
     line (fgrl-scenario detours), pooled over the seeds whose eval.json has every outcome."""
-    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin
+    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, success_by_class
 
     won: dict[tuple[str, str, int], int] = {}
     layouts: dict[tuple[str, int], int] = {}
@@ -257,8 +257,10 @@ def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6"))
             for k in bins:
                 layouts[env, k] = layouts.get((env, k), 0) + 1
             for model, per_env in evaluation.items():
-                for i, letter in enumerate(per_env.get(env, {}).get("outcomes", "")):
-                    won[model, env, bins[i]] = won.get((model, env, bins[i]), 0) + (letter == "s")
+                if env not in per_env:
+                    continue
+                for k, (wins, _) in enumerate(success_by_class(bins, per_env[env]["outcomes"])):
+                    won[model, env, k] = won.get((model, env, k), 0) + wins
     if not layouts:
         return []
     classes = range(len(DETOUR_BINS))

@@ -65,7 +65,7 @@ def _check(args) -> int:
 
 def _detours(args) -> int:
     from fgrl.nav.files import atomic_write_text
-    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, detour_ratio
+    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, detour_ratio, success_by_class
 
     s = resolve(args.scenario)
     if args.layouts < 1 or not args.cell > 0:
@@ -88,13 +88,14 @@ def _detours(args) -> int:
     print(f"{s.name}, seed {args.seed}, {args.layouts} layouts: shortest way to the goal keeping {clearance:g} m "
           "over the straight distance (detour)" + (", and each model's success there" if names else ""))  # fmt: skip
     header = ["detour", "layouts", *names]
+    tallies = {name: success_by_class(bins, models[name]) for name in names}
     rows = []
     for k in range(len(DETOUR_BINS)):
-        where = [i for i, b in enumerate(bins) if b == k]
-        cells = [bin_label(k), f"{len(where)} ({100 * len(where) / len(ratios):.0f}%)"]
+        size = bins.count(k)
+        cells = [bin_label(k), f"{size} ({100 * size / len(ratios):.0f}%)"]
         for name in names:
-            won = sum(models[name][i] == "s" for i in where)
-            cells.append(f"{100 * won / len(where):.0f}%" if where else "-")
+            won, episodes = tallies[name][k]
+            cells.append(f"{100 * won / episodes:.0f}%" if episodes else "-")
         rows.append(cells)
     widths = [max(len(str(c)) for c in col) for col in zip(header, *rows, strict=True)]
     for line in (header, *rows):

@@ -206,6 +206,16 @@ def detour_bin(ratio: float) -> int:
     return max(k for k, lo in enumerate(DETOUR_BINS) if ratio >= lo)
 
 
+def success_by_class(bins, outcomes: str) -> list[tuple[int, int]]:
+    """(successes, episodes) in each of DETOUR_BINS, over the episodes that `bins` (each episode's
+    class, detour_bin) and `outcomes` (fgrl-eval's letters, "s" a success) both hold."""
+    won, episodes = [0] * len(DETOUR_BINS), [0] * len(DETOUR_BINS)
+    for k, letter in zip(bins, outcomes, strict=False):
+        episodes[k] += 1
+        won[k] += letter == "s"
+    return list(zip(won, episodes, strict=True))
+
+
 def bin_label(k: int) -> str:
     lo = DETOUR_BINS[k]
     return f">= {lo:g}" if k == len(DETOUR_BINS) - 1 else f"{lo:g}-{DETOUR_BINS[k + 1]:g}"
