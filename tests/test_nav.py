@@ -259,6 +259,7 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
         ("--greedy-every", "-1"),
         ("--greedy-patience", "-1"),
         ("--heading-potential", "-1"),
+        ("--geodesic-clearance", "-0.1"),
         ("--rays-per-beam", "0"),
         ("--n-step", "0"),
         ("--updates-per-step", "0"),

@@ -237,7 +237,8 @@ class Learner:
         greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
         explore = not (greedy and self.total_steps >= c.warmup_steps)
         nearest, stalled = math.inf, 0  # greedy_patience: the best goal distance so far, decisions since
-        way = DistanceField(self.env.layout, self.env.task.collision_distance) if c.geodesic_progress else None
+        clearance = c.geodesic_clearance or self.env.task.collision_distance
+        way = DistanceField(self.env.layout, clearance) if c.geodesic_progress else None
         progress_from = (way(info["x"], info["y"]), info["distance"]) if way else None  # (D, d) [m]
         while outcome is None:
             if not explore and c.greedy_patience > 0:
@@ -492,6 +493,7 @@ TD3_FLAGS = (
     ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
     ("progress_discount_correction", bool, "learner adds mu (1 - gamma) d' to each decision's reward"),
     ("geodesic_progress", bool, "learner's progress reward along the shortest way round obstacles (not straight)"),
+    ("geodesic_clearance", float, "clearance of those ways from obstacles [m] (0: the collision distance)"),
 )
 
 
@@ -575,8 +577,8 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
     for flag, value in fractions.items():
         if not 0.0 <= value <= 1.0:
             return f"{flag} is a fraction in [0, 1], not {value}"
-    if args.greedy_every < 0 or args.greedy_patience < 0 or args.heading_potential < 0:
-        return "--greedy-every, --greedy-patience and --heading-potential must be >= 0"
+    if min(args.greedy_every, args.greedy_patience, args.heading_potential, args.geodesic_clearance) < 0:
+        return "--greedy-every, --greedy-patience, --heading-potential and --geodesic-clearance must be >= 0"
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         return "--device cuda, but torch sees no CUDA device"
     return None

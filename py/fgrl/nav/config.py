@@ -206,6 +206,10 @@ class TD3Config:
     layouts ask for such a way (fgrl-scenario detours); under D it earns as any way does that
     brings the robot nearer along its shortest way. The reward the environment reports, the
     logged returns and every reported number stay the paper's. Off: plain eq. 7."""
+    geodesic_clearance: float = 0.0
+    """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
+    (0: d_lim, where a collision begins). The scenario's path clearance (0.7 m: robot radius + d_lim)
+    is the one every generated layout has a way at, and eq. 5 charges 90 per decision at 0.7 m."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the
