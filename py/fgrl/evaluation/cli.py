@@ -167,14 +167,22 @@ def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, re
 
 
 def _render(directory: Path, model: str, env: str, episodes) -> None:
+    """Each episode's track over its layout, with the layout's shortest way to the goal dashed
+    (fgrl.scenarios.detour): a failure beside the way it missed."""
     from fgrl.logs.render import Episode, render_png
+    from fgrl.scenarios import resolve
+    from fgrl.scenarios.detour import ratio_of, way_with_refinement
 
+    clearance = resolve(env).path_clearance
     directory.mkdir(parents=True, exist_ok=True)
     for e in episodes:
         reset = e.layout.reset(robot="eval", episode_id=e.index)
         ep = Episode("eval", reset, e.layout.goal, poses=e.poses, scans=e.scans)
         out = directory / f"{model.replace('/', '_')}-{env}-ep{e.index}.png"
-        render_png(ep, out, title=f"{model}, {env} episode {e.index}: {e.outcome} in {e.steps} steps")
+        length, way = way_with_refinement(e.layout, clearance)
+        detour = f"detour {ratio_of(e.layout, length):.2f}" if way is not None else f"no way at {clearance:g} m"
+        title = f"{model}, {env} episode {e.index}: {e.outcome} in {e.steps} steps\n({detour}: shortest way dashed)"
+        render_png(ep, out, title=title, way=way)
 
 
 if __name__ == "__main__":

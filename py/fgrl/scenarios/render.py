@@ -21,6 +21,7 @@ from fgrl.world import Circle  # noqa: E402
 
 OBSTACLE_COLOUR = "#3a9d3a"
 BEAM_COLOUR = "#2f6fdf"
+WAY_COLOUR = "#2060c0"  # a shortest way to the goal (fgrl.scenarios.detour), dashed
 
 
 def beam_ranges(layout: Layout, *, beams: int = 24, fov: float = math.pi, range_max: float = 3.5) -> np.ndarray:
@@ -94,7 +95,7 @@ def render(layout: Layout, path: str, *, description: str = "", way: np.ndarray 
     fig, ax = plt.subplots(figsize=(5, 5.3), dpi=120)
     draw_layout(ax, layout)
     if way is not None:
-        ax.plot(way[:, 0], way[:, 1], color="#2060c0", linewidth=1.6, linestyle="--", zorder=4)
+        ax.plot(way[:, 0], way[:, 1], color=WAY_COLOUR, linewidth=1.6, linestyle="--", zorder=4)
     if description:
         fig.text(0.5, 0.02, description, ha="center", fontsize=8, wrap=True)
     fig.savefig(path, bbox_inches="tight")
