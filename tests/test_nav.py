@@ -278,14 +278,24 @@ def launch(lcm_bus, run_dir, *args, timeout=300):
     return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
 
 
-def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
+def test_launch_refuses_aggregation_options_out_of_range(tmp_path, capsys):
+    from fgrl.launch import main as launch_main
+
+    url = "udpm://239.255.76.67:7667?ttl=0"
+    never = tmp_path / "never"
+    bad = launch(url, never, "--lam", "1.5", timeout=60)  # the command itself exits 2
+    assert bad.returncode == 2 and "--lam, --psi and --omega must lie in [0, 1]" in bad.stderr
+
+    def refused(*args, run_dir=never):  # in this process: each is refused before anything starts
+        code = launch_main(["--run-dir", str(run_dir), "--lcm-url", url, *args])
+        return code == 2, capsys.readouterr().err
+
     for flag in ("--lam", "--psi", "--omega"):
-        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", flag, "1.5", timeout=60)
-        assert bad.returncode == 2 and "--lam, --psi and --omega must lie in [0, 1]" in bad.stderr
-        assert not (tmp_path / "never").exists()  # refused before anything is written or started
-    bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", "--rays-per-beam", "0", timeout=60)
-    assert bad.returncode == 2 and "--rays-per-beam must be in [1, 64]" in bad.stderr
-    assert not (tmp_path / "never").exists()
+        ok, err = refused(flag, "1.5")
+        assert ok and "--lam, --psi and --omega must lie in [0, 1]" in err
+        assert not never.exists()  # refused before anything is written or started
+    ok, err = refused("--rays-per-beam", "0")
+    assert ok and "--rays-per-beam must be in [1, 64]" in err and not never.exists()
     wrong_agent_args = {
         "--robot r9": "not a learner flag",  # the launcher's to set
         "--bogus 1": "not a learner flag",
@@ -295,17 +305,17 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path):
         "--n-step '3": "--agent-args",  # an unclosed quote
     }
     for flags, why in wrong_agent_args.items():
-        bad = launch("udpm://239.255.76.67:7667?ttl=0", tmp_path / "never", f"--agent-args={flags}", timeout=60)
-        assert bad.returncode == 2 and why in bad.stderr, (flags, bad.stderr)
-        assert not (tmp_path / "never").exists()
+        ok, err = refused(f"--agent-args={flags}")
+        assert ok and why in err, (flags, err)
+        assert not never.exists()
     resumed = tmp_path / "resumed"
     resumed.mkdir()
     (resumed / "config.json").write_text(json.dumps({"rays_per_beam": 8, "agent_args": ["--n-step", "3"]}))
-    bad = launch("udpm://239.255.76.67:7667?ttl=0", resumed, "--resume", "--agent-args", "--n-step 4", timeout=60)
-    assert bad.returncode == 2 and "was trained with --agent-args '--n-step 3'" in bad.stderr
+    ok, err = refused("--resume", "--agent-args", "--n-step 4", run_dir=resumed)
+    assert ok and "was trained with --agent-args '--n-step 3'" in err
     (resumed / "config.json").write_text("[1, 2]")
-    bad = launch("udpm://239.255.76.67:7667?ttl=0", resumed, "--resume", timeout=60)
-    assert bad.returncode == 2 and "is not a run configuration" in bad.stderr
+    ok, err = refused("--resume", run_dir=resumed)
+    assert ok and "is not a run configuration" in err
 
 
 def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
