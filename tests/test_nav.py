@@ -948,3 +948,24 @@ def test_a_noise_free_episode_gets_its_noise_back_after_greedy_patience_decision
     greedy = [learner.td3.act(np.full(28, 3 * k / 100, dtype=np.float32)) for k in range(len(actions))]
     same = [bool(np.allclose(a, np.clip(g, -1, 1))) for a, g in zip(actions, greedy, strict=True)]
     assert same[:3] == [True, True, True] and not any(same[3:]) and len(same) == 10
+
+
+def test_a_detour_curriculum_plays_layouts_whose_way_goes_round_the_same_after_a_resume():
+    from fgrl.nav.agent import CURRICULUM_STREAM
+    from fgrl.scenarios import LayoutGenerator, resolve
+    from fgrl.scenarios.detour import detour_ratio
+
+    env = _ScriptedEnv(scans=3, decision_steps=3)
+    env.scenario = resolve("env4")
+    env.layouts = LayoutGenerator(env.scenario, seed=5)
+
+    def learner(fraction):
+        return Learner(env, AgentConfig(seed=5, td3=TD3Config(detour_curriculum=fraction)), None)
+
+    assert [learner(0.0).layout_index(e) for e in range(6)] == list(range(6))  # off: each episode its own
+    every = [learner(1.0).layout_index(e) for e in range(3)]
+    assert all(i >= CURRICULUM_STREAM for i in every) and len(set(every)) == 3
+    assert all(detour_ratio(env.layouts.layout(i), env.scenario.path_clearance) >= 1.2 for i in every)
+    half = [learner(0.5).layout_index(e) for e in range(24)]
+    assert 5 <= sum(i >= CURRICULUM_STREAM for i in half) <= 19  # about half, drawn per episode
+    assert half == [learner(0.5).layout_index(e) for e in range(24)]  # a fresh learner (a resume): the same

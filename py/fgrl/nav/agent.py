@@ -31,8 +31,14 @@ from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy, task_from_dict
 from fgrl.nav.replay import ReplayBuffer
 from fgrl.nav.td3 import TD3
-from fgrl.scenarios.detour import DistanceField
+from fgrl.scenarios.detour import DistanceField, detour_ratio
 from fgrl.simclient import SimulatorSilent
+
+CURRICULUM_STREAM = 10**9
+"""Layouts of detour_curriculum start at this index of a scenario's stream, past any training's."""
+CURRICULUM_TRIES = 300
+"""Draws a curriculum episode looks through for a detour layout (env1's 3% among them: 1 in 10**4
+finds none and plays its own)."""
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 
@@ -211,23 +217,40 @@ class Learner:
             obs[rows, beams + 2 : beams + 2 + width] = torch.from_numpy(draw).to(obs.device)
         return obs, action, reward, next_obs, discount
 
+    def layout_index(self, episode: int) -> int:
+        """The layout training episode `episode` plays: its own, or with detour_curriculum one whose
+        way goes round (the same for the same seed and episode, after a resume too)."""
+        c = self.config.td3
+        if c.detour_curriculum <= 0.0:
+            return episode
+        rng = np.random.default_rng([self.config.seed, episode, CURRICULUM_STREAM])
+        if rng.random() >= c.detour_curriculum:
+            return episode
+        clearance = self.env.scenario.path_clearance
+        for k in range(CURRICULUM_TRIES):
+            index = CURRICULUM_STREAM + episode * CURRICULUM_TRIES + k
+            if c.detour_curriculum_ratio <= detour_ratio(self.env.layouts.layout(index), clearance) < math.inf:
+                return index
+        return episode
+
     def run_episode(self) -> dict:
         """One training episode on layout number self.episode; returns its record. If the
         simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         c = self.config.td3
         t0 = time.monotonic()
+        layout = self.layout_index(self.episode)
         try:
-            return self._episode(c, t0)
+            return self._episode(c, t0, layout)
         except SimulatorSilent:
             pass
         return {
-            "episode": self.episode, "layout": self.episode, "outcome": ABORTED, "steps": self.env._steps,
+            "episode": self.episode, "layout": layout, "outcome": ABORTED, "steps": self.env._steps,
             "return": "", "wall_s": round(time.monotonic() - t0, 3),
             "total_steps": self.total_steps, "updates": self.td3.updates,
         }  # fmt: skip
 
-    def _episode(self, c, t0: float) -> dict:
-        obs, info = self.env.reset(options={"layout": self.episode})
+    def _episode(self, c, t0: float, layout: int) -> dict:
+        obs, info = self.env.reset(options={"layout": layout})
         self._held_steps = 0
         ret, outcome = 0.0, None
         device = self.td3.device
@@ -494,6 +517,8 @@ TD3_FLAGS = (
     ("progress_discount_correction", bool, "learner adds mu (1 - gamma) d' to each decision's reward"),
     ("geodesic_progress", bool, "learner's progress reward along the shortest way round obstacles (not straight)"),
     ("geodesic_clearance", float, "clearance of those ways from obstacles [m] (0: the collision distance)"),
+    ("detour_curriculum", float, "fraction of training episodes on layouts whose way goes round (0: off)"),
+    ("detour_curriculum_ratio", float, "the least detour of those layouts"),
 )
 
 
@@ -572,7 +597,7 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
         return f"--episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1"
     if not 1 <= args.rays_per_beam <= MAX_RAYS_PER_BEAM:
         return f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {args.rays_per_beam}"
-    fractions = {"--mirror-augmentation": args.mirror_augmentation}
+    fractions = {"--mirror-augmentation": args.mirror_augmentation, "--detour-curriculum": args.detour_curriculum}
     fractions["--velocity-augmentation"] = args.velocity_augmentation
     for flag, value in fractions.items():
         if not 0.0 <= value <= 1.0:

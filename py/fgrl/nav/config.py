@@ -210,6 +210,14 @@ class TD3Config:
     """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
     (0: d_lim, where a collision begins). The scenario's path clearance (0.7 m: robot radius + d_lim)
     is the one every generated layout has a way at, and eq. 5 charges 90 per decision at 0.7 m."""
+    detour_curriculum: float = 0.0
+    """Fraction of training episodes played on a layout whose shortest way to the goal is at least
+    detour_curriculum_ratio times the straight line (fgrl.scenarios.detour, at the scenario's path
+    clearance), drawn from a part of the layout stream no other episode uses; the rest play their
+    own layout as always. Such layouts are 3-20% of a scenario's draws, and where the models fail
+    (docs/results.md, session 11). 0: off."""
+    detour_curriculum_ratio: float = 1.2
+    """The least detour of detour_curriculum's layouts."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the
