@@ -234,7 +234,7 @@ class Learner:
         return episode
 
     def run_episode(self) -> dict:
-        """One training episode on layout number self.episode; returns its record. If the
+        """One training episode on layout layout_index(self.episode); returns its record. If the
         simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         c = self.config.td3
         t0 = time.monotonic()
