@@ -205,7 +205,9 @@ class TD3Config:
     first leads away from the goal is paid for with negative progress, and the models fail where
     layouts ask for such a way (fgrl-scenario detours); under D it earns as any way does that
     brings the robot nearer along its shortest way. The reward the environment reports, the
-    logged returns and every reported number stay the paper's. Off: plain eq. 7."""
+    logged returns and every reported number stay the paper's. Tried (docs/results.md, session 12):
+    TD3-env4 about 3 points up on the mean of env1-env6 over two seeds, the federated models level,
+    the detours as before; not kept. Off: plain eq. 7."""
     geodesic_clearance: float = 0.0
     """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
     (0: d_lim, where a collision begins). The scenario's path clearance (0.7 m: robot radius + d_lim)
@@ -215,7 +217,8 @@ class TD3Config:
     detour_curriculum_ratio times the straight line (fgrl.scenarios.detour, at the scenario's path
     clearance), drawn from a part of the layout stream no other episode uses; the rest play their
     own layout as always. Such layouts are 3-20% of a scenario's draws, and where the models fail
-    (docs/results.md, session 11). 0: off."""
+    (docs/results.md, session 11). Tried at 0.5 with geodesic_progress (session 12): level with it
+    alone, the detours as before. 0: off."""
     detour_curriculum_ratio: float = 1.2
     """The least detour of detour_curriculum's layouts."""
     reward_scale: float = 0.01
