@@ -206,8 +206,9 @@ class TD3Config:
     layouts ask for such a way (fgrl-scenario detours); under D it earns as any way does that
     brings the robot nearer along its shortest way. The reward the environment reports, the
     logged returns and every reported number stay the paper's. Tried (docs/results.md, session 12):
-    TD3-env4 about 3 points up on the mean of env1-env6 over two seeds, the federated models level,
-    the detours as before; not kept. Off: plain eq. 7."""
+    TD3-env4 2-4 points up on the mean of env1-env6 in each of three seeds, the federated models
+    (one seed) level, the detours of 1.5 and more as before; not a default until a three-seed
+    federated record says more. Off: plain eq. 7."""
     geodesic_clearance: float = 0.0
     """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
     (0: d_lim, where a collision begins). The scenario's path clearance (0.7 m: robot radius + d_lim)
