@@ -207,7 +207,7 @@ class TD3Config:
     brings the robot nearer along its shortest way. The reward the environment reports, the
     logged returns and every reported number stay the paper's. Tried (docs/results.md, session 12):
     TD3-env4 2-4 points up on the mean of env1-env6 in each of three seeds, the federated models
-    (one seed) level, the detours of 1.5 and more as before; not a default until a three-seed
+    level (FGRL two seeds, FL-TD3 one), the detours of 1.5 and more as before; not a default until a three-seed
     federated record says more. Off: plain eq. 7."""
     geodesic_clearance: float = 0.0
     """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
