@@ -90,6 +90,7 @@ def _grid_graph(free: np.ndarray, cell: float):
 
 
 def _cell_of(layout: Layout, shape: tuple[int, int], cell: float, px: float, py: float) -> tuple[int, int]:
+    """The grid cell holding a point (the nearest edge cell for one outside the arena)."""
     i = min(max(int((px - layout.arena.min_x) / cell), 0), shape[0] - 1)
     j = min(max(int((py - layout.arena.min_y) / cell), 0), shape[1] - 1)
     return i, j
@@ -117,8 +118,8 @@ def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tup
 
 
 class DistanceField:
-    """The length of the shortest way to a layout's goal from any point of its arena [m]: on the
-    grid of shortest_way's cells from the goal's, interpolated bilinearly between cell centres.
+    """The length of the shortest way to a layout's goal from any point of its arena [m]: on
+    shortest_way's grid, from the goal, interpolated bilinearly between cell centres.
     A point where no such way starts (closer than the clearance to something, or in a pocket
     cut off from the goal) takes the nearest cell's that has one, plus the straight distance to
     that cell: the field is continuous everywhere, so its differences along a robot's track
@@ -143,6 +144,7 @@ class DistanceField:
             ends = index[near]
             rows = np.concatenate([joined.row, np.full(ends.size, n)])
             cols = np.concatenate([joined.col, ends])
+            # + 1e-9: a sparse graph drops an edge of length 0 (a cell centre on the goal itself)
             lengths = np.concatenate([joined.data, np.hypot(x[near] - gx, y[near] - gy) + 1e-9])
             graph = coo_matrix((lengths, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
             field[free] = dijkstra(graph, directed=False, indices=n)[:n]
