@@ -28,7 +28,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from fgrl import msgs  # noqa: E402
 from fgrl.logs.codec import DecodeError, decode  # noqa: E402
 from fgrl.logs.mcap_export import read_log  # noqa: E402
-from fgrl.scenarios.render import BEAM_COLOUR, OBSTACLE_COLOUR, WAY_COLOUR  # noqa: E402
+from fgrl.scenarios.render import BEAM_COLOUR, OBSTACLE_COLOUR, draw_way  # noqa: E402
 
 
 @dataclass
@@ -98,7 +98,7 @@ def render_png(ep: Episode, path: Path, *, title: str = "", way=None) -> None:
     fig, ax = plt.subplots(figsize=(5, 5))
     _draw_world(ax, ep)
     if way is not None:
-        ax.plot(way[:, 0], way[:, 1], color=WAY_COLOUR, linestyle="--", linewidth=1.5, label="shortest way")
+        draw_way(ax, way)
     if ep.poses:
         xs, ys, _ = zip(*ep.poses, strict=True)
         ax.plot(xs, ys, color="#d04010", linewidth=1.5, label="path")

@@ -63,7 +63,7 @@ def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarra
 
 
 def _grid_graph(free: np.ndarray, cell: float):
-    """The 16-neighbour graph over the free cells (csr, edge lengths [m]) and each cell's node
+    """The 16-neighbour graph over the free cells (coo, edge lengths [m]) and each cell's node
     number (-1: not free)."""
     nx, ny = free.shape
     index = np.full(free.shape, -1)
@@ -86,7 +86,7 @@ def _grid_graph(free: np.ndarray, cell: float):
         lengths.append(np.full(int(ok.sum()), cell * math.hypot(di, dj)))
     n = int(free.sum())
     graph = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    return graph.tocsr(), index
+    return graph, index
 
 
 def _cell_of(layout: Layout, shape: tuple[int, int], cell: float, px: float, py: float) -> tuple[int, int]:
@@ -107,7 +107,7 @@ def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tup
     goal = int(index[_cell_of(layout, free.shape, cell, *layout.goal)])
     if start < 0 or goal < 0:
         return math.inf, None
-    distances, previous = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+    distances, previous = dijkstra(graph.tocsr(), directed=False, indices=start, return_predecessors=True)
     if math.isinf(distances[goal]):
         return math.inf, None
     chain = [goal]
@@ -140,12 +140,11 @@ class DistanceField:
         field = np.full(free.shape, np.inf)
         if near.any():
             n = graph.shape[0]
-            joined = graph.tocoo()
             ends = index[near]
-            rows = np.concatenate([joined.row, np.full(ends.size, n)])
-            cols = np.concatenate([joined.col, ends])
+            rows = np.concatenate([graph.row, np.full(ends.size, n)])
+            cols = np.concatenate([graph.col, ends])
             # + 1e-9: a sparse graph drops an edge of length 0 (a cell centre on the goal itself)
-            lengths = np.concatenate([joined.data, np.hypot(x[near] - gx, y[near] - gy) + 1e-9])
+            lengths = np.concatenate([graph.data, np.hypot(x[near] - gx, y[near] - gy) + 1e-9])
             graph = coo_matrix((lengths, (rows, cols)), shape=(n + 1, n + 1)).tocsr()
             field[free] = dijkstra(graph, directed=False, indices=n)[:n]
         reachable = np.isfinite(field)

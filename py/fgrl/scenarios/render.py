@@ -21,7 +21,6 @@ from fgrl.world import Circle  # noqa: E402
 
 OBSTACLE_COLOUR = "#3a9d3a"
 BEAM_COLOUR = "#2f6fdf"
-WAY_COLOUR = "#2060c0"  # a shortest way to the goal (fgrl.scenarios.detour), dashed
 
 
 def beam_ranges(layout: Layout, *, beams: int = 24, fov: float = math.pi, range_max: float = 3.5) -> np.ndarray:
@@ -90,12 +89,17 @@ def draw_layout(ax, layout: Layout, *, title: str | None = None, robot_radius: f
     ax.set_title(title or f"{layout.scenario}  (seed {layout.seed}, layout {layout.index})", fontsize=10)
 
 
+def draw_way(ax, way: np.ndarray) -> None:
+    """A shortest way to the goal (fgrl.scenarios.detour: cell centres, (n, 2) [m]), dashed."""
+    ax.plot(way[:, 0], way[:, 1], color="#2060c0", linewidth=1.6, linestyle="--", zorder=4)
+
+
 def render(layout: Layout, path: str, *, description: str = "", way: np.ndarray | None = None) -> None:
     """A PNG of the layout; `way`, the cell centres of a path ((n, 2) [m]), dashed over it."""
     fig, ax = plt.subplots(figsize=(5, 5.3), dpi=120)
     draw_layout(ax, layout)
     if way is not None:
-        ax.plot(way[:, 0], way[:, 1], color=WAY_COLOUR, linewidth=1.6, linestyle="--", zorder=4)
+        draw_way(ax, way)
     if description:
         fig.text(0.5, 0.02, description, ha="center", fontsize=8, wrap=True)
     fig.savefig(path, bbox_inches="tight")
