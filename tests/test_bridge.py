@@ -317,7 +317,9 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
 
     torch.manual_seed(0)
     policy = tmp_path / "policy.pt"
-    save_policy(policy, Actor(28, 2, TD3Config().hidden), TaskConfig(), TD3Config().hidden)
+    # A policy that sees its last decisions (TaskConfig.history): the driver keeps them as training did.
+    task = TaskConfig(history=3, history_stride=2)
+    save_policy(policy, Actor(task.observation_size, 2, TD3Config().hidden), task, TD3Config().hidden)
     out = tmp_path / "trial"
     done = subprocess.run(
         [sys.executable, "-m", "fgrl_deploy.field_trial", "--policy", str(policy), "--sim", "--trials", "3",

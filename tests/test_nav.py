@@ -407,7 +407,12 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         "80",
         "--round-timeout",
         "60",
-        *(["--lam", "0.5"] if algo == "fgrl" else ["--rays-per-beam", "2"]),
+        # fedavg's agents see their last decisions too (--history): the global policy must record it.
+        *(
+            ["--lam", "0.5"]
+            if algo == "fgrl"
+            else ["--rays-per-beam", "2", "--agent-args", "--history 2 --history-stride 3"]
+        ),
     )
     assert done.returncode == 0, done.stderr
     assert "round 1: agent0 zeta" in done.stdout and "eta 1.00" in done.stdout  # the live round display
@@ -425,19 +430,22 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         log = (run_dir / f"agent{k}" / "agent.log").read_text()
         assert "round 2:" in log or "global model applied" in log or log == ""
         assert len(list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))) == 4
+    history = (2, 3) if algo == "fedavg" else (1, 1)
+    inputs = 28 * history[0]
     policy = load_policy(run_dir / "aggregator" / "global-policy.pt")
-    assert policy.act(np.zeros(28, dtype=np.float32)).shape == (2,) and policy.meta["algo"] == algo
-    # Every model records the task the agents ran: the LiDAR model fgrl-sim was started with, the step limit.
+    assert policy.act(np.zeros(inputs, dtype=np.float32)).shape == (2,) and policy.meta["algo"] == algo
+    # Every model records the task the agents ran: the LiDAR model fgrl-sim was started with, the step
+    # limit, the decisions the policy sees.
     rays = 2 if algo == "fedavg" else TaskConfig().rays_per_beam
     for model in ("aggregator/global-policy.pt", "agent0/policy.pt", "agent1/policy.pt"):
         task = load_policy(run_dir / model).task
-        assert (task.rays_per_beam, task.max_steps) == (rays, 80), model
+        assert (task.rays_per_beam, task.max_steps, task.history, task.history_stride) == (rays, 80, *history), model
     assert json.loads((run_dir / "config.json").read_text())["rays_per_beam"] == rays
     bus.close()
-    only_parameters_and_two_scalars_leave_the_agents(bus.messages)
+    only_parameters_and_two_scalars_leave_the_agents(bus.messages, inputs)
 
 
-def only_parameters_and_two_scalars_leave_the_agents(messages):
+def only_parameters_and_two_scalars_leave_the_agents(messages, inputs: int = 28):
     """The privacy claim: what agents send beyond their own robot's commands is model
     parameters and (zeta, phi); never transitions, observations or replay data."""
     from fgrl import msgs
@@ -458,7 +466,7 @@ def only_parameters_and_two_scalars_leave_the_agents(messages):
         elif ch == "fgrl/FL/REQUEST":
             r = msgs.transfer_request_t.decode(data)  # chunk indices only
             assert all(isinstance(i, int) for i in r.missing)
-    reference = TD3(28, 2, TD3Config()).model_tensors()
+    reference = TD3(inputs, 2, TD3Config()).model_tensors()
     assert len(transfers) == 4  # two agents, two rounds
     # The recorder is one more UDP listener and may itself miss a chunk that the aggregator
     # re-requested: every transfer it heard whole is checked, and it must hear each agent's.

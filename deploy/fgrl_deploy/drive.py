@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from fgrl import channels
 from fgrl.nav.env import judge
-from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
 from fgrl.nav.policy import PolicyError, load_policy
 from fgrl.simclient import SimClient, SimulatorSilent
 
@@ -86,11 +86,11 @@ def main(argv: list[str] | None = None) -> int:
         first_utime = o.utime
         every = args.decision_steps or task.decision_steps
         command = (0.0, 0.0)
+        history = DecisionHistory(task)  # the policy's past decisions, as in training (TaskConfig.history)
         while not stopping and outcome is None:
             if steps % every == 0:
-                command = action_to_velocity(
-                    policy.act(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)), task
-                )
+                frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
+                command = action_to_velocity(policy.act(history.push(frame)), task)
             client.send_command(*command)
             o = client.observe()
             steps += 1

@@ -140,7 +140,7 @@ def parse_agent_args(text: str) -> tuple[list[str], str]:
             return (
                 [],
                 f"--agent-args: {token} is not a learner flag of fgrl-agent (those of fgrl-agent --help "
-                "that set TD3; the launcher sets the rest itself)",
+                "that set TD3, and --history, --history-stride; the launcher sets the rest itself)",
             )
     parser.exit_on_error = False
     try:
@@ -151,6 +151,14 @@ def parse_agent_args(text: str) -> tuple[list[str], str]:
         return [], f"--agent-args: cannot read {shlex.join(extra)!r}"
     problem = arguments_problem(parsed)
     return (flags, "") if not problem else ([], f"--agent-args: {problem}")
+
+
+def history_of(agent_args: list[str]) -> dict:
+    """The TaskConfig history fields that checked --agent-args set (fgrl-agent's --history, --history-stride)."""
+    from fgrl.nav.agent import build_parser as agent_parser
+
+    parsed, _ = agent_parser().parse_known_args(agent_args)
+    return {"history": parsed.history, "history_stride": parsed.history_stride}
 
 
 def _agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
@@ -208,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FLAGS",
         help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' or, for "
-        "one flag alone, --agent-args=--critic-layer-norm (those of fgrl-agent --help that set TD3); "
+        "one flag alone, --agent-args=--critic-layer-norm (those of fgrl-agent --help that set TD3, and "
+        "--history, --history-stride); "
         "recorded in config.json, and a resumed run keeps its own (default: the TD3 defaults)",
     )
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
@@ -369,6 +378,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         # What the agents' TaskConfig differs in, for the aggregator's global-policy.pt.
         agent_task = {"rays_per_beam": rays, **({"max_steps": args.max_steps} if args.max_steps else {})}
+        agent_task |= history_of(agent_args)
         if args.algo != "td3" and args.role in ("all", "aggregator"):
             agg = [
                 sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),

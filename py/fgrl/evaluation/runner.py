@@ -19,7 +19,7 @@ import numpy as np
 from fgrl.bus import open_lcm
 from fgrl.nav.config import TaskConfig
 from fgrl.nav.env import judge
-from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
 from fgrl.nav.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
 from fgrl.simclient import Observation, SimClient
@@ -46,6 +46,7 @@ class _Active:
     steps: int = 0
     held: int = 0  # scans the current action still holds for
     record: bool = False
+    history: DecisionHistory | None = None  # the policy's past decisions (TaskConfig.history)
     poses: list = field(default_factory=list)
     scans: list = field(default_factory=list)
 
@@ -121,7 +122,7 @@ class Evaluator:
                     i = todo.popleft()
                     layout = layouts.layout(i)
                     o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
-                    active[k] = _Active(i, layout, o, record=i in record)
+                    active[k] = _Active(i, layout, o, record=i in record, history=DecisionHistory(task))
             keys = list(active)
             deciding = [k for k in keys if active[k].held == 0]
             if deciding:
@@ -157,7 +158,7 @@ class Evaluator:
         o = state.obs
         if state.record and not state.poses:
             Evaluator._remember(state, o)
-        return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, state.layout.goal, task)
+        return state.history.push(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, state.layout.goal, task))
 
     @staticmethod
     def _remember(state: _Active, o: Observation) -> None:

@@ -108,12 +108,15 @@ class Learner:
         if not (self.run_dir and self.checkpoint_path.exists()):
             return False
         state = torch.load(self.checkpoint_path, map_location=self.td3.device, weights_only=False)
-        saved = task_from_dict(state["config"]["task"]).rays_per_beam
-        if saved != self.env.task.rays_per_beam:
-            raise ResumeMismatch(
-                f"{self.checkpoint_path} was trained with --rays-per-beam {saved}, "
-                f"not {self.env.task.rays_per_beam}: resume it with the sensor it learned"
-            )
+        saved_task = task_from_dict(state["config"]["task"])
+        for name, what in (("rays_per_beam", "the sensor"), ("history", "the input"), ("history_stride", "the input")):
+            saved, asked = getattr(saved_task, name), getattr(self.env.task, name)
+            if saved != asked:
+                flag = "--" + name.replace("_", "-")
+                raise ResumeMismatch(
+                    f"{self.checkpoint_path} was trained with {flag} {saved}, not {asked}: "
+                    f"resume it with {what} it learned"
+                )
         saved_td3 = td3_from_dict(state["config"].get("td3", {}), self.config.td3)
         if saved_td3 != self.config.td3:
             # A resumed training ends as an uninterrupted one would: with its own settings (a
@@ -211,10 +214,14 @@ class Learner:
         if p > 0.0:
             n = int(round(p * batch))
             width = 2 if self.config.td3.velocity_augmentation_turn else 1  # (v, w) or v alone
-            draw = self.rng.uniform((0.0, -1.0)[:width], (1.0, 1.0)[:width], size=(n, width)).astype(np.float32)
+            frames = self.env.task.history  # each frame's velocity: a past one predicts the action too
+            draw = self.rng.uniform((0.0, -1.0)[:width] * frames, (1.0, 1.0)[:width] * frames, size=(n, width * frames))
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
+            size = self.env.task.frame_size
+            columns = [f * size + beams + 2 + j for f in range(frames) for j in range(width)]
             # In place: obs is this batch's own tensor (a fresh gather from the buffer, or mirror_some's).
-            obs[rows, beams + 2 : beams + 2 + width] = torch.from_numpy(draw).to(obs.device)
+            index = rows.to(obs.device)[:, None], torch.tensor(columns, device=obs.device)
+            obs[index] = torch.from_numpy(draw.astype(np.float32)).to(obs.device)
         return obs, action, reward, next_obs, discount
 
     def layout_index(self, episode: int) -> int:
@@ -522,6 +529,13 @@ TD3_FLAGS = (
 )
 
 
+# TaskConfig's decision history, set by fgrl-agent's flags and passed on by fgrl-launch --agent-args.
+HISTORY_FLAGS = {
+    "--history": "decisions the policy sees: the current one's observation and history - 1 before it (1: the paper's)",
+    "--history-stride": "decisions between two observations of the history",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     d, t = AgentConfig(), TD3Config()
     p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
@@ -570,6 +584,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=TaskConfig().rays_per_beam,
         help="the simulator's --rays-per-beam (recorded in the policy; fgrl-launch and fgrl-eval pass it on)",
     )
+    for flag, text in HISTORY_FLAGS.items():
+        p.add_argument(flag, type=int, default=getattr(TaskConfig(), flag[2:].replace("-", "_")), help=text)
     p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
@@ -591,7 +607,8 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
     """What is wrong with parsed fgrl-agent arguments (values argparse's types let through), or None."""
     at_least_one = {
         "--threads": args.threads, "--decision-steps": args.decision_steps, "--n-step": args.n_step,
-        "--updates-per-step": args.updates_per_step,
+        "--updates-per-step": args.updates_per_step, "--history": args.history,
+        "--history-stride": args.history_stride,
     }  # fmt: skip
     if args.episodes < 0 or args.eval_episodes < 0 or min(at_least_one.values()) < 1:
         return f"--episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1"
@@ -611,8 +628,9 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
 
 def learner_flags(parser: argparse.ArgumentParser) -> set[str]:
     """The flags of fgrl-agent's parser that set how an agent learns (TD3Config: those of
-    TD3_FLAGS, --no-... included, and --final-noise), which fgrl-launch --agent-args passes on."""
-    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise"}
+    TD3_FLAGS, --no-... included, and --final-noise) and what its policy sees of the past
+    (HISTORY_FLAGS), which fgrl-launch --agent-args passes on."""
+    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise", "history", "history_stride"}
     return {flag for action in parser._actions if action.dest in learning for flag in action.option_strings}
 
 
@@ -641,6 +659,8 @@ def main(argv: list[str] | None = None) -> int:
             decision_steps=args.decision_steps,
             reward_per_decision=args.reward_per_decision,
             rays_per_beam=args.rays_per_beam,
+            history=args.history,
+            history_stride=args.history_stride,
         )
         if args.max_steps is not None:
             task = dataclasses.replace(task, max_steps=args.max_steps)

@@ -18,19 +18,20 @@ import functools
 import torch
 
 
-def mirror_permutation(beams: int) -> tuple[list[int], list[float]]:
+def mirror_permutation(beams: int, frames: int = 1) -> tuple[list[int], list[float]]:
     """Index and sign vectors that mirror an observation of fgrl.nav.observation's layout:
-    [beams ranges, distance, heading offset, v, w]."""
+    [beams ranges, distance, heading offset, v, w], once per frame of a history."""
+    size = beams + 4
     index = [*range(beams - 1, -1, -1), beams, beams + 1, beams + 2, beams + 3]
     sign = [1.0] * beams + [1.0, -1.0, 1.0, -1.0]
-    return index, sign
+    return [f * size + i for f in range(frames) for i in index], sign * frames
 
 
 @functools.lru_cache(maxsize=8)
-def _mirror_tensors(beams: int, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
+def _mirror_tensors(beams: int, frames: int, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
     # Built once: a Python-list index and a fresh sign tensor per batch cost more than the
     # arithmetic (143 against 55 us per 256-transition batch; docs/benchmarks.md).
-    index, sign = mirror_permutation(beams)
+    index, sign = mirror_permutation(beams, frames)
     return torch.tensor(index, device=device), torch.tensor(sign, dtype=dtype, device=device)
 
 
@@ -40,8 +41,8 @@ def _action_sign(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
 
 
 def mirror_observations(obs: torch.Tensor, beams: int) -> torch.Tensor:
-    """The mirror image of a batch of observations, shape (n, beams + 4)."""
-    index, sign = _mirror_tensors(beams, obs.dtype, obs.device)
+    """The mirror image of a batch of observations, shape (n, frames * (beams + 4))."""
+    index, sign = _mirror_tensors(beams, obs.shape[1] // (beams + 4), obs.dtype, obs.device)
     return obs.index_select(1, index) * sign
 
 

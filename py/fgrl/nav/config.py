@@ -74,9 +74,26 @@ class TaskConfig:
     collision add up the same (greedy success in env1 71-79% -> 82-88%, docs/results.md).
     Off: the reward of every scan."""
 
+    history: int = 1
+    """Decisions the policy sees: the current one's observation followed by those of `history - 1`
+    decisions before it, history_stride decisions apart, the newest first
+    (fgrl.nav.observation.DecisionHistory). The paper's policy sees the current scan alone (1): it
+    remembers nothing, so a way round an obstacle that first turns from the goal must be chosen
+    again at every decision from scans that no longer show what it was for. A policy file
+    records it; files from before it existed mean 1."""
+    history_stride: int = 1
+    """Decisions between two observations of the history (with decision_steps 3 and stride 5, the
+    policy of history 4 sees now, 0.5, 1 and 1.5 s ago)."""
+
+    @property
+    def frame_size(self) -> int:
+        """Numbers in one decision's observation (fgrl.nav.observation: ranges, goal, velocity)."""
+        return self.beams + 4
+
     @property
     def observation_size(self) -> int:
-        return self.beams + 4
+        """Numbers in the policy's input: one frame per decision of the history."""
+        return self.frame_size * self.history
 
     @property
     def heading_index(self) -> int:

@@ -15,7 +15,7 @@ import numpy as np
 
 from fgrl import channels
 from fgrl.nav.config import RewardConfig, TaskConfig
-from fgrl.nav.observation import action_to_velocity, goal_polar, observation
+from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
 from fgrl.nav.reward import reward
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
 from fgrl.simclient import Observation, SimClient
@@ -75,13 +75,15 @@ class NavEnv(gym.Env):
         nonce = int.from_bytes(os.urandom(4), "big") >> 1
         self._id_base = episode_id_base if episode_id_base is not None else nonce << 32
         self.client = SimClient(robot, lcm_url=lcm_url, prefix=prefix, timeout_s=timeout_s, retries=retries)
-        n = self.task.observation_size
+        n = self.task.frame_size
         low = np.full(n, -1.0, dtype=np.float32)
         high = np.full(n, 1.0, dtype=np.float32)
         low[: self.task.beams] = 0.0
         low[self.task.beams] = 0.0
         high[self.task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
-        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        history = self.task.history
+        self.observation_space = gym.spaces.Box(np.tile(low, history), np.tile(high, history), dtype=np.float32)
+        self.history = DecisionHistory(self.task)  # the past decisions' frames, with history > 1
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.layout = None
         self._resets = 0
@@ -90,7 +92,7 @@ class NavEnv(gym.Env):
         self._seq = 0  # the simulator's seq of the last observation
         self._velocity = (0.0, 0.0)  # the action in flight between step_async and step_wait [m/s, rad/s]
 
-    def _obs(self, o: Observation) -> np.ndarray:
+    def _frame(self, o: Observation) -> np.ndarray:
         return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.layout.goal, self.task)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -107,7 +109,8 @@ class NavEnv(gym.Env):
         self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         self._seq = o.seq
         info = {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
-        return self._obs(o), info | {"x": o.x, "y": o.y, "distance": self._distance}
+        self.history.clear()
+        return self.history.push(self._frame(o)), info | {"x": o.x, "y": o.y, "distance": self._distance}
 
     def step(self, action):
         self.step_async(action)
@@ -150,7 +153,10 @@ class NavEnv(gym.Env):
             self._distance = distance  # progress counts from the last scan that was rewarded
         info = {"outcome": outcome, "steps": self._steps, "stepped": stepped, "distance": distance, "d_min": d_min}
         info |= {"x": o.x, "y": o.y}  # the simulator's pose [m]: for the learner's geodesic progress
-        return self._obs(o), float(r), terminated, truncated, info
+        # A decision ends with its hold (or the episode): the policy's next input counts its frame.
+        frame = self._frame(o)
+        obs = self.history.peek(frame) if self.holding and not (terminated or truncated) else self.history.push(frame)
+        return obs, float(r), terminated, truncated, info
 
     def close(self) -> None:
         self.client.close()

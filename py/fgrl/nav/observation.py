@@ -5,12 +5,15 @@ S = [s1, s2, s3] (paper 3.1.2), 28 numbers:
   s2: the distance to the goal / distance_scale, and the heading offset to the goal / pi
       (positive: the goal is to the left), in [-1, 1];
   s3: the current v / v_max and w / w_max.
+With TaskConfig.history k > 1 the policy's input is k such frames (DecisionHistory), the current
+decision's first, so every index above still points into the current one.
 Actions are in [-1, 1]^2: v = (a0 + 1) / 2 * v_max (so v in [0, v_max]), w = a1 * w_max.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -36,13 +39,51 @@ def observation(
     if len(ranges) != task.beams:
         raise ValueError(f"the scan has {len(ranges)} beams; the policy expects {task.beams}")
     distance, heading = goal_polar(x, y, yaw, goal)
-    out = np.empty(task.observation_size, dtype=np.float32)
+    out = np.empty(task.frame_size, dtype=np.float32)
     out[: task.beams] = np.clip(np.asarray(ranges, dtype=np.float32) / task.range_max, 0.0, 1.0)
     out[task.beams] = distance / task.distance_scale
     out[task.beams + 1] = heading / math.pi
     out[task.beams + 2] = v / task.v_max
     out[task.beams + 3] = w / task.w_max
     return out
+
+
+class DecisionHistory:
+    """The policy's input from one decision's frame after another (TaskConfig.history).
+
+    push(frame) at each decision returns the frames of that decision and of the decisions
+    history_stride, 2 history_stride, ... before it, newest first, as one vector; an episode's
+    first push stands in for the decisions before it (the robot has not moved yet). With
+    history 1 it returns the frame itself. By hand rather than Gymnasium's FrameStackObservation:
+    that one stacks every env step (here a scan, not a decision), without a stride, and the
+    evaluator and the robot's driver, which hold no gym env, need the same history.
+    """
+
+    def __init__(self, task: TaskConfig) -> None:
+        self.history, self.stride = task.history, task.history_stride
+        if self.history < 1 or self.stride < 1:
+            raise ValueError(f"history {self.history} and history_stride {self.stride} must be >= 1")
+        self._frames: deque[np.ndarray] = deque(maxlen=(self.history - 1) * self.stride + 1)
+
+    def clear(self) -> None:
+        """A new episode: the next push is its first."""
+        self._frames.clear()
+
+    def push(self, frame: np.ndarray) -> np.ndarray:
+        """Records the frame of a new decision; the policy's input for it."""
+        if self.history == 1:
+            return frame
+        if not self._frames:
+            self._frames.extend([frame] * self._frames.maxlen)
+        self._frames.appendleft(frame)
+        return np.concatenate(list(self._frames)[:: self.stride])
+
+    def peek(self, frame: np.ndarray) -> np.ndarray:
+        """The input push(frame) would return, without recording the frame (a scan inside a decision)."""
+        if self.history == 1:
+            return frame
+        past = list(self._frames)[self.stride - 1 :: self.stride] if self._frames else [frame] * self.history
+        return np.concatenate([frame, *past[: self.history - 1]])
 
 
 def goal_distance(obs: np.ndarray, task: TaskConfig) -> float:
