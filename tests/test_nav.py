@@ -263,6 +263,8 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
         ("--rays-per-beam", "0"),
         ("--n-step", "0"),
         ("--updates-per-step", "0"),
+        ("--history", "0"),
+        ("--history-stride", "0"),
     )
     for flag, value in bad_values:  # in this process: each is refused before anything starts
         assert agent_main([flag, value, "--lcm-url", lcm_bus]) == 2 and flag in capsys.readouterr().err

@@ -2,7 +2,9 @@
 
 reset() draws the next layout of a scenario and sends it as the simulator's reset;
 step(action) sends the velocity command and waits for that robot's next scan and
-odometry. A silent simulator raises SimulatorSilent instead of hanging.
+odometry. A silent simulator raises SimulatorSilent instead of hanging. With
+TaskConfig.history > 1 an observation is the stack of the current decision's frame and past
+decisions' (DecisionHistory); a decision ends where its hold does.
 """
 
 from __future__ import annotations
