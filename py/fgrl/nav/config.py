@@ -79,8 +79,10 @@ class TaskConfig:
     decisions before it, history_stride decisions apart, the newest first
     (fgrl.nav.observation.DecisionHistory). The paper's policy sees the current scan alone (1): it
     remembers nothing, so a way round an obstacle that first turns from the goal must be chosen
-    again at every decision from scans that no longer show what it was for. A policy file
-    records it; files from before it existed mean 1."""
+    again at every decision from scans that no longer show what it was for. Tried with stride 5
+    (docs/results.md, session 13): TD3-env4 5 points up on the mean of env1-env6 in each of three
+    seeds, the federated models level; not a default (the input is no longer the paper's 28
+    numbers). A policy file records it; files from before it existed mean 1."""
     history_stride: int = 1
     """Decisions between two observations of the history (with decision_steps 3 and stride 5, the
     policy of history 4 sees now, 0.5, 1 and 1.5 s ago)."""
