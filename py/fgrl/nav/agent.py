@@ -217,11 +217,12 @@ class Learner:
             frames = self.env.task.history  # each frame's velocity: a past one predicts the action too
             draw = self.rng.uniform((0.0, -1.0)[:width] * frames, (1.0, 1.0)[:width] * frames, size=(n, width * frames))
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
-            size = self.env.task.frame_size
-            columns = [f * size + beams + 2 + j for f in range(frames) for j in range(width)]
-            # In place: obs is this batch's own tensor (a fresh gather from the buffer, or mirror_some's).
-            index = rows.to(obs.device)[:, None], torch.tensor(columns, device=obs.device)
-            obs[index] = torch.from_numpy(draw.astype(np.float32)).to(obs.device)
+            # In place, through a view of one row per frame: obs is this batch's own contiguous tensor
+            # (a fresh gather from the buffer, or mirror_some's).
+            per_frame = obs.view(batch, frames, self.env.task.frame_size)
+            per_frame[rows, :, beams + 2 : beams + 2 + width] = torch.from_numpy(
+                draw.astype(np.float32).reshape(n, frames, width)
+            ).to(obs.device)
         return obs, action, reward, next_obs, discount
 
     def layout_index(self, episode: int) -> int:
@@ -536,6 +537,11 @@ HISTORY_FLAGS = {
 }
 
 
+def _dest(flag: str) -> str:
+    """The field a flag sets: --history-stride -> history_stride."""
+    return flag[2:].replace("-", "_")
+
+
 def build_parser() -> argparse.ArgumentParser:
     d, t = AgentConfig(), TD3Config()
     p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
@@ -585,7 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the simulator's --rays-per-beam (recorded in the policy; fgrl-launch and fgrl-eval pass it on)",
     )
     for flag, text in HISTORY_FLAGS.items():
-        p.add_argument(flag, type=int, default=getattr(TaskConfig(), flag[2:].replace("-", "_")), help=text)
+        p.add_argument(flag, type=int, default=getattr(TaskConfig(), _dest(flag)), help=text)
     p.add_argument("--federated", action="store_true", help="exchange models with fgrl-aggregator every round")
     p.add_argument("--episodes-per-round", type=int, default=10, help="E: episodes between exchanges")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for the global model")
@@ -630,7 +636,7 @@ def learner_flags(parser: argparse.ArgumentParser) -> set[str]:
     """The flags of fgrl-agent's parser that set how an agent learns (TD3Config: those of
     TD3_FLAGS, --no-... included, and --final-noise) and what its policy sees of the past
     (HISTORY_FLAGS), which fgrl-launch --agent-args passes on."""
-    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise", "history", "history_stride"}
+    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise"} | {_dest(flag) for flag in HISTORY_FLAGS}
     return {flag for action in parser._actions if action.dest in learning for flag in action.option_strings}
 
 

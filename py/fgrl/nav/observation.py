@@ -71,12 +71,14 @@ class DecisionHistory:
 
     def push(self, frame: np.ndarray) -> np.ndarray:
         """Records the frame of a new decision; the policy's input for it."""
+        stacked = self.peek(frame)
         if self.history == 1:
-            return frame
-        if not self._frames:
+            return stacked
+        if self._frames:
+            self._frames.appendleft(frame)
+        else:  # the episode's first decision stands in for those before it
             self._frames.extend([frame] * self._frames.maxlen)
-        self._frames.appendleft(frame)
-        return np.concatenate(list(self._frames)[:: self.stride])
+        return stacked
 
     def peek(self, frame: np.ndarray) -> np.ndarray:
         """The input push(frame) would return, without recording the frame (a scan inside a decision)."""
