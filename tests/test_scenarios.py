@@ -392,15 +392,38 @@ def test_detours_cli_tables_layouts_and_models_and_refuses_what_does_not_fit(tmp
         assert report["success_by_bin"]["A"][k] == (f"{100 * won / len(where):.0f}%" if where else "-")
         assert report["success_by_bin"]["B"][k] == ("100%" if where else "-")
     assert "does not say its layout seed" in capsys.readouterr().err  # B's entry, from an older fgrl-eval
+    assert report["success"] == {"A": "50%", "B": "100%", "any model": "100%"}
+
+    # Models evaluated apart on the same seed: a second file joins; a name already taken gets its file's.
+    first, other = tmp_path / "first.json", tmp_path / "other.json"
+    first.write_text(json.dumps({"A": evaluation["A"]}))
+    other.write_text(json.dumps({"A": {"env4": {"outcomes": "ccss", "layout_seed": 7}}}))
+    args = ["detours", "env4", "--seed", "7", "--layouts", "4", "--json", str(out)]
+    assert scenario_cli([*args, "--eval", str(first), "--eval", str(other)]) == 0
+    report = json.loads(out.read_text())
+    assert report["success"] == {"A": "50%", f"{other}:A": "50%", "any model": "75%"}  # s c s t | c c s s
+    for k in range(5):
+        where = [i for i, b in enumerate(bins) if b == k]
+        won = sum("scss"[i] == "s" for i in where)
+        assert report["success_by_bin"]["any model"][k] == (f"{100 * won / len(where):.0f}%" if where else "-")
+    assert scenario_cli([*args, "--eval", str(other)]) == 0  # one model: no column for the best of one
+    assert list(json.loads(out.read_text())["success"]) == ["A"]
     assert scenario_cli(["detours", "env4", "--seed", "8", "--layouts", "4", "--eval", str(path)]) == 2
     assert "layout seed 7, not --seed 8" in capsys.readouterr().err
     assert scenario_cli(["detours", "env4", "--seed", "7", "--layouts", "5", "--eval", str(path)]) == 2
     assert "fewer than --layouts 5" in capsys.readouterr().err
     path.write_text("[1]")
-    assert scenario_cli(["detours", "env4", "--layouts", "4", "--eval", str(path)]) == 2
+    assert scenario_cli([*args[:6], "--eval", str(first), "--eval", str(path)]) == 2  # the second file is bad
     assert "is not an fgrl-eval JSON" in capsys.readouterr().err
     assert scenario_cli(["detours", "env4", "--eval", str(tmp_path / "none.json")]) == 2
     assert scenario_cli(["detours", "env4", "--layouts", "0"]) == 2
+
+
+def test_any_success_is_an_episode_some_model_won():
+    from fgrl.scenarios.detour import any_success
+
+    assert any_success(["scct", "cstt", "cccs"]) == "ssfs"
+    assert any_success(["ct"]) == "ff"
 
 
 def test_the_shortest_way_is_a_chain_of_free_cells_from_start_to_goal_as_long_as_it_says(tmp_path):

@@ -65,7 +65,7 @@ def _check(args) -> int:
 
 def _detours(args) -> int:
     from fgrl.nav.files import atomic_write_text
-    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, detour_ratio, success_by_class
+    from fgrl.scenarios.detour import DETOUR_BINS, any_success, bin_label, detour_bin, detour_ratio, success_by_class
 
     s = resolve(args.scenario)
     if args.layouts < 1 or not args.cell > 0:
@@ -75,6 +75,8 @@ def _detours(args) -> int:
     models = _outcomes(args, s.name) if args.eval else {}
     if models is None:
         return 2
+    if len(models) > 1:
+        models[ANY_MODEL] = any_success([letters[: args.layouts] for letters in models.values()])
     gen = LayoutGenerator(s, seed=args.seed)
     ratios = []
     for i in range(args.layouts):
@@ -97,40 +99,63 @@ def _detours(args) -> int:
             won, episodes = tallies[name][k]
             cells.append(f"{100 * won / episodes:.0f}%" if episodes else "-")
         rows.append(cells)
+    if names:
+        cells = ["all", f"{len(ratios)} (100%)"]
+        for name in names:
+            won = sum(won for won, _ in tallies[name])
+            cells.append(f"{100 * won / len(ratios):.0f}%")
+        rows.append(cells)
     widths = [max(len(str(c)) for c in col) for col in zip(header, *rows, strict=True)]
     for line in (header, *rows):
         print("  ".join(str(c).rjust(w) for c, w in zip(line, widths, strict=True)))
     if args.json:
         report = {"scenario": s.name, "seed": args.seed, "clearance": clearance, "cell": args.cell,
                   "bins": list(DETOUR_BINS), "detour_ratio": [r if r != float("inf") else None for r in ratios],
-                  "success_by_bin": {n: [r[2 + j] for r in rows] for j, n in enumerate(names)}}  # fmt: skip
+                  "success_by_bin": {n: [r[2 + j] for r in rows[: len(DETOUR_BINS)]] for j, n in enumerate(names)},
+                  "success": {n: rows[-1][2 + j] for j, n in enumerate(names)}}  # fmt: skip
         atomic_write_text(args.json, json.dumps(report) + "\n")
     return 0
 
 
+ANY_MODEL = "any model"
+"""The column, with two or more models, of the episodes some model won (detour.any_success)."""
+
+
 def _outcomes(args, scenario: str) -> dict[str, str] | None:
-    """Each model's outcome letters in `scenario` from an fgrl-eval JSON, or None (said why)."""
+    """Each model's outcome letters in `scenario` from the fgrl-eval JSONs, or None (said why)."""
+    letters: dict[str, str] = {}
+    for path in args.eval:
+        found = _outcomes_of(path, scenario, args)
+        if found is None:
+            return None
+        for m, model_letters in found.items():
+            # The same name in two files (two runs' policy.pt, say) is two models: the file tells them apart.
+            letters[m if m not in letters and m != ANY_MODEL else f"{path}:{m}"] = model_letters
+    return letters
+
+
+def _outcomes_of(path: str, scenario: str, args) -> dict[str, str] | None:
     try:
-        evaluation = json.loads(Path(args.eval).read_text())
+        evaluation = json.loads(Path(path).read_text())
         found = {m: per_env[scenario] for m, per_env in evaluation.items() if scenario in per_env}
         letters = {m: r["outcomes"] for m, r in found.items()}
     except (OSError, ValueError, AttributeError, TypeError, KeyError) as exc:
-        print(f"fgrl-scenario: error: {args.eval} is not an fgrl-eval JSON with outcomes ({exc!r})", file=sys.stderr)
+        print(f"fgrl-scenario: error: {path} is not an fgrl-eval JSON with outcomes ({exc!r})", file=sys.stderr)
         return None
     if not letters:
-        print(f"fgrl-scenario: error: {args.eval} has no model evaluated in {scenario}", file=sys.stderr)
+        print(f"fgrl-scenario: error: {path} has no model evaluated in {scenario}", file=sys.stderr)
         return None
     for m, r in found.items():
         if len(letters[m]) < args.layouts:
-            print(f"fgrl-scenario: error: {m} ran {len(letters[m])} episodes of {scenario} in {args.eval}, "
+            print(f"fgrl-scenario: error: {m} ran {len(letters[m])} episodes of {scenario} in {path}, "
                   f"fewer than --layouts {args.layouts}", file=sys.stderr)  # fmt: skip
             return None
         if r.get("layout_seed", args.seed) != args.seed:
-            print(f"fgrl-scenario: error: {args.eval} evaluated {m} on layout seed {r['layout_seed']}, not --seed "
+            print(f"fgrl-scenario: error: {path} evaluated {m} on layout seed {r['layout_seed']}, not --seed "
                   f"{args.seed}: its episodes are other layouts", file=sys.stderr)  # fmt: skip
             return None
     if any("layout_seed" not in r for r in found.values()):
-        print(f"fgrl-scenario: note: {args.eval} does not say its layout seed (an fgrl-eval from before it did): "
+        print(f"fgrl-scenario: note: {path} does not say its layout seed (an fgrl-eval from before it did): "
               f"its episodes are taken to be those of --seed {args.seed}", file=sys.stderr)  # fmt: skip
     return letters
 
@@ -163,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         description="For each layout: the shortest path of the robot's centre from the start to the goal keeping "
         "--clearance from every obstacle and wall (a grid search, at most 3% longer than the true one) over the "
         "straight distance. Prints how many layouts fall in each detour class and, with --eval, each model's "
-        "success in each class (the episodes of an fgrl-eval run with the same --seed, episode i being layout i).",
+        "success in each class and in all (the episodes of an fgrl-eval run with the same --seed, episode i being "
+        "layout i).",
     )
     p.add_argument("scenario", help="a shipped scenario (env1..env6) or a scenario file")
     p.add_argument("--seed", type=int, default=0, help="layout seed (fgrl-eval --seed; default 0)")
@@ -172,7 +198,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="what the centre keeps from obstacles [m] (default: the scenario's robot radius + "
                    "collision distance, the generator's feasibility rule)")  # fmt: skip
     p.add_argument("--cell", type=float, default=0.05, help="grid cell [m] (default 0.05)")
-    p.add_argument("--eval", metavar="JSON", help="an fgrl-eval --json file: each model's success per class")
+    p.add_argument("--eval", metavar="JSON", action="append",
+                   help="an fgrl-eval --json file: each model's success per class; repeat it for models evaluated "
+                   "apart on the same --seed. With two or more models, an 'any model' column: the episodes some "
+                   "model won, the most that picking the best model for each episode could win")  # fmt: skip
     p.add_argument("--json", type=Path, help="write the ratios and the table here")
     p.set_defaults(run=_detours)
     args = parser.parse_args(argv)

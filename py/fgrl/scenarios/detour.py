@@ -217,6 +217,13 @@ def success_by_class(bins, outcomes: str) -> list[tuple[int, int]]:
     return list(zip(won, episodes, strict=True))
 
 
+def any_success(outcomes: list[str]) -> str:
+    """One letter per episode, "s" where some model of `outcomes` (fgrl-eval's letters, the same
+    episodes) succeeded: what picking the best model for each episode would win, the bound on
+    what those models reach together."""
+    return "".join("s" if "s" in letters else "f" for letters in zip(*outcomes, strict=False))
+
+
 def bin_label(k: int) -> str:
     lo = DETOUR_BINS[k]
     return f">= {lo:g}" if k == len(DETOUR_BINS) - 1 else f"{lo:g}-{DETOUR_BINS[k + 1]:g}"
