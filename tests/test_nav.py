@@ -483,8 +483,9 @@ def only_parameters_and_two_scalars_leave_the_agents(messages, inputs: int = 28)
 
 def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_bus, tmp_path):
     """Ctrl-C once round 1 is done, then --resume to R rounds: every round 1..R once per agent,
-    every episode once. The run is planned far longer than it is let run, and R is counted
-    from what the first run completed, so the test holds however slow or fast the machine is."""
+    every episode once; resumed again with R + 1, the finished run trains one round on. The run
+    is planned far longer than it is let run, and R is counted from what the first run completed,
+    so the test holds however slow or fast the machine is."""
     import signal
     import time
 
@@ -531,6 +532,16 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
     # The wall time counts both runs (the refused one started nothing and is not counted).
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["runs"] == 2 and summary["wall_s"] > summary["wall_s_last_run"] > 0
+
+    # A finished run resumed with a larger --rounds trains on to the new count (docs/federated.md).
+    more = subprocess.run([*argv(total + 1), "--resume"], capture_output=True, text=True, timeout=600)
+    assert more.returncode == 0, more.stderr
+    rows = list(csv.DictReader(rounds_csv.open()))
+    assert sorted({int(r["round"]) for r in rows}) == list(range(1, total + 2)) and len(rows) == 2 * (total + 1)
+    for k in range(2):
+        episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
+        assert episodes == list(range(2 * (total + 1)))
+    assert json.loads((run_dir / "summary.json").read_text())["runs"] == 3
 
 
 def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():
