@@ -219,6 +219,31 @@ def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_pa
     assert load_policy(tmp_path / "old.pt").task.rays_per_beam == 1
 
 
+def test_a_policy_written_again_after_more_training_keeps_the_earlier_one(tmp_path):
+    from fgrl.nav.networks import Actor
+    from fgrl.nav.policy import save_policy
+
+    path, task = tmp_path / "policy.pt", TaskConfig()
+
+    def write(episodes: int) -> None:
+        save_policy(path, Actor(28, 2, (8,)), task, (8,), keep_earlier="episodes", episodes=episodes)
+
+    write(400)
+    write(400)  # the same training written again (a restart after the write): nothing to keep
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy.pt"]
+    write(800)
+    assert load_policy(tmp_path / "policy-episodes400.pt").meta["episodes"] == 400
+    assert load_policy(path).meta["episodes"] == 800
+    (tmp_path / "policy-episodes800.pt").write_bytes(b"the user's")
+    write(1200)  # a name already taken is not written over: the earlier policy takes the next one
+    assert (tmp_path / "policy-episodes800.pt").read_bytes() == b"the user's"
+    assert load_policy(tmp_path / "policy-episodes800-2.pt").meta["episodes"] == 800
+    assert load_policy(path).meta["episodes"] == 1200
+    path.write_bytes(b"not a policy")  # what is not a policy file of ours is written over, as before
+    write(1600)
+    assert load_policy(path).meta["episodes"] == 1600 and len(list(tmp_path.iterdir())) == 4
+
+
 def test_bad_policy_files_are_refused(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     with pytest.raises(PolicyError, match="not a policy file"):
@@ -542,6 +567,14 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
         episodes = [int(r["episode"]) for r in csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open())]
         assert episodes == list(range(2 * (total + 1)))
     assert json.loads((run_dir / "summary.json").read_text())["runs"] == 3
+    # ... and keeps the models it had finished with beside the new ones: extending loses none.
+    from fgrl.nav.policy import load_policy
+
+    assert load_policy(run_dir / "aggregator" / "global-policy.pt").meta["rounds"] == total + 1
+    assert load_policy(run_dir / "aggregator" / f"global-policy-rounds{total}.pt").meta["rounds"] == total
+    for k in range(2):
+        assert load_policy(run_dir / f"agent{k}" / "policy.pt").meta["episodes"] == 2 * (total + 1)
+        assert load_policy(run_dir / f"agent{k}" / f"policy-episodes{2 * total}.pt").meta["episodes"] == 2 * total
 
 
 def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():

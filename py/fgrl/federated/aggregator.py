@@ -219,7 +219,12 @@ class Aggregator:
         model = getattr(self.strategy, "global_model", None)
         if self.run_dir and model is not None:
             save_global_policy(
-                self.run_dir / "global-policy.pt", model, task=self.task, rounds=self.rounds, algo=self.strategy.name
+                self.run_dir / "global-policy.pt",
+                model,
+                task=self.task,
+                keep_earlier="rounds",
+                rounds=self.rounds,
+                algo=self.strategy.name,
             )
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps({"rounds": self.rounds}) + "\n")
 

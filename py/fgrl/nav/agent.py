@@ -489,6 +489,7 @@ def train(
     if run_dir:
         learner.save_policy(
             run_dir / "policy.pt",
+            keep_earlier="episodes",
             scenario=learner.env.scenario.name,
             seed=learner.config.seed,
             episodes=learner.episode,

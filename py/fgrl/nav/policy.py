@@ -37,7 +37,14 @@ class Policy:
         return (out[0] if single else out).numpy()
 
 
-def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, ...], **meta) -> None:
+def save_policy(
+    path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, ...], *, keep_earlier: str = "", **meta
+) -> None:
+    """Writes the policy file. With keep_earlier, a meta key: a file already at `path` whose value
+    of that key differs (a finished run trained on: more episodes, more rounds) is kept as
+    <stem>-<key><its value>.pt first, so a run extended by --resume loses none of its models."""
+    if keep_earlier:
+        _set_aside(Path(path), keep_earlier, meta.get(keep_earlier))
     atomic_torch_save(
         {
             "format": FORMAT,
@@ -51,6 +58,22 @@ def save_policy(path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, .
         },
         Path(path),
     )
+
+
+def _set_aside(path: Path, key: str, value) -> None:
+    if not path.is_file():
+        return
+    try:
+        earlier = torch.load(path, map_location="cpu", weights_only=True).get("meta", {}).get(key)
+    except Exception:  # not a policy file of ours: written over, as a path given for output is
+        return
+    if earlier is None or earlier == value:
+        return
+    kept, n = path.with_name(f"{path.stem}-{key}{earlier}{path.suffix}"), 1
+    while kept.exists():  # a name already taken is not written over either
+        n += 1
+        kept = path.with_name(f"{path.stem}-{key}{earlier}-{n}{path.suffix}")
+    path.replace(kept)
 
 
 # What a field absent from an older file meant then (not today's default).
