@@ -568,8 +568,6 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
         assert episodes == list(range(2 * (total + 1)))
     assert json.loads((run_dir / "summary.json").read_text())["runs"] == 3
     # ... and keeps the models it had finished with beside the new ones: extending loses none.
-    from fgrl.nav.policy import load_policy
-
     assert load_policy(run_dir / "aggregator" / "global-policy.pt").meta["rounds"] == total + 1
     assert load_policy(run_dir / "aggregator" / f"global-policy-rounds{total}.pt").meta["rounds"] == total
     for k in range(2):

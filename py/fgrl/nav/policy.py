@@ -64,8 +64,8 @@ def _set_aside(path: Path, key: str, value) -> None:
     if not path.is_file():
         return
     try:
-        earlier = torch.load(path, map_location="cpu", weights_only=True).get("meta", {}).get(key)
-    except Exception:  # not a policy file of ours: written over, as a path given for output is
+        earlier = load_policy(path).meta.get(key)
+    except PolicyError:  # not a policy file of ours: written over, as a path given for output is
         return
     if earlier is None or earlier == value:
         return
