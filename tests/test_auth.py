@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import subprocess
 import sys
 import time
@@ -50,25 +51,28 @@ def test_key_files_are_checked_and_urls_classified(tmp_path):
 
 
 class _Motors:
-    """A transport without sensors that records the commands it is given."""
+    """A transport with a fresh open scan and odometry on every poll that records the commands it is given."""
 
     def __init__(self) -> None:
         self.counters, self.commands = {}, []
 
-    def start(self) -> None:
-        pass
+    @property
+    def last_odometry(self) -> float:
+        return time.monotonic()
 
     def poll(self):
-        return []
+        from fgrl_deploy.transports import Sample
+
+        return [Sample(time.time(), [3.0] * 360, 0.0, math.radians(1.0), 0.12, 0.0, 0.0, 0.0, 0.0, 0.0)]
 
     def command(self, v, w) -> None:
         self.commands.append((v, w))
 
-    def stop_motors(self) -> None:
-        pass
+    def stop_motors(self) -> bool:
+        return True
 
-    def stop(self) -> None:
-        pass
+    def shutdown(self) -> bool:
+        return True
 
 
 def test_the_bridge_with_a_key_moves_only_for_signed_commands(lcm_bus):

@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 
 import numpy as np
 import pytest
 from fgrl_deploy import dxl, lds
-from fgrl_deploy.conventions import BURGER, PAPER, SpeedLimits, policy_beams, time_scale, to_policy, to_robot
+from fgrl_deploy.conventions import (
+    BURGER,
+    PAPER,
+    WAFFLE_PI,
+    SpeedLimits,
+    policy_beams,
+    time_scale,
+    to_policy,
+    to_robot,
+    wheel_speeds,
+)
 from fgrl_deploy.odometry import BURGER_WHEELS, WheelOdometry, imu_yaw
 from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
 
@@ -90,15 +101,36 @@ def test_sectors_skip_no_returns_and_match_nearest_on_a_smooth_scan():
 def test_speeds_keep_the_paths_curvature_and_the_robots_limits():
     k = time_scale(PAPER, BURGER)
     assert k == pytest.approx(0.22)
+    assert to_robot(1.0, 0.0, PAPER, BURGER) == pytest.approx((0.22, 0.0))  # straight: full speed
+    # The policy's own extreme (1, -1): 0.22 m/s with 0.22 rad/s asks the outer wheel for 0.2376 m/s,
+    # 8% over the motor's top; both shrink together to bring it to 0.22, the curvature kept.
     v, w = to_robot(1.0, -1.0, PAPER, BURGER)
-    assert (v, w) == pytest.approx((0.22, -0.22))
-    assert v / w == pytest.approx(1.0 / -1.0)  # the same curvature
-    assert to_robot(5.0, 9.0, PAPER, BURGER) == pytest.approx((0.22, 1.98))  # v clamped, w = 9 k
-    assert to_robot(0.0, 20.0, PAPER, BURGER)[1] == pytest.approx(2.84)  # w clamped
+    assert max(abs(s) for s in wheel_speeds(v, w, 0.160)) == pytest.approx(0.22)
+    assert v / w == pytest.approx(1.0 / -1.0)
     assert to_robot(-0.5, 0.0, PAPER, BURGER)[0] == 0.0  # never backwards
     assert to_policy(*to_robot(0.5, 0.3, PAPER, BURGER), PAPER, BURGER) == pytest.approx((0.5, 0.3))
     fast = SpeedLimits(2.0, 4.0)
     assert time_scale(PAPER, fast) == 1.0  # never faster than trained
+
+
+def test_commands_outside_the_trained_range_are_clamped_to_it_first():
+    # (1e6, 1e6) is the policy's corner (1, 1), not 0.22 m/s with 2.84 rad/s (twice a motor's top).
+    assert to_robot(1e6, 1e6, PAPER, BURGER) == pytest.approx(to_robot(1.0, 1.0, PAPER, BURGER))
+    # w = 5 turns no faster than the policy's top turn (1 rad/s in training, 0.22 on a Burger).
+    assert to_robot(0.0, 5.0, PAPER, BURGER) == pytest.approx((0.0, 0.22))
+    assert to_robot(0.0, -5.0, PAPER, BURGER) == pytest.approx((0.0, -0.22))
+
+
+@pytest.mark.parametrize("robot", [BURGER, WAFFLE_PI], ids=["burger", "waffle_pi"])
+def test_no_command_asks_a_wheel_for_more_than_its_motor_gives(robot):
+    for v in np.linspace(-1.0, 3.0, 41):
+        for w in np.linspace(-3.0, 3.0, 61):
+            rv, rw = to_robot(float(v), float(w), PAPER, robot)
+            assert max(abs(s) for s in wheel_speeds(rv, rw, robot.wheel_separation)) <= robot.v_max + 1e-12
+            assert 0.0 <= rv and abs(rw) <= robot.w_max + 1e-12
+            cv, cw = min(max(v, 0.0), 1.0), min(max(w, -1.0), 1.0)
+            if rv > 1e-9 and abs(rw) > 1e-9:
+                assert rv / rw == pytest.approx(cv / cw)  # the curvature of the clamped command
 
 
 # -- Protocol 2.0 -----------------------------------------------------------------------
@@ -151,13 +183,53 @@ def test_lds01_revolutions_come_out_counter_clockwise_and_bad_bytes_are_counted(
     parser = lds.Lds01Parser()
     rev = lds01_revolution(lambda a: 1000 + a)
     stream = b"\x00\x13" + rev + b"\xfa\x01garbage" + rev + rev[:42]  # noise, two turns, the next begins
-    damaged = bytearray(rev)
-    damaged[100] ^= 0xFF  # a range byte flipped: checksum mismatch, counted, not rejected
-    revolutions = parser.feed(stream) + parser.feed(bytes(damaged) + rev[:42])
-    assert len(revolutions) == 3
+    revolutions = parser.feed(stream)
+    assert len(revolutions) == 2
     assert revolutions[0].ranges[:3] == [1.0, 1.001, 1.002] and revolutions[0].ranges[359] == 1.359
-    assert parser.counters.bad_sync > 0 and parser.counters.bad_checksum == 1
+    assert parser.counters.bad_sync > 0 and parser.counters.bad_checksum == 0
     assert revolutions[0].rpm == 300.0
+
+
+def test_a_lds01_packet_that_fails_its_checksum_never_gives_ranges():
+    parser = lds.Lds01Parser()
+    clean = lds01_revolution(lambda a: 3000)
+    # A damaged packet whose readings say 0.05 m: its revolution is dropped whole, not patched.
+    damaged = bytearray(lds01_revolution(lambda a: 50))
+    for p in range(60):
+        if p != 7:
+            damaged[42 * p : 42 * (p + 1)] = clean[42 * p : 42 * (p + 1)]
+    damaged[42 * 7 + 40] ^= 0x55  # packet 7's checksum no longer matches its 0.05 m readings
+    revolutions = parser.feed(clean + bytes(damaged) + clean + clean[:42])
+    assert parser.counters.bad_checksum == 1 and parser.counters.bad_packets == 1
+    assert len(revolutions) == 2 and all(min(r.ranges) == 3.0 for r in revolutions)
+    # A damaged packet 0 (the turn's first) taints the revolution it would have started, too.
+    parser = lds.Lds01Parser()
+    first = bytearray(damaged)
+    first[40] ^= 0x55
+    revolutions = parser.feed(clean + bytes(first) + clean + clean[:42])
+    assert len(revolutions) == 2 and parser.counters.bad_packets == 1
+    # ignore: a firmware with another checksum still gives scans (the flag's purpose)
+    lax = lds.Lds01Parser(checksum=False)
+    assert len(lax.feed(clean + bytes(damaged) + clean[:42])) == 2
+
+
+def test_the_lidar_diagnosis_names_the_flag_to_change():
+    def counters_after(parser, data):
+        before = dataclasses.replace(parser.counters)
+        parser.feed(data)
+        return before, parser.counters
+
+    lds02_stream = b"".join(lds.lds02_packet(a, a + 11, [1000] * 12) for a in range(0, 360, 12))
+    assert "--lidar lds02" in lds.lidar_diagnosis("lds01", *counters_after(lds.Lds01Parser(), lds02_stream))
+    rev = lds01_revolution(lambda a: 1000)
+    assert "--lidar lds01" in lds.lidar_diagnosis("lds02", *counters_after(lds.Lds02Parser(), rev))
+    other_checksum = bytearray(rev)
+    for p in range(60):
+        other_checksum[42 * p + 40] ^= 0x0F
+    why = lds.lidar_diagnosis("lds01", *counters_after(lds.Lds01Parser(), bytes(other_checksum) * 2))
+    assert "--lidar-checksum ignore" in why
+    assert lds.lidar_diagnosis("lds01", *counters_after(lds.Lds01Parser(), rev * 2 + rev[:42])) is None
+    assert lds.lidar_diagnosis("lds01", *counters_after(lds.Lds01Parser(), b"")) is None  # silent: another rule
 
 
 def test_lds01_revolution_with_a_missing_packet_is_dropped():

@@ -13,10 +13,14 @@ negative, NaN and infinite readings, and readings below the sensor's range_min, 
 "no return".
 
 Speed: the policy acts in the training profile's units (paper: v in [0, 1] m/s,
-w in [-1, 1] rad/s); a Burger tops out at 0.22 m/s and 2.84 rad/s. The bridge scales
-v and w by one factor k = min(v_robot / v_train, w_robot / w_train), so the robot drives
-the very paths the policy chose (same curvature v / w), k times slower; the odometry the
-policy sees is divided by k, so its observation stays in training units.
+w in [-1, 1] rad/s); a Burger tops out at 0.22 m/s and 2.84 rad/s. A command is first
+clamped to the range the policy was trained on (anything outside it is not the policy's
+doing), then scaled by one factor k = min(v_robot / v_train, w_robot / w_train), so the
+robot drives the very paths the policy chose (same curvature v / w), k times slower.
+Last, the wheels: each wheel runs at v -+ w L / 2, and neither may exceed the robot's top
+linear speed (what one motor gives); when one would, v and w shrink together by the same
+factor, so the turn's curvature is kept. The odometry the policy sees is divided by k, so
+its observation stays in training units.
 """
 
 from __future__ import annotations
@@ -72,13 +76,14 @@ def policy_beams(
 
 @dataclass(frozen=True)
 class SpeedLimits:
-    v_max: float  # [m/s]
+    v_max: float  # [m/s], also the top speed of one wheel
     w_max: float  # [rad/s]
+    wheel_separation: float | None = None  # [m]; None: no wheels to limit (the training profile)
 
 
 PAPER = SpeedLimits(1.0, 1.0)
-BURGER = SpeedLimits(0.22, 2.84)
-WAFFLE_PI = SpeedLimits(0.26, 1.82)
+BURGER = SpeedLimits(0.22, 2.84, 0.160)
+WAFFLE_PI = SpeedLimits(0.26, 1.82, 0.287)
 PROFILES = {"burger": BURGER, "waffle_pi": WAFFLE_PI, "waffle": WAFFLE_PI}
 
 
@@ -87,12 +92,25 @@ def time_scale(train: SpeedLimits, robot: SpeedLimits) -> float:
     return min(robot.v_max / train.v_max, robot.w_max / train.w_max, 1.0)
 
 
+def wheel_speeds(v: float, w: float, separation: float) -> tuple[float, float]:
+    """(left, right) wheel speeds [m/s] of a differential drive at (v, w)."""
+    return v - w * separation / 2, v + w * separation / 2
+
+
 def to_robot(v: float, w: float, train: SpeedLimits, robot: SpeedLimits) -> tuple[float, float]:
-    """A policy command (training units) -> the robot's command, clamped to the robot's limits."""
+    """A policy command (training units) -> the robot's command (module docstring: the three steps)."""
+    v = min(max(v, 0.0), train.v_max)  # the policy never reverses
+    w = min(max(w, -train.w_max), train.w_max)
     k = time_scale(train, robot)
-    v_r = min(max(v * k, 0.0), robot.v_max)  # the policy never reverses
-    w_r = min(max(w * k, -robot.w_max), robot.w_max)
-    return v_r, w_r
+    v, w = v * k, w * k
+    shrink = 1.0
+    if robot.wheel_separation is not None:
+        fastest = max(abs(s) for s in wheel_speeds(v, w, robot.wheel_separation))
+        if fastest > robot.v_max:
+            shrink = robot.v_max / fastest
+    if abs(w) * shrink > robot.w_max:
+        shrink = robot.w_max / abs(w)
+    return v * shrink, w * shrink
 
 
 def to_policy(v: float, w: float, train: SpeedLimits, robot: SpeedLimits) -> tuple[float, float]:

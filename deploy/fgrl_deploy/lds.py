@@ -2,7 +2,10 @@
 
 Both turn a byte stream into full revolutions in the counter-clockwise order the rest of
 the bridge expects (ranges[i] at angle i * increment from the robot's +x axis). Bytes
-before a sync are skipped; malformed packets are counted, never raised.
+before a sync are skipped; malformed packets are counted, never raised, and never give
+ranges: a revolution with a packet that failed its checksum (or a packet missing) is
+dropped whole, so a damaged reading can neither show an obstacle that is not there nor
+hide one that is.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ LDS02_PACKET = 47
 
 @dataclass
 class Counters:
-    packets: int = 0
+    bytes: int = 0
+    packets: int = 0  # whole packets that passed their checks
     bad_sync: int = 0
     bad_checksum: int = 0
     bad_packets: int = 0
@@ -50,17 +54,25 @@ def lds01_packet(index: int, samples_mm: list[int], rpm: float = 300.0, intensit
 
 
 class Lds01Parser:
-    """Stream -> revolutions. Raw sample n = 6p + k runs clockwise; ranges[359 - n] is counter-clockwise."""
+    """Stream -> revolutions. Raw sample n = 6p + k runs clockwise; ranges[359 - n] is counter-clockwise.
 
-    def __init__(self) -> None:
+    checksum: drop packets that fail the checksum rule above (the default). ROBOTIS's own
+    driver checks nothing, so a firmware that fills bytes 40-41 otherwise would fail every
+    packet; `lidar_diagnosis` then names the bridge's --lidar-checksum flag.
+    """
+
+    def __init__(self, *, checksum: bool = True) -> None:
         self.buffer = bytearray()
         self.counters = Counters()
+        self.checksum = checksum
         self._raw = [0] * 360
         self._seen: set[int] = set()
+        self._tainted = False  # this revolution lost a packet to its checksum: it is dropped
         self._rpm = 0.0
 
     def feed(self, data: bytes) -> list[Revolution]:
         self.buffer += data
+        self.counters.bytes += len(data)
         out = []
         while len(self.buffer) >= LDS01_PACKET:
             if self.buffer[0] != 0xFA or not 0xA0 <= self.buffer[1] < 0xA0 + LDS01_PACKETS:
@@ -70,26 +82,30 @@ class Lds01Parser:
                 continue
             packet = bytes(self.buffer[:LDS01_PACKET])
             del self.buffer[:LDS01_PACKET]
-            self.counters.packets += 1
-            if not lds01_checksum_ok(packet):
-                self.counters.bad_checksum += 1  # counted, not rejected on this alone
+            if self.checksum and not lds01_checksum_ok(packet):
+                self.counters.bad_checksum += 1
+                self._tainted = True
+                continue
+            self.counters.packets += 1  # packets that passed
             p = packet[1] - 0xA0
-            if p == 0 and self._seen:
-                rev = self._finish()
-                if rev:
-                    out.append(rev)
+            if p == 0 and (self._seen or self._tainted):  # the last turn ended without its packet 59
+                self._finish()
             self._rpm = struct.unpack_from("<H", packet, 2)[0] / 10.0
             for k in range(6):
                 _, mm, _ = struct.unpack_from("<HHH", packet, 4 + 6 * k)
                 self._raw[6 * p + k] = mm
             self._seen.add(p)
+            if p == LDS01_PACKETS - 1:  # the turn's last packet: it is whole or it is dropped
+                rev = self._finish()
+                if rev:
+                    out.append(rev)
         return out
 
     def _finish(self) -> Revolution | None:
-        complete = len(self._seen) == LDS01_PACKETS
-        self._seen = set()
+        complete = len(self._seen) == LDS01_PACKETS and not self._tainted
+        self._seen, self._tainted = set(), False
         if not complete:
-            self.counters.bad_packets += 1  # a revolution with packets missing: dropped
+            self.counters.bad_packets += 1  # a revolution with packets missing or damaged: dropped
             return None
         self.counters.revolutions += 1
         ranges = [self._raw[359 - i] / 1000.0 for i in range(360)]
@@ -138,6 +154,7 @@ class Lds02Parser:
 
     def feed(self, data: bytes) -> list[Revolution]:
         self.buffer += data
+        self.counters.bytes += len(data)
         out = []
         while len(self.buffer) >= LDS02_PACKET:
             if self.buffer[0] != 0x54 or self.buffer[1] != 0x2C:
@@ -166,3 +183,33 @@ class Lds02Parser:
                 ccw = int(round((360.0 - clockwise) % 360.0)) % 360
                 self._bins[ccw] = mm / 1000.0
         return out
+
+
+def lidar_diagnosis(model: str, before: Counters, after: Counters) -> str | None:
+    """Why bytes arrive but no revolution does, between two readings of a parser's counters.
+
+    None while revolutions arrive or nothing arrives (a silent port is the bridge's no-scan
+    rule). Otherwise a sentence that names the flag to change: the other model's packets look
+    like noise at this model's baud rate, and an LDS-01 firmware with another checksum fails
+    every packet.
+    """
+    arrived = after.bytes - before.bytes
+    good = after.packets - before.packets
+    if arrived < 2 * LDS02_PACKET or after.revolutions > before.revolutions:
+        return None
+    other = "lds02" if model == "lds01" else "lds01"
+    name = {"lds01": "LDS-01", "lds02": "LDS-02"}
+    checksums = after.bad_checksum - before.bad_checksum
+    # An LDS-01 whose checksum is not this rule's: most bytes sit in packets that synced (noise at
+    # the wrong baud rate syncs now and then, but not on most of its bytes).
+    if model == "lds01" and checksums >= max(good, 1) and checksums * LDS01_PACKET >= arrived / 2:
+        return (
+            f"{checksums} LDS-01 packets failed their checksum and {good} passed: if this firmware fills "
+            "bytes 40-41 another way, pass --lidar-checksum ignore"
+        )
+    if good == 0:
+        return (
+            f"{arrived} bytes but no {name[model]} packet ({after.bad_sync - before.bad_sync} bad syncs, "
+            f"{checksums} bad checksums): is it an {name[other]}? pass --lidar {other}"
+        )
+    return None

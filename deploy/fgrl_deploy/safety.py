@@ -14,6 +14,10 @@ class SafetyConfig:
 
     deadman_s: float = 0.5
     """No command for this long: stop."""
+    scan_timeout_s: float = 0.4
+    """No scan for this long (two LDS-01 turns at 5 Hz): stop, and refuse commands until scans return [s]."""
+    odometry_timeout_s: float = 0.4
+    """No odometry for this long (eight OpenCR status reads): the same [s]."""
     stop_distance: float = 0.25
     """Emergency stop when a reading ahead (within the cone below) is closer than this [m]."""
     cone: float = math.radians(30.0)

@@ -1,19 +1,28 @@
 """How the bridge reaches a TurtleBot3: serial (LDS + OpenCR, no ROS) or ROS 2 over DDS.
 
-A transport delivers full scans with the odometry of the moment, takes velocity
-commands in the robot's own units, and stops the robot. It never raises for a bad
-byte or a vanished port: it counts, stops the motors and reconnects.
+A transport delivers full scans with the odometry of the moment, says when its odometry
+last arrived, takes velocity commands in the robot's own units, and stops the robot:
+`stop_motors()` and `shutdown()` return True only when the stop is confirmed (the
+OpenCR's registers read back as zero; a ROS 2 robot's reliable reader acknowledged the
+zero). It never raises for a bad byte or a vanished port: it reports the reason through
+`log`, counts, and reopens the port every second.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from fgrl_deploy import dxl, lds
 from fgrl_deploy.odometry import WheelOdometry, Wheels, imu_yaw
+from fgrl_deploy.opencr import OpenCr, PortUnavailable, open_with_retries
+
+
+def _stderr(message: str) -> None:
+    print(f"fgrl-bridge: {message}", file=sys.stderr, flush=True)
 
 
 @dataclass
@@ -38,120 +47,152 @@ class SerialTransport:
     HEARTBEAT_S = 0.1  # the firmware zeroes the command after 0.5 s without a changing heartbeat
     STATUS_S = 0.05  # what turtlebot3_node does: read addresses 10..181 every 50 ms
     RECONNECT_S = 1.0
+    DIAGNOSE_S = 2.0  # how often bytes that give no scan are explained
 
-    def __init__(self, lidar_port: str, opencr_port: str, *, lidar: str = "lds01", wheels: Wheels) -> None:
+    def __init__(
+        self,
+        lidar_port: str,
+        opencr_port: str,
+        *,
+        lidar: str = "lds01",
+        lidar_checksum: bool = True,
+        wheels: Wheels,
+        log=_stderr,
+    ) -> None:
         import serial
-        from dynamixel_sdk import PacketHandler, PortHandler
 
         self._serial = serial
         self.lidar_port, self.opencr_port, self.lidar_model = lidar_port, opencr_port, lidar
         self.counters: Counter[str] = Counter()
+        self.log = log
         self.odometry = WheelOdometry(wheels)
+        self.last_odometry: float | None = None  # [s], monotonic: the last good status read
         self._lidar = None
-        self._parser = lds.Lds01Parser() if lidar == "lds01" else lds.Lds02Parser()
-        self._port = PortHandler(opencr_port)
-        self._packets = PacketHandler(2.0)
-        self._opencr_ok = False
+        self._parser = lds.Lds01Parser(checksum=lidar_checksum) if lidar == "lds01" else lds.Lds02Parser()
+        self._diagnosed = replace(self._parser.counters)
+        self._next_diagnosis = 0.0
+        self.opencr = OpenCr(opencr_port, on_lost=self._opencr_lost)
+        self._driving = False  # the last command written moved the wheels: heartbeats keep it alive
         self._next_heartbeat = self._next_status = self._next_reconnect = 0.0
         self._heartbeat = 0
+        self._why_closed = {"lidar": "", "opencr": ""}  # the last reason reported, to report changes only
 
     # -- connections ---------------------------------------------------------------------
     def _open_lidar(self) -> None:
         baud = lds.LDS01_BAUD if self.lidar_model == "lds01" else lds.LDS02_BAUD
-        self._lidar = self._serial.Serial(self.lidar_port, baud, timeout=0)
-        if self.lidar_model == "lds01":
-            self._lidar.write(b"b")  # spin up (newer firmware streams anyway)
+        try:
+            self._lidar = self._serial.Serial(self.lidar_port, baud, timeout=0)
+            if self.lidar_model == "lds01":
+                self._lidar.write(b"b")  # spin up (newer firmware streams anyway)
+        except (OSError, self._serial.SerialException) as exc:
+            self._close_lidar()
+            raise PortUnavailable(f"{self.lidar_port}: {exc}") from None
+        self._diagnosed = replace(self._parser.counters)
+        self._next_diagnosis = time.monotonic() + self.DIAGNOSE_S
 
-    def _open_opencr(self) -> None:
-        from dynamixel_sdk import COMM_SUCCESS
+    def _opencr_lost(self, reason: str) -> None:
+        self.counters["opencr_lost"] += 1
+        self._driving = False
+        self.log(f"error: OpenCR on {self.opencr_port} lost: {reason}; reopening every {self.RECONNECT_S:g} s")
+        self._next_reconnect = time.monotonic() + self.RECONNECT_S
 
-        if not self._port.openPort() or not self._port.setBaudRate(dxl.OPENCR_BAUD):
-            raise OSError(f"cannot open {self.opencr_port}")
-        model, result, _ = self._packets.read2ByteTxRx(self._port, dxl.OPENCR_ID, dxl.MODEL_NUMBER)
-        if result != COMM_SUCCESS:
-            self._port.closePort()
-            raise OSError(f"no OpenCR answers on {self.opencr_port} (ID {dxl.OPENCR_ID})")
-        self._write1(dxl.TORQUE_ENABLE, 1)
-        self._opencr_ok = True
+    def _report_closed(self, which: str, reason: str) -> None:
+        if reason != self._why_closed[which]:  # each new reason once, not a line a second
+            self._why_closed[which] = reason
+            self.log(f"error: cannot open the {'LiDAR' if which == 'lidar' else 'OpenCR'}: {reason}")
 
-    def _write1(self, address: int, value: int) -> bool:
-        from dynamixel_sdk import COMM_SUCCESS
-
-        result, _ = self._packets.write1ByteTxRx(self._port, dxl.OPENCR_ID, address, value)
-        return result == COMM_SUCCESS
-
-    def _reconnect(self, now: float) -> None:
+    def _reconnect(self, now: float) -> list[str]:
+        """Opens what is closed (at most once a second); the reasons of what stays closed."""
         if now < self._next_reconnect:
-            return
+            return []
         self._next_reconnect = now + self.RECONNECT_S
-        try:
-            if self._lidar is None:
+        problems = []
+        if self._lidar is None:
+            try:
                 self._open_lidar()
-        except (OSError, self._serial.SerialException):
-            self.counters["lidar_reconnect_failures"] += 1
-        try:
-            if not self._opencr_ok:
-                self._open_opencr()
-        except OSError:
-            self.counters["opencr_reconnect_failures"] += 1
+                if self._why_closed["lidar"]:
+                    self.log(f"LiDAR on {self.lidar_port} open again")
+                self._why_closed["lidar"] = ""
+            except PortUnavailable as exc:
+                self.counters["lidar_reconnect_failures"] += 1
+                self._report_closed("lidar", str(exc))
+                problems.append(str(exc))
+        if not self.opencr.ok:
+            try:
+                self.opencr.open()  # its first write is zero velocity
+                self.log(f"OpenCR on {self.opencr_port} open, velocity zero, torque on")
+                self._why_closed["opencr"] = ""
+            except PortUnavailable as exc:
+                self.counters["opencr_reconnect_failures"] += 1
+                self._report_closed("opencr", str(exc))
+                problems.append(str(exc))
+        return problems
 
-    def start(self) -> None:
-        self._reconnect(time.monotonic())
+    def start(self, *, wait_for_ports: bool = False) -> None:
+        """Opens both ports; PortUnavailable naming every reason unless wait_for_ports."""
+        problems = self._reconnect(time.monotonic())
+        if problems and not wait_for_ports:
+            self.shutdown()
+            raise PortUnavailable("; ".join(problems))
 
     # -- the loop ------------------------------------------------------------------------
     def poll(self) -> list[Sample]:
         now = time.monotonic()
-        if self._lidar is None or not self._opencr_ok:
+        if self._lidar is None or not self.opencr.ok:
             self._reconnect(now)
-        if self._opencr_ok:
+        if self.opencr.ok:
             self._service_opencr(now)
+        if self._lidar is None:
+            return []
+        try:
+            data = self._lidar.read(4096)
+        except (OSError, self._serial.SerialException) as exc:
+            self.counters["lidar_disconnects"] += 1
+            self.log(f"error: LiDAR on {self.lidar_port} lost: {exc}; no scans, so no motion, until it is back")
+            self._close_lidar()
+            return []
         out = []
-        if self._lidar is not None:
-            try:
-                data = self._lidar.read(4096)
-            except (OSError, self._serial.SerialException):
-                self.counters["lidar_disconnects"] += 1
-                self._close_lidar()
-                self.stop_motors()  # no eyes, no motion
-                return out
-            for rev in self._parser.feed(data):
-                o = self.odometry
-                out.append(Sample(time.time(), rev.ranges, 0.0, rev.angle_increment, 0.12, o.x, o.y, o.yaw, o.v, o.w))
-            c = self._parser.counters
-            self.counters["lidar_bad_sync"] = c.bad_sync
-            self.counters["lidar_bad_checksum"] = c.bad_checksum
-            self.counters["lidar_incomplete_revolutions"] = c.bad_packets
+        for rev in self._parser.feed(data):
+            o = self.odometry
+            out.append(Sample(time.time(), rev.ranges, 0.0, rev.angle_increment, 0.12, o.x, o.y, o.yaw, o.v, o.w))
+        c = self._parser.counters
+        self.counters["lidar_bad_sync"] = c.bad_sync
+        self.counters["lidar_bad_checksum"] = c.bad_checksum
+        self.counters["lidar_dropped_revolutions"] = c.bad_packets
+        if now >= self._next_diagnosis:
+            self._next_diagnosis = now + self.DIAGNOSE_S
+            why = lds.lidar_diagnosis(self.lidar_model, self._diagnosed, c)
+            if why:
+                self.log(f"error: LiDAR on {self.lidar_port}: {why}")
+            self._diagnosed = replace(c)
         return out
 
     def _service_opencr(self, now: float) -> None:
-        from dynamixel_sdk import COMM_SUCCESS
-
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + self.HEARTBEAT_S
-            self._heartbeat = (self._heartbeat + 1) % 256
-            if not self._write1(dxl.HEARTBEAT, self._heartbeat):
-                self._opencr_failure()
-                return
+        # Heartbeats only while driving: after a stop the firmware's own 0.5 s timeout then zeroes
+        # the command even if every write of ours were lost.
+        if self._driving and now >= self._next_heartbeat:
+            self._beat(now)
         if now >= self._next_status:
             self._next_status = now + self.STATUS_S
-            data, result, _ = self._packets.readTxRx(self._port, dxl.OPENCR_ID, *dxl.STATUS_BLOCK)
-            if result != COMM_SUCCESS or len(data) != dxl.STATUS_BLOCK[1]:
+            data = self.opencr.read(*dxl.STATUS_BLOCK)
+            if data is None:
                 self.counters["opencr_bad_status"] += 1
                 return
             try:
-                status = dxl.decode_status_block(bytes(data))
+                status = dxl.decode_status_block(data)
             except dxl.PacketError:
                 self.counters["opencr_bad_status"] += 1
                 return
             w, x, y, z = status["orientation"]
             yaw = imu_yaw(w, x, y, z) if all(math.isfinite(q) for q in (w, x, y, z)) and (w or x or y or z) else None
             self.odometry.update(status["ticks"], now, imu=yaw)
+            self.last_odometry = now
 
-    def _opencr_failure(self) -> None:
-        self.counters["opencr_failures"] += 1
-        if self.counters["opencr_failures"] % 5 == 0:  # five in a row: the port is gone; reopen
-            self._opencr_ok = False
-            self._port.closePort()
+    def _beat(self, now: float) -> None:
+        self._next_heartbeat = now + self.HEARTBEAT_S
+        self._heartbeat = (self._heartbeat + 1) % 256
+        if not self.opencr.write(dxl.HEARTBEAT, bytes([self._heartbeat])):
+            self.counters["opencr_failures"] += 1
 
     def _close_lidar(self) -> None:
         try:
@@ -162,26 +203,36 @@ class SerialTransport:
         self._lidar = None
 
     def command(self, v: float, w: float) -> None:
-        from dynamixel_sdk import COMM_SUCCESS
-
-        if not self._opencr_ok:
+        if not self.opencr.ok:
+            self.counters["commands_without_opencr"] += 1
             return
-        result, _ = self._packets.writeTxRx(
-            self._port, dxl.OPENCR_ID, dxl.CMD_LINEAR_X, 24, list(dxl.velocity_command(v, w))
-        )
-        if result != COMM_SUCCESS:
-            self._opencr_failure()
+        if v or w:
+            if not self._driving:
+                self._beat(time.monotonic())  # a fresh heartbeat before the first motion after a stop
+            self._driving = True
+        if not self.opencr.write(dxl.CMD_LINEAR_X, dxl.velocity_command(v, w)):
+            self.counters["opencr_failures"] += 1
 
-    def stop_motors(self) -> None:
-        self.command(0.0, 0.0)
+    def stop_motors(self) -> bool:
+        """Zero velocity, confirmed by reading the goal velocity registers back."""
+        self._driving = False
+        return self.opencr.ok and self.opencr.stop()
 
-    def stop(self) -> None:
-        """Zero velocity, torque off, LiDAR stopped, ports closed."""
-        if self._opencr_ok:
-            self.command(0.0, 0.0)
-            self._write1(dxl.TORQUE_ENABLE, 0)
-            self._port.closePort()
-            self._opencr_ok = False
+    def shutdown(self, deadline_s: float = 2.0) -> bool:
+        """Zero velocity and torque off, confirmed, reopening the board if it must; LiDAR stopped."""
+        self._driving = False
+        end = time.monotonic() + deadline_s
+        confirmed = False
+        while not confirmed and time.monotonic() < end:
+            if not self.opencr.ok and not open_with_retries(self.opencr, end - time.monotonic()):
+                break
+            confirmed = self.opencr.stop(torque_off=True)
+        if not confirmed:
+            self.log(
+                f"error: the stop on exit is NOT confirmed ({self.opencr.last_error or 'no reply'}): "
+                "the firmware zeroes the wheels 0.5 s after the last heartbeat; check the robot"
+            )
+        self.opencr.close()
         if self._lidar is not None:
             try:
                 if self.lidar_model == "lds01":
@@ -189,83 +240,4 @@ class SerialTransport:
             except (OSError, self._serial.SerialException):
                 pass
             self._close_lidar()
-
-
-class Ros2Transport:
-    """A plain DDS participant with ROS 2's types: rt/<ns>/scan and odom in, cmd_vel out."""
-
-    def __init__(self, namespace: str = "", *, domain_id: int = 0, stamped: bool = False) -> None:
-        from cyclonedds.core import Qos
-        from cyclonedds.domain import DomainParticipant
-        from cyclonedds.pub import DataWriter
-        from cyclonedds.qos import Policy
-        from cyclonedds.sub import DataReader
-        from cyclonedds.topic import Topic
-
-        from fgrl_deploy import ros2_types as rt
-
-        self.rt, self.stamped = rt, stamped
-        self.counters: Counter[str] = Counter()
-        self.participant = DomainParticipant(domain_id)
-        sensor = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), Policy.Durability.Volatile)
-        reliable = Qos(
-            Policy.Reliability.Reliable(max_blocking_time=100_000_000),
-            Policy.History.KeepLast(10),
-            Policy.Durability.Volatile,
-        )
-        self.scan_reader = DataReader(
-            self.participant, Topic(self.participant, rt.topic(namespace, "scan"), rt.LaserScan), qos=sensor
-        )
-        self.odom_reader = DataReader(
-            self.participant, Topic(self.participant, rt.topic(namespace, "odom"), rt.Odometry), qos=reliable
-        )
-        kind = rt.TwistStamped if stamped else rt.Twist
-        self.cmd_writer = DataWriter(
-            self.participant, Topic(self.participant, rt.topic(namespace, "cmd_vel"), kind), qos=reliable
-        )
-        self._odom = None
-
-    def start(self) -> None:
-        pass
-
-    def poll(self) -> list[Sample]:
-        for m in self.odom_reader.take(N=20):
-            if isinstance(m, self.rt.Odometry):
-                self._odom = m
-        out = []
-        for s in self.scan_reader.take(N=10):
-            if not isinstance(s, self.rt.LaserScan):
-                continue
-            if not (math.isfinite(s.angle_increment) and s.angle_increment > 0 and s.ranges):
-                self.counters["bad_scans"] += 1
-                continue
-            o = self._odom
-            if o is None:
-                self.counters["scans_before_odometry"] += 1
-                continue
-            q = o.pose.pose.orientation
-            out.append(Sample(
-                time.time(), list(s.ranges), s.angle_min, s.angle_increment, s.range_min,
-                o.pose.pose.position.x, o.pose.pose.position.y, imu_yaw(q.w, q.x, q.y, q.z),
-                o.twist.twist.linear.x, o.twist.twist.angular.z,
-            ))  # fmt: skip
-        return out
-
-    def command(self, v: float, w: float) -> None:
-        twist = self.rt.Twist(linear=self.rt.Vector3(x=v), angular=self.rt.Vector3(z=w))
-        if self.stamped:
-            now = time.time()
-            header = self.rt.Header(
-                stamp=self.rt.Time(sec=int(now), nanosec=int((now % 1) * 1e9)), frame_id="base_link"
-            )
-            self.cmd_writer.write(self.rt.TwistStamped(header=header, twist=twist))
-        else:
-            self.cmd_writer.write(twist)
-
-    def stop_motors(self) -> None:
-        self.command(0.0, 0.0)
-
-    def stop(self) -> None:
-        for _ in range(3):  # reliable, but the robot's reader may be catching up
-            self.command(0.0, 0.0)
-            time.sleep(0.02)
+        return confirmed

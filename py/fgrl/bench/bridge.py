@@ -19,7 +19,7 @@ import numpy as np
 
 
 class _ScanSource:
-    """A transport with a fixed open geometry, one full scan every 1/rate s."""
+    """A transport with a fixed open geometry, one full scan every 1/rate s, odometry always fresh."""
 
     def __init__(self, rate_hz: float) -> None:
         from fgrl_deploy.transports import Sample
@@ -27,8 +27,9 @@ class _ScanSource:
         self.Sample, self.period, self.next = Sample, 1.0 / rate_hz, time.monotonic()
         self.counters, self.commands = {}, 0
 
-    def start(self) -> None:
-        pass
+    @property
+    def last_odometry(self) -> float:
+        return time.monotonic()
 
     def poll(self):
         now = time.monotonic()
@@ -40,11 +41,11 @@ class _ScanSource:
     def command(self, v, w) -> None:
         self.commands += 1
 
-    def stop_motors(self) -> None:
-        pass
+    def stop_motors(self) -> bool:
+        return True
 
-    def stop(self) -> None:
-        pass
+    def shutdown(self) -> bool:
+        return True
 
 
 def host_jitter_ms(seconds: float = 5.0) -> tuple[float, float]:

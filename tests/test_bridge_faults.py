@@ -1,0 +1,297 @@
+"""fgrl-bridge fails safe: each rule of deploy/README.md's "Safety" against the emulators, with faults injected.
+
+Serial: the LiDAR silent or unplugged, the OpenCR's status failing, the OpenCR unplugged and
+back, a zero-velocity write lost, isolated late replies, every ending signal (one of them
+while the board is lost), ports missing at start. ROS 2: the robot's scan publisher gone, a
+cmd_vel type the robot does not subscribe, a best-effort odometry publisher. Each test runs on
+a private network namespace (the lcm_bus fixture). The waits are generous and the assertions
+are about what happened, not how fast: speed is fgrl-bench bridge's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import time
+
+import pytest
+from fgrl.processes import Child
+from fgrl_deploy import dxl
+from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, Ros2Robot, ring, wait_for
+
+BRIDGE = [sys.executable, "-m", "fgrl_deploy.bridge"]
+OPEN = lambda a: 3000  # noqa: E731  mm, nothing near
+
+
+class SerialRig:
+    """A serial bridge between the two emulators, and the bus a policy would be on."""
+
+    def __init__(self, tmp_path, lcm_bus, *extra: str, heartbeat_watchdog: bool = True) -> None:
+        self.lidar_pty, self.opencr_pty = Pty(tmp_path / "lidar"), Pty(tmp_path / "opencr")
+        self.lidar = Lds01Emulator(self.lidar_pty, OPEN)
+        self.opencr = OpenCrEmulator(self.opencr_pty, heartbeat_watchdog=heartbeat_watchdog)
+        self.lidar.start()
+        self.opencr.start()
+        self.log_path = tmp_path / "bridge.log"
+        ports = ["--lidar-port", str(self.lidar_pty.link), "--opencr-port", str(self.opencr_pty.link)]
+        argv = [*BRIDGE, "--robot", "tb3_0", "--transport", "serial", *ports, "--lcm-url", lcm_bus,
+                "--status-every", "0.3", *extra]  # fmt: skip
+        self.bridge = Child(argv, stderr=self.log_path.open("w"))
+        self.bus = BusListener(lcm_bus, "tb3_0")
+
+    def log(self) -> str:
+        return self.log_path.read_text()
+
+    def drive(self, seconds: float, v: float = 0.5, w: float = 0.0) -> None:
+        """A policy's commands at 10 Hz, from any source (not fgrl-drive: nothing of its own rules)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.bus.command(v, w)
+            self.bus.pump(0.1)
+
+    def wait_driving(self) -> None:
+        assert wait_for(lambda: len(self.bus.scans) >= 2, 20, step=lambda: self.bus.pump(0.1)), self.log()
+        assert wait_for(lambda: self.opencr.velocity()[0] > 0, 10, step=lambda: self.drive(0.1)), self.log()
+
+    def close(self) -> int:
+        code = self.bridge.stop(timeout_s=10)
+        self.lidar.running = self.opencr.running = False
+        return code
+
+
+@pytest.fixture
+def rig(tmp_path, lcm_bus):
+    rigs = []
+
+    def make(*extra: str, **kw) -> SerialRig:
+        rigs.append(SerialRig(tmp_path, lcm_bus, *extra, **kw))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        with contextlib.suppress(Exception):
+            r.close()
+
+
+def moving_writes_after(opencr: OpenCrEmulator, t: float) -> list[tuple[float, tuple[int, int]]]:
+    """Non-zero velocity writes the board took after monotonic time t, with their delay after t."""
+    return [(round(when - t, 3), v) for when, v in opencr.velocity_log if when > t and v != (0, 0)]
+
+
+@pytest.mark.parametrize("how", ["silent", "unplugged"])
+def test_no_scan_stops_the_wheels_and_refuses_commands_until_scans_return(rig, how):
+    r = rig(heartbeat_watchdog=False)  # the bridge's own rule, without the firmware's backup
+    r.wait_driving()
+    r.lidar.paused = True
+    if how == "unplugged":
+        r.lidar_pty.close()
+    gone = time.monotonic()
+    r.drive(2.0)  # commands keep coming while the robot is blind
+    assert r.opencr.velocity() == (0, 0)
+    # Only what was forwarded within the timeout (0.4 s, plus this machine's scheduling), never after.
+    late = [(dt, v) for dt, v in moving_writes_after(r.opencr, gone) if dt > 0.4 + 0.3]
+    assert late == [], late
+    assert wait_for(lambda: "no_scan_stops 1" in r.log(), 5)
+    text = r.log()
+    assert "refused_commands (no_scan)" in text and "refusing commands: no scan" in text
+    if how == "unplugged":
+        assert "lidar_disconnects 1" in text and "error: LiDAR on" in text
+        r.lidar_pty.open()
+    r.lidar.paused = False
+    assert wait_for(lambda: r.opencr.velocity()[0] > 0, 20, step=lambda: r.drive(0.2)), r.log()  # fresh scans
+    assert r.close() == 0
+
+
+def test_no_odometry_stops_the_wheels_and_refuses_commands_until_it_returns(rig):
+    r = rig(heartbeat_watchdog=False)
+    r.wait_driving()
+    r.opencr.corrupt_status = True  # writes still work; every status read fails its CRC
+    gone = time.monotonic()
+    r.drive(2.0)
+    assert r.opencr.velocity() == (0, 0)
+    assert [(dt, v) for dt, v in moving_writes_after(r.opencr, gone) if dt > 0.4 + 0.3] == []
+    assert wait_for(lambda: "no_odometry_stops 1" in r.log() and "refused_commands (no_odometry)" in r.log(), 5)
+    r.opencr.corrupt_status = False
+    assert wait_for(lambda: r.opencr.velocity()[0] > 0, 20, step=lambda: r.drive(0.2)), r.log()
+    assert r.bridge.alive()
+    assert r.close() == 0
+
+
+def test_a_lost_zero_write_is_retried_until_the_registers_read_zero(rig):
+    r = rig(heartbeat_watchdog=False)  # no firmware backup: only the bridge's confirmation stops it
+    r.wait_driving()
+    r.opencr.drop_zero_writes = 1
+    assert wait_for(lambda: r.opencr.drop_zero_writes == 0, 5, step=lambda: r.bus.pump(0.1))  # the deadman's zero
+    assert wait_for(lambda: r.opencr.velocity() == (0, 0), 5), r.log()
+    assert wait_for(lambda: "deadman_stops 1" in r.log() and "stop_retries" in r.log(), 5), r.log()
+    assert r.close() == 0
+
+
+def test_an_unconfirmed_stop_is_an_error_every_second_until_confirmed(rig):
+    r = rig(heartbeat_watchdog=False)
+    r.wait_driving()
+    r.opencr.drop_zero_writes = 40  # about 3 s of lost zeroes (each waits out the SDK's timeout)
+    assert wait_for(lambda: r.log().count("NOT confirmed") >= 2, 15, step=lambda: r.bus.pump(0.1)), r.log()
+    assert "UNCONFIRMED_STOP_S" in r.log() and "deadman_stops" not in r.log()  # unconfirmed: not counted
+    assert wait_for(lambda: "deadman_stops 1" in r.log(), 15, step=lambda: r.bus.pump(0.1)), r.log()
+    assert r.opencr.velocity() == (0, 0) and "confirmed after" in r.log()
+    assert r.close() == 0
+
+
+def test_the_firmware_timeout_backs_up_a_stop_when_the_bridge_stops_beating(rig):
+    r = rig()  # the emulated firmware zeroes the command 0.5 s after the last heartbeat change
+    r.wait_driving()
+    r.opencr.drop_zero_writes = 1000  # every zero from the bridge is lost
+    assert wait_for(lambda: r.opencr.velocity() == (0, 0), 5, step=lambda: r.bus.pump(0.1)), r.log()
+    assert r.opencr.watchdog_zeroed >= 1
+
+
+def test_isolated_late_replies_do_not_reopen_the_port(rig):
+    r = rig()
+    r.wait_driving()
+    r.opencr.late_every = 7  # one reply in seven misses the SDK's timeout: never five in a row
+    assert wait_for(lambda: r.opencr.late_replies >= 10, 30, step=lambda: r.drive(0.2)), r.log()
+    r.opencr.late_every = 0
+    r.drive(0.5)
+    text = r.log()
+    assert "opencr_lost" not in text and "lost:" not in text, text
+    assert r.opencr.velocity()[0] > 0
+    assert r.close() == 0
+
+
+def test_an_unplugged_opencr_is_reported_reopened_and_zeroed_first(rig):
+    r = rig()
+    r.wait_driving()
+    r.opencr_pty.close()  # unplugged: the bridge's next transaction gets EIO
+    assert wait_for(lambda: "OpenCR on" in r.log() and "lost:" in r.log(), 10, step=lambda: r.drive(0.1)), r.log()
+    assert "Errno" in r.log() or "device disconnected" in r.log(), r.log()  # the OS's words, through pyserial
+    assert r.bridge.alive()
+    before = len(r.opencr.writes)
+    r.opencr_pty.open()  # plugged back in (the same path, a new device)
+    assert wait_for(lambda: r.log().count("open, velocity zero") == 2, 10, step=lambda: r.drive(0.1)), r.log()
+    first = r.opencr.writes[before]
+    assert first == (dxl.CMD_LINEAR_X, bytes(24)), first  # the first write after a reopen: zero velocity
+    assert wait_for(lambda: r.opencr.velocity()[0] > 0, 20, step=lambda: r.drive(0.2)), r.log()
+    assert r.close() == 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT], ids=lambda s: s.name)
+def test_every_ending_signal_zeroes_and_releases_the_motors_confirmed(rig, sig):
+    r = rig(heartbeat_watchdog=False)
+    r.wait_driving()
+    r.opencr.late_every, r.opencr.late_s = 1, 0.01  # every reply a little slow: the signal lands mid-transaction
+    r.bus.command(0.5, 0.2)
+    r.bridge.popen.send_signal(sig)
+    assert r.bridge.popen.wait(15) == 0, r.log()
+    assert r.opencr.velocity() == (0, 0) and r.opencr.table[dxl.TORQUE_ENABLE] == 0
+    assert f"ended by {sig.name}" in r.log() and "is confirmed" in r.log()
+
+
+def test_a_signal_while_the_board_is_lost_still_ends_in_a_confirmed_stop(rig):
+    r = rig(heartbeat_watchdog=False)
+    r.wait_driving()
+    r.opencr_pty.close()
+    assert wait_for(lambda: "lost:" in r.log(), 10, step=lambda: r.drive(0.1)), r.log()
+    r.opencr_pty.open()
+    r.bridge.popen.send_signal(signal.SIGTERM)  # before the once-a-second reopen: shutdown reopens itself
+    assert r.bridge.popen.wait(15) == 0, r.log()
+    assert r.opencr.velocity() == (0, 0) and r.opencr.table[dxl.TORQUE_ENABLE] == 0
+
+
+def test_a_stop_that_cannot_be_confirmed_on_exit_says_so_in_the_exit_status(rig):
+    r = rig(heartbeat_watchdog=False)
+    r.wait_driving()
+    r.opencr_pty.close()  # and never back
+    assert wait_for(lambda: "lost:" in r.log(), 10, step=lambda: r.drive(0.1)), r.log()
+    r.bridge.popen.send_signal(signal.SIGTERM)
+    assert r.bridge.popen.wait(15) == 1, r.log()
+    assert "NOT confirmed" in r.log()
+
+
+def test_ports_that_cannot_be_opened_are_errors_with_the_reason_unless_waited_for(tmp_path, lcm_bus):
+    import subprocess
+
+    argv = [*BRIDGE, "--robot", "tb3_0", "--transport", "serial", "--lidar-port", str(tmp_path / "no-lidar"),
+            "--opencr-port", str(tmp_path / "no-opencr"), "--lcm-url", lcm_bus]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert "no-lidar" in done.stderr and "no-opencr" in done.stderr and "No such file or directory" in done.stderr
+    assert "--wait-for-ports" in done.stderr
+    # --wait-for-ports: the reason on the log, and the bridge connects once the ports appear.
+    log = tmp_path / "bridge.log"
+    waiting = Child([*argv, "--wait-for-ports", "--status-every", "0.3"], stderr=log.open("w"))
+    try:
+        assert wait_for(lambda: "No such file or directory" in log.read_text(), 20), log.read_text()
+        opencr_pty = Pty(tmp_path / "no-opencr")
+        opencr = OpenCrEmulator(opencr_pty)
+        opencr.start()
+        assert wait_for(lambda: "open, velocity zero" in log.read_text(), 20), log.read_text()
+        assert waiting.alive()
+    finally:
+        assert waiting.stop(timeout_s=10) == 0
+        opencr.running = False
+
+
+# -- ROS 2 -------------------------------------------------------------------------------
+def ros2_bridge(tmp_path, lcm_bus, *extra: str):
+    log = tmp_path / "bridge.log"
+    argv = [*BRIDGE, "--robot", "tb3_0", "--transport", "ros2", "--domain-id", "12", "--lcm-url", lcm_bus,
+            "--status-every", "0.3", *extra]  # fmt: skip
+    return Child(argv, stderr=log.open("w")), log
+
+
+def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus):
+    robot = Ros2Robot("tb3_0", 12, stamped=False)
+    bridge, log = ros2_bridge(tmp_path, lcm_bus)
+    bus = BusListener(lcm_bus, "tb3_0")
+    try:
+        assert wait_for(lambda: bool(bus.scans), 20, step=lambda: (robot.publish(ring(lambda a: 3.0)), bus.pump(0.1)))
+
+        def agent_and_robot(scans: bool):
+            if scans:
+                robot.publish(ring(lambda a: 3.0))
+            bus.command(0.5, 0.0)  # an agent at a steady 10 Hz
+            bus.pump(0.1)
+
+        assert wait_for(lambda: robot.received() and robot.commands[-1][0] > 0, 10, step=lambda: agent_and_robot(True))
+        gone = time.monotonic()
+        end = gone + 2.0
+        while time.monotonic() < end:  # the robot's scan publisher is killed; the agent goes on
+            agent_and_robot(False)
+        robot.received()
+        assert robot.commands[-1] == (0.0, 0.0)
+        assert wait_for(lambda: "refused_commands (no_scan)" in log.read_text(), 5), log.read_text()
+        assert "no_scan_stops 1" in log.read_text()
+    finally:
+        assert bridge.stop() == 0
+
+
+def test_ros2_a_cmd_vel_type_the_robot_does_not_subscribe_is_named(tmp_path, lcm_bus):
+    robot = Ros2Robot("tb3_0", 12, stamped=True)  # a Jazzy robot
+    bridge, log = ros2_bridge(tmp_path, lcm_bus, "--cmd-vel", "twist")  # forced to the other type
+    try:
+        for _ in range(40):  # the report is due within 2 s of the start
+            robot.publish(ring(lambda a: 3.0))
+            time.sleep(0.1)
+        text = log.read_text()
+        assert "TwistStamped_" in text and "the robot never moves" in text, text
+    finally:
+        assert bridge.stop() == 1  # nothing acknowledged the last zero: not confirmed, and said so
+
+
+def test_ros2_a_best_effort_odometry_publisher_matches_and_a_wrong_namespace_is_named(tmp_path, lcm_bus):
+    robot = Ros2Robot("", 12, stamped=False, odom_best_effort=True)  # a bringup without a namespace
+    bridge, log = ros2_bridge(tmp_path, lcm_bus)  # expects rt/tb3_0/...
+    try:
+        assert wait_for(lambda: "--namespace" in log.read_text(), 10, step=lambda: robot.publish(ring(lambda a: 3.0)))
+        assert "rt/scan" in log.read_text()
+    finally:
+        bridge.stop()
+    bridge, log = ros2_bridge(tmp_path, lcm_bus, "--namespace", "")
+    bus = BusListener(lcm_bus, "tb3_0")
+    try:
+        assert wait_for(lambda: bool(bus.scans), 20, step=lambda: (robot.publish(ring(lambda a: 3.0)), bus.pump(0.1)))
+        assert wait_for(lambda: "scan, odom and cmd_vel matched" in log.read_text(), 10), log.read_text()
+    finally:
+        assert bridge.stop() == 0
