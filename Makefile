@@ -9,16 +9,27 @@ LCM_TYPES := $(wildcard lcmtypes/*.lcm)
 PY_TYPES := py/fgrl/_lcm/fgrl/__init__.py
 JAVA_JAR := build/java/fgrl-lcmtypes.jar
 
-.PHONY: sim system-deps python msgs cpp test test-cpp test-py lint format bench clean help
+.PHONY: sim robot system-deps python msgs cpp test test-cpp test-py lint format bench clean help
 
 help:
 	@echo "make sim    install what is missing, generate the messages, build cpp/build/fgrl-sim"
 	@echo "make test   C++ tests (ctest) and Python tests (pytest)"
+	@echo "make robot  a robot's computer: fgrl-bridge alone (no simulator, no Java, no torch)"
 	@echo "make lint   ruff and clang-format checks"
 	@echo "make bench  fgrl-bench sim"
 
 sim: system-deps python msgs cpp
 	@echo "ready: $(BUILD)/fgrl-sim"
+
+# A robot's computer (Raspberry Pi OS or Ubuntu on a Pi): what fgrl-bridge needs and nothing
+# else. lcm-gen comes with the lcm wheel; only the Python message types are generated.
+ROBOT_DEPS := "lcm==1.5.3" "numpy>=1.24" "pyserial>=3.5" "dynamixel-sdk>=3.7" "cyclonedds>=0.10"
+robot:
+	$(PYTHON) -m pip install --quiet --no-deps -e .
+	$(PYTHON) -m pip install --quiet $(ROBOT_DEPS)
+	rm -rf py/fgrl/_lcm
+	$$($(PYTHON) -c "import sysconfig; print(sysconfig.get_path('platlib'))")/bin/lcm-gen --python --ppath py/fgrl/_lcm $(LCM_TYPES)
+	$(PYTHON) -m fgrl_deploy.bridge --help > /dev/null && echo "ready: fgrl-bridge"
 
 system-deps:
 	@scripts/install-system-deps.sh

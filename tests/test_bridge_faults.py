@@ -295,3 +295,66 @@ def test_ros2_a_best_effort_odometry_publisher_matches_and_a_wrong_namespace_is_
         assert wait_for(lambda: "scan, odom and cmd_vel matched" in log.read_text(), 10), log.read_text()
     finally:
         assert bridge.stop() == 0
+
+
+# -- decisions on the robot ---------------------------------------------------------------
+def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_path, lcm_bus):
+    import json
+
+    import lcm
+    import torch
+    from fgrl import msgs
+    from fgrl.nav.config import TaskConfig, TD3Config
+    from fgrl.nav.networks import Actor
+    from fgrl.nav.policy import save_policy
+
+    torch.manual_seed(0)
+    policy = tmp_path / "policy.pt"
+    task = TaskConfig()
+    save_policy(policy, Actor(task.observation_size, 2, TD3Config().hidden), task, TD3Config().hidden)
+    drive = Child(
+        [sys.executable, "-m", "fgrl_deploy.drive", "--robot", "tb3_0", "--policy", str(policy), "--goal", "50", "0",
+         "--clock", "realtime", "--lcm-url", lcm_bus],
+        stdout=(tmp_path / "drive.out").open("w"), stderr=(tmp_path / "drive.err").open("w"),
+    )  # fmt: skip
+    lc = lcm.LCM(lcm_bus)
+    commands: list[tuple[float, float, float]] = []  # (monotonic, v, w)
+
+    def on_command(_channel, data):
+        m = msgs.velocity_command_t.decode(data)
+        commands.append((time.monotonic(), m.v, m.w))
+
+    lc.subscribe("fgrl/tb3_0/CMD", on_command)
+
+    def publish(seq: int) -> None:  # what fgrl-bridge publishes for one LDS turn: ODOM, then SCAN
+        o, s = msgs.odometry_t(), msgs.laser_scan_t()
+        o.utime = s.utime = int(time.time() * 1e6)
+        o.robot = s.robot = "tb3_0"
+        o.seq = s.seq = seq
+        s.angle_min, s.angle_increment, s.range_max = -1.5708, 3.1416 / 23, 3.5
+        s.ranges, s.num_ranges = [3.0] * 24, 24
+        lc.publish("fgrl/tb3_0/ODOM", o.encode())
+        lc.publish("fgrl/tb3_0/SCAN", s.encode())
+
+    try:
+        assert wait_for(lambda: "ready" in (tmp_path / "drive.out").read_text(), 30)
+        seq, end = 0, time.monotonic() + 3.0
+        while time.monotonic() < end:  # a 5 Hz LiDAR
+            publish(seq)
+            seq += 1
+            until = time.monotonic() + 0.2
+            while time.monotonic() < until:
+                lc.handle_timeout(10)
+        last_scan = time.monotonic() - 0.2
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:  # the scans stop
+            lc.handle_timeout(10)
+        moving = [t for t, v, w in commands if v or w]
+        assert len(moving) > seq, (len(moving), seq)  # decisions at 10 Hz on 5 Hz scans: more than one a scan
+        assert all(t - last_scan < 0.4 + 0.3 for t in moving if t > last_scan)  # none on a stale scan
+        assert commands[-1][1:] == (0.0, 0.0)
+        assert wait_for(lambda: not drive.alive(), 10)
+        assert drive.popen.returncode == 3 and "no observation" in (tmp_path / "drive.err").read_text()
+        assert json.loads((tmp_path / "drive.out").read_text().splitlines()[0])["ready"]
+    finally:
+        drive.stop()

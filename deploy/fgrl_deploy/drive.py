@@ -1,7 +1,12 @@
 """fgrl-drive: one trained policy driving one robot to one goal, over LCM.
 
-The same loop for a simulated robot (fgrl-sim) and a real one (fgrl-bridge): wait for
-the robot's next observation, act, send the command that answers it. The goal is given
+Two clocks. Lockstep (fgrl-sim's default): wait for the robot's next observation, act,
+send the command that answers it. Realtime (`--clock realtime`: a real robot behind
+fgrl-bridge, or fgrl-sim --clock realtime): decide at the period the policy was trained
+with (its file records it: 0.1 s for 3 steps of 1/30 s), each time on the newest
+observation, whatever the LiDAR's own rate (an LDS turns at 5 Hz); an observation that
+arrived more than --max-scan-age ago (two LDS turns) is never acted on: the command is
+zero until a fresh one comes (the bridge refuses commands on its own too). The goal is given
 in the robot's start frame (metres forward, metres to the left of where it stands when
 the drive begins), so odometry that did not start at zero does not matter. The drive
 ends on arrival, collision or timeout and prints one JSON line with the outcome (after a
@@ -36,6 +41,60 @@ def start_frame_goal(start: tuple[float, float, float], local: tuple[float, floa
     return x0 + c * local[0] - s * local[1], y0 + s * local[0] + c * local[1]
 
 
+def _judge(o, goal, steps: int, task) -> str | None:
+    distance = goal_polar(o.x, o.y, o.yaw, goal)[0]
+    return judge(distance=distance, d_min=float(np.min(o.ranges)), in_contact=o.in_contact, steps=steps, task=task)[2]
+
+
+def drive_lockstep(client, policy, task, goal, o, args, stopping):
+    """One command per observation, a decision every `decision_steps` of them (as in training)."""
+    started, steps, outcome = time.monotonic(), 0, None
+    every = args.decision_steps or task.decision_steps
+    command = (0.0, 0.0)
+    history = DecisionHistory(task)  # the policy's past decisions, as in training (TaskConfig.history)
+    while not stopping() and outcome is None:
+        if steps % every == 0:
+            frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
+            command = action_to_velocity(policy.act(history.push(frame)), task)
+        client.send_command(*command)
+        o = client.observe()
+        steps += 1
+        outcome = _judge(o, goal, steps, task)
+        if outcome is None and args.max_seconds and time.monotonic() - started > args.max_seconds:
+            outcome = "timeout"
+    return o, steps, outcome
+
+
+def drive_realtime(client, policy, task, goal, o, args, stopping):
+    """A decision every decision period on the newest observation; none on a stale one (zero instead)."""
+    period = (args.decision_steps or task.decision_steps) * task.step_s  # the policy's decision period
+    started = arrived = next_decision = time.monotonic()
+    steps, outcome = 0, None
+    history = DecisionHistory(task)
+    while not stopping() and outcome is None:
+        try:
+            o, arrived = client.observe(timeout_s=max(0.001, next_decision - time.monotonic())), time.monotonic()
+        except SimulatorSilent:
+            pass
+        now = time.monotonic()
+        if now < next_decision:
+            continue
+        next_decision = max(next_decision + period, now)  # a late decision is not made up twice
+        if now - arrived > args.observation_timeout:
+            raise SimulatorSilent(f"no observation of {client.robot} for {now - arrived:.1f} s")
+        if now - arrived > args.max_scan_age:
+            client.send_command(0.0, 0.0)  # never act on what the robot saw that long ago
+            continue
+        steps += task.decision_steps  # counted in the paper's steps, as in training
+        outcome = _judge(o, goal, steps, task)
+        if outcome is None and args.max_seconds and now - started > args.max_seconds:
+            outcome = "timeout"
+        if outcome is None:
+            frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
+            client.send_command(*action_to_velocity(policy.act(history.push(frame)), task))
+    return o, steps, outcome
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-drive", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -55,6 +114,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="observations per decision (default: the policy's; 1 on a real robot's 5 Hz LiDAR)",
     )
+    p.add_argument(
+        "--clock",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="lockstep: one command per observation (fgrl-sim's default); realtime: decide every decision "
+        "period of the policy on the newest observation (real robots)",
+    )
+    p.add_argument(
+        "--max-scan-age",
+        type=float,
+        default=0.4,
+        help="realtime: never act on an observation older than this [s] (default: 0.4, two LDS turns)",
+    )
     p.add_argument("--hold", action="store_true", help="after the outcome, answer with zero velocity until SIGTERM")
     p.add_argument("--step-s", type=float, default=1 / 30, help="simulated seconds per step (for time to goal)")
     return p
@@ -68,13 +140,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fgrl-drive: error: {exc}", file=sys.stderr)
         return 2
     task = replace(policy.task, max_steps=args.max_steps) if args.max_steps else policy.task
+    if args.clock == "realtime" and not args.max_steps:
+        task = replace(task, max_steps=2**62)  # a robot's time is wall time: --max-seconds
     stopping = False
 
     def stop(*_):
         nonlocal stopping
         stopping = True
 
-    signal.signal(signal.SIGTERM, stop)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, stop)  # ends the loop; the finally below sends zero
     client = SimClient(
         args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=args.observation_timeout, retries=1
     )
@@ -82,24 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         o = client.observe(timeout_s=args.start_timeout)
         goal = start_frame_goal((o.x, o.y, o.yaw), tuple(args.goal))
-        started, steps, outcome = time.monotonic(), 0, None
-        first_utime = o.utime
-        every = args.decision_steps or task.decision_steps
-        command = (0.0, 0.0)
-        history = DecisionHistory(task)  # the policy's past decisions, as in training (TaskConfig.history)
-        while not stopping and outcome is None:
-            if steps % every == 0:
-                frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
-                command = action_to_velocity(policy.act(history.push(frame)), task)
-            client.send_command(*command)
-            o = client.observe()
-            steps += 1
-            distance = goal_polar(o.x, o.y, o.yaw, goal)[0]
-            _, _, outcome = judge(
-                distance=distance, d_min=float(np.min(o.ranges)), in_contact=o.in_contact, steps=steps, task=task
-            )
-            if outcome is None and args.max_seconds and time.monotonic() - started > args.max_seconds:
-                outcome = "timeout"
+        started, first_utime = time.monotonic(), o.utime
+        loop = drive_realtime if args.clock == "realtime" else drive_lockstep
+        o, steps, outcome = loop(client, policy, task, goal, o, args, lambda: stopping)
         if outcome is None:
             return 130
         result = {

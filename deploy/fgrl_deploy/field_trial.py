@@ -86,7 +86,8 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
                     "--goal", f"{forward:.4f}", f"{left:.4f}", "--prefix", args.prefix, "--hold",
                     *bus_args]  # fmt: skip
             argv += ["--max-steps", str(args.max_steps)] if args.max_steps and args.sim else []
-            argv += ["--max-seconds", str(args.max_seconds)] if not args.sim else []
+            # On robots: decisions at the policy's own period on the newest scan (fgrl-drive --clock realtime).
+            argv += ["--max-seconds", str(args.max_seconds), "--clock", "realtime"] if not args.sim else []
             drivers.append((name, subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)))
         for name, proc in drivers:  # each says when it listens: only then may the world start
             if '"ready"' not in proc.stdout.readline():

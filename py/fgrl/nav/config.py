@@ -66,6 +66,9 @@ class TaskConfig:
     paper's steps). At 30 decisions per second one action changes the state so little that
     the critics cannot tell actions apart (advantages shrink with the control period); see
     docs/results.md."""
+    step_s: float = 1 / 30
+    """The simulator's step in training [s] (fgrl-sim --rate 30). A policy file records it, so
+    `decision_period_s` tells a real robot how often the policy expects to decide."""
     reward_per_decision: bool = True
     """Evaluate eq. 4-9 once per decision, at its last scan (and at the scan that ends an
     episode), with the distance progress since the previous decision; 0 in between. The
@@ -86,6 +89,11 @@ class TaskConfig:
     history_stride: int = 1
     """Decisions between two observations of the history (with decision_steps 3 and stride 5, the
     policy of history 4 sees now, 0.5, 1 and 1.5 s ago)."""
+
+    @property
+    def decision_period_s(self) -> float:
+        """How long one decision holds in training [s] (0.1 s: 3 steps of 1/30 s)."""
+        return self.decision_steps * self.step_s
 
     @property
     def frame_size(self) -> int:
