@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.16)
-project(fgrl_sim CXX)
+project(fgrl_sim C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -32,6 +32,20 @@ add_custom_command(
   COMMENT "lcm-gen: C++ message headers")
 add_custom_target(fgrl_lcmtypes_cpp DEPENDS ${LCM_HEADERS})
 
+# C bindings, for the C client that keeps the interface usable outside Python.
+set(LCM_C_DIR ${CMAKE_CURRENT_BINARY_DIR}/lcmtypes-c)
+set(LCM_C_SOURCES)
+foreach(type_file ${LCM_TYPES})
+  get_filename_component(type_name ${type_file} NAME_WE)
+  list(APPEND LCM_C_SOURCES ${LCM_C_DIR}/fgrl_${type_name}.c)
+endforeach()
+add_custom_command(
+  OUTPUT ${LCM_C_SOURCES}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${LCM_C_DIR}
+  COMMAND ${LCM_GEN} --c --c-cpath ${LCM_C_DIR} --c-hpath ${LCM_C_DIR} ${LCM_TYPES}
+  DEPENDS ${LCM_TYPES}
+  COMMENT "lcm-gen: C message bindings")
+
 # The physics: no LCM in here.
 add_library(fgrl_physics STATIC
   sim/geometry.cpp sim/robot_profile.cpp sim/world.cpp sim/simulation.cpp)
@@ -44,6 +58,12 @@ add_dependencies(fgrl-sim fgrl_lcmtypes_cpp)
 target_include_directories(fgrl-sim PRIVATE ${LCM_CPP_DIR})
 target_link_libraries(fgrl-sim PRIVATE fgrl_physics lcm)
 set_target_properties(fgrl-sim PROPERTIES BUILD_RPATH "$<TARGET_FILE_DIR:lcm>")
+
+# A client in C (tests/test_sim_process.py drives fgrl-sim with it).
+add_executable(fgrl-c-client clients/c_client.c ${LCM_C_SOURCES})
+target_include_directories(fgrl-c-client PRIVATE ${LCM_C_DIR})
+target_link_libraries(fgrl-c-client PRIVATE lcm)
+set_target_properties(fgrl-c-client PROPERTIES BUILD_RPATH "$<TARGET_FILE_DIR:lcm>")
 
 # Core speed, no transport (fgrl-bench sim runs it).
 add_executable(fgrl-sim-bench sim/bench_core.cpp)

@@ -277,6 +277,39 @@ def test_live_foxglove_view_advertises_the_bus_with_foxglove_schemas(sim, lcm_bu
         assert server.stop() == 0
 
 
+@pytest.mark.parametrize("subprotocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_the_live_view_serves_viewers_of_either_subprotocol_name(sim, lcm_bus, tmp_path, subprotocol):
+    from websockets.sync.client import connect  # an independent client, not the project's
+
+    port_log = tmp_path / "foxglove.log"
+    server = Child([*LOG_CLI, "foxglove", "--port", "0", "--lcm-url", lcm_bus], stderr=port_log.open("w"))
+    try:
+        deadline = time.monotonic() + 15
+        while "ws://" not in port_log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        port = int(port_log.read_text().split("ws://127.0.0.1:")[1].split()[0])
+        _drive(lcm_bus, 30)
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=[subprotocol], open_timeout=10) as ws:
+            assert ws.subprotocol == subprotocol
+            schema_of, id_of, info = {}, {}, None
+            while "fgrl/r0/SCAN" not in schema_of:
+                m = json.loads(ws.recv(timeout=10))
+                info = m if m.get("op") == "serverInfo" else info
+                for c in m.get("channels", []) if m.get("op") == "advertise" else []:
+                    schema_of[c["topic"]], id_of[c["topic"]] = c["schemaName"], c["id"]
+            assert info is not None and schema_of["fgrl/r0/SCAN"] == "foxglove.LaserScan"
+            # Subscribed, the scans arrive as binary message frames (opcode 1, then the subscription id).
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": id_of["fgrl/r0/SCAN"]}]}))
+            _drive(lcm_bus, 10)
+            frame = ws.recv(timeout=10)
+            while isinstance(frame, str):
+                frame = ws.recv(timeout=10)
+            assert frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 1
+        assert f"a viewer connected ({subprotocol})" in port_log.read_text()
+    finally:
+        assert server.stop() == 0
+
+
 @pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (make sim installs it as root)")
 def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
     from fgrl.spy import spy_command
@@ -329,3 +362,60 @@ def test_render_draws_an_episode_of_a_log_as_png_and_gif(recorded_log, tmp_path)
     for bad, message in ((["--robot", "nobody"], "no robot"), (["--episode", "999"], "episodes in the log")):
         done = subprocess.run([*cli, *bad], capture_output=True, text=True)
         assert done.returncode == 2 and message in done.stderr
+
+
+def test_log_stats_give_a_channels_rate_over_the_time_it_was_active(tmp_path):
+    # 100 messages in 0.1 s (1 kHz) on one channel, a second channel once a second for 10 s.
+    path = tmp_path / "burst.lcmlog"
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    t0 = 1_700_000_000_000_000
+    events = [(t0 + k * 1_000_000, "SLOW", b"x") for k in range(11)]
+    events += [(t0 + 5_000_000 + k * 1_000 + 1, "BURST", b"y") for k in range(100)]
+    for utime, channel, data in sorted(events):  # a log is in time order, as lcm-logger writes it
+        log.write_event(utime, channel, data)
+    log.close()
+    out = subprocess.run([*LOG_CLI, "stats", "--log", str(path), "--json"], capture_output=True, text=True, check=True)
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    rows = {r["channel"]: r for r in report["channels"]}
+    assert rows["BURST"]["rate_hz"] == pytest.approx(1000.0, rel=0.01)  # not 100 / 10 s
+    assert rows["BURST"]["active_s"] == pytest.approx(0.099, abs=1e-3)
+    assert rows["SLOW"]["rate_hz"] == pytest.approx(1.0) and report["span_s"] == pytest.approx(10.0)
+
+
+def test_launch_with_foxglove_wait_starts_nothing_until_a_viewer_connects(lcm_bus, tmp_path):
+    from websockets.sync.client import connect
+
+    with socket.socket() as s:  # a free port for the live view
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run_dir = tmp_path / "run"
+    out = tmp_path / "launch.out"
+    launch = Child(
+        [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "td3",
+         "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "1", "--max-steps", "30",
+         "--foxglove", str(port), "--foxglove-wait"],
+        stdout=out.open("w"), stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 30
+        while "waiting for a Foxglove viewer" not in out.read_text() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert "waiting for a Foxglove viewer" in out.read_text(), out.read_text()
+        time.sleep(1.0)
+        assert not (run_dir / "sim.log").exists()  # held: nothing else started
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:  # the live view may still be binding its port
+            try:
+                viewer = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"], open_timeout=5)
+                break
+            except OSError:
+                time.sleep(0.2)
+        with viewer:
+            deadline = time.monotonic() + 60
+            while launch.alive() and time.monotonic() < deadline:
+                time.sleep(0.2)
+        assert launch.popen.returncode == 0, out.read_text()
+        assert "a Foxglove viewer is connected; starting" in out.read_text()
+        assert (run_dir / "sim.log").exists()
+    finally:
+        launch.stop()

@@ -218,6 +218,22 @@ def test_bad_geometry_is_rejected_with_the_reason_and_other_worlds_go_on(sim, lc
         assert latest_status(keeper).rejected_resets == 1
 
 
+def test_every_rejected_reset_is_counted_whichever_layer_rejects_it(sim, lcm_bus):
+    with SimClient("keeper", lcm_url=lcm_bus) as keeper, SimClient("r0", lcm_url=lcm_bus) as c:
+        keeper.reset(reset_message(one_robot("keeper"), episode_id=100, seed=0))
+        unknown = reset_message(one_robot("r0", obstacles=[Circle((2, 2), 0.3)]), episode_id=7, seed=0)
+        unknown.obstacles[0].kind = 99  # refused by the node, before any geometry
+        with pytest.raises(ResetRejected, match="obstacle 0: unknown kind 99"):
+            c.reset(unknown)
+        nan_goal = WorldSpec(robots=[RobotStart("r0", 5.0, 5.0, 0.0, goal=(float("nan"), 9.0))], obstacles=[])
+        with pytest.raises(ResetRejected, match=r"goal \(goal_x, goal_y\) is not finite"):  # names the field
+            c.reset(reset_message(nan_goal, episode_id=8, seed=0))
+        inside = WorldSpec(robots=[RobotStart("r0", 5.0, 5.0, 0.0, goal=(9, 9))], obstacles=[Circle((5, 5), 0.5)])
+        with pytest.raises(ResetRejected, match="inside or touching"):  # refused by the simulation
+            c.reset(reset_message(inside, episode_id=9, seed=0))
+        assert latest_status(keeper).rejected_resets == 3
+
+
 def trajectory_hash(lcm_bus, seed, episode_id, steps=150):
     """A reactive policy in a noisy world: the path depends on every scan."""
     with SimClient("r0", lcm_url=lcm_bus) as c:

@@ -125,6 +125,18 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
     warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;
   }
+  const std::string bad_string = episode_reset_string_problem(
+      rbuf->data, static_cast<int>(rbuf->data_size));
+  if (!bad_string.empty()) {
+    // Refused, not cut: a name that lost its last byte would be another robot.
+    ++node_rejected_resets_;
+    const std::string reason = "malformed string in " + bad_string;
+    warn("reset:" + reason, "reset of episode " +
+                                std::to_string(msg.episode_id) +
+                                " rejected: " + reason);
+    publish_status(sim_status_t::RESET_REJECTED, msg.episode_id, {}, reason);
+    return;
+  }
   std::vector<std::string> robots;
   std::vector<std::string> foreign;
   for (const auto &r : msg.robots) {
@@ -141,11 +153,13 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
     outcome.reason = "robot '" + foreign.front() +
                      "' is not simulated here (--robots); one world cannot "
                      "span two simulators";
+    ++node_rejected_resets_;
   } else if (to_spec(msg, &spec, &why)) {
     outcome = sim_.reset(spec, msg.episode_id, static_cast<uint64_t>(msg.seed),
                          wall_seconds());
   } else {
     outcome.reason = why;
+    ++node_rejected_resets_;
   }
   if (!outcome.accepted) {
     warn("reset:" + outcome.reason, "reset of episode " +
@@ -174,6 +188,13 @@ void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
     return;
   }
   const std::string robot = robot_of(channel, node_.prefix);
+  const std::string bad_string = velocity_command_string_problem(
+      rbuf->data, static_cast<int>(rbuf->data_size));
+  if (!bad_string.empty()) {
+    ++decode_errors_;
+    reject_command(robot, "malformed string in " + bad_string);
+    return;
+  }
   if (msg.robot != robot) {
     ++decode_errors_;
     warn("mismatch:" + channel,
@@ -187,14 +208,38 @@ void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
          "command for robot '" + robot + "', which is in no world, ignored");
     break;
   case CommandOutcome::kRejected:
-    warn("rejected:" + robot, "command for robot '" + robot +
-                                  "' rejected: a velocity is not finite or "
-                                  "hold_steps is outside [1, " +
-                                  std::to_string(kMaxHoldSteps) + "]");
+    reject_command(robot, command_problem(msg));
     break;
   default:
     break;
   }
+}
+
+std::string SimNode::command_problem(const velocity_command_t &msg) {
+  if (!std::isfinite(msg.v))
+    return "v is not finite";
+  if (!std::isfinite(msg.w))
+    return "w is not finite";
+  std::string why = "hold_steps " + std::to_string(msg.hold_steps) +
+                    " is outside [1, " + std::to_string(kMaxHoldSteps) + "]";
+  if (msg.hold_steps == 0)
+    why += " (a zero-initialised command? one step is hold_steps 1)";
+  return why;
+}
+
+void SimNode::reject_command(const std::string &robot,
+                             const std::string &reason) {
+  warn("rejected:" + robot,
+       "command for robot '" + robot + "' rejected: " + reason);
+  // The client hears it too, at most once a second per robot: a client that
+  // never fills hold_steps must learn why its robot never moves.
+  const double now = wall_seconds();
+  double &last = last_command_rejection_s_[robot];
+  if (now - last < 1.0)
+    return;
+  last = now;
+  publish_status(sim_status_t::COMMAND_REJECTED, 0, {robot},
+                 "command for robot '" + robot + "': " + reason);
 }
 
 void SimNode::publish(const Observation &obs) {
@@ -239,12 +284,14 @@ void SimNode::publish_status(int8_t kind, int64_t episode_id,
   s.num_worlds = static_cast<int32_t>(sim_.world_count());
   s.robot_steps = c.robot_steps;
   s.decode_errors = decode_errors_;
-  s.rejected_resets = c.rejected_resets;
+  s.rejected_resets = c.rejected_resets + node_rejected_resets_;
   s.rejected_commands = c.rejected_commands;
   s.clamped_commands = c.clamped_commands;
   s.stale_commands = c.stale_commands;
   s.republished_observations = c.republished_observations;
   s.unknown_robot_messages = c.unknown_robot_messages;
+  s.expired_worlds = c.expired_worlds;
+  s.max_reset_bytes = node_.max_reset_bytes;
   lcm_->publish(status_channel_, &s);
 }
 
@@ -278,6 +325,12 @@ int SimNode::run(const std::atomic<bool> &stop) {
       return 1;
     }
     maybe_heartbeat();
+    const double now = wall_seconds();
+    if (now >= next_expiry_check_s_) {
+      next_expiry_check_s_ = now + 1.0;
+      if (const size_t ended = sim_.expire(now); ended > 0 && node_.verbose)
+        std::fprintf(stderr, "fgrl-sim: %zu idle world(s) ended\n", ended);
+    }
   }
   publish_status(sim_status_t::SHUTDOWN, 0, sim_.robot_names(), "");
   return 0;

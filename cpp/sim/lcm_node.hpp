@@ -14,6 +14,7 @@
 
 #include "fgrl/laser_scan_t.hpp"
 #include "fgrl/odometry_t.hpp"
+#include "fgrl/velocity_command_t.hpp"
 #include "simulation.hpp"
 
 namespace fgrl {
@@ -25,6 +26,8 @@ struct NodeConfig {
   // When not empty, only these robots are simulated here: resets naming none of
   // them are another simulator's (several hosts split one run's robots).
   std::set<std::string> robots;
+  // What the transport carries in one reset (reported in every status).
+  int64_t max_reset_bytes = 0;
 };
 
 class SimNode {
@@ -42,18 +45,25 @@ private:
                       std::vector<std::string> robots,
                       const std::string &reason);
   void warn(const std::string &key, const std::string &text);
+  static std::string command_problem(const velocity_command_t &msg);
+  void reject_command(const std::string &robot, const std::string &reason);
   void maybe_heartbeat();
 
   lcm::LCM *lcm_;
   NodeConfig node_;
   Simulation sim_;
   int64_t decode_errors_ = 0;
+  // Resets this node refused before the simulation saw them (to_spec, a
+  // world spanning simulators); the status reports them with the simulation's.
+  int64_t node_rejected_resets_ = 0;
   std::string reset_channel_, status_channel_;
   laser_scan_t scan_msg_; // reused: publishing must not allocate every step
   odometry_t odom_msg_;
   std::map<std::string, std::string> scan_channels_, odom_channels_;
   std::map<std::string, double> last_warning_s_;
   double next_heartbeat_s_ = 0.0;
+  double next_expiry_check_s_ = 0.0;
+  std::map<std::string, double> last_command_rejection_s_;
 };
 
 // Wall-clock seconds since the Unix epoch.

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstdint>
 #include <cstdlib>
 #include <string>
 
@@ -27,7 +28,12 @@ docs/architecture.md.
 
 transport:
   --lcm-url URL        LCM provider URL (default: $LCM_DEFAULT_URL, else LCM's
-                       udpm://239.255.76.67:7667?ttl=0, host-local)
+                       udpm://239.255.76.67:7667?ttl=0, host-local). A udpm URL
+                       without recv_buf_size gets recv_buf_size=8388608: the
+                       kernel's default socket buffer loses a reset of a few
+                       thousand obstacles whole. The kernel grants at most
+                       net.core.rmem_max; the largest reset carried is in
+                       every status (max_reset_bytes)
   --prefix NAME        channel prefix of this run (default: fgrl)
 
 clock:
@@ -64,6 +70,8 @@ lidar:
 
 other:
   --heartbeat S        seconds between status heartbeats (default: 1)
+  --world-timeout S    end a world none of whose robots was commanded for S
+                       seconds, counted in the status (default: 600; 0: never)
   --verbose            log every reset
   --robots A,B,...     simulate only these robots; resets naming none of them
                        are left to another simulator on the same bus (a run
@@ -78,6 +86,42 @@ SIGINT and SIGTERM stop the simulator cleanly (exit status 0).
   std::fprintf(stderr, "fgrl-sim: error: %s\n(see fgrl-sim --help)\n",
                what.c_str());
   std::exit(2);
+}
+
+// LCM's udpm provider asks the kernel for recv_buf_size bytes of receive
+// buffer; the kernel grants at most net.core.rmem_max. A reset larger than the
+// buffer arrives as fragments that overflow it and is lost whole, without a
+// word, so the simulator asks for a large buffer and says what it can carry.
+constexpr int64_t kReceiveBuffer = 8 << 20;
+
+std::string with_receive_buffer(std::string url, int64_t *max_reset_bytes) {
+  if (url.empty()) {
+    const char *env = std::getenv("LCM_DEFAULT_URL");
+    url = env && *env ? env : "udpm://239.255.76.67:7667?ttl=0";
+  }
+  if (url.rfind("udpm://", 0) != 0) {
+    *max_reset_bytes = INT32_MAX; // memq, file, tcpq: no socket buffer to fill
+    return url;
+  }
+  int64_t requested = 0;
+  const size_t at = url.find("recv_buf_size=");
+  if (at == std::string::npos) {
+    url += (url.find('?') == std::string::npos ? "?" : "&");
+    url += "recv_buf_size=" + std::to_string(kReceiveBuffer);
+    requested = kReceiveBuffer;
+  } else {
+    requested = std::atoll(url.c_str() + at + 14);
+  }
+  int64_t granted = 212992; // Linux's default rmem_max
+  if (FILE *f = std::fopen("/proc/sys/net/core/rmem_max", "r")) {
+    long long v = 0;
+    if (std::fscanf(f, "%lld", &v) == 1 && v > 0)
+      granted = v;
+    std::fclose(f);
+  }
+  // A tenth for the datagrams' own overhead in the buffer.
+  *max_reset_bytes = std::min(requested, granted) / 10 * 9;
+  return url;
 }
 
 double parse_number(const char *option, const char *text) {
@@ -119,6 +163,7 @@ int main(int argc, char **argv) {
     kDropout,
     kRaysPerBeam,
     kHeartbeat,
+    kWorldTimeout,
     kVerbose,
     kRobots,
     kHelp,
@@ -144,6 +189,7 @@ int main(int argc, char **argv) {
       {"dropout", required_argument, nullptr, kDropout},
       {"rays-per-beam", required_argument, nullptr, kRaysPerBeam},
       {"heartbeat", required_argument, nullptr, kHeartbeat},
+      {"world-timeout", required_argument, nullptr, kWorldTimeout},
       {"verbose", no_argument, nullptr, kVerbose},
       {"robots", required_argument, nullptr, kRobots},
       {"help", no_argument, nullptr, kHelp},
@@ -233,6 +279,11 @@ int main(int argc, char **argv) {
       sim.lidar.rays_per_beam = static_cast<int>(n);
       break;
     }
+    case kWorldTimeout:
+      sim.world_timeout = parse_number(name, optarg);
+      if (sim.world_timeout < 0)
+        usage_error("--world-timeout must be >= 0 (0: never)");
+      break;
     case kHeartbeat:
       node.heartbeat_s = parse_number(name, optarg);
       if (node.heartbeat_s <= 0)
@@ -296,13 +347,14 @@ int main(int argc, char **argv) {
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
 
+  url = with_receive_buffer(url, &node.max_reset_bytes);
   lcm::LCM lcm(url);
   if (!lcm.good()) {
     std::fprintf(
         stderr,
         "fgrl-sim: error: cannot open LCM at '%s' (is there a multicast route? "
         "try: ip route add 224.0.0.0/4 dev lo)\n",
-        url.empty() ? "default URL" : url.c_str());
+        url.c_str());
     return 1;
   }
   fgrl::SimNode server(&lcm, sim, node);

@@ -16,6 +16,8 @@ Simulation::Simulation(SimConfig config, Emit emit)
     throw std::invalid_argument("step period must be in (0, 1] s");
   if (!(std::isfinite(config_.deadman) && config_.deadman > 0.0))
     throw std::invalid_argument("deadman time must be > 0 s");
+  if (!(std::isfinite(config_.world_timeout) && config_.world_timeout >= 0.0))
+    throw std::invalid_argument("world timeout must be >= 0 s (0: never)");
 }
 
 bool Simulation::is_repeat(const WorldSpec &spec, int64_t episode_id,
@@ -147,6 +149,7 @@ CommandOutcome Simulation::command(const std::string &robot,
       // its hold) was lost.
       emit_(slot.last[i]);
       ++counters_.republished_observations;
+      slot.last_command_s[i] = now_s; // a client asking again is alive
       return CommandOutcome::kRepublished;
     }
     if (answers_seq != slot.seq || slot.answered[i]) {
@@ -190,6 +193,27 @@ void Simulation::tick(double now_s) {
         slot->world->set_command(i, 0.0, 0.0);
     step(*slot, now_s);
   }
+}
+
+size_t Simulation::expire(double now_s) {
+  if (config_.world_timeout <= 0.0)
+    return 0;
+  size_t ended = 0;
+  for (size_t k = 0; k < slots_.size();) {
+    Slot &slot = *slots_[k];
+    const double last = *std::max_element(slot.last_command_s.begin(),
+                                          slot.last_command_s.end());
+    if (now_s - last <= config_.world_timeout) {
+      ++k;
+      continue;
+    }
+    for (size_t i = 0; i < slot.world->robot_count(); ++i)
+      where_.erase(slot.world->robot_name(i));
+    slots_.erase(slots_.begin() + static_cast<std::ptrdiff_t>(k));
+    ++counters_.expired_worlds;
+    ++ended;
+  }
+  return ended;
 }
 
 std::vector<std::string> Simulation::robot_names() const {

@@ -23,6 +23,9 @@ struct SimConfig {
   double dt = 1.0 / 30.0; // [s] one step
   double deadman =
       0.5; // [s] realtime: a robot without commands this long stops
+  // [s] a world none of whose robots was commanded this long is ended (its
+  // robots leave the simulator); 0: worlds live until a reset replaces them
+  double world_timeout = 600.0;
 };
 
 // One robot's observation of one step: what the scan and odometry messages
@@ -47,6 +50,7 @@ struct Counters {
   int64_t stale_commands = 0;
   int64_t republished_observations = 0;
   int64_t unknown_robot_messages = 0;
+  int64_t expired_worlds = 0;
 };
 
 enum class CommandOutcome {
@@ -85,6 +89,10 @@ public:
 
   // Realtime clock: advances every world one step.
   void tick(double now_s);
+
+  // Ends the worlds none of whose robots was commanded for world_timeout
+  // (or since their reset); returns how many.
+  size_t expire(double now_s);
 
   const Counters &counters() const { return counters_; }
   const SimConfig &config() const { return config_; }

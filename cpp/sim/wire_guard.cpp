@@ -25,6 +25,17 @@ public:
                              (uint32_t(p_[2]) << 8) | uint32_t(p_[3]));
     return skip(4);
   }
+  // The string of len bytes at the cursor: "" when it ends in its one NUL.
+  std::string string_problem(int32_t len) const {
+    if (len < 1 || len > left_)
+      return "its length does not fit the message";
+    if (p_[len - 1] != 0)
+      return "its " + std::to_string(len) +
+             " bytes do not end in the terminating NUL";
+    if (std::memchr(p_, 0, size_t(len - 1)) != nullptr)
+      return "it holds a NUL before its end";
+    return "";
+  }
 
 private:
   const uint8_t *p_;
@@ -68,6 +79,42 @@ bool velocity_command_counts_fit(const void *data, int size) {
   // hash, utime, the robot's name, answers_seq, hold_steps, v, w
   return c.skip(8 + 8) && c.read_i32(&robot_len) && robot_len >= 1 &&
          c.skip(robot_len) && c.skip(8 + 4 + 2 * 8);
+}
+
+std::string episode_reset_string_problem(const void *data, int size) {
+  Cursor c(data, size);
+  int32_t obstacles = 0;
+  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8) || !c.read_i32(&obstacles))
+    return "the message is cut short";
+  for (int32_t i = 0; i < obstacles; ++i) {
+    int32_t vertices = 0;
+    if (!c.skip(1 + 8) || !c.read_i32(&vertices) ||
+        !c.skip(int64_t(vertices) * 16))
+      return "the message is cut short";
+  }
+  int32_t robots = 0;
+  if (!c.read_i32(&robots))
+    return "the message is cut short";
+  for (int32_t i = 0; i < robots; ++i) {
+    int32_t len = 0;
+    if (!c.read_i32(&len))
+      return "the message is cut short";
+    if (auto why = c.string_problem(len); !why.empty())
+      return "robots[" + std::to_string(i) + "].robot: " + why;
+    if (!c.skip(len) || !c.skip(5 * 8))
+      return "the message is cut short";
+  }
+  return "";
+}
+
+std::string velocity_command_string_problem(const void *data, int size) {
+  Cursor c(data, size);
+  int32_t len = 0;
+  if (!c.skip(8 + 8) || !c.read_i32(&len))
+    return "the message is cut short";
+  if (auto why = c.string_problem(len); !why.empty())
+    return "robot: " + why;
+  return "";
 }
 
 int auth_trailer_size(const void *data, int size, int decoded_size) {

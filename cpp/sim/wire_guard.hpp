@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 
 namespace fgrl {
 
@@ -16,6 +17,15 @@ bool episode_reset_counts_fit(const void *data, int size);
 // The same for an encoded fgrl.velocity_command_t. lcm-gen's string decoder
 // also throws std::length_error on a length of 0 (it assigns length - 1 bytes).
 bool velocity_command_counts_fit(const void *data, int size);
+
+// lcm-gen's string decoder takes length - 1 bytes and never looks at the last
+// one, so a string without its terminating NUL loses its last character
+// ("badbotX" of length 7 becomes "badbot") and one with a NUL inside is cut
+// there by every C reader. These name the first such string field ("robots[2].
+// robot: ..."), or return "" when every string is well formed. Call them after
+// the *_counts_fit check.
+std::string episode_reset_string_problem(const void *data, int size);
+std::string velocity_command_string_problem(const void *data, int size);
 
 // The length of the authentication trailer that py/fgrl/auth.py appends to a
 // message ("FGA1", session, time, MAC: 36 bytes) when the message of

@@ -181,12 +181,13 @@ void World::check_starts(const WorldSpec &spec) {
                            spec.robots[j].name + "'");
     }
     if (!(std::isfinite(s.x) && std::isfinite(s.y) && std::isfinite(s.yaw)))
-      throw InvalidWorld(who + "start pose is not finite");
+      throw InvalidWorld(who + "start pose (x, y, yaw) is not finite");
     if (s.x - r < spec.min_x || s.x + r > spec.max_x || s.y - r < spec.min_y ||
         s.y + r > spec.max_y)
       throw InvalidWorld(who + "start pose is outside the arena");
-    if (!(std::isfinite(s.goal_x) && std::isfinite(s.goal_y)) ||
-        s.goal_x <= spec.min_x || s.goal_x >= spec.max_x ||
+    if (!(std::isfinite(s.goal_x) && std::isfinite(s.goal_y)))
+      throw InvalidWorld(who + "goal (goal_x, goal_y) is not finite");
+    if (s.goal_x <= spec.min_x || s.goal_x >= spec.max_x ||
         s.goal_y <= spec.min_y || s.goal_y >= spec.max_y)
       throw InvalidWorld(who + "goal is outside the arena");
     const b2Transform at(b2Vec2(float(s.x), float(s.y)), b2Rot(0.0f));
@@ -413,9 +414,21 @@ RobotState World::state(size_t i) const {
   // that a turning robot reports the speed it was commanded, not its cosine.
   s.v = vel.x * std::cos(r.drive_yaw) + vel.y * std::sin(r.drive_yaw);
   s.w = body->GetAngularVelocity();
-  for (const b2ContactEdge *e = body->GetContactList(); e; e = e->next)
-    if (e->contact->IsTouching())
-      s.in_contact = true;
+  // Box2D updates IsTouching() at the start of the next Step, before it moves
+  // anything, so it lags a step. The pairs the broad phase found after this
+  // step's motion are all in the contact list (AABBs overlap before shapes do):
+  // test their shapes at the current poses instead, skins included.
+  for (const b2ContactEdge *e = body->GetContactList(); e && !s.in_contact;
+       e = e->next) {
+    const b2Contact *c = e->contact;
+    const b2Fixture *a = c->GetFixtureA(), *b = c->GetFixtureB();
+    if (a->IsSensor() || b->IsSensor())
+      continue;
+    s.in_contact = b2TestOverlap(a->GetShape(), c->GetChildIndexA(),
+                                 b->GetShape(), c->GetChildIndexB(),
+                                 a->GetBody()->GetTransform(),
+                                 b->GetBody()->GetTransform());
+  }
   return s;
 }
 

@@ -263,3 +263,37 @@ TEST(Config, UnusableConfigurationIsRefused) {
   EXPECT_THROW(Simulation(c, [](const Observation &) {}),
                std::invalid_argument);
 }
+
+TEST(WorldLife, AWorldNobodyCommandsIsEndedAfterTheTimeout) {
+  Recorder rec;
+  SimConfig c = config();
+  c.world_timeout = 10.0;
+  Simulation sim(c, rec.emit());
+  ASSERT_TRUE(sim.reset(world_of({"idle"}), 1, 0, 0.0).accepted);
+  ASSERT_TRUE(sim.reset(world_of({"busy"}), 2, 0, 0.0).accepted);
+  const int64_t busy_seq = rec.seen.back().seq;
+  EXPECT_EQ(sim.command("busy", busy_seq, 1, 0.5, 0.0, 8.0),
+            CommandOutcome::kStepped);
+  EXPECT_EQ(sim.expire(9.0), 0u); // neither is older than 10 s
+  EXPECT_EQ(sim.expire(12.0), 1u); // idle since its reset at 0 s
+  EXPECT_EQ(sim.world_count(), 1u);
+  EXPECT_EQ(sim.counters().expired_worlds, 1);
+  EXPECT_EQ(sim.command("idle", 0, 1, 0.5, 0.0, 12.0),
+            CommandOutcome::kUnknownRobot);
+  EXPECT_EQ(sim.robot_names(), std::vector<std::string>{"busy"});
+  // A new episode of the ended robot goes on with larger seq numbers.
+  const int64_t before = rec.seen.front().seq;
+  ASSERT_TRUE(sim.reset(world_of({"idle"}), 3, 0, 12.0).accepted);
+  EXPECT_GT(rec.seen.back().seq, before);
+  EXPECT_EQ(sim.expire(30.0), 2u);
+}
+
+TEST(WorldLife, ATimeoutOfZeroKeepsWorldsForever) {
+  Recorder rec;
+  SimConfig c = config();
+  c.world_timeout = 0.0;
+  Simulation sim(c, rec.emit());
+  ASSERT_TRUE(sim.reset(world_of({"a"}), 1, 0, 0.0).accepted);
+  EXPECT_EQ(sim.expire(1e9), 0u);
+  EXPECT_EQ(sim.world_count(), 1u);
+}

@@ -120,3 +120,27 @@ TEST(WireGuard, FindsExactlyOneAuthenticationTrailer) {
   signed_msg.push_back(0); // one byte too many
   EXPECT_EQ(fgrl::auth_trailer_size(signed_msg.data(), m + 1, n), 0);
 }
+
+TEST(WireGuard, NamesAStringWithoutItsNulOrWithOneInside) {
+  const auto reset = encoded_reset();
+  const int n = static_cast<int>(reset.size());
+  EXPECT_EQ(fgrl::episode_reset_string_problem(reset.data(), n), "");
+  // The robot's name "r0": length 3 with its NUL. Its last byte forged: "r0X".
+  const size_t name_at = reset.size() - (4 + 3 + 5 * 8);
+  auto no_nul = reset;
+  no_nul[name_at + 4 + 2] = 'X';
+  EXPECT_EQ(fgrl::episode_reset_string_problem(no_nul.data(), n),
+            "robots[0].robot: its 3 bytes do not end in the terminating NUL");
+  auto inside = reset;
+  inside[name_at + 4 + 1] = 0; // "r\0" + NUL
+  EXPECT_EQ(fgrl::episode_reset_string_problem(inside.data(), n),
+            "robots[0].robot: it holds a NUL before its end");
+
+  const auto cmd = encoded_command();
+  const int m = static_cast<int>(cmd.size());
+  EXPECT_EQ(fgrl::velocity_command_string_problem(cmd.data(), m), "");
+  auto bad = cmd;
+  bad[8 + 8 + 4 + 2] = 'X';
+  EXPECT_EQ(fgrl::velocity_command_string_problem(bad.data(), m),
+            "robot: its 3 bytes do not end in the terminating NUL");
+}

@@ -396,6 +396,39 @@ TEST(Contacts, WallStopsTheRobotAndIsReported) {
   EXPECT_GT(s.x, 10.0 - 0.2 - 0.02);
 }
 
+// Contact is reported on the step the shapes first touch (the polygon skin of
+// Box2D, 0.01 m, included), not one step later: for a disc driven straight at a
+// box and at the arena's wall at several speeds, the first step reporting it is
+// the first whose pose puts the disc within its radius and the skin.
+TEST(Contacts, ReportedOnTheStepTheyHappen) {
+  const double radius = paper().radius, skin = 0.01;
+  for (double v : {0.2, 0.5, 1.0}) {
+    for (bool wall : {false, true}) {
+      // Face: the box's left side at x = 7, or the wall at x = 10.
+      const double face = wall ? 10.0 : 7.0;
+      std::vector<ObstacleSpec> obstacles;
+      if (!wall)
+        obstacles.push_back(
+            polygon({{7.0, 4.0}, {8.0, 4.0}, {8.0, 6.0}, {7.0, 6.0}}));
+      World world(arena_with(obstacles, face - 1.5, 5.0, 0.0), paper(),
+                  LidarConfig{}, 1);
+      world.set_command(0, v, 0.0);
+      int reported = -1, touching = -1;
+      for (int i = 1; i <= 300 && (reported < 0 || touching < 0); ++i) {
+        world.step(kDt);
+        const auto s = world.state(0);
+        const double gap = face - s.x - radius; // independent of Box2D's contacts
+        if (touching < 0 && gap <= skin + 1e-6)
+          touching = i;
+        if (reported < 0 && s.in_contact)
+          reported = i;
+      }
+      EXPECT_GT(touching, 0) << "v " << v << (wall ? " wall" : " box");
+      EXPECT_EQ(reported, touching) << "v " << v << (wall ? " wall" : " box");
+    }
+  }
+}
+
 TEST(Contacts, ObstacleAndOtherRobot) {
   WorldSpec spec = arena_with({circle(5.0, 6.0, 0.3)}, 5.0, 5.0, M_PI / 2);
   // r1 follows r0 up; r0 stops at the disc, r1 runs into r0.

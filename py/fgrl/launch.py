@@ -255,7 +255,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
         help="serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)",
     )  # fmt: skip
+    p.add_argument(
+        "--foxglove-wait",
+        action="store_true",
+        help="with --foxglove: start nothing else until a viewer has connected (Ctrl-C gives up)",
+    )
     return p
+
+
+def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
+    """Holds the run until the live view's log says a viewer connected (after offset bytes)."""
+    print(f"fgrl-launch: waiting for a Foxglove viewer on ws://127.0.0.1:{port} (Ctrl-C gives up)", flush=True)
+    next_note = time.monotonic() + 10
+    while True:
+        with open(log, "rb") as f:
+            f.seek(offset)
+            if b"a viewer connected" in f.read():
+                print("fgrl-launch: a Foxglove viewer is connected; starting", flush=True)
+                return
+        if not server.alive():
+            raise SystemExit(f"fgrl-launch: error: the live view exited before a viewer connected (see {log})")
+        if time.monotonic() >= next_note:
+            next_note += 10
+            print(f"fgrl-launch: still waiting for a Foxglove viewer on ws://127.0.0.1:{port}", flush=True)
+        time.sleep(0.1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -265,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.max_restarts < 0 or not args.restart_delay >= 0:
         print("fgrl-launch: error: --max-restarts and --restart-delay must be >= 0", file=sys.stderr)
+        return 2
+    if args.foxglove_wait and args.foxglove is None:
+        print("fgrl-launch: error: --foxglove-wait needs --foxglove [PORT]", file=sys.stderr)
         return 2
     problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
     if problem:
@@ -356,13 +382,17 @@ def main(argv: list[str] | None = None) -> int:
                 )
             )
         if args.foxglove is not None:
+            foxglove_log = run_dir / "foxglove.log"
+            seen = foxglove_log.stat().st_size if foxglove_log.exists() else 0
             observers.append(
                 Child(
                     [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove), *bus_args],
-                    stderr=open(run_dir / "foxglove.log", "a"),
+                    stderr=open(foxglove_log, "a"),
                 )
             )
             print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
+            if args.foxglove_wait:
+                wait_for_viewer(observers[-1], foxglove_log, seen, args.foxglove)
         if observers:
             time.sleep(0.5)  # let them subscribe before the first message
         served = ["--rays-per-beam", str(rays)]

@@ -29,3 +29,8 @@ def sim_binary() -> Path:
 def sim_bench_binary() -> Path:
     """The core benchmark, cpp/build/fgrl-sim-bench (override with FGRL_SIM_BENCH)."""
     return _binary("fgrl-sim-bench", "FGRL_SIM_BENCH")
+
+
+def c_client_binary() -> Path:
+    """The C client of the simulator's interface, cpp/build/fgrl-c-client (override with FGRL_C_CLIENT)."""
+    return _binary("fgrl-c-client", "FGRL_C_CLIENT")

@@ -89,6 +89,7 @@ class SimClient:
         self._odoms: dict[int, msgs.odometry_t] = {}
         # Bounded: heartbeats keep coming whether anyone reads them or not.
         self._statuses: deque[msgs.sim_status_t] = deque(maxlen=256)
+        self.max_reset_bytes: int | None = None  # what the simulator says its transport carries
         self.decode_errors = 0
         self.seq: int | None = None  # the observation the next command answers
         self._in_flight: _Held | None = None  # the command of step_async
@@ -130,6 +131,7 @@ class SimClient:
         m = self._decode(msgs.sim_status_t, data)
         if m is not None:
             self._statuses.append(m)
+            self.max_reset_bytes = m.max_reset_bytes or None
 
     def _pump(self, deadline: float) -> bool:
         """Handles messages until one arrives or the deadline passes."""
@@ -182,6 +184,13 @@ class SimClient:
     def reset(self, reset: msgs.episode_reset_t) -> Observation:
         """Sends a reset and returns this robot's first observation of the episode."""
         data = reset.encode()
+        if self.max_reset_bytes is not None and len(data) > self.max_reset_bytes:
+            # Sent, it would be lost whole in the simulator's socket buffer, without an answer.
+            raise ResetRejected(
+                f"episode {reset.episode_id}: the reset is {len(data)} bytes, more than the {self.max_reset_bytes} "
+                "bytes the simulator's transport carries (its max_reset_bytes: raise net.core.rmem_max, "
+                "docs/simulator.md)"
+            )
         floor = -1 if self.seq is None else self.seq
         self._statuses.clear()
         self._in_flight = None

@@ -92,8 +92,7 @@ def cmd_stats(args) -> int:
             last = t
             stats.add(channel, data, t)
         span = max((last or 0.0) - (first or 0.0), 1e-9)
-        stats.window_s = span  # the rate over the whole log
-        rows = stats.rows(last or 0.0)
+        rows = stats.rows_while_active()  # a channel's rate over the time it was active
         if args.json:
             print(json.dumps({"channels": rows, "simulator": stats.simulator_counters(), "span_s": round(span, 3)}))
         else:
@@ -206,17 +205,37 @@ def cmd_foxglove(args) -> int:
     import foxglove
 
     from fgrl.logs.foxglove_bus import FoxgloveBus
+    from fgrl.logs.ws_subprotocol import LEGACY, SDK, SubprotocolFrontDoor
 
     context = foxglove.Context()
-    server = foxglove.start_server(name="fgrl", host=args.host, port=args.port, context=context)
+    # The SDK's server on a private port; the front door on the public one serves viewers of
+    # either subprotocol name (fgrl.logs.ws_subprotocol says why).
+    server = foxglove.start_server(name="fgrl", host="127.0.0.1", port=0, context=context)
+
+    def viewer(subprotocol: str) -> None:
+        print(f"fgrl-log: a viewer connected ({subprotocol})", file=sys.stderr, flush=True)
+
+    door = SubprotocolFrontDoor(args.host, args.port, server.port, on_viewer=viewer)
+    try:
+        port = door.start()
+    except OSError as exc:
+        server.stop()
+        print(f"fgrl-log: error: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
     bus = FoxgloveBus(context)
-    print(f"Foxglove: open ws://{args.host}:{server.port} (Open connection > Foxglove WebSocket)", file=sys.stderr)
+    print(
+        f"Foxglove: open ws://{args.host}:{port} (Open connection > Foxglove WebSocket; "
+        f"subprotocol {SDK} or {LEGACY})",
+        file=sys.stderr,
+        flush=True,
+    )
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         live(args.lcm_url, ".*", lambda channel, data, t: bus.handle(channel, data), args.duration)
     except KeyboardInterrupt:
         pass
     finally:
+        door.stop()
         server.stop()
     return 0
 

@@ -16,6 +16,8 @@ class ChannelRecord:
     bytes: int = 0
     decode_errors: int = 0
     recent: deque = field(default_factory=deque)  # receive times [s] within the rate window
+    first: float | None = None  # [s], the channel's first message
+    last: float | None = None  # [s], and its last
 
 
 class BusStats:
@@ -31,6 +33,8 @@ class BusStats:
         rec.messages += 1
         rec.bytes += len(data)
         rec.recent.append(t)
+        rec.first = t if rec.first is None else rec.first
+        rec.last = t
         if channel == SELF_TEST_CHANNEL:
             rec.type = "lcm self-test"
             return
@@ -52,6 +56,21 @@ class BusStats:
             out.append({
                 "channel": name, "type": rec.type, "messages": rec.messages,
                 "rate_hz": round(len(rec.recent) / self.window_s, 1),
+                "mean_bytes": round(rec.bytes / rec.messages, 1), "decode_errors": rec.decode_errors,
+            })  # fmt: skip
+        return out
+
+    def rows_while_active(self) -> list[dict]:
+        """For a whole log: each channel's rate over the time it was active (its first message to
+        its last), not over the log's span; a channel that spoke once has no rate (0)."""
+        out = []
+        for name in sorted(self.channels):
+            rec = self.channels[name]
+            active = (rec.last - rec.first) if rec.messages > 1 else 0.0
+            out.append({
+                "channel": name, "type": rec.type, "messages": rec.messages,
+                "rate_hz": round((rec.messages - 1) / active, 1) if active > 0 else 0.0,
+                "active_s": round(active, 3),
                 "mean_bytes": round(rec.bytes / rec.messages, 1), "decode_errors": rec.decode_errors,
             })  # fmt: skip
         return out
