@@ -140,13 +140,15 @@ class Lds01Emulator(threading.Thread):
             b"\xfa\xff" + bytes(40),
             b"\x00\x01\x02",
             lds.lds01_packet(3, [1] * 6)[:20],
-            bytes(damaged),
-        ]  # wrong sync, noise, truncated, a bad checksum
+        ]  # wrong sync, noise, truncated
         k = 0
         while self.running:
             if not self.paused:
                 try:
-                    os.write(self.port.master, self.revolution() + junk[k % len(junk)])
+                    # A packet that fails its checksum once in ten turns: it costs the next turn (dropped
+                    # whole), a gap of two periods, the scan timeout's own length.
+                    bad = bytes(damaged) if k % 10 == 9 else b""
+                    os.write(self.port.master, self.revolution() + junk[k % len(junk)] + bad)
                 except OSError:
                     pass
                 k += 1

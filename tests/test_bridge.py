@@ -7,6 +7,7 @@ and LCM stay inside it.
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 
@@ -108,6 +109,9 @@ def test_serial_bridge_against_lds01_and_opencr_emulators(lcm_bus, tmp_path):
         assert wait_for(lambda: len(bus.scans) > n + 1, 20, step=lambda: bus.pump(0.1)), log.read_text()
         text = log.read_text()
         assert "lidar_bad_sync" in text and bridge.alive()
+        # The emulator's packet that fails its checksum reads 0.3 m (to the robot's front right): never seen.
+        assert wait_for(lambda: re.search(r"lidar_bad_checksum [1-9]", log.read_text()) is not None, 10)
+        assert all(min(scan.ranges) >= 0.8 - 1e-6 for scan in bus.scans)
     finally:
         assert bridge.stop() == 0
         lidar.running = opencr.running = False

@@ -281,10 +281,6 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
     bad_values = (
         ("--mirror-augmentation", "1.5"),
         ("--velocity-augmentation", "-0.1"),
-        ("--greedy-every", "-1"),
-        ("--greedy-patience", "-1"),
-        ("--heading-potential", "-1"),
-        ("--geodesic-clearance", "-0.1"),
         ("--rays-per-beam", "0"),
         ("--n-step", "0"),
         ("--updates-per-step", "0"),
@@ -623,21 +619,14 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
         obs = np.full(28, 0.5, dtype=np.float32)
         buffer.add(obs, np.zeros(2, np.float32), float(i), obs + 0.1, 0.99)
     fake = SimpleNamespace(
-        config=AgentConfig(
-            td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=True, mirror_augmentation=0.0)
-        ),  # fmt: skip
+        config=AgentConfig(td3=TD3Config(velocity_augmentation=1.0, mirror_augmentation=0.0)),
         buffer=buffer,
         env=SimpleNamespace(task=TaskConfig()),
         rng=np.random.default_rng(0),
     )
     obs, _, _, next_obs, _ = Learner.sample(fake, 32, torch.device("cpu"))
-    assert torch.all(obs[:, :26] == 0.5) and torch.all(next_obs == 0.6)  # ranges, goal and next state untouched
-    v, w = obs[:, 26], obs[:, 27]
-    assert torch.all((0 <= v) & (v <= 1)) and torch.all((-1 <= w) & (w <= 1)) and v.std() > 0.1 and w.std() > 0.2
-    fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=1.0, velocity_augmentation_turn=False,
-                                            mirror_augmentation=0.0))  # fmt: skip
-    obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
-    assert torch.all(obs[:, :26] == 0.5) and torch.all(obs[:, 27] == 0.5)  # the observed turn rate stays
+    assert torch.all(next_obs == 0.6)  # the next state untouched
+    assert torch.all(obs[:, :26] == 0.5) and torch.all(obs[:, 27] == 0.5)  # ranges, goal, the observed turn rate
     assert torch.all((0 <= obs[:, 26]) & (obs[:, 26] <= 1)) and obs[:, 26].std() > 0.1
     fake.config = AgentConfig(td3=TD3Config(velocity_augmentation=0.0, mirror_augmentation=0.0))
     obs, *_ = Learner.sample(fake, 32, torch.device("cpu"))
@@ -682,22 +671,15 @@ class _ScriptedEnv:
 
 
 @pytest.mark.parametrize(
-    "per_decision, step_cost, correction, expected_reward, expected_discount",
+    "per_decision, expected_reward, expected_discount",
     [
-        (False, 0.0, False, 1.0 + 0.5 + 0.25, 0.125),  # gamma per scan: 1 + g + g^2, bootstrap g^3
-        (True, 0.0, False, 3.0, 0.5),  # gamma per decision: the three scans add up, bootstrap g
-        (False, 0.5, False, 0.5 * (1.0 + 0.5 + 0.25), 0.125),  # the learner's cost comes off every scan
-        # progress_discount_correction: + mu (1 - discount) d', d' = 0.3 m after the first decision
-        (True, 0.0, True, 3.0 + 500 * (1 - 0.5) * 0.3, 0.5),
-        (False, 0.0, True, 1.75 + 500 * (1 - 0.125) * 0.3, 0.125),
+        (False, 1.0 + 0.5 + 0.25, 0.125),  # gamma per scan: 1 + g + g^2, bootstrap g^3
+        (True, 3.0, 0.5),  # gamma per decision: the three scans add up, bootstrap g
     ],
 )
-def test_a_decision_of_three_scans_is_one_transition(
-    per_decision, step_cost, correction, expected_reward, expected_discount
-):
+def test_a_decision_of_three_scans_is_one_transition(per_decision, expected_reward, expected_discount):
     td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
-                    discount_per_decision=per_decision, step_cost=step_cost,
-                    progress_discount_correction=correction)  # fmt: skip
+                    discount_per_decision=per_decision)  # fmt: skip
     learner = Learner(_ScriptedEnv(scans=6, decision_steps=3), AgentConfig(td3=td3), None)
     record = learner.run_episode()
     assert record["steps"] == 6 and record["outcome"] == "timeout" and learner.buffer.size == 2
@@ -705,57 +687,6 @@ def test_a_decision_of_three_scans_is_one_transition(
     assert learner.buffer.data["reward"][0, 0] == pytest.approx(expected_reward)
     assert learner.buffer.data["discount"][0, 0] == pytest.approx(expected_discount)
     assert learner.buffer.data["next_obs"][0, 0] == pytest.approx(0.03)  # the third scan's observation
-
-
-class _TrackEnv(_ScriptedEnv):
-    """A scripted track past a disc between the start and the goal (no simulator): each scan moves
-    the robot to the next point and pays eq. 7's straight-line progress."""
-
-    def __init__(self, track, decision_steps: int = 3) -> None:
-        from fgrl.scenarios.generator import Layout, PlacedObstacle
-        from fgrl.world import Arena
-
-        super().__init__(scans=len(track) - 1, decision_steps=decision_steps)
-        t = np.linspace(0.0, 2 * math.pi, 256, endpoint=False)
-        ring = np.stack([5.0 + 0.5 * np.cos(t), 5.0 + 0.5 * np.sin(t)], axis=1)
-        disc = PlacedObstacle("cylinder", 5.0, 5.0, 0.0, 1.0, 1.0, (ring,), (5.0, 5.0, 0.5))
-        self.layout = Layout("t", 0, 0, 0, (*track[0], 0.0), (8.0, 5.0), (disc,), Arena(), 1)
-        self.track = track
-
-    def _at(self, k):
-        x, y = self.track[k]
-        return {"x": x, "y": y, "distance": math.dist((x, y), self.layout.goal)}
-
-    def reset(self, options=None):
-        obs, info = super().reset(options)
-        return obs, info | self._at(0)
-
-    def step_wait(self):
-        before = self._steps
-        obs, _, terminated, truncated, info = super().step_wait()
-        then, now = self._at(before), self._at(self._steps)
-        paid = self.reward_config.mu * (then["distance"] - now["distance"])
-        return obs, paid, terminated, truncated, info | now
-
-
-def test_geodesic_progress_pays_the_way_round_where_eq_7_charges_it():
-    from fgrl.scenarios.detour import DistanceField
-
-    # From behind the disc, first sideways (further from the goal in a straight line), then on.
-    track = [(2.0, 5.0), (2.0, 5.2), (2.0, 5.4), (2.0, 5.6), (2.5, 5.6), (3.0, 5.6), (3.5, 5.7)]
-    base = dict(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0)
-    rewards = {}
-    for geodesic in (False, True):
-        learner = Learner(_TrackEnv(track), AgentConfig(td3=TD3Config(**base, geodesic_progress=geodesic)), None)
-        record = learner.run_episode()
-        assert record["return"] == pytest.approx(500 * (6.0 - math.dist(track[-1], (8.0, 5.0))), abs=1e-3)
-        rewards[geodesic] = learner.buffer.data["reward"][:2, 0].tolist()
-    way = DistanceField(_TrackEnv(track).layout, TaskConfig().collision_distance)
-    straight = [500 * (math.dist(a, (8.0, 5.0)) - math.dist(b, (8.0, 5.0))) for a, b in [track[0:4:3], track[3:7:3]]]
-    assert rewards[False] == pytest.approx(straight, abs=1e-3)  # eq. 7: the sideways decision costs
-    along = [500 * (way(*a) - way(*b)) for a, b in [track[0:4:3], track[3:7:3]]]
-    assert rewards[True] == pytest.approx(along, abs=1e-3)
-    assert rewards[False][0] < 0 < rewards[True][0]  # along the way round it earns
 
 
 def test_a_scan_lost_inside_a_decision_ends_the_decision_on_time_and_counts_its_step():
@@ -869,50 +800,43 @@ def test_mirror_augmentation_mirrors_the_chosen_rows_only():
     assert all(torch.equal(x, y) for x, y in zip(twice, (obs, action, next_obs), strict=True))
 
 
-@pytest.mark.parametrize(
-    "penalty,heading,layer_norm", [(0.0, None, False), (0.01, None, False), (0.0, 25, False), (0.01, None, True)]
-)
-def test_hand_written_gradients_are_autograds(penalty, heading, layer_norm):
-    """fgrl.nav.gradients against autograd on the same networks and batch: both losses and
-    every parameter's gradient (not the weights after Adam, which forgives a scaled gradient)."""
-    from fgrl.nav.gradients import actor_loss_and_grads, critic_loss_and_grads
-    from fgrl.nav.networks import heading_features
-
-    td3 = TD3(28, 2, TD3Config(critic_layer_norm=layer_norm), heading_index=heading)
+def test_the_update_fits_a_fixed_batch_and_the_actors_step_leaves_the_critic_alone():
+    """Autograd's TD3 update: the critics' loss on a fixed batch falls; the actor's loss (-Q1 of
+    its own action) falls; an actor step changes no critic weight and leaves it no gradient."""
+    td3 = TD3(28, 2, TD3Config(policy_delay=1, tau=0.0, policy_noise=0.0))
     gen = torch.Generator().manual_seed(5)
-    obs, action = torch.rand(64, 28, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1
-    y = torch.randn(64, 1, generator=gen)
+    batch = (torch.rand(64, 28, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1,
+             torch.randn(64, 1, generator=gen), torch.rand(64, 28, generator=gen), torch.zeros(64, 1))  # fmt: skip
+    obs, action, reward = batch[:3]
 
-    def grads(module):
-        out = {k: p.grad.clone() for k, p in module.named_parameters()}
-        for p in module.parameters():
-            p.grad = None
-        return out
+    def critic_loss():
+        with torch.no_grad():
+            return float((td3.critic(obs, action) - reward).pow(2).mean(dim=(1, 2)).sum())
 
-    loss = critic_loss_and_grads(td3.critic, torch.cat([heading_features(obs, heading), action], -1), y)
-    ours = grads(td3.critic)
-    reference_loss = (td3.critic(obs, action) - y).pow(2).mean(dim=(1, 2)).sum()
-    reference_loss.backward()
-    assert torch.allclose(loss, reference_loss)
-    for k, g in grads(td3.critic).items():
-        assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k
+    def actor_loss():
+        with torch.no_grad():
+            return float(-td3.critic.q1(obs, td3.actor(obs)).mean())
 
-    loss = actor_loss_and_grads(td3.actor, td3.critic, obs, penalty)
-    ours = grads(td3.actor)
-    assert all(p.grad is None for p in td3.critic.parameters())  # the actor's step leaves the critic alone
-    pre = td3.actor.preactivation(obs)
-    reference_loss = -td3.critic.q1(obs, torch.tanh(pre)).mean() + penalty * pre.pow(2).mean()
-    reference_loss.backward()
-    assert torch.allclose(loss, reference_loss)
-    for k, g in grads(td3.actor).items():
-        assert torch.allclose(ours[k], g, rtol=1e-4, atol=1e-7), k
+    before = critic_loss()
+    for _ in range(50):
+        td3.update(*batch)
+    assert critic_loss() < 0.5 * before  # y = reward: discount 0, a regression the critics fit
+    start = actor_loss()
+    # From here on the critic's gradients are counted as they accumulate: the critics' own step
+    # gives each one, an actor step must give none (backward(inputs=actor)).
+    counts = [0] * len(list(td3.critic.parameters()))
+    for k, param in enumerate(td3.critic.parameters()):
+        param.register_post_accumulate_grad_hook(lambda _, k=k: counts.__setitem__(k, counts[k] + 1))
+    for _ in range(20):
+        td3.update(*batch)  # policy_delay 1: a critic step and an actor step each
+    assert counts == [20] * len(counts)
+    assert actor_loss() < start  # the actor climbed Q1
 
 
-@pytest.mark.parametrize("heading", [None, 25])
-def test_acting_in_numpy_is_the_actor_and_follows_its_updates(heading):
-    """TD3.act reads the actor's own weights (numpy views): the same action as the torch
-    forward, before and after an update has changed them in place, and after a load."""
-    td3 = TD3(28, 2, TD3Config(policy_delay=1), heading_index=heading)
+def test_acting_is_the_actor_and_follows_its_updates():
+    """TD3.act: the same action as the actor's forward, before and after an update has changed
+    its weights, and after a load."""
+    td3 = TD3(28, 2, TD3Config(policy_delay=1))
     obs = np.linspace(-0.9, 0.9, 28, dtype=np.float32)
 
     def forward():
@@ -930,94 +854,16 @@ def test_acting_in_numpy_is_the_actor_and_follows_its_updates(heading):
     after = td3.act(obs)
     assert np.abs(after - before).max() > 1e-4  # the update moved the actor, and act sees it
     np.testing.assert_allclose(after, forward(), atol=1e-6)
-    other = TD3(28, 2, TD3Config(), heading_index=heading, seed=7)
+    other = TD3(28, 2, TD3Config(), seed=7)
     other.load_state_dict(td3.state_dict())
     np.testing.assert_allclose(other.act(obs), after, atol=1e-6)
 
 
 def test_a_learner_holds_numpys_blas_to_its_threads_as_it_does_torch():
-    """Acting is a numpy product: without the limit OpenBLAS would spread it over every core,
-    beside the other agents' processes."""
+    """The replay's augmentation draws run in numpy: without the limit OpenBLAS would spread work
+    over every core, beside the other agents' processes."""
     from threadpoolctl import threadpool_info
 
     Learner(_ScriptedEnv(scans=3, decision_steps=3), AgentConfig(), None)
     blas = [pool for pool in threadpool_info() if pool["user_api"] == "blas"]
     assert blas and all(pool["num_threads"] == 1 for pool in blas)
-
-
-def test_heading_potential_adds_k_times_abs_h_minus_discounted_abs_h_next():
-    from types import SimpleNamespace
-
-    from fgrl.nav.replay import ReplayBuffer
-
-    buffer = ReplayBuffer(8, 28, 2, seed=0)
-    obs, next_obs = np.zeros(28, np.float32), np.zeros(28, np.float32)
-    obs[25], next_obs[25] = -0.5, 0.25  # heading offsets / pi
-    buffer.add(obs, np.zeros(2, np.float32), 1.0, next_obs, 0.9)
-    buffer.add(obs, np.zeros(2, np.float32), 1.0, next_obs, 0.0)  # terminal: Phi(s') = 0
-    fake = SimpleNamespace(
-        config=AgentConfig(td3=TD3Config(heading_potential=2.0, mirror_augmentation=1.0, velocity_augmentation=0.0)),
-        buffer=buffer,
-        env=SimpleNamespace(task=TaskConfig()),
-        rng=np.random.default_rng(0),
-    )
-    _, _, reward, _, discount = Learner.sample(fake, 64, torch.device("cpu"))
-    expected = 1.0 + 2.0 * (0.5 - discount * 0.25)  # the mirror flips h's sign, not |h|
-    assert torch.allclose(reward, expected)
-    assert (discount == 0).any() and torch.isclose(discount, torch.tensor(0.9)).any()
-
-
-def test_heading_features_make_behind_left_and_behind_right_neighbours(tmp_path):
-    from fgrl.federated.aggregator import save_global_policy
-    from fgrl.nav.networks import Actor, heading_features
-    from fgrl.nav.policy import save_policy
-
-    obs = torch.zeros(2, 28)
-    obs[:, 25] = torch.tensor([0.999, -0.999])  # the goal just left and just right of behind
-    f = heading_features(obs, 25)
-    assert f.shape == (2, 29) and torch.allclose(f[0, 26:28], f[1, 26:28])  # v, w moved by nothing
-    assert (f[0] - f[1]).abs().max() < 0.01  # neighbours (as the raw input they are 2 apart)
-    assert torch.allclose(f[:, 28], torch.tensor([-1.0, -1.0]), atol=1e-4)  # cos(pi h)
-    # an actor with them survives the policy file and the aggregator's global policy
-    actor = Actor(28, 2, (16,), heading_index=25)
-    x = torch.rand(5, 28) * 2 - 1
-    save_policy(tmp_path / "p.pt", actor, TaskConfig(), (16,))
-    assert torch.allclose(load_policy(tmp_path / "p.pt").actor(x), actor(x))
-    model = {f"actor.{k}": v for k, v in actor.state_dict().items()}
-    save_global_policy(tmp_path / "g.pt", model)
-    assert torch.allclose(load_policy(tmp_path / "g.pt").actor(x), actor(x))
-
-
-def test_a_noise_free_episode_gets_its_noise_back_after_greedy_patience_decisions_without_progress():
-    """The scripted env's goal distance only grows (obs[24] = scans / 100): the first three
-    decisions are the actor's own, every later one has exploration noise on it."""
-    td3 = TD3Config(warmup_steps=0, greedy_every=1, greedy_patience=3, batch_size=10**6)  # no updates
-    env = _ScriptedEnv(scans=30, decision_steps=3)
-    actions = []
-    env.step_async = lambda a, hold_steps=1, f=env.step_async: (actions.append(np.array(a)), f(a, hold_steps))
-    learner = Learner(env, AgentConfig(td3=td3), None)
-    learner.run_episode()
-    greedy = [learner.td3.act(np.full(28, 3 * k / 100, dtype=np.float32)) for k in range(len(actions))]
-    same = [bool(np.allclose(a, np.clip(g, -1, 1))) for a, g in zip(actions, greedy, strict=True)]
-    assert same[:3] == [True, True, True] and not any(same[3:]) and len(same) == 10
-
-
-def test_a_detour_curriculum_plays_layouts_whose_way_goes_round_the_same_after_a_resume():
-    from fgrl.nav.agent import CURRICULUM_STREAM
-    from fgrl.scenarios import LayoutGenerator, resolve
-    from fgrl.scenarios.detour import detour_ratio
-
-    env = _ScriptedEnv(scans=3, decision_steps=3)
-    env.scenario = resolve("env4")
-    env.layouts = LayoutGenerator(env.scenario, seed=5)
-
-    def learner(fraction):
-        return Learner(env, AgentConfig(seed=5, td3=TD3Config(detour_curriculum=fraction)), None)
-
-    assert [learner(0.0).layout_index(e) for e in range(6)] == list(range(6))  # off: each episode its own
-    every = [learner(1.0).layout_index(e) for e in range(3)]
-    assert all(i >= CURRICULUM_STREAM for i in every) and len(set(every)) == 3
-    assert all(detour_ratio(env.layouts.layout(i), env.scenario.path_clearance) >= 1.2 for i in every)
-    half = [learner(0.5).layout_index(e) for e in range(24)]
-    assert 5 <= sum(i >= CURRICULUM_STREAM for i in half) <= 19  # about half, drawn per episode
-    assert half == [learner(0.5).layout_index(e) for e in range(24)]  # a fresh learner (a resume): the same

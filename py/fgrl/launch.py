@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FLAGS",
         help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' or, for "
-        "one flag alone, --agent-args=--critic-layer-norm (those of fgrl-agent --help that set TD3, and "
+        "one flag alone, --agent-args=--no-discount-per-decision (those of fgrl-agent --help that set TD3, and "
         "--history, --history-stride); "
         "recorded in config.json, and a resumed run keeps its own (default: the TD3 defaults)",
     )

@@ -81,7 +81,7 @@ class _RecordProducts(TorchDispatchMode):
 
 def _bench_td3(config: TD3Config) -> tuple[TD3, tuple]:
     task = TaskConfig()
-    td3 = TD3(task.observation_size, 2, config, heading_index=task.heading_index if config.heading_features else None)
+    td3 = TD3(task.observation_size, 2, config)
     b, n_obs = config.batch_size, task.observation_size
     batch = (
         torch.randn(b, n_obs),

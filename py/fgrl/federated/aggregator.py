@@ -239,10 +239,7 @@ def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
     layers = sorted(int(k.split(".")[1]) for k in weights if k.endswith(".weight"))
     shapes = [tuple(weights[f"net.{i}.weight"].shape) for i in layers]  # (out, in) per layer
     task = task or TaskConfig()
-    # The model carries weights only: an actor with heading features has one input more
-    # than the observation (fgrl.nav.networks.heading_features).
-    heading = task.heading_index if shapes[0][1] == task.observation_size + 1 else None
-    actor = Actor(shapes[0][1] - (heading is not None), shapes[-1][0], tuple(out for out, _ in shapes[:-1]), heading)
+    actor = Actor(shapes[0][1], shapes[-1][0], tuple(out for out, _ in shapes[:-1]))
     actor.load_state_dict(weights)
     save_policy(path, actor, task, tuple(out for out, _ in shapes[:-1]), **meta)
 

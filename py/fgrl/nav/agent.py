@@ -11,7 +11,6 @@ import argparse
 import csv
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -26,19 +25,11 @@ from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
 from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
-from fgrl.nav.observation import goal_distance
 from fgrl.nav.outcomes import ABORTED
 from fgrl.nav.policy import save_policy, task_from_dict
 from fgrl.nav.replay import ReplayBuffer
 from fgrl.nav.td3 import TD3
-from fgrl.scenarios.detour import DistanceField, detour_ratio
 from fgrl.simclient import SimulatorSilent
-
-CURRICULUM_STREAM = 10**9
-"""Layouts of detour_curriculum start at this index of a scenario's stream, past any training's."""
-CURRICULUM_TRIES = 300
-"""Draws a curriculum episode looks through for a detour layout (env1's 3% among them: 1 in 10**4
-finds none and plays its own)."""
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 
@@ -54,15 +45,11 @@ class Learner:
         # The checkpoint records the task the env really runs (its TaskConfig, not the default).
         self.env, self.config, self.run_dir = env, dataclasses.replace(config, task=env.task), run_dir
         torch.set_num_threads(config.threads)
-        # numpy's BLAS too: acting is a numpy product (TD3.act), and OpenBLAS would otherwise
-        # hand it to a worker thread per core, beside the other agents' processes.
+        # numpy's BLAS too (the replay's augmentation draws): OpenBLAS would otherwise hand work to
+        # a worker thread per core, beside the other agents' processes.
         threadpool_limits(config.threads, user_api="blas")
         obs_dim = env.observation_space.shape[0]
-        heading = env.task.heading_index if config.td3.heading_features else None
-        self.td3 = TD3(
-            obs_dim, 2, config.td3, device=config.device, seed=config.seed, init_seed=config.init_seed,
-            heading_index=heading,
-        )  # fmt: skip
+        self.td3 = TD3(obs_dim, 2, config.td3, device=config.device, seed=config.seed, init_seed=config.init_seed)
         self.buffer = ReplayBuffer(
             config.td3.buffer_size,
             obs_dim,
@@ -72,8 +59,6 @@ class Learner:
         )
         self.rng = np.random.default_rng(config.seed + 2)
         self._last_noise = np.zeros(2)
-        self._held_action: np.ndarray | None = None
-        self._held_steps = 0
         self.episode = 0  # episodes completed
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
@@ -166,21 +151,9 @@ class Learner:
             if c.noise_correlation > 0.0:  # a random walk of actions around the middle
                 return np.clip(self._noise(0.6), -1.0, 1.0).astype(np.float32)
             return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
-        if explore and self._held_steps > 0:
-            self._held_steps -= 1
-            return self._held_action
-        if explore and c.hold_probability > 0.0 and self.rng.random() < c.hold_probability:
-            low, high = c.hold_steps
-            self._held_steps = int(self.rng.integers(low, high + 1)) - 1
-            self._held_action = self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
-            return self._held_action
         a = self.td3.act(obs)
         if explore:
-            std = c.exploration_noise
-            if c.exploration_noise_final is not None:
-                done = min(1.0, self.episode / max(1, self.config.episodes))
-                std = c.exploration_noise + (c.exploration_noise_final - c.exploration_noise) * done
-            a = a + self._noise(std)
+            a = a + self._noise(c.exploration_noise)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def _store(self, pending: list, next_obs: np.ndarray, *, terminal: bool, flush: bool) -> None:
@@ -206,47 +179,26 @@ class Learner:
         if self.config.td3.mirror_augmentation > 0.0:
             rows = torch.from_numpy(self.rng.random(batch) < self.config.td3.mirror_augmentation).to(obs.device)
             obs, action, next_obs = mirror_some(obs, action, next_obs, rows, beams)
-        k = self.config.td3.heading_potential
-        if k > 0.0:  # potential -k|h|: F = gamma^n Phi(s') - Phi(s), and the stored discount is gamma^n or 0
-            h, h_next = obs[:, beams + 1 : beams + 2].abs(), next_obs[:, beams + 1 : beams + 2].abs()
-            reward = reward + k * (h - discount * h_next)
         p = self.config.td3.velocity_augmentation
         if p > 0.0:
             n = int(round(p * batch))
-            width = 2 if self.config.td3.velocity_augmentation_turn else 1  # (v, w) or v alone
             frames = self.env.task.history  # each frame's velocity: a past one predicts the action too
-            draw = self.rng.uniform((0.0, -1.0)[:width] * frames, (1.0, 1.0)[:width] * frames, size=(n, width * frames))
+            draw = self.rng.uniform(0.0, 1.0, size=(n, frames))
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
             # In place, through a view of one row per frame: obs is this batch's own contiguous tensor
             # (a fresh gather from the buffer, or mirror_some's).
             per_frame = obs.view(batch, frames, self.env.task.frame_size)
-            per_frame[rows, :, beams + 2 : beams + 2 + width] = torch.from_numpy(
-                draw.astype(np.float32).reshape(n, frames, width)
+            per_frame[rows, :, beams + 2 : beams + 3] = torch.from_numpy(
+                draw.astype(np.float32).reshape(n, frames, 1)
             ).to(obs.device)
         return obs, action, reward, next_obs, discount
 
-    def layout_index(self, episode: int) -> int:
-        """The layout training episode `episode` plays: its own, or with detour_curriculum one whose
-        way goes round (the same for the same seed and episode, after a resume too)."""
-        c = self.config.td3
-        if c.detour_curriculum <= 0.0:
-            return episode
-        rng = np.random.default_rng([self.config.seed, episode, CURRICULUM_STREAM])
-        if rng.random() >= c.detour_curriculum:
-            return episode
-        clearance = self.env.scenario.path_clearance
-        for k in range(CURRICULUM_TRIES):
-            index = CURRICULUM_STREAM + episode * CURRICULUM_TRIES + k
-            if c.detour_curriculum_ratio <= detour_ratio(self.env.layouts.layout(index), clearance) < math.inf:
-                return index
-        return episode
-
     def run_episode(self) -> dict:
-        """One training episode on layout layout_index(self.episode); returns its record. If the
-        simulator falls silent the record's outcome is ABORTED and self.episode stays."""
+        """One training episode on layout self.episode of the scenario's stream; returns its record.
+        If the simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         c = self.config.td3
         t0 = time.monotonic()
-        layout = self.layout_index(self.episode)
+        layout = self.episode
         try:
             return self._episode(c, t0, layout)
         except SimulatorSilent:
@@ -259,24 +211,13 @@ class Learner:
 
     def _episode(self, c, t0: float, layout: int) -> dict:
         obs, info = self.env.reset(options={"layout": layout})
-        self._held_steps = 0
         ret, outcome = 0.0, None
         device = self.td3.device
         pending: list = []  # the decisions not yet in the buffer (see _store)
         hold = self.env.task.decision_steps
         per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
-        greedy = c.greedy_every > 0 and self.episode % c.greedy_every == c.greedy_every - 1
-        explore = not (greedy and self.total_steps >= c.warmup_steps)
-        nearest, stalled = math.inf, 0  # greedy_patience: the best goal distance so far, decisions since
-        clearance = c.geodesic_clearance or self.env.task.collision_distance
-        way = DistanceField(self.env.layout, clearance) if c.geodesic_progress else None
-        progress_from = (way(info["x"], info["y"]), info["distance"]) if way else None  # (D, d) [m]
         while outcome is None:
-            if not explore and c.greedy_patience > 0:
-                distance = goal_distance(obs, self.env.task)
-                nearest, stalled = (distance, 0) if distance < nearest - 0.1 else (nearest, stalled + 1)
-                explore = stalled >= c.greedy_patience
-            a = self.action(obs, explore=explore)
+            a = self.action(obs, explore=True)
             reward, g = 0.0, 1.0  # this decision's discounted reward and gamma^scans
             # One command holds for the whole decision, and the previous decision's updates run
             # while the simulator computes its steps (fgrl-bench train: env_step_overhead).
@@ -286,7 +227,7 @@ class Learner:
                     self.td3.update(*self.sample(c.batch_size, device))
             for result in held_steps(self.env):
                 _, r, _, _, step_info = result
-                reward += g * (r - c.step_cost) * c.reward_scale
+                reward += g * r * c.reward_scale
                 ret += r
                 # by the simulator's count: 2 where an observation inside the hold was lost
                 g *= per_scan_gamma ** step_info["stepped"]
@@ -294,14 +235,6 @@ class Learner:
             next_obs, _, terminated, truncated, _ = result  # the decision's last step
             if c.discount_per_decision:
                 g = c.gamma
-            if c.progress_discount_correction:
-                mu = self.env.reward_config.mu
-                reward += mu * (1.0 - g) * goal_distance(next_obs, self.env.task) * c.reward_scale
-            if way:  # the env paid mu (d - d') over the decision; it is owed mu (D - D')
-                reached = (way(step_info["x"], step_info["y"]), step_info["distance"])
-                along, straight = progress_from[0] - reached[0], progress_from[1] - reached[1]
-                reward += self.env.reward_config.mu * (along - straight) * c.reward_scale
-                progress_from = reached
             pending.append((obs, a, reward, g))
             self._store(pending, next_obs, terminal=terminated, flush=terminated or truncated)
             obs = next_obs
@@ -509,25 +442,12 @@ TD3_FLAGS = (
     ("exploration_noise", float, "action noise std"),
     ("reward_scale", float, "learner's reward scale"),
     ("noise_correlation", float, "AR(1) noise correlation"),
-    ("hold_probability", float, "per-step chance to start holding a random action (0: off)"),
     ("velocity_augmentation", float, "fraction of replayed observations whose observed v is redrawn (0: none)"),
-    ("velocity_augmentation_turn", bool, "velocity augmentation redraws the observed w too (else v alone)"),
     ("mirror_augmentation", float, "fraction of replayed transitions mirrored left for right (0: none)"),
-    ("heading_features", bool, "the networks take the goal's heading offset as its sine and cosine"),
-    ("heading_potential", float, "learner's potential-based shaping k (|h| - gamma^n |h'|) (0: off)"),
-    ("greedy_every", int, "every k-th training episode without noise (0: none)"),
-    ("greedy_patience", int, "decisions without progress before a noise-free episode gets noise back (0: never)"),
     ("n_step", int, "n-step returns (1: plain TD3)"),
     ("updates_per_step", int, "TD3 updates per policy decision"),
     ("discount_per_decision", bool, "apply gamma once per decision instead of once per scan"),
-    ("step_cost", float, "learner's cost per scan (0: off)"),
-    ("critic_layer_norm", bool, "normalise the critics' hidden layers (LayerNorm without gain or bias)"),
     ("preactivation_penalty", float, "weight of the actor's squared pre-tanh output in its loss (0: off)"),
-    ("progress_discount_correction", bool, "learner adds mu (1 - gamma) d' to each decision's reward"),
-    ("geodesic_progress", bool, "learner's progress reward along the shortest way round obstacles (not straight)"),
-    ("geodesic_clearance", float, "clearance of those ways from obstacles [m] (0: the collision distance)"),
-    ("detour_curriculum", float, "fraction of training episodes on layouts whose way goes round (0: off)"),
-    ("detour_curriculum_ratio", float, "the least detour of those layouts"),
 )
 
 
@@ -564,12 +484,6 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=getattr(t, name), help=text)
         else:
             p.add_argument(flag, type=kind, default=getattr(t, name), help=text)
-    p.add_argument(
-        "--final-noise",
-        type=float,
-        default=None,
-        help="noise std at the end, reached by a linear decay (default: constant noise)",
-    )
     p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's)")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
@@ -621,13 +535,11 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
         return f"--episodes, --eval-episodes must be >= 0, {', '.join(at_least_one)} >= 1"
     if not 1 <= args.rays_per_beam <= MAX_RAYS_PER_BEAM:
         return f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {args.rays_per_beam}"
-    fractions = {"--mirror-augmentation": args.mirror_augmentation, "--detour-curriculum": args.detour_curriculum}
+    fractions = {"--mirror-augmentation": args.mirror_augmentation}
     fractions["--velocity-augmentation"] = args.velocity_augmentation
     for flag, value in fractions.items():
         if not 0.0 <= value <= 1.0:
             return f"{flag} is a fraction in [0, 1], not {value}"
-    if min(args.greedy_every, args.greedy_patience, args.heading_potential, args.geodesic_clearance) < 0:
-        return "--greedy-every, --greedy-patience, --heading-potential and --geodesic-clearance must be >= 0"
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         return "--device cuda, but torch sees no CUDA device"
     return None
@@ -635,9 +547,9 @@ def arguments_problem(args: argparse.Namespace) -> str | None:
 
 def learner_flags(parser: argparse.ArgumentParser) -> set[str]:
     """The flags of fgrl-agent's parser that set how an agent learns (TD3Config: those of
-    TD3_FLAGS, --no-... included, and --final-noise) and what its policy sees of the past
-    (HISTORY_FLAGS), which fgrl-launch --agent-args passes on."""
-    learning = {name for name, _, _ in TD3_FLAGS} | {"final_noise"} | {_dest(flag) for flag in HISTORY_FLAGS}
+    TD3_FLAGS, --no-... included) and what its policy sees of the past (HISTORY_FLAGS), which
+    fgrl-launch --agent-args passes on."""
+    learning = {name for name, _, _ in TD3_FLAGS} | {_dest(flag) for flag in HISTORY_FLAGS}
     return {flag for action in parser._actions if action.dest in learning for flag in action.option_strings}
 
 
@@ -654,11 +566,7 @@ def main(argv: list[str] | None = None) -> int:
         device=args.device,
         threads=args.threads,
         eval_episodes=args.eval_episodes,
-        td3=dataclasses.replace(
-            TD3Config(),
-            exploration_noise_final=args.final_noise,
-            **{name: getattr(args, name) for name, _, _ in TD3_FLAGS},
-        ),
+        td3=dataclasses.replace(TD3Config(), **{name: getattr(args, name) for name, _, _ in TD3_FLAGS}),
     )
     try:
         task = dataclasses.replace(

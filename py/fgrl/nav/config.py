@@ -113,7 +113,10 @@ class TaskConfig:
 
 @dataclass(frozen=True)
 class TD3Config:
-    """TD3 (Fujimoto et al. 2018) with the paper's learning rate and discount."""
+    """TD3 (Fujimoto et al. 2018) with the paper's learning rate and discount. The variants tried
+    and not kept (heading features, critic layer norm, held random actions, noise-free episodes,
+    a step cost, heading shaping, a discount-corrected or geodesic progress reward, a detour
+    curriculum) left with the redesign; git history and docs/findings.md keep what they gave."""
 
     learning_rate: float = 4e-4
     """Adam step size of actor and critics (paper Table 1)."""
@@ -123,18 +126,8 @@ class TD3Config:
     """Apply gamma once per policy decision (the action-repeat convention of DQN's Atari
     agents: the agent's step is the decision) instead of once per scan: with
     decision_steps 3 the horizon triples. Goes with TaskConfig.reward_per_decision."""
-    heading_features: bool = False
-    """The networks take the goal's heading offset as its sine and cosine (one input more, the
-    observation itself unchanged; fgrl.nav.networks.heading_features): a goal just left of
-    straight behind and one just right of it are neighbours then, not opposite ends of the
-    input range."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of actor and critics."""
-    critic_layer_norm: bool = False
-    """Normalise each hidden layer of the critics over its units before the ReLU (LayerNorm
-    without gain or bias; Ball et al. 2023): a critic's output is then bounded by the norm of
-    its last layer, so its values at actions and states it never saw cannot run off. Off:
-    TD3's plain critics."""
     batch_size: int = 256
     """Transitions per update."""
     tau: float = 0.005
@@ -147,28 +140,10 @@ class TD3Config:
     """Actor and targets update once every this many critic updates."""
     exploration_noise: float = 0.3
     """Std of the Gaussian noise added to actions while training."""
-    exploration_noise_final: float | None = None
-    """If set, the noise std falls linearly to this over the training episodes (None: constant)."""
     noise_correlation: float = 0.95
     """Step-to-step correlation of that noise (a stationary AR(1) Gaussian process, time
     constant about 0.7 s; 0: independent). At 30 steps per second independent noise
     averages out within centimetres; the first probe trainings learned nothing with it."""
-    hold_probability: float = 0.0
-    """Per step, the chance to start holding one uniformly random action for a while
-    (temporally-extended epsilon-greedy, Dabney et al. 2021). Small Gaussian noise never
-    turns a robot around in place. Tried against the greedy freeze (docs/results.md) and
-    not kept as a default. 0: off."""
-    hold_steps: tuple[int, int] = (10, 60)
-    """A held action lasts a uniform number of steps in this range (0.33-2 s at 30 Hz)."""
-    greedy_every: int = 0
-    """Every this many training episodes, one without exploration noise, learned from like the
-    rest: the critic then sees what the greedy policy does (a turn that flips back and forth
-    between two decisions, say, which noise breaks and so hides from the replay). 0: never."""
-    greedy_patience: int = 0
-    """In a noise-free training episode (greedy_every), the decisions without 0.1 m of progress
-    toward the goal after which the noise comes back for the rest of the episode (0: never): the
-    replay gets the greedy policy's own stalls, briefly, and then a noisy way on, where a whole
-    noise-free episode fills it with standing still. 0: off."""
     warmup_steps: int = 2000
     """Uniform random actions for this many steps before the policy acts."""
     buffer_size: int = 500_000
@@ -176,79 +151,28 @@ class TD3Config:
     n_step: int = 5
     """Rewards summed over this many decisions before bootstrapping (n-step returns; 1: plain
     TD3). One decision moves the robot a few centimetres; n of them carry a reward n times
-    further back per update (greedy success 50% -> 66% in env1, docs/results.md)."""
+    further back per update (greedy success in env1 50% -> 66% when it came)."""
     velocity_augmentation: float = 1.0
-    """Fraction of sampled transitions whose observed v (and w, see velocity_augmentation_turn) is
-    replaced by a uniform random one.
+    """Fraction of sampled transitions whose observed v is replaced by a uniform random one.
     The simulator is kinematic: the next state and the reward depend on the action, not on the
     velocity the robot had, so such a transition is as true as the original. Without it,
     correlated exploration teaches the actor to keep doing what it did (the observed
-    velocity predicts the action in the data), and a robot at rest stays at rest."""
-    velocity_augmentation_turn: bool = False
-    """Whether velocity augmentation redraws the observed turn rate w too (default: only v). The
-    observed w is the last decision's turn: a policy that sees it keeps turning the way it
-    turned, where one that cannot flipped left and right between two decisions, standing at
-    its start (the dither; greedy success in env1 92/84/82% -> 98/93/90% for seeds 0/1/2,
-    timeouts in env4 27% -> 6%; docs/results.md, session 5)."""
+    velocity predicts the action in the data), and a robot at rest stays at rest. The observed
+    turn rate w is kept: a policy that sees its last turn keeps turning the way it turned, where
+    one that cannot flips left and right between two decisions (greedy success in env1
+    92/84/82% -> 98/93/90% for seeds 0/1/2 when w was kept)."""
     mirror_augmentation: float = 0.5
     """Fraction of sampled transitions replayed as their mirror image (left for right: beams
     reversed, heading offset and w negated; fgrl.nav.augment), which the symmetric robot,
-    LiDAR and reward make exactly as true. Greedy success in env1 88/82/77% -> 92/84/82%
-    for seeds 0/1/2 (docs/results.md). 0: off."""
+    LiDAR and reward make exactly as true (greedy success in env1 88/82/77% -> 92/84/82% for
+    seeds 0/1/2 when it came). 0: off."""
     updates_per_step: int = 1
     """Gradient updates per policy decision."""
-    step_cost: float = 0.0
-    """Subtracted by the learner from every scan's reward before scaling (the environment's
-    reward, the logged returns and every reported number stay the paper's). Under eq. 4-9
-    standing still is worth 0; with a cost it is worth less than moving on. 0: off."""
     preactivation_penalty: float = 0.1
     """Weight of the mean squared pre-tanh output in the actor's loss. An actor whose output
     sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
     and stays there; the penalty keeps outputs off the tails (greedy success in env1 96/91/87%
-    -> 98/97/92% for seeds 0/1/2, timeouts down and collisions up elsewhere; docs/results.md,
-    session 8). 0: off (plain TD3)."""
-    heading_potential: float = 0.0
-    """Potential-based shaping (Ng, Harada and Russell 1999) by the learner: each replayed
-    transition's reward gets k (|h| - gamma^n |h'|), h the goal's heading offset / pi (scaled
-    units; 0 after a terminal state). Shaping of this form leaves the optimal policy as it is;
-    it makes turning toward the goal the short way pay at once, where the plain critic must
-    tell the two ways round apart from a discount alone. 0: off."""
-    progress_discount_correction: bool = False
-    """The learner adds mu (1 - gamma) d' to each decision's reward, d' the goal distance after it:
-    eq. 7's progress mu (d - d') becomes mu (d - gamma d'), so the discounted sum of the progress
-    rewards over an episode is mu (d_0 - gamma^T d_T) whatever way the robot took. Discounted as it
-    is, eq. 7 also charges mu (1 - gamma) d for every decision spent d from the goal (25 per decision
-    5 m away): a way round an obstacle that first leads away from the goal costs more than the
-    straight line by that alone, and the models fail most where the shortest way is a detour
-    (fgrl-scenario detours). The reward reported stays the paper's. Tried in env4 (docs/results.md,
-    session 11) and not kept: alone it takes the hurry out of eq. 7 and the robots dawdle
-    (timeouts), with --step-cost 10 they crash more; neither solves more detours. Off: plain eq. 7."""
-    geodesic_progress: bool = False
-    """The learner replaces eq. 7's progress mu (d - d') by mu (D - D'), D the length of the shortest
-    way to the goal keeping d_lim from every obstacle (fgrl.scenarios.detour.DistanceField, computed
-    from the layout at each training episode's start: a simulator's privilege, as the geodesic
-    distance of Habitat's PointNav reward is; the policy still sees the straight distance and
-    heading alone, and nothing of it is needed to act). Under eq. 7 a way round an obstacle that
-    first leads away from the goal is paid for with negative progress, and the models fail where
-    layouts ask for such a way (fgrl-scenario detours); under D it earns as any way does that
-    brings the robot nearer along its shortest way. The reward the environment reports, the
-    logged returns and every reported number stay the paper's. Tried (docs/results.md, session 12):
-    TD3-env4 2-4 points up on the mean of env1-env6 in each of three seeds, the federated models
-    level (FGRL two seeds, FL-TD3 one), the detours of 1.5 and more as before; not a default until a three-seed
-    federated record says more. Off: plain eq. 7."""
-    geodesic_clearance: float = 0.0
-    """The clearance [m] the shortest ways of geodesic_progress keep from every obstacle and wall
-    (0: d_lim, where a collision begins). The scenario's path clearance (0.7 m: robot radius + d_lim)
-    is the one every generated layout has a way at, and eq. 5 charges 90 per decision at 0.7 m."""
-    detour_curriculum: float = 0.0
-    """Fraction of training episodes played on a layout whose shortest way to the goal is at least
-    detour_curriculum_ratio times the straight line (fgrl.scenarios.detour, at the scenario's path
-    clearance), drawn from a part of the layout stream no other episode uses; the rest play their
-    own layout as always. Such layouts are 3-20% of a scenario's draws, and where the models fail
-    (docs/results.md, session 11). Tried at 0.5 with geodesic_progress (session 12): level with it
-    alone, the detours as before. 0: off."""
-    detour_curriculum_ratio: float = 1.2
-    """The least detour of detour_curriculum's layouts."""
+    -> 98/97/92% for seeds 0/1/2 when it came). 0: off (plain TD3)."""
     reward_scale: float = 0.01
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the

@@ -50,7 +50,6 @@ def save_policy(
             "format": FORMAT,
             "actor": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
             "hidden": list(hidden),
-            "heading_index": actor.heading_index,
             "observation_size": task.observation_size,
             "action_size": 2,
             "task": dataclasses.asdict(task),
@@ -104,8 +103,12 @@ def load_policy(path: str | Path) -> Policy:
             f"{path}: not a policy file (format {blob.get('format') if isinstance(blob, dict) else None!r})"
         )
     task = task_from_dict(blob["task"])
-    heading = blob.get("heading_index")  # absent in files from before heading features: None
-    actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]), heading)
+    if blob.get("heading_index") is not None:
+        raise PolicyError(
+            f"{path}: its networks take the goal's heading as a sine and cosine (a variant that was not kept); "
+            "this version cannot run it"
+        )
+    actor = Actor(int(blob["observation_size"]), int(blob["action_size"]), tuple(blob["hidden"]))
     try:
         actor.load_state_dict(blob["actor"])
     except RuntimeError as exc:
@@ -117,8 +120,9 @@ def _from_checkpoint(path: Path, blob: dict) -> Policy:
     """The actor of a training checkpoint (fgrl-agent's checkpoint.pt), to evaluate a run in flight."""
     config = blob["config"]
     task = task_from_dict(config["task"])
-    heading = task.heading_index if config["td3"].get("heading_features") else None
-    actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]), heading)
+    if config["td3"].get("heading_features"):
+        raise PolicyError(f"{path}: trained with heading features (a variant that was not kept); this version cannot")
+    actor = Actor(task.observation_size, 2, tuple(config["td3"]["hidden"]))
     try:
         actor.load_state_dict(blob["td3"]["actor"])
     except RuntimeError as exc:

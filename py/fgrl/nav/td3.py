@@ -8,8 +8,7 @@ import numpy as np
 import torch
 
 from fgrl.nav.config import TD3Config
-from fgrl.nav.gradients import actor_layers, actor_loss_and_grads, critic_loss_and_grads
-from fgrl.nav.networks import Actor, TwinCritic, heading_features, heading_features_numpy
+from fgrl.nav.networks import Actor, TwinCritic
 
 
 def _adam(params, lr: float) -> torch.optim.Optimizer:
@@ -31,68 +30,51 @@ class TD3:
         device: str = "cpu",
         seed: int = 0,
         init_seed: int | None = None,
-        heading_index: int | None = None,
     ):
-        """seed: the target-smoothing noise; init_seed (default: seed): the initial weights;
-        heading_index: where the observation holds the goal's heading offset, which the
-        networks then take as its sine and cosine (networks.heading_features); None: as is."""
+        """seed: the target-smoothing noise; init_seed (default: seed): the initial weights."""
         self.config = config
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         torch.manual_seed(seed if init_seed is None else init_seed)
-        self.actor = Actor(obs_dim, act_dim, config.hidden, heading_index).to(self.device)
-        self.critic = TwinCritic(
-            obs_dim, act_dim, config.hidden, heading_index, layer_norm=config.critic_layer_norm
-        ).to(self.device)
+        self.actor = Actor(obs_dim, act_dim, config.hidden).to(self.device)
+        self.critic = TwinCritic(obs_dim, act_dim, config.hidden).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = _adam(self.actor.parameters(), config.learning_rate)
         self.critic_opt = _adam(self.critic.parameters(), config.learning_rate)
+        self._actor_params = list(self.actor.parameters())
         self.updates = 0
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The actor's action for one observation. On the CPU in numpy, on views of the actor's
-        own weights (no copy; the optimiser updates them in place): a matrix-vector product
-        there is one BLAS call, where torch pays its dispatch for each of the ~8 operations,
-        and acting runs once per decision right after an update has evicted the weights from
-        the cache (fgrl-bench train: env_step_overhead; about half the time of the torch path)."""
-        layers = actor_layers(self.actor)  # looked up each time: a loaded state may bring new tensors
-        last = len(layers) - 1
-        if self.device.type == "cpu":
-            x = heading_features_numpy(np.asarray(obs, dtype=np.float32), self.actor.heading_index)
-            for i, (w, b) in enumerate(layers):
-                x = w.detach().numpy() @ x
-                x += b.detach().numpy()
-                if i < last:
-                    np.maximum(x, 0.0, out=x)
-                else:
-                    np.tanh(x, out=x)
-            return x
+        """The actor's action for one observation."""
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        x = heading_features(x, self.actor.heading_index)
-        for i, (w, b) in enumerate(layers):
-            x = torch.addmm(b, x, w.t())
-            x = x.relu_() if i < last else x.tanh_()
-        return x[0].cpu().numpy()
+        return self.actor(x)[0].cpu().numpy()
 
     def update(self, obs, action, reward, next_obs, discount) -> dict[str, float]:
-        """One critic update (and every policy_delay-th an actor and target update). The
-        gradients are written out by hand (fgrl.nav.gradients: what autograd computes, for
-        a third less time on one CPU thread)."""
+        """One critic update (and every policy_delay-th an actor and target update)."""
         c = self.config
         with torch.no_grad():
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             noise = (noise * c.policy_noise).clamp_(-c.noise_clip, c.noise_clip)
             next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
             y = reward + discount * self.critic_target(next_obs, next_action).amin(dim=0)
-        critic_loss = critic_loss_and_grads(self.critic, self.critic.input(obs, action), y)
+        # The two critics' losses summed: each mean over the batch of (Q_k - y)^2.
+        critic_loss = (self.critic(obs, action) - y).pow(2).mean(dim=(1, 2)).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
         self.critic_opt.step()
         self.updates += 1
         out = {"critic_loss": float(critic_loss)} if self.updates % 100 == 0 else {}
         if self.updates % c.policy_delay == 0:
-            actor_loss_and_grads(self.actor, self.critic, obs, c.preactivation_penalty)
+            pre = self.actor.preactivation(obs)
+            actor_loss = -self.critic.q1(obs, torch.tanh(pre)).mean()
+            if c.preactivation_penalty > 0.0:
+                actor_loss = actor_loss + c.preactivation_penalty * pre.pow(2).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            # Only the actor's gradients: the critic's weights are the objective, not learned here.
+            actor_loss.backward(inputs=self._actor_params)
             self.actor_opt.step()
             self.soft_update_targets()
         return out
