@@ -21,7 +21,7 @@ struct RobotProfile {
 };
 
 // The paper's action limits (v in [0, 1] m/s, w in [-1, 1] rad/s) and the
-// TurtleBot3 Burger (shared/reference/fgrl-spec.md).
+// TurtleBot3 Burger (docs/contract.md).
 std::optional<RobotProfile> robot_profile_by_name(const std::string &name);
 std::vector<std::string> robot_profile_names();
 

@@ -18,7 +18,7 @@ from fgrl.nav.files import atomic_write_text  # noqa: E402
 from fgrl.plots import read_episodes  # noqa: E402
 
 FAMILIAR = ("env1", "env2", "env3", "env4")
-# The paper's figures (shared/reference/fgrl-spec.md): success [%] and average successful steps.
+# The paper's figures (docs/contract.md): success [%] and average successful steps.
 PAPER = {
     "TD3": {"familiar": "94-96% / 444-482", "env5": "0-92% / 505-523", "env6": "0-14%"},
     "FL-TD3": {"familiar": "99-100% / 439-447", "env5": "96% / 404", "env6": "31%"},

@@ -1,6 +1,6 @@
 """The arithmetic of growth-weighted aggregation (paper eq. 10-13), as pure functions.
 
-Edge cases the paper leaves open are settled in shared/reference/fgrl-spec.md; each is
+Edge cases the paper leaves open are settled in docs/contract.md; each is
 an argument here, so it stays configurable, and each has a test.
 """
 

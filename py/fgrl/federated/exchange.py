@@ -1,7 +1,7 @@
 """Models over LCM: chunked, paced, checked by a digest, and re-requested where lost.
 
 A model (actor, critics, targets) is about 1.8 MB; UDP multicast loses large messages
-and floods (shared/reference/lcm.md), so a transfer is cut into chunks well under one
+and floods (docs/federated.md measures it), so a transfer is cut into chunks well under one
 datagram, sent at a bounded rate, and assembled by each receiver, which asks for the
 chunks it lacks and confirms when the SHA-256 of the whole matches. Nothing depends on
 raising kernel buffer limits. Only the payload (parameters) and the round's two scalars

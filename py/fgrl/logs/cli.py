@@ -40,7 +40,7 @@ def lcm_tool(name: str) -> str:
     return str(path)
 
 
-RECEIVE_BUFFER = 4 * 1024 * 1024  # the most the kernel grants here (2 x rmem_max), see shared/reference/lcm.md
+RECEIVE_BUFFER = 4 * 1024 * 1024  # asked of the kernel, which grants at most net.core.rmem_max
 QUEUE_CAPACITY = 100_000  # LCM's default, 30 messages, drops whole bursts when the listener is descheduled
 
 

@@ -11,7 +11,7 @@ import lcm
 
 from fgrl.logs.foxglove_bus import FoxgloveBus
 
-LOG_SYNC = bytes.fromhex("EDA1DA01")  # every event of an LCM log starts with it (shared/reference/lcm.md)
+LOG_SYNC = bytes.fromhex("EDA1DA01")  # every event of an LCM log starts with it (lcm-logger's format)
 
 
 @dataclass

@@ -8,7 +8,7 @@ the distance to the goal and |w|, so a mirrored transition (mirrored state, acti
 negated, mirrored next state, same reward) is as true as the one the robot lived. Replaying
 it teaches each side what the other learned: without it the critic of a 400-episode run
 valued turning the long way round towards a goal behind the robot, and the greedy policy
-dithered between the two directions at the boundary (docs/results.md).
+dithered between the two directions at the boundary (docs/agents.md).
 """
 
 from __future__ import annotations

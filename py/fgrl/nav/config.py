@@ -1,7 +1,7 @@
 """Every constant of the task and of TD3, in one place, with the paper's values.
 
 Paper: Tian et al. 2024, sections 3.1.2-3.1.4 and Table 1; the contract where
-the paper is silent is shared/reference/fgrl-spec.md.
+the paper is silent is docs/contract.md.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class TaskConfig:
     the beam reading the nearest hit (`fgrl-sim --rays-per-beam`, whose default this must
     equal; the bridge's `--beam-model sector` does the same with a real scan's 1-degree
     readings). 1: one ray at the beam's angle, blind to a shelf leg between two beams (env6:
-    60-67% success, 83% with 8; docs/results.md). A policy file records it; files from before
+    60-67% success, 83% with 8; docs/findings.md). A policy file records it; files from before
     it existed mean 1."""
     collision_distance: float = 0.5
     """d_lim: a reading at or below this is a collision [m]."""
@@ -65,7 +65,7 @@ class TaskConfig:
     policy decides at 10 Hz. Steps, timeouts and every reported count stay in scans (the
     paper's steps). At 30 decisions per second one action changes the state so little that
     the critics cannot tell actions apart (advantages shrink with the control period); see
-    docs/results.md."""
+    docs/agents.md."""
     step_s: float = 1 / 30
     """The simulator's step in training [s] (fgrl-sim --rate 30). A policy file records it, so
     `decision_period_s` tells a real robot how often the policy expects to decide."""
@@ -74,7 +74,7 @@ class TaskConfig:
     episode), with the distance progress since the previous decision; 0 in between. The
     agent's step is then the decision, as for a 10 Hz robot: eq. 5's penalty near
     obstacles counts once per 0.1 s instead of three times, while progress, arrival and
-    collision add up the same (greedy success in env1 71-79% -> 82-88%, docs/results.md).
+    collision add up the same (greedy success in env1 71-79% -> 82-88% when it came).
     Off: the reward of every scan."""
 
     history: int = 1
@@ -83,7 +83,7 @@ class TaskConfig:
     (fgrl.nav.observation.DecisionHistory). The paper's policy sees the current scan alone (1): it
     remembers nothing, so a way round an obstacle that first turns from the goal must be chosen
     again at every decision from scans that no longer show what it was for. Tried with stride 5
-    (docs/results.md, session 13): TD3-env4 5 points up on the mean of env1-env6 in each of three
+    (docs/findings.md): TD3-env4 5 points up on the mean of env1-env6 in each of three
     seeds, the federated models level; not a default (the input is no longer the paper's 28
     numbers). A policy file records it; files from before it existed mean 1."""
     history_stride: int = 1
