@@ -66,7 +66,7 @@ class TD3:
         critic_loss.backward()
         self.critic_opt.step()
         self.updates += 1
-        out = {"critic_loss": float(critic_loss)} if self.updates % 100 == 0 else {}
+        out = {"critic_loss": float(critic_loss.detach())} if self.updates % 100 == 0 else {}
         if self.updates % c.policy_delay == 0:
             pre = self.actor.preactivation(obs)
             actor_loss = -self.critic.q1(obs, torch.tanh(pre)).mean()
