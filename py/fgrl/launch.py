@@ -24,8 +24,8 @@ from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
 from fgrl.nav.files import atomic_write_text
-from fgrl.plots import read_episodes
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
+from fgrl.progress import TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
 
 
@@ -57,18 +57,6 @@ class RunClock:
             atomic_write_text(self.path, json.dumps({"wall_s": round(self.total_s(), 1), "runs": self.runs}) + "\n")
         except OSError:
             pass  # a record of time, not of training: a full disk is reported by the checkpoints
-
-
-def _progress(run_dir: Path, agents: list[str], episodes: int, per_round: int) -> str:
-    """Per agent: round, episodes done, success over its last 20 episodes."""
-    parts = []
-    for name in agents:
-        path = run_dir / name / "episodes.csv"
-        rows = read_episodes(path) if path.exists() else []
-        recent = rows[-20:]
-        rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else 0.0
-        parts.append(f"{name} r{len(rows) // per_round + 1} {len(rows):3d}/{episodes} ({rate:4.0%})")
-    return "  ".join(parts)
 
 
 def _new_rounds(run_dir: Path, seen: int, size_seen: list[int]) -> tuple[list[str], int]:
@@ -365,6 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     clock = RunClock(run_dir / "wall.json")
     code = 0
+    progress = None
     try:
         bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
         if args.log:
@@ -449,6 +438,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fgrl-launch: error: {exc}", file=sys.stderr)
             return 1
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
+        progress = TrainingProgress(run_dir, agents, args.episodes, args.episodes_per_round, live=sys.stdout.isatty())
         events = EventLog(run_dir / "launch.log")
         last, rounds_seen, rounds_size = 0.0, 0, [0]
         agents_done_at = None
@@ -468,15 +458,10 @@ def main(argv: list[str] | None = None) -> int:
                 break
             finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen, rounds_size)
             for line in finished_rounds:
-                print(("\r" if sys.stdout.isatty() else "") + line, flush=True)
+                progress.say(line)
             if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
                 clock.save()
-                line = _progress(run_dir, agents, args.episodes, args.episodes_per_round)
-                print(
-                    ("\r" + line) if sys.stdout.isatty() else line,
-                    end="" if sys.stdout.isatty() else "\n",
-                    flush=True,
-                )
+                progress.update()
                 last = time.monotonic()
             workers = [p for p in procs if p.name != "sim"]  # none: a simulator host serves until stopped
             local_agents = [p for p in workers if p.name != "aggregator"]
@@ -488,12 +473,14 @@ def main(argv: list[str] | None = None) -> int:
                 late = bool(local_agents) and time.monotonic() - agents_done_at > 60.0
                 if not aggregator or aggregator[0].done or late:
                     for line in _new_rounds(run_dir, rounds_seen, rounds_size)[0]:
-                        print(line, flush=True)
+                        progress.say(line)
                     break
             time.sleep(0.2)
     except KeyboardInterrupt:
         stopping = True
     finally:
+        if progress is not None:
+            progress.stop()
         for proc in reversed(procs):
             proc.stop()
         for c in reversed(observers):

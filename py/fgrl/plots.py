@@ -26,15 +26,16 @@ def training_curves(runs: dict[str, Path], out: Path, *, round_size: int = 10, t
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), dpi=110, squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         rows = read_episodes(runs[name])
-        if not rows:
-            ax.set_title(f"{name}: no episodes yet")
+        n = len(rows) // round_size
+        if n == 0:  # said in words, not an empty frame
+            ax.set_axis_off()
+            ax.set_title(name, fontsize=10)
+            text = "no episodes yet" if not rows else f"{len(rows)} episode(s): less than one round"
+            ax.text(0.5, 0.5, f"{text}\n(a curve needs rounds of {round_size})", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=10)  # fmt: skip
             continue
         ret = np.array([float(r["return"]) for r in rows])
         ok = np.array([r["outcome"] == "success" for r in rows], dtype=float)
-        n = len(ret) // round_size
-        if n == 0:
-            ax.set_title(f"{name}: fewer than {round_size} episodes")
-            continue
         rounds = np.arange(1, n + 1)
         ax.plot(rounds, ret[: n * round_size].reshape(n, round_size).mean(axis=1), color="#2f6fdf")
         ax.set_xlabel(f"round ({round_size} episodes)")

@@ -224,8 +224,7 @@ def cmd_foxglove(args) -> int:
         return 2
     bus = FoxgloveBus(context)
     print(
-        f"Foxglove: open ws://{args.host}:{port} (Open connection > Foxglove WebSocket; "
-        f"subprotocol {SDK} or {LEGACY})",
+        f"Foxglove: open ws://{args.host}:{port} (Open connection > Foxglove WebSocket; subprotocol {SDK} or {LEGACY})",
         file=sys.stderr,
         flush=True,
     )

@@ -1,0 +1,98 @@
+"""A run's progress, per agent: episodes done of all, elapsed and estimated time left, and the
+recent success rate labelled as what it is (rich's live bars on a terminal, a plain line for
+logs and pipes)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from fgrl.plots import read_episodes
+
+RECENT = 20
+"""The recent success rate is over this many of an agent's last episodes."""
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60}:{rest % 60:02d}"
+
+
+class TrainingProgress:
+    """Reads each agent's episodes.csv and shows where the run stands."""
+
+    def __init__(self, run_dir: Path, agents: list[str], episodes: int, per_round: int, *, live: bool) -> None:
+        self.run_dir, self.agents, self.episodes, self.per_round = run_dir, agents, episodes, per_round
+        self.started = time.monotonic()
+        self.at_start = {name: len(self._rows(name)) for name in agents}  # a resumed run's earlier episodes
+        self.live = live
+        self._bars = None
+        if live:
+            self._bars = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("episodes"),
+                TimeElapsedColumn(),
+                TextColumn("left"),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[recent]}"),
+                console=Console(file=sys.stdout),
+            )
+            self._tasks = {
+                name: self._bars.add_task(name, total=episodes, completed=self.at_start[name], recent="")
+                for name in agents
+            }
+            self._bars.start()
+
+    def _rows(self, name: str) -> list[dict]:
+        path = self.run_dir / name / "episodes.csv"
+        return read_episodes(path) if path.exists() else []  # aborted episodes left out: they are played again
+
+    def _state(self, name: str) -> tuple[int, str, float | None]:
+        """(episodes done, the recent success in words, seconds left by this run's own pace)."""
+        rows = self._rows(name)
+        recent = rows[-RECENT:]
+        rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else None
+        words = f"success {rate:.0%} of the last {len(recent)}" if recent else "no episode yet"
+        new = len(rows) - self.at_start[name]
+        elapsed = time.monotonic() - self.started
+        left = elapsed / new * (self.episodes - len(rows)) if new > 0 else None
+        return len(rows), words, left
+
+    def line(self) -> str:
+        """One plain line: every agent's episodes, round and recent success; elapsed and time left."""
+        parts, lefts = [], []
+        for name in self.agents:
+            done, words, left = self._state(name)
+            rounds = -(-self.episodes // self.per_round)
+            parts.append(f"{name} {done}/{self.episodes} episodes (round {min(done // self.per_round + 1, rounds)}"
+                         f"/{rounds}), {words}")  # fmt: skip
+            if left is not None:
+                lefts.append(left)
+        eta = f", about {_clock(max(lefts))} left" if lefts else ""
+        return "; ".join(parts) + f" [{_clock(time.monotonic() - self.started)} elapsed{eta}]"
+
+    def update(self) -> None:
+        if self._bars is None:
+            print(self.line(), flush=True)
+            return
+        for name in self.agents:
+            done, words, _ = self._state(name)
+            self._bars.update(self._tasks[name], completed=done, recent=words)
+
+    def say(self, text: str) -> None:
+        """A line of its own (a finished round) above the bars."""
+        if self._bars is None:
+            print(text, flush=True)
+        else:
+            self._bars.console.print(text, highlight=False)
+
+    def stop(self) -> None:
+        if self._bars is not None:
+            self._bars.stop()
