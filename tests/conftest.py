@@ -38,3 +38,11 @@ def sim_factory(lcm_bus, tmp_path):
 def sim(sim_factory):
     """One lockstep fgrl-sim with the default profile and LiDAR."""
     return sim_factory()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test that starts processes (it asks for a private bus) is marked slow:
+    `pytest -m "not slow"` is the quick loop of pure tests; `make test` runs everything."""
+    for item in items:
+        if "lcm_bus" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)

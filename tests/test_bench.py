@@ -6,7 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_train_bench_json_reports_every_figure_and_they_add_up():
     done = subprocess.run(
         [sys.executable, "-m", "fgrl.bench.cli", "train", "--json", "--seconds", "0.2", "--steps", "60"],

@@ -89,6 +89,7 @@ def test_wilson_interval():
     assert wilson_interval(0, 0) == (0.0, 1.0)
 
 
+@pytest.mark.slow
 def test_cli_compares_models_on_the_same_episodes_writes_json_and_renders(tmp_path):
     a, b = tmp_path / "a.pt", tmp_path / "b" / "policy.pt"
     b.parent.mkdir()

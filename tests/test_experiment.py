@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 
+@pytest.mark.slow
 def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     out = tmp_path / "paper"
     argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "1",
@@ -66,6 +67,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert table in (clone / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
     def experiment(*args):
         argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--out", str(tmp_path / "paper"), *args]
@@ -93,6 +95,7 @@ def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
     assert broken.returncode == 2 and "is not an experiment's configuration" in broken.stderr
 
 
+@pytest.mark.slow
 def test_a_kept_record_without_its_model_is_trained_again(tmp_path):
     from fgrl.experiment.paper import discard_if_stale, finished, plan
 
@@ -127,6 +130,7 @@ def _descendants(pid: int) -> set[int]:
     return out
 
 
+@pytest.mark.slow
 def test_a_terminated_experiment_stops_every_training_it_started(tmp_path):
     out = tmp_path / "paper"
     argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "100",

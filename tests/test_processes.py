@@ -28,6 +28,7 @@ def ended(pid: int) -> bool:
         return True
 
 
+@pytest.mark.slow
 def test_a_program_killed_with_sigkill_leaves_no_child_behind():
     parent = subprocess.Popen([sys.executable, "-c", START_A_CHILD], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())

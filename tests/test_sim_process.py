@@ -364,6 +364,7 @@ def test_signals_stop_the_simulator_cleanly(sim_factory, lcm_bus, sig):
         assert c.wait_status(msgs.sim_status_t.SHUTDOWN, 3.0) is not None
 
 
+@pytest.mark.slow
 def test_an_observation_lost_inside_a_hold_is_skipped_not_waited_for():
     """memq: LCM's in-process bus; this test plays the simulator, which lost seq + 1."""
     with SimClient("r0", lcm_url="memq://", timeout_s=0.2, retries=2) as c:

@@ -237,6 +237,7 @@ ls -a {tmp_path}/disk/run/agent0
     assert "restart" not in (tmp_path / "launch.err").read_text()  # a full disk is not cured by restarting
 
 
+@pytest.mark.slow
 def test_checkpoint_writes_fail_cleanly_on_a_read_only_or_full_directory(tmp_path):
     script = tmp_path / "ro.sh"
     script.write_text(f"""set -e
