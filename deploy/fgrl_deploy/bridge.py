@@ -38,8 +38,9 @@ from fgrl.nav.config import TaskConfig
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
 from fgrl_deploy.opencr import PortUnavailable
+from fgrl_deploy.ros2_transport import Ros2Transport
 from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
-from fgrl_deploy.transports import _stderr
+from fgrl_deploy.transports import SerialTransport, _stderr
 
 
 def beam_model(rays_per_beam: int) -> str:
@@ -318,8 +319,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def make_transport(args):
     if args.transport == "serial":
-        from fgrl_deploy.transports import SerialTransport
-
         wheels = BURGER_WHEELS if args.model == "burger" else WAFFLE_WHEELS
         return SerialTransport(
             args.lidar_port,
@@ -328,8 +327,6 @@ def make_transport(args):
             lidar_checksum=args.lidar_checksum == "check",
             wheels=wheels,
         )
-    from fgrl_deploy.ros2_transport import Ros2Transport
-
     domain = args.domain_id if args.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
     namespace = args.robot if args.namespace is None else args.namespace
     return Ros2Transport(namespace, domain_id=domain, cmd_vel="stamped" if args.stamped else args.cmd_vel)

@@ -26,6 +26,9 @@ import time
 
 import lcm
 
+from fgrl.auth import AuthLCM, key_from_environment
+from fgrl.lcm_wrapper import WrappedLCM
+
 FAULTS_VARIABLE = "FGRL_FAULTS"
 
 
@@ -44,32 +47,6 @@ def parse_faults(spec: str) -> dict[str, float]:
     if not (0.0 <= out["drop"] < 1.0 and 0.0 <= out["delay"] <= 1.0 and out["delay_s"] >= 0.0):
         raise ValueError(f"{FAULTS_VARIABLE}: need 0 <= drop < 1, 0 <= delay <= 1, delay_s >= 0: {spec!r}")
     return out
-
-
-class WrappedLCM:
-    """An lcm.LCM seen through a layer that changes what goes in or out (publish, subscribe);
-    the rest goes straight to the inner instance."""
-
-    def __init__(self, inner) -> None:
-        self.inner = inner
-
-    def publish(self, channel: str, data: bytes) -> None:
-        self.inner.publish(channel, data)
-
-    def subscribe(self, channel: str, handler):
-        return self.inner.subscribe(channel, handler)
-
-    def unsubscribe(self, subscription) -> None:
-        self.inner.unsubscribe(subscription)
-
-    def handle_timeout(self, timeout_ms: int) -> int:
-        return self.inner.handle_timeout(timeout_ms)
-
-    def handle(self) -> None:
-        self.inner.handle()
-
-    def fileno(self) -> int:
-        return self.inner.fileno()
 
 
 class FaultyLCM(WrappedLCM):
@@ -136,8 +113,6 @@ class FaultyLCM(WrappedLCM):
 def open_lcm(url: str | None = None, *, key: bytes | None = None):
     """The bus at url (LCM's default when None), degraded as FGRL_FAULTS says when it is set,
     and authenticated (fgrl.auth) with key, or with the key file FGRL_AUTH_KEY_FILE names."""
-    from fgrl.auth import AuthLCM, key_from_environment
-
     bus = lcm.LCM(url) if url else lcm.LCM()
     spec = os.environ.get(FAULTS_VARIABLE)
     if spec:

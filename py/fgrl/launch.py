@@ -20,10 +20,14 @@ from pathlib import Path
 
 from fgrl import channels
 from fgrl.argformat import DefaultsHelpFormatter
+from fgrl.auth import KEY_VARIABLE, AuthError, load_key
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
+from fgrl.nav.agent import arguments_problem, learner_flags
+from fgrl.nav.agent import build_parser as agent_parser
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
 from fgrl.nav.files import atomic_write_text
+from fgrl.plots import training_curves
 from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.progress import TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
@@ -114,8 +118,6 @@ def _saved_config(args, run_dir: Path) -> tuple[dict | None, str]:
 def parse_agent_args(text: str) -> tuple[list[str], str]:
     """fgrl-agent learner flags given as one string (--agent-args), split and checked as
     fgrl-agent itself would check them; or what is wrong with them."""
-    from fgrl.nav.agent import arguments_problem, learner_flags
-    from fgrl.nav.agent import build_parser as agent_parser
 
     try:
         flags = shlex.split(text)
@@ -143,7 +145,6 @@ def parse_agent_args(text: str) -> tuple[list[str], str]:
 
 def history_of(agent_args: list[str]) -> dict:
     """The TaskConfig history fields that checked --agent-args set (fgrl-agent's --history, --history-stride)."""
-    from fgrl.nav.agent import build_parser as agent_parser
 
     parsed, _ = agent_parser().parse_known_args(agent_args)
     return {"history": parsed.history, "history_stride": parsed.history_stride}
@@ -293,8 +294,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fgrl-launch: error: {exc}", file=sys.stderr)
         return 2
     if args.auth_key:
-        from fgrl.auth import KEY_VARIABLE, AuthError, load_key
-
         try:
             load_key(args.auth_key)
         except AuthError as exc:
@@ -503,7 +502,6 @@ def main(argv: list[str] | None = None) -> int:
         "restarts": {p.name: p.restarts for p in procs if p.restarts},
         "per_agent": {},
     }
-    from fgrl.plots import training_curves
 
     curves = {}
     for name in agents:

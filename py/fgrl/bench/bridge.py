@@ -16,13 +16,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+from fgrl_deploy.bridge import Bridge
+from fgrl_deploy.conventions import BURGER
+from fgrl_deploy.transports import Sample
+
+from fgrl.nav.config import TaskConfig, TD3Config
+from fgrl.nav.networks import Actor
+from fgrl.nav.policy import save_policy
+from fgrl.netns import private_network_or_default
 
 
 class _ScanSource:
     """A transport with a fixed open geometry, one full scan every 1/rate s, odometry always fresh."""
 
     def __init__(self, rate_hz: float) -> None:
-        from fgrl_deploy.transports import Sample
 
         self.Sample, self.period, self.next = Sample, 1.0 / rate_hz, time.monotonic()
         self.counters, self.commands = {}, 0
@@ -68,13 +75,6 @@ def add_arguments(p) -> None:
 def run(args) -> dict:
     import lcm
     import torch
-    from fgrl_deploy.bridge import Bridge
-    from fgrl_deploy.conventions import BURGER
-
-    from fgrl.nav.config import TaskConfig, TD3Config
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
-    from fgrl.netns import private_network_or_default
 
     with private_network_or_default() as url, tempfile.TemporaryDirectory() as tmp:
         policy = Path(tmp) / "policy.pt"

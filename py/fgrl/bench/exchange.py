@@ -13,15 +13,17 @@ import multiprocessing as mp
 import statistics
 import time
 
+from fgrl.federated.aggregator import Aggregator
+from fgrl.federated.client import FederatedClient
+from fgrl.federated.strategy import FGRL
+from fgrl.nav.config import TD3Config
+from fgrl.nav.td3 import TD3
 from fgrl.netns import private_network_or_default
 
 AGENTS = 4
 
 
 def _agent(name: str, url, rounds: int, drop: float, go, done) -> None:
-    from fgrl.federated.client import FederatedClient
-    from fgrl.nav.config import TD3Config
-    from fgrl.nav.td3 import TD3
 
     client = FederatedClient(name, lcm_url=url, timeout_s=60.0, drop=drop, seed=hash(name) % 1000)
     model = TD3(28, 2, TD3Config(), seed=int(name[-1])).model_tensors()
@@ -36,8 +38,6 @@ def _agent(name: str, url, rounds: int, drop: float, go, done) -> None:
 
 
 def measure(url, rounds: int, drop: float) -> list[float]:
-    from fgrl.federated.aggregator import Aggregator
-    from fgrl.federated.strategy import FGRL
 
     ctx = mp.get_context("spawn")
     go, done = ctx.Barrier(AGENTS + 1), ctx.Queue()

@@ -21,8 +21,10 @@ import lcm
 import numpy as np
 
 from fgrl import msgs
+from fgrl.bench.train import measure_overhead
 from fgrl.logs.mcap_export import export_mcap
 from fgrl.netns import private_network_or_default
+from fgrl.processes import Child
 
 ROBOTS = 4
 RATE_HZ = 30
@@ -95,8 +97,6 @@ def measure_conversion(seconds: float) -> dict:
 
 
 def measure_log_overhead(steps: int, repeats: int) -> dict:
-    from fgrl.bench.train import measure_overhead
-    from fgrl.processes import Child
 
     with_log, without = [], []
     with private_network_or_default() as url, tempfile.TemporaryDirectory() as tmp:

@@ -25,7 +25,9 @@ import time
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from fgrl.nav.agent import Learner
 from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
+from fgrl.nav.env import NavEnv
 from fgrl.nav.td3 import TD3
 from fgrl.netns import private_network_or_default
 from fgrl.processes import start_sim
@@ -157,8 +159,6 @@ def measure_optimiser(config: TD3Config, repeats: int = 300) -> float:
 
 
 def measure_overhead(steps: int, lcm_url: str | None) -> dict:
-    from fgrl.nav.agent import Learner
-    from fgrl.nav.env import NavEnv
 
     sim = start_sim(lcm_url=lcm_url, stderr=subprocess.DEVNULL)
     try:

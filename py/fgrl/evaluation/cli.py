@@ -25,11 +25,13 @@ import time
 from pathlib import Path
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
+from fgrl.logs.render import Episode, render_png
 from fgrl.nav.files import atomic_write_text
 from fgrl.nav.policy import PolicyError, load_policy
 from fgrl.netns import private_network_or_default
 from fgrl.processes import start_sim
 from fgrl.scenarios import ScenarioError, resolve
+from fgrl.scenarios.detour import ratio_of, way_with_refinement
 
 DEFAULT_ENVS = "env1,env2,env3,env4,env5,env6"
 
@@ -169,9 +171,6 @@ def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, re
 def _render(directory: Path, model: str, env: str, episodes) -> None:
     """Each episode's track over its layout, with the layout's shortest way to the goal dashed
     (fgrl.scenarios.detour): a failure beside the way it missed."""
-    from fgrl.logs.render import Episode, render_png
-    from fgrl.scenarios import resolve
-    from fgrl.scenarios.detour import ratio_of, way_with_refinement
 
     clearance = resolve(env).path_clearance
     directory.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from fgrl.evaluation import EVAL_LAYOUT_SEED
+from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
+from fgrl.launch import parse_agent_args
 from fgrl.nav.files import atomic_write_text
 from fgrl.processes import end_with_parent
 
@@ -78,9 +81,6 @@ def finished(t: Training, out: Path) -> bool:
     curves, eval.json) was kept without the models (KEPT_FILES) is not trained again."""
     return (t.run_dir(out) / "summary.json").exists() and (t.model(out).exists() or evaluated(t, out))
 
-
-EVAL_LAYOUT_SEED = 10_000
-"""Seed S's models are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S (never trained on)."""
 
 # What an experiment directory keeps under version control (its own .gitignore): the record
 # that the report is made of and that tells a later session or machine what is done. The
@@ -328,7 +328,6 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
         return 2
-    from fgrl.launch import parse_agent_args
 
     _, problem = parse_agent_args(args.agent_args)
     if problem:
@@ -340,7 +339,6 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
     trainings = plan(args.seeds)
     failures: list[str] = []
-    from fgrl.experiment.report import write_report
 
     def evaluate_and_report(seed: int) -> None:
         evaluate([t for t in trainings if t.seed == seed], out, args)

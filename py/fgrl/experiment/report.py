@@ -9,6 +9,8 @@ from pathlib import Path
 
 import matplotlib
 
+from fgrl.evaluation import EVAL_LAYOUT_SEED
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -16,6 +18,8 @@ import numpy as np  # noqa: E402
 from fgrl.federated.strategy import FGRL  # noqa: E402
 from fgrl.nav.files import atomic_write_text  # noqa: E402
 from fgrl.plots import read_episodes  # noqa: E402
+from fgrl.scenarios import LayoutGenerator, resolve
+from fgrl.scenarios.detour import DETOUR_BINS, METHOD, bin_label, detour_bin, detour_ratio, success_by_class
 
 FAMILIAR = ("env1", "env2", "env3", "env4")
 # The paper's figures (docs/contract.md): success [%] and average successful steps.
@@ -210,9 +214,6 @@ def paired_lines(out: Path, envs: tuple[str, ...] = ("env5", "env6")) -> list[st
 def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[str, list[float]]:
     """The detour ratio (fgrl.scenarios.detour) of each evaluation layout of a seed, per env, kept in
     seed-S/detours.json: a seed's ratios are computed once (about 0.1 s a layout)."""
-    from fgrl.experiment.paper import EVAL_LAYOUT_SEED
-    from fgrl.scenarios import LayoutGenerator, resolve
-    from fgrl.scenarios.detour import METHOD, detour_ratio
 
     seed = int(seed_dir.name.removeprefix("seed-"))
     cache = seed_dir / "detours.json"
@@ -239,7 +240,6 @@ def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[s
 def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6")) -> list[str]:
     """Each model's success by how far the episode's shortest way to the goal is from the straight
     line (fgrl-scenario detours), pooled over the seeds whose eval.json has every outcome."""
-    from fgrl.scenarios.detour import DETOUR_BINS, bin_label, detour_bin, success_by_class
 
     won: dict[tuple[str, str, int], int] = {}
     layouts: dict[tuple[str, int], int] = {}
@@ -285,7 +285,6 @@ def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6"))
 
 def detour_figure(won: dict, layouts: dict, models: list[str], envs: tuple[str, ...], path: Path) -> None:
     """Success % against the detour class, a line per model, a panel per scenario."""
-    from fgrl.scenarios.detour import DETOUR_BINS, bin_label
 
     cols = min(len(envs), 3)
     rows = -(-len(envs) // cols)

@@ -23,9 +23,13 @@ from safetensors.torch import save as save_tensors
 from fgrl import channels, msgs
 from fgrl.argformat import DefaultsHelpFormatter
 from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
+from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
+from fgrl.nav.config import TaskConfig
 from fgrl.nav.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
+from fgrl.nav.networks import Actor
+from fgrl.nav.policy import save_policy
 
 ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
 
@@ -190,7 +194,6 @@ class Aggregator:
 
     def _check(self, got, m: int) -> tuple[LocalResult | None, str | None]:
         """A transfer that arrived whole (digest checked) as a LocalResult, or why it is refused."""
-        from fgrl.federated import arithmetic as A
 
         if not (0.0 <= got.zeta <= 1.0) or not (got.phi > 0 and math.isfinite(got.phi)):
             return None, f"zeta {got.zeta} or phi {got.phi} out of range"
@@ -231,9 +234,6 @@ class Aggregator:
 
 def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
     """The global model's actor as a policy file (the same format as an agent's policy.pt)."""
-    from fgrl.nav.config import TaskConfig
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
 
     weights = {k[len("actor.") :]: v for k, v in model.items() if k.startswith("actor.")}
     layers = sorted(int(k.split(".")[1]) for k in weights if k.endswith(".weight"))
@@ -247,8 +247,6 @@ def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
 def task_from_json(text: str):
     """A TaskConfig from a JSON object of the fields that differ from the defaults."""
     import dataclasses
-
-    from fgrl.nav.config import TaskConfig
 
     try:
         fields = json.loads(text)

@@ -28,8 +28,10 @@ from pathlib import Path
 import lcm
 
 from fgrl.logs.codec import DecodeError, decode, to_dict, type_name
+from fgrl.logs.foxglove_bus import FoxgloveBus
 from fgrl.logs.mcap_export import export_mcap, read_log
 from fgrl.logs.stats import BusStats
+from fgrl.logs.ws_subprotocol import LEGACY, SDK, SubprotocolFrontDoor
 
 
 def lcm_tool(name: str) -> str:
@@ -203,9 +205,6 @@ def cmd_mcap(args) -> int:
 
 def cmd_foxglove(args) -> int:
     import foxglove
-
-    from fgrl.logs.foxglove_bus import FoxgloveBus
-    from fgrl.logs.ws_subprotocol import LEGACY, SDK, SubprotocolFrontDoor
 
     context = foxglove.Context()
     # The SDK's server on a private port; the front door on the public one serves viewers of

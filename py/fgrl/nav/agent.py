@@ -21,6 +21,9 @@ from threadpoolctl import threadpool_limits
 
 from fgrl import channels
 from fgrl.argformat import DefaultsHelpFormatter
+from fgrl.evaluation import EVAL_LAYOUT_SEED
+from fgrl.federated.arithmetic import average_success_steps, soft_update, success_rate
+from fgrl.federated.client import FederatedClient, global_update, read_metadata
 from fgrl.nav.augment import mirror_some
 from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
 from fgrl.nav.env import NavEnv, held_steps
@@ -127,7 +130,6 @@ class Learner:
         self.global_round = max(self.global_round, update.round)
         if update.apply == "keep" or update.model is None:
             return
-        from fgrl.federated.arithmetic import soft_update
 
         for name in ("actor", "critic", "actor_target", "critic_target"):
             module = getattr(self.td3, name)
@@ -314,7 +316,6 @@ def td3_from_dict(saved: dict, base: TD3Config) -> TD3Config:
 def catch_up(learner: Learner, global_file: Path | None) -> bool:
     """Mixes in the aggregator's latest global model from its file when it is newer than the
     last one this agent applied (after a restart, or a round it missed); True if it did."""
-    from fgrl.federated.client import global_update, read_metadata
 
     if global_file is None or not global_file.exists():
         return False
@@ -333,7 +334,6 @@ def catch_up(learner: Learner, global_file: Path | None) -> bool:
 
 def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
     """zeta and phi of one round's episodes."""
-    from fgrl.federated.arithmetic import average_success_steps, success_rate
 
     outcomes = [r["outcome"] for r in records]
     return success_rate(outcomes), average_success_steps(
@@ -428,7 +428,7 @@ def train(
             episodes=learner.episode,
         )
     if eval_episodes:
-        summary["evaluation"] = learner.evaluate(eval_episodes, layout_seed=10_000 + learner.config.seed)
+        summary["evaluation"] = learner.evaluate(eval_episodes, layout_seed=EVAL_LAYOUT_SEED + learner.config.seed)
         if not quiet:
             print(f"evaluation: {json.dumps(summary['evaluation'])}", flush=True)
     if run_dir:
@@ -607,8 +607,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         federated = None
         if args.federated:
-            from fgrl.federated.client import FederatedClient
-
             federated = FederatedClient(
                 args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=args.round_timeout
             )

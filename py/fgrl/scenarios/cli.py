@@ -8,7 +8,19 @@ import sys
 import textwrap
 from pathlib import Path
 
+from fgrl.nav.files import atomic_write_text
 from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, resolve
+from fgrl.scenarios.detour import (
+    DETOUR_BINS,
+    any_success,
+    bin_label,
+    detour_bin,
+    detour_ratio,
+    ratio_of,
+    success_by_class,
+    way_with_refinement,
+)
+from fgrl.scenarios.render import gallery, render
 
 
 def _list(_args) -> int:
@@ -22,14 +34,11 @@ def _list(_args) -> int:
 
 
 def _render(args) -> int:
-    from fgrl.scenarios.render import render
 
     s = resolve(args.scenario)
     layout = LayoutGenerator(s, seed=args.seed).layout(args.index)
     way, detour = None, ""
     if args.way:
-        from fgrl.scenarios.detour import ratio_of, way_with_refinement
-
         length, way = way_with_refinement(layout, s.path_clearance)
         detour = f"; shortest way {length:.2f} m keeping {s.path_clearance:g} m (detour {ratio_of(layout, length):.2f})"
     render(layout, args.output, description=s.description, way=way)
@@ -41,7 +50,6 @@ def _render(args) -> int:
 
 
 def _gallery(args) -> int:
-    from fgrl.scenarios.render import gallery
 
     layouts = []
     for name in builtin_names():
@@ -64,8 +72,6 @@ def _check(args) -> int:
 
 
 def _detours(args) -> int:
-    from fgrl.nav.files import atomic_write_text
-    from fgrl.scenarios.detour import DETOUR_BINS, any_success, bin_label, detour_bin, detour_ratio, success_by_class
 
     s = resolve(args.scenario)
     if args.layouts < 1 or not args.cell > 0:

@@ -19,7 +19,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from fgrl.scenarios import shapes
+import fgrl.scenarios.shapes as shapes
 
 
 class ScenarioError(ValueError):
