@@ -35,7 +35,9 @@ def test_no_import_cycles_and_no_project_import_inside_a_function():
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and _project(node.module):
-                graph[name] |= {t for t in (node.module, *(f"{node.module}.{a.name}" for a in node.names)) if t in modules}
+                graph[name] |= {
+                    t for t in (node.module, *(f"{node.module}.{a.name}" for a in node.names)) if t in modules
+                }
             elif isinstance(node, ast.Import):
                 graph[name] |= {a.name for a in node.names if a.name in modules}
         for f in ast.walk(tree):

@@ -242,14 +242,19 @@ def _ws_text_frames(sock: socket.socket, timeout_s: float = 10.0):
             yield payload.decode()
 
 
-def test_live_foxglove_view_advertises_the_bus_with_foxglove_schemas(sim, lcm_bus, tmp_path):
+def start_live_view(lcm_bus, tmp_path):
+    """fgrl-log foxglove on a free port: (the process, its log, the port it said it serves)."""
     port_log = tmp_path / "foxglove.log"
     server = Child([*LOG_CLI, "foxglove", "--port", "0", "--lcm-url", lcm_bus], stderr=port_log.open("w"))
+    deadline = time.monotonic() + 15
+    while "ws://" not in port_log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return server, port_log, int(port_log.read_text().split("ws://127.0.0.1:")[1].split()[0])
+
+
+def test_live_foxglove_view_advertises_the_bus_with_foxglove_schemas(sim, lcm_bus, tmp_path):
+    server, port_log, port = start_live_view(lcm_bus, tmp_path)
     try:
-        deadline = time.monotonic() + 15
-        while "ws://" not in port_log.read_text() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        port = int(port_log.read_text().split("ws://127.0.0.1:")[1].split()[0])
         _drive(lcm_bus, 30)
         with socket.create_connection(("127.0.0.1", port)) as sock:
             key = base64.b64encode(os.urandom(16)).decode()
@@ -281,13 +286,8 @@ def test_live_foxglove_view_advertises_the_bus_with_foxglove_schemas(sim, lcm_bu
 def test_the_live_view_serves_viewers_of_either_subprotocol_name(sim, lcm_bus, tmp_path, subprotocol):
     from websockets.sync.client import connect  # an independent client, not the project's
 
-    port_log = tmp_path / "foxglove.log"
-    server = Child([*LOG_CLI, "foxglove", "--port", "0", "--lcm-url", lcm_bus], stderr=port_log.open("w"))
+    server, port_log, port = start_live_view(lcm_bus, tmp_path)
     try:
-        deadline = time.monotonic() + 15
-        while "ws://" not in port_log.read_text() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        port = int(port_log.read_text().split("ws://127.0.0.1:")[1].split()[0])
         _drive(lcm_bus, 30)
         with connect(f"ws://127.0.0.1:{port}", subprotocols=[subprotocol], open_timeout=10) as ws:
             assert ws.subprotocol == subprotocol

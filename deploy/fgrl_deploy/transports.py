@@ -108,25 +108,22 @@ class SerialTransport:
         self._next_reconnect = now + self.RECONNECT_S
         problems = []
         if self._lidar is None:
-            try:
-                self._open_lidar()
-                if self._why_closed["lidar"]:
-                    self.log(f"LiDAR on {self.lidar_port} open again")
-                self._why_closed["lidar"] = ""
-            except PortUnavailable as exc:
-                self.counters["lidar_reconnect_failures"] += 1
-                self._report_closed("lidar", str(exc))
-                problems.append(str(exc))
-        if not self.opencr.ok:
-            try:
-                self.opencr.open()  # its first write is zero velocity
-                self.log(f"OpenCR on {self.opencr_port} open, velocity zero, torque on")
-                self._why_closed["opencr"] = ""
-            except PortUnavailable as exc:
-                self.counters["opencr_reconnect_failures"] += 1
-                self._report_closed("opencr", str(exc))
-                problems.append(str(exc))
+            self._try_open("lidar", self._open_lidar, f"LiDAR on {self.lidar_port} open", problems)
+        if not self.opencr.ok:  # its first write is zero velocity
+            self._try_open("opencr", self.opencr.open, f"OpenCR on {self.opencr_port} open, velocity zero, torque on",
+                           problems)  # fmt: skip
         return problems
+
+    def _try_open(self, which: str, open_port, opened: str, problems: list[str]) -> None:
+        try:
+            open_port()
+        except PortUnavailable as exc:
+            self.counters[f"{which}_reconnect_failures"] += 1
+            self._report_closed(which, str(exc))
+            problems.append(str(exc))
+            return
+        self.log(opened)
+        self._why_closed[which] = ""
 
     def start(self, *, wait_for_ports: bool = False) -> None:
         """Opens both ports; PortUnavailable naming every reason unless wait_for_ports."""
