@@ -341,84 +341,55 @@ def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
     )
 
 
-def train(
-    learner: Learner,
-    *,
-    episodes: int,
-    eval_episodes: int,
-    quiet: bool = False,
-    federated=None,
-    episodes_per_round: int = 10,
-    global_file: Path | None = None,
-    simulator_wait_s: float = 120.0,
-) -> dict:
-    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes.
-    global_file: the aggregator's latest global model, to catch up after a restart or a missed
-    round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
-    run_dir = learner.run_dir
-    log = EpisodeLog(run_dir / "episodes.csv", learner.episode) if run_dir else None
-    # The episodes since the last completed exchange: the round in flight, or one whose
-    # exchange a restart interrupted.
-    round_records = (
-        [r for r in log.rows_from(learner.rounds_done * episodes_per_round) if r["outcome"] != ABORTED]
-        if log and federated
-        else []
-    )
-    if federated is not None and catch_up(learner, global_file):
-        learner.save()
-    recent: list[str] = []
-    started = time.monotonic()
+class RoundExchange:
+    """The federated side of a training: the episodes of the round in flight, and the exchange
+    once a round's E episodes are done (or after a restart that interrupted one)."""
 
-    def exchange_if_due() -> None:
-        due = learner.episode // episodes_per_round
-        if federated is None or due <= learner.rounds_done:
+    def __init__(self, learner: Learner, federated, log, *, per_round: int, global_file, quiet: bool) -> None:
+        self.learner, self.federated, self.per_round = learner, federated, per_round
+        self.global_file, self.quiet = global_file, quiet
+        # The episodes since the last completed exchange: the round in flight, or one whose
+        # exchange a restart interrupted.
+        self.records = (
+            [r for r in log.rows_from(learner.rounds_done * per_round) if r["outcome"] != ABORTED] if log else []
+        )
+        if catch_up(learner, global_file):
+            learner.save()
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(text, flush=True)
+
+    def if_due(self) -> None:
+        learner = self.learner
+        due = learner.episode // self.per_round
+        if due <= learner.rounds_done:
             return
-        zeta, phi = round_scalars(round_records[-episodes_per_round:], learner.env.task.max_steps)
-        update = federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
+        zeta, phi = round_scalars(self.records[-self.per_round :], learner.env.task.max_steps)
+        update = self.federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
         if update is None:
-            if not catch_up(learner, global_file) and not quiet:
-                print(f"round {due}: no global model before the deadline; keeping the local model", flush=True)
+            if not catch_up(learner, self.global_file):
+                self.say(f"round {due}: no global model before the deadline; keeping the local model")
         else:
             learner.apply_global(update)
-            if not quiet:
-                how = f"soft, lambda {update.lam:g}" if update.apply == "soft" else update.apply
-                print(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})", flush=True)
+            how = f"soft, lambda {update.lam:g}" if update.apply == "soft" else update.apply
+            self.say(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})")
         learner.rounds_done = due
         learner.save()
-        round_records.clear()
+        self.records.clear()
 
-    exchange_if_due()  # a restart between an episode and its round's exchange
-    while learner.episode < episodes:
-        record = learner.run_episode()
-        if log:
-            log.append(record)
-        if record["outcome"] == ABORTED:
-            print(
-                f"fgrl-agent: episode {record['episode'] + 1} aborted after {record['steps']} steps: the simulator "
-                f"fell silent; waiting up to {simulator_wait_s:.0f} s for it",
-                file=sys.stderr,
-                flush=True,
-            )
-            learner.env.client.wait_for_simulator(simulator_wait_s)
-            continue
-        round_records.append(record)
-        learner.save()
-        recent = (recent + [record["outcome"]])[-20:]
-        if not quiet:
-            rate = sum(o == "success" for o in recent) / len(recent)
-            print(
-                f"episode {record['episode'] + 1}/{episodes}: {record['outcome']:9s} steps {record['steps']:4d} "
-                f"return {record['return']:9.1f}  success(last {len(recent)}) {rate:.0%}  "
-                f"[{record['wall_s']:.1f} s]",
-                flush=True,
-            )
-        exchange_if_due()
-    summary = {
-        "episodes": learner.episode,
-        "total_steps": learner.total_steps,
-        "updates": learner.td3.updates,
-        "train_wall_s": round(time.monotonic() - started, 1),
-    }
+
+def _episode_line(record: dict, episodes: int, recent: list[str]) -> str:
+    rate = sum(o == "success" for o in recent) / len(recent)
+    return (
+        f"episode {record['episode'] + 1}/{episodes}: {record['outcome']:9s} steps {record['steps']:4d} "
+        f"return {record['return']:9.1f}  success(last {len(recent)}) {rate:.0%}  [{record['wall_s']:.1f} s]"
+    )
+
+
+def _finish(learner: Learner, summary: dict, eval_episodes: int, quiet: bool) -> dict:
+    """The trained policy, the evaluation if asked, summary.json."""
+    run_dir = learner.run_dir
     if run_dir:
         learner.save_policy(
             run_dir / "policy.pt",
@@ -434,6 +405,58 @@ def train(
     if run_dir:
         atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def train(
+    learner: Learner,
+    *,
+    episodes: int,
+    eval_episodes: int,
+    quiet: bool = False,
+    federated=None,
+    episodes_per_round: int = 10,
+    global_file: Path | None = None,
+    simulator_wait_s: float = 120.0,
+) -> dict:
+    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes.
+    global_file: the aggregator's latest global model, to catch up after a restart or a missed
+    round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
+    log = EpisodeLog(learner.run_dir / "episodes.csv", learner.episode) if learner.run_dir else None
+    rounds = None
+    if federated is not None:
+        rounds = RoundExchange(
+            learner, federated, log, per_round=episodes_per_round, global_file=global_file, quiet=quiet
+        )
+        rounds.if_due()  # a restart between an episode and its round's exchange
+    recent: list[str] = []
+    started = time.monotonic()
+    while learner.episode < episodes:
+        record = learner.run_episode()
+        if log:
+            log.append(record)
+        if record["outcome"] == ABORTED:
+            print(
+                f"fgrl-agent: episode {record['episode'] + 1} aborted after {record['steps']} steps: the simulator "
+                f"fell silent; waiting up to {simulator_wait_s:.0f} s for it",
+                file=sys.stderr,
+                flush=True,
+            )
+            learner.env.client.wait_for_simulator(simulator_wait_s)
+            continue
+        learner.save()
+        recent = (recent + [record["outcome"]])[-20:]
+        if not quiet:
+            print(_episode_line(record, episodes, recent), flush=True)
+        if rounds is not None:
+            rounds.records.append(record)
+            rounds.if_due()
+    summary = {
+        "episodes": learner.episode,
+        "total_steps": learner.total_steps,
+        "updates": learner.td3.updates,
+        "train_wall_s": round(time.monotonic() - started, 1),
+    }
+    return _finish(learner, summary, eval_episodes, quiet)
 
 
 # TD3Config fields that fgrl-agent sets by a flag of the same name: (field, type, help).
