@@ -73,12 +73,12 @@ lint:
 	$(PYTHON) -m ruff check py deploy tests
 	$(PYTHON) -m ruff format --check py deploy tests
 	@command -v clang-format >/dev/null || { echo "make lint needs clang-format: apt-get install clang-format"; exit 1; }
-	clang-format --dry-run --Werror cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp
+	clang-format --dry-run --Werror cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp cpp/clients/*.c
 
 format:
 	$(PYTHON) -m ruff format py deploy tests
 	$(PYTHON) -m ruff check --fix py deploy tests
-	clang-format -i cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp
+	clang-format -i cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp cpp/clients/*.c
 
 bench:
 	fgrl-bench sim

@@ -424,10 +424,9 @@ RobotState World::state(size_t i) const {
     const b2Fixture *a = c->GetFixtureA(), *b = c->GetFixtureB();
     if (a->IsSensor() || b->IsSensor())
       continue;
-    s.in_contact = b2TestOverlap(a->GetShape(), c->GetChildIndexA(),
-                                 b->GetShape(), c->GetChildIndexB(),
-                                 a->GetBody()->GetTransform(),
-                                 b->GetBody()->GetTransform());
+    s.in_contact = b2TestOverlap(
+        a->GetShape(), c->GetChildIndexA(), b->GetShape(), c->GetChildIndexB(),
+        a->GetBody()->GetTransform(), b->GetBody()->GetTransform());
   }
   return s;
 }

@@ -274,7 +274,7 @@ TEST(WorldLife, AWorldNobodyCommandsIsEndedAfterTheTimeout) {
   const int64_t busy_seq = rec.seen.back().seq;
   EXPECT_EQ(sim.command("busy", busy_seq, 1, 0.5, 0.0, 8.0),
             CommandOutcome::kStepped);
-  EXPECT_EQ(sim.expire(9.0), 0u); // neither is older than 10 s
+  EXPECT_EQ(sim.expire(9.0), 0u);  // neither is older than 10 s
   EXPECT_EQ(sim.expire(12.0), 1u); // idle since its reset at 0 s
   EXPECT_EQ(sim.world_count(), 1u);
   EXPECT_EQ(sim.counters().expired_worlds, 1);

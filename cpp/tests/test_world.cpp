@@ -417,7 +417,8 @@ TEST(Contacts, ReportedOnTheStepTheyHappen) {
       for (int i = 1; i <= 300 && (reported < 0 || touching < 0); ++i) {
         world.step(kDt);
         const auto s = world.state(0);
-        const double gap = face - s.x - radius; // independent of Box2D's contacts
+        const double gap =
+            face - s.x - radius; // independent of Box2D's contacts
         if (touching < 0 && gap <= skin + 1e-6)
           touching = i;
         if (reported < 0 && s.in_contact)
