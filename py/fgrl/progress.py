@@ -39,8 +39,9 @@ class TrainingProgress:
                 MofNCompleteColumn(),
                 TextColumn("episodes"),
                 TimeElapsedColumn(),
-                TextColumn("left"),
+                TextColumn("elapsed"),
                 TimeRemainingColumn(),
+                TextColumn("left,"),
                 TextColumn("{task.fields[recent]}"),
                 console=Console(file=sys.stdout),
             )
