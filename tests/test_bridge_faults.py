@@ -358,3 +358,17 @@ def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_
         assert json.loads((tmp_path / "drive.out").read_text().splitlines()[0])["ready"]
     finally:
         drive.stop()
+
+
+def test_an_lds02_read_as_an_lds01_is_named_with_the_flag_to_use(rig):
+    import os
+
+    from fgrl_deploy import lds
+
+    r = rig()
+    r.lidar.paused = True  # the port carries an LD08's stream instead
+    turn = b"".join(lds.lds02_packet(a, a + 11, [1500] * 12) for a in range(0, 360, 12))
+    assert wait_for(lambda: "pass --lidar lds02" in r.log(), 20, step=lambda: (os.write(r.lidar_pty.master, turn),
+                                                                             time.sleep(0.1)))  # fmt: skip
+    assert r.log().count("pass --lidar lds02") == 1  # said once, not a stream
+    assert r.close() == 0

@@ -70,7 +70,7 @@ class SerialTransport:
         self._lidar = None
         self._parser = lds.Lds01Parser(checksum=lidar_checksum) if lidar == "lds01" else lds.Lds02Parser()
         self._diagnosed = replace(self._parser.counters)
-        self._next_diagnosis = 0.0
+        self._next_diagnosis = self._repeat_diagnosis = 0.0
         self.opencr = OpenCr(opencr_port, on_lost=self._opencr_lost)
         self._driving = False  # the last command written moved the wheels: heartbeats keep it alive
         self._next_heartbeat = self._next_status = self._next_reconnect = 0.0
@@ -159,8 +159,12 @@ class SerialTransport:
         if now >= self._next_diagnosis:
             self._next_diagnosis = now + self.DIAGNOSE_S
             why = lds.lidar_diagnosis(self.lidar_model, self._diagnosed, c)
-            if why:
+            # Said when it starts, then every 30 s while it lasts: an error, not a stream.
+            if why and now >= self._repeat_diagnosis:
                 self.log(f"error: LiDAR on {self.lidar_port}: {why}")
+                self._repeat_diagnosis = now + 30.0
+            elif not why:
+                self._repeat_diagnosis = 0.0
             self._diagnosed = replace(c)
         return out
 
