@@ -112,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--decision-steps",
         type=int,
         default=None,
-        help="observations per decision (default: the policy's; 1 on a real robot's 5 Hz LiDAR)",
+        help="steps per decision (default: the policy's; with --clock realtime the period is this many of the "
+        "policy's steps)",
     )
     p.add_argument(
         "--clock",
