@@ -10,6 +10,22 @@ from fgrl.processes import start_sim
 
 
 @pytest.fixture
+def ros2_robot():
+    """Ros2Robot(namespace, domain, stamped, ...) for one test, its participant deleted at the end."""
+    from robot_emulators import Ros2Robot
+
+    made = []
+
+    def make(*args, **kw):
+        made.append(Ros2Robot(*args, **kw))
+        return made[-1]
+
+    yield make
+    for robot in made:
+        robot.close()
+
+
+@pytest.fixture
 def lcm_bus():
     """The LCM URL of a bus in a fresh private network namespace."""
     with private_network() as url:

@@ -90,6 +90,11 @@ class Ros2Robot:
         self.scan.write(rt.LaserScan(angle_min=0.0, angle_max=2 * math.pi, angle_increment=math.radians(1.0),
                                      range_min=0.12, range_max=3.5, ranges=list(ranges)))  # fmt: skip
 
+    def close(self) -> None:
+        """Deletes the participant now: the process's DDS domain is bound to the network namespace
+        it was created in, and a participant that outlived its test would keep it there."""
+        self.dp.__del__()  # dds_delete of the participant and everything in it; GC later finds it gone
+
     def received(self) -> list[tuple[float, float]]:
         for m in self.cmd.take(N=50):
             twist = m.twist if hasattr(m, "twist") else m

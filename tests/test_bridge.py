@@ -16,14 +16,14 @@ import pytest
 from fgrl.processes import Child
 from fgrl_deploy import dxl
 from fgrl_deploy.conventions import BURGER, PAPER, to_robot
-from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, Ros2Robot, ring, wait_for
+from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 
 BRIDGE = [sys.executable, "-m", "fgrl_deploy.bridge"]
 
 
 @pytest.mark.parametrize("stamped", [False, True], ids=["humble-twist", "jazzy-twiststamped"])
-def test_ros2_bridge_converts_both_ways_with_the_safety_rules(lcm_bus, tmp_path, stamped):
-    robot = Ros2Robot("tb3_0", 11, stamped)
+def test_ros2_bridge_converts_both_ways_with_the_safety_rules(lcm_bus, tmp_path, stamped, ros2_robot):
+    robot = ros2_robot("tb3_0", 11, stamped)
     log = tmp_path / "bridge.log"
     # Neither --namespace (the robot's name is the default) nor --stamped (auto follows the robot's type).
     args = ["--robot", "tb3_0", "--transport", "ros2", "--domain-id", "11",

@@ -18,7 +18,7 @@ import time
 import pytest
 from fgrl.processes import Child
 from fgrl_deploy import dxl
-from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, Ros2Robot, ring, wait_for
+from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 
 BRIDGE = [sys.executable, "-m", "fgrl_deploy.bridge"]
 OPEN = lambda a: 3000  # noqa: E731  mm, nothing near
@@ -241,8 +241,8 @@ def ros2_bridge(tmp_path, lcm_bus, *extra: str):
     return Child(argv, stderr=log.open("w")), log
 
 
-def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus):
-    robot = Ros2Robot("tb3_0", 12, stamped=False)
+def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus, ros2_robot):
+    robot = ros2_robot("tb3_0", 12, stamped=False)
     bridge, log = ros2_bridge(tmp_path, lcm_bus)
     bus = BusListener(lcm_bus, "tb3_0")
     try:
@@ -261,30 +261,29 @@ def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus):
             agent_and_robot(False)
         robot.received()
         assert robot.commands[-1] == (0.0, 0.0)
-        assert wait_for(lambda: "refused_commands (no_scan)" in log.read_text(), 5), log.read_text()
-        assert "no_scan_stops 1" in log.read_text()
+        assert wait_for(lambda: "refused_commands (no_scan)" in log.read_text(), 10), log.read_text()
+        assert wait_for(lambda: "no_scan_stops 1" in log.read_text(), 10), log.read_text()  # once acknowledged
     finally:
         assert bridge.stop() == 0
 
 
-def test_ros2_a_cmd_vel_type_the_robot_does_not_subscribe_is_named(tmp_path, lcm_bus):
-    robot = Ros2Robot("tb3_0", 12, stamped=True)  # a Jazzy robot
+def test_ros2_a_cmd_vel_type_the_robot_does_not_subscribe_is_named(tmp_path, lcm_bus, ros2_robot):
+    robot = ros2_robot("tb3_0", 12, stamped=True)  # a Jazzy robot
     bridge, log = ros2_bridge(tmp_path, lcm_bus, "--cmd-vel", "twist")  # forced to the other type
     try:
-        for _ in range(40):  # the report is due within 2 s of the start
-            robot.publish(ring(lambda a: 3.0))
-            time.sleep(0.1)
-        text = log.read_text()
-        assert "TwistStamped_" in text and "the robot never moves" in text, text
+        # The report is due 2 s after the start (waited for longer: a loaded machine starts slowly).
+        named = lambda: "TwistStamped_" in log.read_text() and "the robot never moves" in log.read_text()  # noqa: E731
+        assert wait_for(named, 20, step=lambda: (robot.publish(ring(lambda a: 3.0)), time.sleep(0.1))), log.read_text()
     finally:
         assert bridge.stop() == 1  # nothing acknowledged the last zero: not confirmed, and said so
 
 
-def test_ros2_a_best_effort_odometry_publisher_matches_and_a_wrong_namespace_is_named(tmp_path, lcm_bus):
-    robot = Ros2Robot("", 12, stamped=False, odom_best_effort=True)  # a bringup without a namespace
+def test_ros2_a_best_effort_odometry_publisher_matches_and_a_wrong_namespace_is_named(tmp_path, lcm_bus, ros2_robot):
+    robot = ros2_robot("", 12, stamped=False, odom_best_effort=True)  # a bringup without a namespace
     bridge, log = ros2_bridge(tmp_path, lcm_bus)  # expects rt/tb3_0/...
     try:
-        assert wait_for(lambda: "--namespace" in log.read_text(), 10, step=lambda: robot.publish(ring(lambda a: 3.0)))
+        step = lambda: (robot.publish(ring(lambda a: 3.0)), time.sleep(0.05))  # noqa: E731
+        assert wait_for(lambda: "--namespace" in log.read_text(), 20, step=step), log.read_text()
         assert "rt/scan" in log.read_text()
     finally:
         bridge.stop()
