@@ -107,10 +107,6 @@ class Bridge:
             return "no_odometry"
         return None
 
-    @property
-    def stop_unconfirmed(self) -> bool:
-        return self._stop_reason is not None
-
     def _ask_stop(self, reason: str, now: float) -> None:
         self._driving = False
         if self._stop_reason is None:

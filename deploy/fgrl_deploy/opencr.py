@@ -10,7 +10,6 @@ reopened on a fresh PortHandler; the first write after every open is zero veloci
 
 from __future__ import annotations
 
-import struct
 import termios
 import time
 
@@ -130,14 +129,6 @@ class OpenCr:
         return self.write(address, data) and self.read(address, len(data)) == data
 
     # -- what the bridge asks for -------------------------------------------------------
-    def velocity(self) -> tuple[float, float] | None:
-        """The goal velocity registers as the board holds them (m/s, rad/s), None if unread."""
-        data = self.read(dxl.CMD_LINEAR_X, 24)
-        if data is None:
-            return None
-        values = struct.unpack("<6i", data)
-        return values[0] / 100.0, values[5] / 100.0
-
     def stop(self, *, torque_off: bool = False) -> bool:
         """Zero velocity (and torque off), confirmed by reading the registers back."""
         if not self.confirm_write(dxl.CMD_LINEAR_X, ZERO_VELOCITY):

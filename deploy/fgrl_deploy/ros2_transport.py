@@ -145,11 +145,12 @@ class Ros2Transport:
         if now < self._next_diagnosis:
             return
         self._next_diagnosis = now + self.DIAGNOSE_S
-        problems = "; ".join(self._problems())
+        found = self._problems()
+        problems = "; ".join(found)
         if problems != self._reported:
             self.log(f"error: ROS 2: {problems}" if problems else "ROS 2: scan, odom and cmd_vel matched")
             self._reported = problems
-        self.counters["ros2_unmatched"] = len(self._problems()) if problems else 0
+        self.counters["ros2_unmatched"] = len(found)
 
     # -- the loop -------------------------------------------------------------------------
     def poll(self) -> list[Sample]:
