@@ -6,8 +6,11 @@ LCM_JAR = $(SITE)/share/java/lcm.jar
 BUILD := cpp/build
 STAMPS := build/stamps
 LCM_TYPES := $(wildcard lcmtypes/*.lcm)
-PY_TYPES := py/fgrl/_lcm/fgrl/__init__.py
+PY_TYPES := py/fgrl_msgs/__init__.py
 JAVA_JAR := build/java/fgrl-lcmtypes.jar
+# The generated message package, py/fgrl_msgs, must exist when pip installs the project
+# editable, or the install does not map it; lcm-gen fills it in afterwards.
+MSGS_PLACEHOLDER = mkdir -p py/fgrl_msgs && touch py/fgrl_msgs/__init__.py
 
 .PHONY: sim robot system-deps python msgs cpp test test-cpp test-py lint format bench clean help
 
@@ -25,10 +28,11 @@ sim: system-deps python msgs cpp
 # else. lcm-gen comes with the lcm wheel; only the Python message types are generated.
 ROBOT_DEPS := "lcm==1.5.3" "numpy>=1.24" "pyserial>=3.5" "dynamixel-sdk>=3.7" "cyclonedds>=0.10"
 robot:
+	$(MSGS_PLACEHOLDER)
 	$(PYTHON) -m pip install --quiet --no-deps -e .
 	$(PYTHON) -m pip install --quiet $(ROBOT_DEPS)
-	rm -rf py/fgrl/_lcm
-	$$($(PYTHON) -c "import sysconfig; print(sysconfig.get_path('platlib'))")/bin/lcm-gen --python --ppath py/fgrl/_lcm $(LCM_TYPES)
+	rm -rf py/fgrl_msgs
+	$$($(PYTHON) -c "import sysconfig; print(sysconfig.get_path('platlib'))")/bin/lcm-gen --python --ppath py $(LCM_TYPES)
 	$(PYTHON) -m fgrl_deploy.bridge --help > /dev/null && echo "ready: fgrl-bridge"
 
 system-deps:
@@ -38,17 +42,18 @@ system-deps:
 # the CPU build in pyproject.toml). Re-run only when pyproject.toml changes.
 # Also re-run when the environment's fgrl is another checkout's.
 python: $(STAMPS)/python
-	@$(PYTHON) -c "import fgrl, pathlib, sys; sys.exit(pathlib.Path(fgrl.__file__).resolve().parent != pathlib.Path('py/fgrl').resolve())" 2>/dev/null \
-	  || $(PYTHON) -m pip install --quiet -e ".[dev]"
+	@$(PYTHON) -c "import fgrl, fgrl_msgs, pathlib, sys; sys.exit(any(pathlib.Path(m.__file__).resolve().parent != pathlib.Path(p).resolve() for m, p in ((fgrl, 'py/fgrl'), (fgrl_msgs, 'py/fgrl_msgs'))))" 2>/dev/null \
+	  || { $(MSGS_PLACEHOLDER); $(PYTHON) -m pip install --quiet -e ".[dev]"; }
 $(STAMPS)/python: pyproject.toml
+	$(MSGS_PLACEHOLDER)
 	$(PYTHON) -m pip install --quiet -e ".[dev]"
 	@mkdir -p $(STAMPS) && touch $@
 
 msgs: $(PY_TYPES) $(JAVA_JAR)
 
 $(PY_TYPES): $(LCM_TYPES) $(STAMPS)/python
-	rm -rf py/fgrl/_lcm
-	$(LCM_GEN) --python --ppath py/fgrl/_lcm $(LCM_TYPES)
+	rm -rf py/fgrl_msgs
+	$(LCM_GEN) --python --ppath py $(LCM_TYPES)
 
 $(JAVA_JAR): $(LCM_TYPES) $(STAMPS)/python
 	rm -rf build/java && mkdir -p build/java/src build/java/classes
@@ -84,4 +89,4 @@ bench:
 	fgrl-bench sim
 
 clean:
-	rm -rf $(BUILD) build py/fgrl/_lcm
+	rm -rf $(BUILD) build py/fgrl_msgs

@@ -23,7 +23,7 @@ set(LCM_CPP_DIR ${CMAKE_CURRENT_BINARY_DIR}/lcmtypes)
 set(LCM_HEADERS)
 foreach(type_file ${LCM_TYPES})
   get_filename_component(type_name ${type_file} NAME_WE)
-  list(APPEND LCM_HEADERS ${LCM_CPP_DIR}/fgrl/${type_name}.hpp)
+  list(APPEND LCM_HEADERS ${LCM_CPP_DIR}/fgrl_msgs/${type_name}.hpp)
 endforeach()
 add_custom_command(
   OUTPUT ${LCM_HEADERS}
@@ -37,7 +37,7 @@ set(LCM_C_DIR ${CMAKE_CURRENT_BINARY_DIR}/lcmtypes-c)
 set(LCM_C_SOURCES)
 foreach(type_file ${LCM_TYPES})
   get_filename_component(type_name ${type_file} NAME_WE)
-  list(APPEND LCM_C_SOURCES ${LCM_C_DIR}/fgrl_${type_name}.c)
+  list(APPEND LCM_C_SOURCES ${LCM_C_DIR}/fgrl_msgs_${type_name}.c)
 endforeach()
 add_custom_command(
   OUTPUT ${LCM_C_SOURCES}

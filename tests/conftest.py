@@ -1,12 +1,12 @@
 """Shared fixtures. Every test that starts processes gets its own LCM bus in a
-private network namespace (fgrl.netns), so nothing reaches a real interface
+private network namespace (fgrl.transport.netns), so nothing reaches a real interface
 and parallel runs cannot hear each other."""
 
 from __future__ import annotations
 
 import pytest
-from fgrl.netns import private_network
-from fgrl.processes import start_sim
+from fgrl.run.processes import start_sim
+from fgrl.transport.netns import private_network
 
 
 @pytest.fixture

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from fgrl.nav.config import TaskConfig
-from fgrl.world import Circle, ClosedLoop, ConvexPolygon, WorldSpec
+from fgrl.sim.world import Circle, ClosedLoop, ConvexPolygon, WorldSpec
+from fgrl.task.config import TaskConfig
 
 SIM_RAYS_PER_BEAM = TaskConfig().rays_per_beam  # fgrl-sim's default (tests/test_sim_process.py)
 

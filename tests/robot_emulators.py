@@ -17,7 +17,7 @@ import tty
 from pathlib import Path
 
 import lcm
-from fgrl import msgs
+from fgrl.transport import msgs
 from fgrl_deploy import dxl, lds
 
 

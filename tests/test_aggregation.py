@@ -200,9 +200,9 @@ def test_the_aggregator_refuses_poisoned_local_models_with_the_reason(lcm_bus):
 def test_a_model_from_outside_the_roster_is_ignored(lcm_bus, tmp_path):
     import csv
 
-    from fgrl import channels, msgs
     from fgrl.federated.aggregator import Aggregator
     from fgrl.federated.exchange import Exchange, pack_model
+    from fgrl.transport import channels, msgs
 
     agg = Aggregator(FGRL(), ["a0"], rounds=1, round_timeout_s=2.0, run_dir=tmp_path, lcm_url=lcm_bus)
     model = {"w": torch.ones(4, 4)}

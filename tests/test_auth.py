@@ -1,4 +1,4 @@
-"""HMAC authentication of commands, resets and models (fgrl.auth)."""
+"""HMAC authentication of commands, resets and models (fgrl.transport.auth)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import time
 
 import lcm
 import pytest
-from fgrl import auth, msgs
-from fgrl.auth import AuthError, AuthLCM, Signer, Verifier, host_local, load_key
+from fgrl.transport import auth, msgs
+from fgrl.transport.auth import AuthError, AuthLCM, Signer, Verifier, host_local, load_key
 
 KEY = b"k" * 32
 CMD = "fgrl/r0/CMD"
@@ -130,7 +130,8 @@ def test_a_federated_run_with_a_key_signs_everything_and_the_simulator_reads_it(
     for channel in ("fgrl/agent0/CMD", "fgrl/SIM/RESET", "fgrl/FL/LOCAL", "fgrl/FL/GLOBAL"):
         bus.subscribe(channel, lambda ch, data: seen.setdefault(ch, []).append(data))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--auth-key", str(key),
+        [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus,
+         "--auth-key", str(key),
          "--agents", "2", "--envs", "env1,env2", "--rounds", "1", "--episodes-per-round", "2", "--max-steps", "40"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from fgrl.processes import Child
+from fgrl.run.processes import Child
 from fgrl_deploy import dxl
 from fgrl_deploy.conventions import BURGER, PAPER, to_robot
 from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
@@ -123,9 +123,10 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
     import json
 
     import torch
-    from fgrl.nav.config import TaskConfig, TD3Config
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
+    from fgrl.rl.config import TD3Config
+    from fgrl.rl.networks import Actor
+    from fgrl.rl.policy import save_policy
+    from fgrl.task.config import TaskConfig
 
     torch.manual_seed(0)
     policy = tmp_path / "policy.pt"

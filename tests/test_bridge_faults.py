@@ -16,7 +16,7 @@ import sys
 import time
 
 import pytest
-from fgrl.processes import Child
+from fgrl.run.processes import Child
 from fgrl_deploy import dxl
 from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 
@@ -302,10 +302,11 @@ def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_
 
     import lcm
     import torch
-    from fgrl import msgs
-    from fgrl.nav.config import TaskConfig, TD3Config
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
+    from fgrl.rl.config import TD3Config
+    from fgrl.rl.networks import Actor
+    from fgrl.rl.policy import save_policy
+    from fgrl.task.config import TaskConfig
+    from fgrl.transport import msgs
 
     torch.manual_seed(0)
     policy = tmp_path / "policy.pt"

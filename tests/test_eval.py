@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 import torch
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
-from fgrl.nav.config import TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv
-from fgrl.nav.networks import Actor
-from fgrl.nav.policy import Policy, save_policy
-from fgrl.processes import start_sim
+from fgrl.rl.config import TD3Config
+from fgrl.rl.networks import Actor
+from fgrl.rl.policy import Policy, save_policy
+from fgrl.run.processes import start_sim
+from fgrl.task.config import TaskConfig
+from fgrl.task.env import NavEnv
 
 
 def random_policy(seed: int, decision_steps: int = 1) -> Policy:

@@ -7,10 +7,10 @@ import threading
 import time
 
 import torch
-from fgrl import channels, msgs
 from fgrl.federated.exchange import GAP_S, Exchange, pack_model, unpack_model
-from fgrl.nav.config import TD3Config
-from fgrl.nav.td3 import TD3
+from fgrl.rl.config import TD3Config
+from fgrl.rl.td3 import TD3
+from fgrl.transport import channels, msgs
 
 
 def a_model(seed=0) -> dict:

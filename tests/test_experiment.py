@@ -42,7 +42,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert (out / "seed-0" / "eval.json").stat().st_mtime_ns == stamp  # nothing evaluated twice
     assert json.loads((out / "seed-0" / "provenance.json").read_text())["date"]
     assert "- seed-0: evaluated " in report  # which code and machine made the numbers
-    from fgrl.nav.config import TaskConfig
+    from fgrl.task.config import TaskConfig
 
     assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
     assert "- FGRL's soft-update weight lambda (eq. 13): 0.5\n" in report
@@ -161,7 +161,7 @@ def test_a_runs_own_record_is_not_an_uncommitted_change_of_the_code(tmp_path):
     record = tmp_path / "experiments" / "paper"
     own = " M experiments/paper/report.md\n M experiments/paper/seed-2/eval.json"
     assert not changed_besides(own, tmp_path, record)
-    assert changed_besides(own + "\n M py/fgrl/nav/td3.py", tmp_path, record)
+    assert changed_besides(own + "\n M py/fgrl/rl/td3.py", tmp_path, record)
     assert changed_besides(" M experiments/paper-old/x.md", tmp_path, record)  # a sibling is not the record
     assert changed_besides(own, tmp_path, None)
     assert not changed_besides("", tmp_path, record)

@@ -17,7 +17,7 @@ from collections import Counter
 
 import lcm
 import numpy as np
-from fgrl import msgs
+from fgrl.transport import msgs
 
 
 def _valid_messages(rng):
@@ -84,7 +84,7 @@ def test_a_federated_run_survives_garbage_on_every_channel(lcm_bus, tmp_path):
     fuzzer.start()
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "fgrl",
+            [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "fgrl",
              "--agents", "2", "--envs", "env1,env2", "--rounds", "2", "--episodes-per-round", "2",
              "--max-steps", "60", "--round-timeout", "60"],
             capture_output=True, text=True, timeout=600,

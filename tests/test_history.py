@@ -10,16 +10,18 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from fgrl.agent.config import AgentConfig
+from fgrl.agent.learner import Learner, ResumeMismatch, train
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
-from fgrl.nav.agent import Learner, ResumeMismatch, train
-from fgrl.nav.augment import mirror_observations
-from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv
-from fgrl.nav.networks import Actor
-from fgrl.nav.observation import DecisionHistory
-from fgrl.nav.policy import Policy, load_policy
-from fgrl.nav.replay import ReplayBuffer
-from fgrl.processes import start_sim
+from fgrl.rl.augment import mirror_observations
+from fgrl.rl.config import TD3Config
+from fgrl.rl.networks import Actor
+from fgrl.rl.policy import Policy, load_policy
+from fgrl.rl.replay import ReplayBuffer
+from fgrl.run.processes import start_sim
+from fgrl.task.config import TaskConfig
+from fgrl.task.env import NavEnv
+from fgrl.task.observation import DecisionHistory
 
 HISTORY = TaskConfig(history=3, history_stride=2)
 

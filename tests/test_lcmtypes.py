@@ -7,7 +7,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from fgrl import msgs
+from fgrl.transport import msgs
 
 ROOT = Path(__file__).resolve().parents[1]
 TYPES = sorted((ROOT / "lcmtypes").glob("*.lcm"))
@@ -19,7 +19,7 @@ def test_one_struct_per_file_named_after_it_utime_first_commented_fields(path):
     text = path.read_text()
     structs = re.findall(r"struct\s+(\w+)", text)
     assert structs == [path.stem], "one struct per file, named after the file"
-    assert "package fgrl;" in text
+    assert "package fgrl_msgs;" in text
     lines = text.splitlines()
     fields = [(i, FIELD.match(line)) for i, line in enumerate(lines)]
     fields = [(i, m) for i, m in fields if m]
@@ -46,4 +46,4 @@ def test_java_classes_for_lcm_spy_are_built():
     assert jar.is_file(), "make sim builds the Java message classes"
     names = set(zipfile.ZipFile(jar).namelist())
     for path in TYPES:
-        assert f"fgrl/{path.stem}.class" in names
+        assert f"fgrl_msgs/{path.stem}.class" in names

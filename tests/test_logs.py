@@ -17,11 +17,11 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
-from fgrl import msgs
 from fgrl.logs import codec
 from fgrl.logs.mcap_export import export_mcap, read_log
-from fgrl.nav.env import NavEnv
-from fgrl.processes import Child
+from fgrl.run.processes import Child
+from fgrl.task.env import NavEnv
+from fgrl.transport import msgs
 from mcap.reader import make_reader
 
 LOG_CLI = [sys.executable, "-m", "fgrl.logs.cli"]
@@ -115,7 +115,7 @@ def test_stats_and_echo_read_a_log(recorded_log):
     path, seen = recorded_log
     out = subprocess.run([*LOG_CLI, "stats", "--log", str(path), "--json"], capture_output=True, text=True, check=True)
     rows = {r["channel"]: r for r in json.loads(out.stdout.strip().splitlines()[-1])["channels"]}
-    assert rows["fgrl/r0/SCAN"]["type"] == "fgrl.laser_scan_t"
+    assert rows["fgrl/r0/SCAN"]["type"] == "fgrl_msgs.laser_scan_t"
     assert rows["fgrl/r0/SCAN"]["messages"] == seen["steps"] + seen["resets"]
     assert rows["PROBE"]["decode_errors"] == rows["PROBE"]["messages"] > 0  # not a project message: counted
     out = subprocess.run(
@@ -125,7 +125,7 @@ def test_stats_and_echo_read_a_log(recorded_log):
         check=True,
     )
     lines = [json.loads(x) for x in out.stdout.splitlines()]
-    assert len(lines) == 3 and all(x["type"] == "fgrl.odometry_t" for x in lines)
+    assert len(lines) == 3 and all(x["type"] == "fgrl_msgs.odometry_t" for x in lines)
     assert [x["message"]["seq"] for x in lines] == sorted(x["message"]["seq"] for x in lines)
 
 
@@ -312,7 +312,7 @@ def test_the_live_view_serves_viewers_of_either_subprotocol_name(sim, lcm_bus, t
 
 @pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (make sim installs it as root)")
 def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
-    from fgrl.spy import spy_command
+    from fgrl.logs.spy import spy_command
     from PIL import ImageGrab
 
     display = f":{50 + os.getpid() % 1000}"
@@ -391,7 +391,7 @@ def test_launch_with_foxglove_wait_starts_nothing_until_a_viewer_connects(lcm_bu
     run_dir = tmp_path / "run"
     out = tmp_path / "launch.out"
     launch = Child(
-        [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "td3",
+        [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "td3",
          "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "1", "--max-steps", "30",
          "--foxglove", str(port), "--foxglove-wait"],
         stdout=out.open("w"), stderr=subprocess.STDOUT,

@@ -54,7 +54,7 @@ def test_simulator_aggregator_and_agents_on_three_hosts_finish_a_federated_run(t
               str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60", "--round-timeout", "120"]  # fmt: skip
 
     def on(host, run_dir, *args):
-        argv = ["ip", "netns", "exec", host, sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir),
+        argv = ["ip", "netns", "exec", host, sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir),
                 *common, *args]  # fmt: skip
         return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -14,14 +14,16 @@ import sys
 import numpy as np
 import pytest
 import torch
-from fgrl.nav.agent import Learner, ResumeMismatch, train
-from fgrl.nav.config import AgentConfig, RewardConfig, TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv
-from fgrl.nav.observation import action_to_velocity, goal_polar, observation
-from fgrl.nav.policy import PolicyError, load_policy
-from fgrl.nav.reward import reward
-from fgrl.nav.td3 import TD3
-from fgrl.simclient import SimulatorSilent
+from fgrl.agent.config import AgentConfig
+from fgrl.agent.learner import Learner, ResumeMismatch, train
+from fgrl.rl.config import TD3Config
+from fgrl.rl.policy import PolicyError, load_policy
+from fgrl.rl.td3 import TD3
+from fgrl.sim.client import SimulatorSilent
+from fgrl.task.config import RewardConfig, TaskConfig
+from fgrl.task.env import NavEnv
+from fgrl.task.observation import action_to_velocity, goal_polar, observation
+from fgrl.task.reward import reward
 from gymnasium.utils.env_checker import check_env
 
 TASK, CFG = TaskConfig(), RewardConfig()
@@ -208,8 +210,8 @@ def test_a_resumed_training_keeps_its_own_td3_settings(sim, lcm_bus, tmp_path, c
 
 
 def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_path):
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
+    from fgrl.rl.networks import Actor
+    from fgrl.rl.policy import save_policy
 
     save_policy(tmp_path / "p.pt", Actor(28, 2, (8,)), TaskConfig(rays_per_beam=8), (8,))
     assert load_policy(tmp_path / "p.pt").task.rays_per_beam == 8
@@ -220,8 +222,8 @@ def test_a_policy_file_from_before_the_lidar_model_means_one_ray_per_beam(tmp_pa
 
 
 def test_a_policy_written_again_after_more_training_keeps_the_earlier_one(tmp_path):
-    from fgrl.nav.networks import Actor
-    from fgrl.nav.policy import save_policy
+    from fgrl.rl.networks import Actor
+    from fgrl.rl.policy import save_policy
 
     path, task = tmp_path / "policy.pt", TaskConfig()
 
@@ -256,7 +258,7 @@ def test_bad_policy_files_are_refused(tmp_path):
 
 
 def test_twin_critic_is_two_independent_critics():
-    from fgrl.nav.networks import TwinCritic
+    from fgrl.rl.networks import TwinCritic
 
     c = TwinCritic(28, 2, (16, 16))
     obs, act = torch.randn(5, 28), torch.randn(5, 2)
@@ -270,11 +272,11 @@ def test_twin_critic_is_two_independent_critics():
 
 
 def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
-    from fgrl.nav.agent import main as agent_main
+    from fgrl.agent.learner import main as agent_main
 
     def run(*args):
         return subprocess.run(
-            [sys.executable, "-m", "fgrl.nav.agent", *args], capture_output=True, text=True, timeout=60
+            [sys.executable, "-m", "fgrl.agent.learner", *args], capture_output=True, text=True, timeout=60
         )
 
     assert run("--episodes", "-1").returncode == 2  # the command itself exits 2
@@ -297,12 +299,12 @@ def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
 
 
 def launch(lcm_bus, run_dir, *args, timeout=300):
-    argv = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
     return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
 
 
 def test_launch_refuses_aggregation_options_out_of_range(tmp_path, capsys):
-    from fgrl.launch import main as launch_main
+    from fgrl.run.launch import main as launch_main
 
     url = "udpm://239.255.76.67:7667?ttl=0"
     never = tmp_path / "never"
@@ -471,8 +473,8 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
 def only_parameters_and_two_scalars_leave_the_agents(messages, inputs: int = 28):
     """The privacy claim: what agents send beyond their own robot's commands is model
     parameters and (zeta, phi); never transitions, observations or replay data."""
-    from fgrl import msgs
     from fgrl.federated.exchange import unpack_model
+    from fgrl.transport import msgs
 
     channels_seen = {ch for ch, _ in messages}
     allowed = {"fgrl/SIM/RESET", "fgrl/SIM/STATUS", "fgrl/FL/LOCAL", "fgrl/FL/GLOBAL", "fgrl/FL/REQUEST"}
@@ -513,7 +515,7 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
     run_dir = tmp_path / "resumed"
 
     def argv(rounds: int) -> list[str]:
-        return [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo",
+        return [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo",
                 "fgrl", "--agents", "2", "--envs", "env1,env2", "--rounds", str(rounds), "--episodes-per-round", "2",
                 "--max-steps", "60", "--round-timeout", "60"]  # fmt: skip
 
@@ -574,8 +576,8 @@ def test_an_interrupted_federated_run_resumes_to_the_same_number_of_rounds(lcm_b
 def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end():
     from types import SimpleNamespace
 
-    from fgrl.nav.agent import Learner
-    from fgrl.nav.config import AgentConfig
+    from fgrl.agent.config import AgentConfig
+    from fgrl.agent.learner import Learner
 
     class Buffer:
         rows: list = []
@@ -610,9 +612,9 @@ def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end()
 def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
     from types import SimpleNamespace
 
-    from fgrl.nav.agent import Learner
-    from fgrl.nav.config import AgentConfig
-    from fgrl.nav.replay import ReplayBuffer
+    from fgrl.agent.config import AgentConfig
+    from fgrl.agent.learner import Learner
+    from fgrl.rl.replay import ReplayBuffer
 
     buffer = ReplayBuffer(64, 28, 2, seed=0)
     for i in range(64):
@@ -738,9 +740,9 @@ def test_a_mirrored_world_gives_the_mirrored_transitions(sim, lcm_bus):
     """The mirror augmentation's claim, checked against the physics: reflect a world about a
     line through the robot's heading and drive it with w negated; every observation is the
     mirror image of the original's, and so is every reward."""
-    from fgrl.nav.augment import mirror_actions, mirror_observations
-    from fgrl.simclient import SimClient
-    from fgrl.world import Arena, Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message
+    from fgrl.rl.augment import mirror_actions, mirror_observations
+    from fgrl.sim.client import SimClient
+    from fgrl.sim.world import Arena, Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message
 
     def world(flip: bool) -> WorldSpec:
         f = (lambda p: (p[0], 10.0 - p[1])) if flip else (lambda p: p)
@@ -782,7 +784,7 @@ def test_a_mirrored_world_gives_the_mirrored_transitions(sim, lcm_bus):
 
 
 def test_mirror_augmentation_mirrors_the_chosen_rows_only():
-    from fgrl.nav.augment import mirror_some
+    from fgrl.rl.augment import mirror_some
 
     obs = torch.rand(6, 28)
     next_obs = torch.rand(6, 28)

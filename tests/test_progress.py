@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import csv
 
-from fgrl.plots import training_curves
-from fgrl.progress import TrainingProgress
+from fgrl.run.plots import training_curves
+from fgrl.run.progress import TrainingProgress
 
 FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 

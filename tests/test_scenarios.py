@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
-from fgrl import msgs
 from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, load_scenario, resolve, shapes
 from fgrl.scenarios.cli import main as scenario_cli
-from fgrl.world import Circle
+from fgrl.sim.world import Circle
+from fgrl.transport import msgs
 from scipy import ndimage
 
 ENVS = ["env1", "env2", "env3", "env4", "env5", "env6"]
@@ -131,7 +131,7 @@ def test_clearances_hold_for_python_fcl_too(env_layouts):
 
 
 def test_the_simulator_accepts_every_generated_layout(sim, lcm_bus):
-    from fgrl.simclient import SimClient
+    from fgrl.sim.client import SimClient
 
     with SimClient("r0", lcm_url=lcm_bus, timeout_s=1.0) as c:
         episode = 0
@@ -197,7 +197,7 @@ def test_unfamiliar_environments_use_no_familiar_shape():
 
 
 def test_concave_footprints_go_as_loops_convex_as_polygons():
-    from fgrl.world import ClosedLoop, ConvexPolygon
+    from fgrl.sim.world import ClosedLoop, ConvexPolygon
 
     for layout in (
         LayoutGenerator(resolve("env4"), seed=2).layout(0),
@@ -312,7 +312,7 @@ def test_cli_check_list_render(tmp_path, capsys):
 
 def detour_layout(goal, obstacles=()):
     from fgrl.scenarios.generator import Layout, PlacedObstacle
-    from fgrl.world import Arena
+    from fgrl.sim.world import Arena
 
     placed = []
     for cx, cy, r in obstacles:  # discs, as the generator places cylinders

@@ -13,9 +13,10 @@ import time
 
 import lcm
 import pytest
-from fgrl import channels, msgs, paths
-from fgrl.simclient import ResetRejected, SimClient
-from fgrl.world import Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message
+from fgrl import paths
+from fgrl.sim.client import ResetRejected, SimClient
+from fgrl.sim.world import Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message
+from fgrl.transport import channels, msgs
 
 
 def crowded_world(n: int, kind: str, robot: str = "r0") -> WorldSpec:

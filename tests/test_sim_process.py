@@ -11,10 +11,11 @@ import time
 import lcm
 import numpy as np
 import pytest
-from fgrl import channels, msgs, paths
-from fgrl.nav.config import MAX_RAYS_PER_BEAM
-from fgrl.simclient import ResetRejected, SimClient, SimulatorSilent
-from fgrl.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
+from fgrl import paths
+from fgrl.sim.client import ResetRejected, SimClient, SimulatorSilent
+from fgrl.sim.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
+from fgrl.task.config import MAX_RAYS_PER_BEAM
+from fgrl.transport import channels, msgs
 from geometry_oracle import expected_scan
 
 EXACT = 1e-4  # [m]
@@ -66,7 +67,7 @@ def test_help_documents_every_option(lcm_bus):
     ]:
         assert option in done.stdout, option
     # The agents' task assumes the simulator's LiDAR model: a policy records it, fgrl-eval replays it.
-    from fgrl.nav.config import TaskConfig
+    from fgrl.task.config import TaskConfig
 
     assert f"(default: {TaskConfig().rays_per_beam};" in " ".join(done.stdout.split())
 

@@ -13,11 +13,11 @@
 #include <string.h>
 #include <sys/select.h>
 
-#include "fgrl_episode_reset_t.h"
-#include "fgrl_laser_scan_t.h"
-#include "fgrl_odometry_t.h"
-#include "fgrl_sim_status_t.h"
-#include "fgrl_velocity_command_t.h"
+#include "fgrl_msgs_episode_reset_t.h"
+#include "fgrl_msgs_laser_scan_t.h"
+#include "fgrl_msgs_odometry_t.h"
+#include "fgrl_msgs_sim_status_t.h"
+#include "fgrl_msgs_velocity_command_t.h"
 
 typedef struct {
   const char *robot;
@@ -25,25 +25,25 @@ typedef struct {
   int status; /* 0 none yet, else the sim_status_t kind of the answer */
   char reason[256];
   int64_t scan_seq, odom_seq; /* newest of each, -1 none */
-  fgrl_odometry_t odom;
+  fgrl_msgs_odometry_t odom;
 } client_t;
 
 static void on_status(const lcm_recv_buf_t *rbuf, const char *channel,
-                      const fgrl_sim_status_t *m, void *user) {
+                      const fgrl_msgs_sim_status_t *m, void *user) {
   client_t *c = user;
   (void)rbuf;
   (void)channel;
   if (m->episode_id != c->episode_id)
     return;
-  if (m->kind == FGRL_SIM_STATUS_T_RESET_ACCEPTED ||
-      m->kind == FGRL_SIM_STATUS_T_RESET_REJECTED) {
+  if (m->kind == FGRL_MSGS_SIM_STATUS_T_RESET_ACCEPTED ||
+      m->kind == FGRL_MSGS_SIM_STATUS_T_RESET_REJECTED) {
     c->status = m->kind;
     snprintf(c->reason, sizeof c->reason, "%s", m->reason);
   }
 }
 
 static void on_scan(const lcm_recv_buf_t *rbuf, const char *channel,
-                    const fgrl_laser_scan_t *m, void *user) {
+                    const fgrl_msgs_laser_scan_t *m, void *user) {
   client_t *c = user;
   (void)rbuf;
   (void)channel;
@@ -52,7 +52,7 @@ static void on_scan(const lcm_recv_buf_t *rbuf, const char *channel,
 }
 
 static void on_odom(const lcm_recv_buf_t *rbuf, const char *channel,
-                    const fgrl_odometry_t *m, void *user) {
+                    const fgrl_msgs_odometry_t *m, void *user) {
   client_t *c = user;
   (void)rbuf;
   (void)channel;
@@ -76,8 +76,9 @@ static int wait_until(lcm_t *lcm, client_t *c, int (*done)(const client_t *),
 }
 
 static int answered(const client_t *c) {
-  return c->status != 0 && (c->status == FGRL_SIM_STATUS_T_RESET_REJECTED ||
-                            (c->scan_seq >= 0 && c->scan_seq == c->odom_seq));
+  return c->status != 0 &&
+         (c->status == FGRL_MSGS_SIM_STATUS_T_RESET_REJECTED ||
+          (c->scan_seq >= 0 && c->scan_seq == c->odom_seq));
 }
 static int always(const client_t *c) {
   (void)c;
@@ -101,40 +102,40 @@ int main(int argc, char **argv) {
   }
   char channel[256];
   snprintf(channel, sizeof channel, "%s/SIM/STATUS", prefix);
-  fgrl_sim_status_t_subscribe(lcm, channel, on_status, &c);
+  fgrl_msgs_sim_status_t_subscribe(lcm, channel, on_status, &c);
   snprintf(channel, sizeof channel, "%s/%s/SCAN", prefix, c.robot);
-  fgrl_laser_scan_t_subscribe(lcm, channel, on_scan, &c);
+  fgrl_msgs_laser_scan_t_subscribe(lcm, channel, on_scan, &c);
   snprintf(channel, sizeof channel, "%s/%s/ODOM", prefix, c.robot);
-  fgrl_odometry_t_subscribe(lcm, channel, on_odom, &c);
+  fgrl_msgs_odometry_t_subscribe(lcm, channel, on_odom, &c);
 
   double ox[1] = {atof(argv[12])}, oy[1] = {atof(argv[13])};
-  fgrl_obstacle_t obstacle = {.kind = FGRL_OBSTACLE_T_CIRCLE,
-                              .radius = atof(argv[14]),
-                              .num_vertices = 1,
-                              .x = ox,
-                              .y = oy};
-  fgrl_robot_start_t start = {.robot = (char *)c.robot,
-                              .x = atof(argv[7]),
-                              .y = atof(argv[8]),
-                              .yaw = atof(argv[9]),
-                              .goal_x = atof(argv[10]),
-                              .goal_y = atof(argv[11])};
+  fgrl_msgs_obstacle_t obstacle = {.kind = FGRL_MSGS_OBSTACLE_T_CIRCLE,
+                                   .radius = atof(argv[14]),
+                                   .num_vertices = 1,
+                                   .x = ox,
+                                   .y = oy};
+  fgrl_msgs_robot_start_t start = {.robot = (char *)c.robot,
+                                   .x = atof(argv[7]),
+                                   .y = atof(argv[8]),
+                                   .yaw = atof(argv[9]),
+                                   .goal_x = atof(argv[10]),
+                                   .goal_y = atof(argv[11])};
   c.episode_id = 424242;
-  fgrl_episode_reset_t reset = {.episode_id = c.episode_id,
-                                .arena_max_x = 10.0,
-                                .arena_max_y = 10.0,
-                                .num_obstacles = 1,
-                                .obstacles = &obstacle,
-                                .num_robots = 1,
-                                .robots = &start};
+  fgrl_msgs_episode_reset_t reset = {.episode_id = c.episode_id,
+                                     .arena_max_x = 10.0,
+                                     .arena_max_y = 10.0,
+                                     .num_obstacles = 1,
+                                     .obstacles = &obstacle,
+                                     .num_robots = 1,
+                                     .robots = &start};
   snprintf(channel, sizeof channel, "%s/SIM/RESET", prefix);
   /* The reset is retransmitted until answered: a datagram may be lost. */
   for (int tries = 0; tries < 5 && !answered(&c); ++tries) {
-    fgrl_episode_reset_t_publish(lcm, channel, &reset);
+    fgrl_msgs_episode_reset_t_publish(lcm, channel, &reset);
     for (int k = 0; k < 100 && !answered(&c); ++k)
       lcm_handle_timeout(lcm, 10);
   }
-  if (c.status != FGRL_SIM_STATUS_T_RESET_ACCEPTED) {
+  if (c.status != FGRL_MSGS_SIM_STATUS_T_RESET_ACCEPTED) {
     fprintf(stderr, "fgrl-c-client: reset %s%s\n",
             c.status ? "rejected: " : "unanswered", c.reason);
     return 1;
@@ -143,12 +144,12 @@ int main(int argc, char **argv) {
   int done = 0;
   for (; done < steps; ++done) {
     const int64_t seq = c.scan_seq;
-    fgrl_velocity_command_t cmd = {.robot = (char *)c.robot,
-                                   .answers_seq = seq,
-                                   .hold_steps = 1,
-                                   .v = v,
-                                   .w = w};
-    fgrl_velocity_command_t_publish(lcm, channel, &cmd);
+    fgrl_msgs_velocity_command_t cmd = {.robot = (char *)c.robot,
+                                        .answers_seq = seq,
+                                        .hold_steps = 1,
+                                        .v = v,
+                                        .w = w};
+    fgrl_msgs_velocity_command_t_publish(lcm, channel, &cmd);
     if (wait_until(lcm, &c, always, seq + 1) != 0)
       break;
   }

@@ -4,15 +4,15 @@
 #include <cstdio>
 
 #include "channels.hpp"
-#include "fgrl/episode_reset_t.hpp"
-#include "fgrl/sim_status_t.hpp"
-#include "fgrl/velocity_command_t.hpp"
+#include "fgrl_msgs/episode_reset_t.hpp"
+#include "fgrl_msgs/sim_status_t.hpp"
+#include "fgrl_msgs/velocity_command_t.hpp"
 #include "wire_guard.hpp"
 
 namespace fgrl {
 namespace {
 
-static_assert(velocity_command_t::MAX_HOLD_STEPS == kMaxHoldSteps,
+static_assert(fgrl_msgs::velocity_command_t::MAX_HOLD_STEPS == kMaxHoldSteps,
               "the message and the simulation must agree on the longest hold");
 
 std::string regex_escape(const std::string &s) {
@@ -43,23 +43,24 @@ bool decode_exact(const lcm::ReceiveBuffer *rbuf, Msg *msg) {
          (used > 0 && used + auth_trailer_size(rbuf->data, size, used) == size);
 }
 
-bool to_spec(const episode_reset_t &m, WorldSpec *spec, std::string *why) {
+bool to_spec(const fgrl_msgs::episode_reset_t &m, WorldSpec *spec,
+             std::string *why) {
   spec->min_x = m.arena_min_x;
   spec->min_y = m.arena_min_y;
   spec->max_x = m.arena_max_x;
   spec->max_y = m.arena_max_y;
   spec->obstacles.resize(m.obstacles.size());
   for (size_t i = 0; i < m.obstacles.size(); ++i) {
-    const obstacle_t &o = m.obstacles[i];
+    const fgrl_msgs::obstacle_t &o = m.obstacles[i];
     ObstacleSpec &out = spec->obstacles[i];
     switch (o.kind) {
-    case obstacle_t::CONVEX_POLYGON:
+    case fgrl_msgs::obstacle_t::CONVEX_POLYGON:
       out.kind = ObstacleKind::kConvexPolygon;
       break;
-    case obstacle_t::CLOSED_LOOP:
+    case fgrl_msgs::obstacle_t::CLOSED_LOOP:
       out.kind = ObstacleKind::kClosedLoop;
       break;
-    case obstacle_t::CIRCLE:
+    case fgrl_msgs::obstacle_t::CIRCLE:
       out.kind = ObstacleKind::kCircle;
       break;
     default:
@@ -74,7 +75,7 @@ bool to_spec(const episode_reset_t &m, WorldSpec *spec, std::string *why) {
   }
   spec->robots.resize(m.robots.size());
   for (size_t i = 0; i < m.robots.size(); ++i) {
-    const robot_start_t &r = m.robots[i];
+    const fgrl_msgs::robot_start_t &r = m.robots[i];
     spec->robots[i] = RobotStart{r.robot, r.x, r.y, r.yaw, r.goal_x, r.goal_y};
   }
   return true;
@@ -117,7 +118,7 @@ void SimNode::warn(const std::string &key, const std::string &text) {
 
 void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
                        const std::string &channel) {
-  episode_reset_t msg;
+  fgrl_msgs::episode_reset_t msg;
   if (!episode_reset_counts_fit(rbuf->data,
                                 static_cast<int>(rbuf->data_size)) ||
       !decode_exact(rbuf, &msg)) {
@@ -134,7 +135,8 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
     warn("reset:" + reason, "reset of episode " +
                                 std::to_string(msg.episode_id) +
                                 " rejected: " + reason);
-    publish_status(sim_status_t::RESET_REJECTED, msg.episode_id, {}, reason);
+    publish_status(fgrl_msgs::sim_status_t::RESET_REJECTED, msg.episode_id, {},
+                   reason);
     return;
   }
   std::vector<std::string> robots;
@@ -172,14 +174,14 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
                  outcome.repeated ? "re-acknowledged" : "built",
                  spec.robots.size(), spec.obstacles.size());
   }
-  publish_status(outcome.accepted ? sim_status_t::RESET_ACCEPTED
-                                  : sim_status_t::RESET_REJECTED,
+  publish_status(outcome.accepted ? fgrl_msgs::sim_status_t::RESET_ACCEPTED
+                                  : fgrl_msgs::sim_status_t::RESET_REJECTED,
                  msg.episode_id, std::move(robots), outcome.reason);
 }
 
 void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
                          const std::string &channel) {
-  velocity_command_t msg;
+  fgrl_msgs::velocity_command_t msg;
   if (!velocity_command_counts_fit(rbuf->data,
                                    static_cast<int>(rbuf->data_size)) ||
       !decode_exact(rbuf, &msg)) {
@@ -215,7 +217,7 @@ void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
   }
 }
 
-std::string SimNode::command_problem(const velocity_command_t &msg) {
+std::string SimNode::command_problem(const fgrl_msgs::velocity_command_t &msg) {
   if (!std::isfinite(msg.v))
     return "v is not finite";
   if (!std::isfinite(msg.w))
@@ -238,7 +240,7 @@ void SimNode::reject_command(const std::string &robot,
   if (now - last < 1.0)
     return;
   last = now;
-  publish_status(sim_status_t::COMMAND_REJECTED, 0, {robot},
+  publish_status(fgrl_msgs::sim_status_t::COMMAND_REJECTED, 0, {robot},
                  "command for robot '" + robot + "': " + reason);
 }
 
@@ -273,7 +275,7 @@ void SimNode::publish_status(int8_t kind, int64_t episode_id,
                              std::vector<std::string> robots,
                              const std::string &reason) {
   const Counters &c = sim_.counters();
-  sim_status_t s;
+  fgrl_msgs::sim_status_t s;
   s.utime = static_cast<int64_t>(wall_seconds() * 1e6);
   s.kind = kind;
   s.episode_id = episode_id;
@@ -300,7 +302,7 @@ void SimNode::maybe_heartbeat() {
   if (now < next_heartbeat_s_)
     return;
   next_heartbeat_s_ = now + node_.heartbeat_s;
-  publish_status(sim_status_t::HEARTBEAT, 0, sim_.robot_names(), "");
+  publish_status(fgrl_msgs::sim_status_t::HEARTBEAT, 0, sim_.robot_names(), "");
 }
 
 int SimNode::run(const std::atomic<bool> &stop) {
@@ -332,7 +334,7 @@ int SimNode::run(const std::atomic<bool> &stop) {
         std::fprintf(stderr, "fgrl-sim: %zu idle world(s) ended\n", ended);
     }
   }
-  publish_status(sim_status_t::SHUTDOWN, 0, sim_.robot_names(), "");
+  publish_status(fgrl_msgs::sim_status_t::SHUTDOWN, 0, sim_.robot_names(), "");
   return 0;
 }
 

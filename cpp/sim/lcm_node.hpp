@@ -12,9 +12,9 @@
 
 #include <lcm/lcm-cpp.hpp>
 
-#include "fgrl/laser_scan_t.hpp"
-#include "fgrl/odometry_t.hpp"
-#include "fgrl/velocity_command_t.hpp"
+#include "fgrl_msgs/laser_scan_t.hpp"
+#include "fgrl_msgs/odometry_t.hpp"
+#include "fgrl_msgs/velocity_command_t.hpp"
 #include "simulation.hpp"
 
 namespace fgrl {
@@ -45,7 +45,7 @@ private:
                       std::vector<std::string> robots,
                       const std::string &reason);
   void warn(const std::string &key, const std::string &text);
-  static std::string command_problem(const velocity_command_t &msg);
+  static std::string command_problem(const fgrl_msgs::velocity_command_t &msg);
   void reject_command(const std::string &robot, const std::string &reason);
   void maybe_heartbeat();
 
@@ -57,8 +57,9 @@ private:
   // world spanning simulators); the status reports them with the simulation's.
   int64_t node_rejected_resets_ = 0;
   std::string reset_channel_, status_channel_;
-  laser_scan_t scan_msg_; // reused: publishing must not allocate every step
-  odometry_t odom_msg_;
+  fgrl_msgs::laser_scan_t
+      scan_msg_; // reused: publishing must not allocate every step
+  fgrl_msgs::odometry_t odom_msg_;
   std::map<std::string, std::string> scan_channels_, odom_channels_;
   std::map<std::string, double> last_warning_s_;
   double next_heartbeat_s_ = 0.0;

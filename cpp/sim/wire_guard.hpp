@@ -10,12 +10,13 @@
 
 namespace fgrl {
 
-// True when every count in an encoded fgrl.episode_reset_t (hash included)
+// True when every count in an encoded fgrl_msgs.episode_reset_t (hash included)
 // is non-negative and fits in the buffer, and every string has a length >= 1.
 bool episode_reset_counts_fit(const void *data, int size);
 
-// The same for an encoded fgrl.velocity_command_t. lcm-gen's string decoder
-// also throws std::length_error on a length of 0 (it assigns length - 1 bytes).
+// The same for an encoded fgrl_msgs.velocity_command_t. lcm-gen's string
+// decoder also throws std::length_error on a length of 0 (it assigns length - 1
+// bytes).
 bool velocity_command_counts_fit(const void *data, int size);
 
 // lcm-gen's string decoder takes length - 1 bytes and never looks at the last

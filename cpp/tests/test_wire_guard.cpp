@@ -4,24 +4,24 @@
 #include <cstring>
 #include <vector>
 
-#include "fgrl/episode_reset_t.hpp"
-#include "fgrl/velocity_command_t.hpp"
+#include "fgrl_msgs/episode_reset_t.hpp"
+#include "fgrl_msgs/velocity_command_t.hpp"
 #include "wire_guard.hpp"
 
 namespace {
 
 std::vector<uint8_t> encoded_reset() {
-  fgrl::episode_reset_t m{};
+  fgrl_msgs::episode_reset_t m{};
   m.arena_max_x = m.arena_max_y = 10;
-  fgrl::obstacle_t o{};
-  o.kind = fgrl::obstacle_t::CIRCLE;
+  fgrl_msgs::obstacle_t o{};
+  o.kind = fgrl_msgs::obstacle_t::CIRCLE;
   o.radius = 0.5;
   o.num_vertices = 1;
   o.x = {3};
   o.y = {3};
   m.obstacles = {o, o};
   m.num_obstacles = 2;
-  fgrl::robot_start_t r{};
+  fgrl_msgs::robot_start_t r{};
   r.robot = "r0";
   m.robots = {r};
   m.num_robots = 1;
@@ -70,7 +70,7 @@ TEST(WireGuard, RefusesForgedCountsAndTruncation) {
 namespace {
 
 std::vector<uint8_t> encoded_command() {
-  fgrl::velocity_command_t m{};
+  fgrl_msgs::velocity_command_t m{};
   m.robot = "r0";
   m.v = 0.5;
   std::vector<uint8_t> buf(m.getEncodedSize());

@@ -27,11 +27,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from fgrl import channels
-from fgrl.nav.env import judge
-from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
-from fgrl.nav.policy import PolicyError, load_policy
-from fgrl.simclient import SimClient, SimulatorSilent
+from fgrl.rl.policy import PolicyError, load_policy
+from fgrl.sim.client import SimClient, SimulatorSilent
+from fgrl.task.env import judge
+from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
+from fgrl.transport import channels
 
 
 def start_frame_goal(start: tuple[float, float, float], local: tuple[float, float]) -> tuple[float, float]:

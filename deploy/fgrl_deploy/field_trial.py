@@ -25,12 +25,12 @@ import sys
 import time
 from pathlib import Path
 
-from fgrl import channels
-from fgrl.nav.files import atomic_write_text
-from fgrl.nav.policy import PolicyError, load_policy
-from fgrl.processes import Child, start_sim
-from fgrl.simclient import SimClient
-from fgrl.world import Arena, Circle, RobotStart, WorldSpec, reset_message
+from fgrl.files import atomic_write_text
+from fgrl.rl.policy import PolicyError, load_policy
+from fgrl.run.processes import Child, start_sim
+from fgrl.sim.client import SimClient
+from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
+from fgrl.transport import channels
 
 from fgrl_deploy.bridge import beam_model
 

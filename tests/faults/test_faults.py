@@ -25,7 +25,7 @@ SHORT_RUN = ["--agents", "2", "--envs", "env1,env2", "--episodes-per-round", "2"
 
 
 def launcher(lcm_bus: str, run_dir: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "fgrl.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *args]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
@@ -160,7 +160,7 @@ def test_a_killed_simulator_aborts_the_episodes_in_flight_and_the_run_goes_on(lc
 
 def test_a_killed_aggregator_restarts_from_its_checkpoint_and_gets_the_models_again(lcm_bus, tmp_path):
     import lcm
-    from fgrl import msgs
+    from fgrl.transport import msgs
 
     run_dir = tmp_path / "run"
     proc = launcher(lcm_bus, run_dir, *SHORT_RUN, "--rounds", "3", "--round-timeout", "90", "--restart-delay", "1")
@@ -216,7 +216,7 @@ def test_a_full_disk_stops_the_run_with_a_clear_error_and_the_last_checkpoint_in
     script = tmp_path / "full.sh"
     script.write_text(f"""set -u
 mkdir -p {tmp_path}/disk && mount -t tmpfs -o size=4m tmpfs {tmp_path}/disk
-{sys.executable} -m fgrl.launch --algo td3 --agents 1 --rounds 1 --episodes-per-round 4 --max-steps 40 \\
+{sys.executable} -m fgrl.run.launch --algo td3 --agents 1 --rounds 1 --episodes-per-round 4 --max-steps 40 \\
   --lcm-url '{lcm_bus}' --run-dir {tmp_path}/disk/run > {tmp_path}/launch.out 2> {tmp_path}/launch.err
 echo "launch exit $?"
 cp {tmp_path}/disk/run/agent0/agent.log {tmp_path}/agent.log
@@ -245,8 +245,8 @@ mkdir -p {tmp_path}/d && mount -t tmpfs -o size=3m tmpfs {tmp_path}/d
 {sys.executable} - <<'EOF'
 import os, torch
 from pathlib import Path
-from fgrl.nav.files import CheckpointError, atomic_torch_save
-from fgrl.nav.replay import ReplayBuffer
+from fgrl.files import CheckpointError, atomic_torch_save
+from fgrl.rl.replay import ReplayBuffer
 import numpy as np
 path = Path("{tmp_path}/d/ck.pt")
 atomic_torch_save({{"a": torch.ones(10)}}, path)

@@ -20,10 +20,11 @@ from fgrl_deploy.bridge import Bridge
 from fgrl_deploy.conventions import BURGER
 from fgrl_deploy.transports import Sample
 
-from fgrl.nav.config import TaskConfig, TD3Config
-from fgrl.nav.networks import Actor
-from fgrl.nav.policy import save_policy
-from fgrl.netns import private_network_or_default
+from fgrl.rl.config import TD3Config
+from fgrl.rl.networks import Actor
+from fgrl.rl.policy import save_policy
+from fgrl.task.config import TaskConfig
+from fgrl.transport.netns import private_network_or_default
 
 
 class _ScanSource:

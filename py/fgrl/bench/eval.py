@@ -14,11 +14,12 @@ import time
 from pathlib import Path
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
-from fgrl.nav.config import TaskConfig, TD3Config
-from fgrl.nav.networks import Actor
-from fgrl.nav.policy import Policy, load_policy
-from fgrl.netns import private_network_or_default
-from fgrl.processes import start_sim
+from fgrl.rl.config import TD3Config
+from fgrl.rl.networks import Actor
+from fgrl.rl.policy import Policy, load_policy
+from fgrl.run.processes import start_sim
+from fgrl.task.config import TaskConfig
+from fgrl.transport.netns import private_network_or_default
 
 
 def add_arguments(p) -> None:

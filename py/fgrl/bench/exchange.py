@@ -16,9 +16,9 @@ import time
 from fgrl.federated.aggregator import Aggregator
 from fgrl.federated.client import FederatedClient
 from fgrl.federated.strategy import FGRL
-from fgrl.nav.config import TD3Config
-from fgrl.nav.td3 import TD3
-from fgrl.netns import private_network_or_default
+from fgrl.rl.config import TD3Config
+from fgrl.rl.td3 import TD3
+from fgrl.transport.netns import private_network_or_default
 
 AGENTS = 4
 

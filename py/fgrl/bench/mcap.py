@@ -20,11 +20,11 @@ from pathlib import Path
 import lcm
 import numpy as np
 
-from fgrl import msgs
 from fgrl.bench.train import measure_overhead
 from fgrl.logs.mcap_export import export_mcap
-from fgrl.netns import private_network_or_default
-from fgrl.processes import Child
+from fgrl.run.processes import Child
+from fgrl.transport import msgs
+from fgrl.transport.netns import private_network_or_default
 
 ROBOTS = 4
 RATE_HZ = 30

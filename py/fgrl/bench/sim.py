@@ -19,10 +19,10 @@ import time
 
 from fgrl import paths
 from fgrl.bench.worlds import thirty_boxes
-from fgrl.netns import private_network_or_default
-from fgrl.processes import start_sim
-from fgrl.simclient import SimClient
-from fgrl.world import reset_message
+from fgrl.run.processes import start_sim
+from fgrl.sim.client import SimClient
+from fgrl.sim.world import reset_message
+from fgrl.transport.netns import private_network_or_default
 
 EPISODE_STEPS = 500  # reset every so often, as training does
 

@@ -25,12 +25,14 @@ import time
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from fgrl.nav.agent import Learner
-from fgrl.nav.config import AgentConfig, TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv
-from fgrl.nav.td3 import TD3
-from fgrl.netns import private_network_or_default
-from fgrl.processes import start_sim
+from fgrl.agent.config import AgentConfig
+from fgrl.agent.learner import Learner
+from fgrl.rl.config import TD3Config
+from fgrl.rl.td3 import TD3
+from fgrl.run.processes import start_sim
+from fgrl.task.config import TaskConfig
+from fgrl.task.env import NavEnv
+from fgrl.transport.netns import private_network_or_default
 
 
 def mlp_flops(sizes: list[int], batch: int) -> float:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from fgrl.world import ConvexPolygon, RobotStart, WorldSpec
+from fgrl.sim.world import ConvexPolygon, RobotStart, WorldSpec
 
 
 def thirty_boxes(robot: str, seed: int = 7) -> WorldSpec:

@@ -25,13 +25,13 @@ import time
 from pathlib import Path
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
+from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
-from fgrl.nav.files import atomic_write_text
-from fgrl.nav.policy import PolicyError, load_policy
-from fgrl.netns import private_network_or_default
-from fgrl.processes import start_sim
+from fgrl.rl.policy import PolicyError, load_policy
+from fgrl.run.processes import start_sim
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
+from fgrl.transport.netns import private_network_or_default
 
 DEFAULT_ENVS = "env1,env2,env3,env4,env5,env6"
 

@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fgrl.bus import open_lcm
-from fgrl.nav.config import TaskConfig
-from fgrl.nav.env import judge
-from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
-from fgrl.nav.policy import Policy
+from fgrl.rl.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
-from fgrl.simclient import Observation, SimClient
+from fgrl.sim.client import Observation, SimClient
+from fgrl.task.config import TaskConfig
+from fgrl.task.env import judge
+from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
+from fgrl.transport.bus import open_lcm
 
 EVAL_PREFIX = "fgrl-eval"
 

@@ -30,9 +30,9 @@ from pathlib import Path
 from fgrl.evaluation import EVAL_LAYOUT_SEED
 from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
-from fgrl.launch import parse_agent_args
-from fgrl.nav.files import atomic_write_text
-from fgrl.processes import end_with_parent
+from fgrl.files import atomic_write_text
+from fgrl.run.launch import parse_agent_args
+from fgrl.run.processes import end_with_parent
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ def discard_if_stale(t: Training, out: Path) -> None:
 
 def launch_argv(t: Training, out: Path, args) -> list[str]:
     d = t.run_dir(out)
-    argv = [sys.executable, "-m", "fgrl.launch", "--algo", t.algo, "--agents", str(t.agents), "--envs",
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--algo", t.algo, "--agents", str(t.agents), "--envs",
             ",".join(t.envs), "--seed", str(1000 * t.seed), "--run-dir", str(d), "--rounds", str(args.rounds),
             "--episodes-per-round", str(args.episodes_per_round), "--prefix", f"fgrl-{t.seed}-{t.name}"]  # fmt: skip
     if args.max_steps:

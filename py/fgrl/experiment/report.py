@@ -16,8 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fgrl.federated.strategy import FGRL  # noqa: E402
-from fgrl.nav.files import atomic_write_text  # noqa: E402
-from fgrl.plots import read_episodes  # noqa: E402
+from fgrl.files import atomic_write_text  # noqa: E402
+from fgrl.run.plots import read_episodes  # noqa: E402
 from fgrl.scenarios import LayoutGenerator, resolve
 from fgrl.scenarios.detour import DETOUR_BINS, METHOD, bin_label, detour_bin, detour_ratio, success_by_class
 

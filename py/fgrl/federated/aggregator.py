@@ -20,16 +20,16 @@ import torch
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
-from fgrl import channels, msgs
-from fgrl.argformat import DefaultsHelpFormatter
+from fgrl.cli import DefaultsHelpFormatter
 from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
-from fgrl.nav.config import TaskConfig
-from fgrl.nav.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
-from fgrl.nav.networks import Actor
-from fgrl.nav.policy import save_policy
+from fgrl.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
+from fgrl.rl.networks import Actor
+from fgrl.rl.policy import save_policy
+from fgrl.task.config import TaskConfig
+from fgrl.transport import channels, msgs
 
 ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
 

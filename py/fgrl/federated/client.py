@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import torch
 from safetensors.torch import load as load_tensors
 
-from fgrl import channels, msgs
 from fgrl.federated.exchange import Exchange, pack_model
+from fgrl.transport import channels, msgs
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ import torch
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
-from fgrl import channels, msgs
-from fgrl.bus import open_lcm
+from fgrl.transport import channels, msgs
+from fgrl.transport.bus import open_lcm
 
 CHUNK_BYTES = 16_000  # well under one 65,499-byte datagram
 RATE_BYTES_PER_S = 20e6  # what one Python subscriber keeps up with on loopback

@@ -13,7 +13,7 @@ import struct
 from functools import cache
 from typing import Any
 
-from fgrl import msgs
+from fgrl.transport import msgs
 
 SELF_TEST_CHANNEL = "LCM_SELF_TEST"  # LCM publishes a probe here when a bus opens; not a project message
 _INTEGERS = {"int8_t", "int16_t", "int32_t", "int64_t"}

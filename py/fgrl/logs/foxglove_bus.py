@@ -29,8 +29,8 @@ import foxglove
 from foxglove import channels as fc
 from foxglove import messages as fm
 
-from fgrl import msgs
 from fgrl.logs.codec import SELF_TEST_CHANNEL, DecodeError, decode, json_schema, to_dict, type_name
+from fgrl.transport import msgs
 
 WORLD_FRAME = "world"
 _PATH_EVERY = 10  # publish a robot's path every this many odometry messages

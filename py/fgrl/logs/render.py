@@ -25,10 +25,10 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from fgrl import msgs  # noqa: E402
 from fgrl.logs.codec import DecodeError, decode  # noqa: E402
 from fgrl.logs.mcap_export import read_log  # noqa: E402
 from fgrl.scenarios.render import BEAM_COLOUR, OBSTACLE_COLOUR, draw_way  # noqa: E402
+from fgrl.transport import msgs  # noqa: E402
 
 
 @dataclass

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from fgrl import msgs
 from fgrl.logs.codec import SELF_TEST_CHANNEL, DecodeError, decode, type_name
+from fgrl.transport import msgs
 
 
 @dataclass

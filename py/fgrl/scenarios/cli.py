@@ -8,7 +8,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from fgrl.nav.files import atomic_write_text
+from fgrl.files import atomic_write_text
 from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, resolve
 from fgrl.scenarios.detour import (
     DETOUR_BINS,

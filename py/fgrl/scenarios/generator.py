@@ -24,9 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from fgrl import msgs
 from fgrl.scenarios.config import ObstacleGroup, Scenario, ScenarioError
-from fgrl.world import (
+from fgrl.sim.world import (
     Arena,
     Circle,
     ClosedLoop,
@@ -36,6 +35,7 @@ from fgrl.world import (
     WorldSpec,
     reset_message,
 )
+from fgrl.transport import msgs
 
 MAX_POLYGON_VERTICES = 8  # Box2D's limit; larger convex outlines go as closed loops
 BUFFER_QUAD_SEGMENTS = 4  # chords per quarter circle where footprints are grown

@@ -17,7 +17,7 @@ from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from fgrl.scenarios.generator import Layout  # noqa: E402
-from fgrl.world import Circle  # noqa: E402
+from fgrl.sim.world import Circle  # noqa: E402
 
 OBSTACLE_COLOUR = "#3a9d3a"
 BEAM_COLOUR = "#2f6fdf"

@@ -28,7 +28,7 @@ import struct
 import time
 from pathlib import Path
 
-from fgrl.lcm_wrapper import WrappedLCM
+from fgrl.transport.lcm_wrapper import WrappedLCM
 
 MAGIC = b"FGA1"
 TRAILER_BYTES = 4 + 8 + 8 + 16

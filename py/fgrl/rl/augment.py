@@ -19,7 +19,7 @@ import torch
 
 
 def mirror_permutation(beams: int, frames: int = 1) -> tuple[list[int], list[float]]:
-    """Index and sign vectors that mirror an observation of fgrl.nav.observation's layout:
+    """Index and sign vectors that mirror an observation of fgrl.task.observation's layout:
     [beams ranges, distance, heading offset, v, w], once per frame of a history."""
     size = beams + 4
     index = [*range(beams - 1, -1, -1), beams, beams + 1, beams + 2, beams + 3]

@@ -18,19 +18,19 @@ import sys
 import time
 from pathlib import Path
 
-from fgrl import channels
-from fgrl.argformat import DefaultsHelpFormatter
-from fgrl.auth import KEY_VARIABLE, AuthError, load_key
+from fgrl.agent.learner import arguments_problem, learner_flags
+from fgrl.agent.learner import build_parser as agent_parser
+from fgrl.cli import DefaultsHelpFormatter
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
-from fgrl.nav.agent import arguments_problem, learner_flags
-from fgrl.nav.agent import build_parser as agent_parser
-from fgrl.nav.config import MAX_RAYS_PER_BEAM, TaskConfig
-from fgrl.nav.files import atomic_write_text
-from fgrl.plots import training_curves
-from fgrl.processes import Child, EventLog, Supervised, start_sim, supervise
-from fgrl.progress import TrainingProgress
+from fgrl.files import atomic_write_text
+from fgrl.run.plots import training_curves
+from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
+from fgrl.run.progress import TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
+from fgrl.task.config import MAX_RAYS_PER_BEAM, TaskConfig
+from fgrl.transport import channels
+from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
 
 
 class RunClock:
@@ -220,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--auth-key",
         default=None,
         metavar="FILE",
-        help="sign and check commands, resets and models with this key file's HMAC (fgrl.auth); "
+        help="sign and check commands, resets and models with this key file's HMAC (fgrl.transport.auth); "
         "every process of the run gets it (default: $FGRL_AUTH_KEY_FILE)",
     )
     p.add_argument(
@@ -412,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.role not in ("all", "agent") or k not in here:
                 continue
             argv_k = [
-                sys.executable, "-m", "fgrl.nav.agent", "--robot", name, "--env", config["envs"][k],
+                sys.executable, "-m", "fgrl.agent.learner", "--robot", name, "--env", config["envs"][k],
                 "--episodes", str(args.episodes), "--seed", str(args.seed + 1000 * k),
                 "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
                 "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args,

@@ -6,7 +6,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from fgrl import msgs
+from fgrl.transport import msgs
 
 Point = tuple[float, float]
 

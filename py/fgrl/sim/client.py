@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import lcm
 import numpy as np
 
-from fgrl import channels, msgs
-from fgrl.bus import open_lcm
+from fgrl.transport import channels, msgs
+from fgrl.transport.bus import open_lcm
 
 
 class SimulatorSilent(RuntimeError):

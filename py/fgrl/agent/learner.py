@@ -19,20 +19,22 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from fgrl import channels
-from fgrl.argformat import DefaultsHelpFormatter
+from fgrl.agent.config import AgentConfig
+from fgrl.cli import DefaultsHelpFormatter
 from fgrl.evaluation import EVAL_LAYOUT_SEED
 from fgrl.federated.arithmetic import average_success_steps, soft_update, success_rate
 from fgrl.federated.client import FederatedClient, global_update, read_metadata
-from fgrl.nav.augment import mirror_some
-from fgrl.nav.config import MAX_RAYS_PER_BEAM, AgentConfig, TaskConfig, TD3Config
-from fgrl.nav.env import NavEnv, held_steps
-from fgrl.nav.files import CheckpointError, atomic_torch_save, atomic_write_text
-from fgrl.nav.outcomes import ABORTED
-from fgrl.nav.policy import save_policy, task_from_dict
-from fgrl.nav.replay import ReplayBuffer
-from fgrl.nav.td3 import TD3
-from fgrl.simclient import SimulatorSilent
+from fgrl.files import CheckpointError, atomic_torch_save, atomic_write_text
+from fgrl.rl.augment import mirror_some
+from fgrl.rl.config import TD3Config
+from fgrl.rl.policy import save_policy, task_from_dict
+from fgrl.rl.replay import ReplayBuffer
+from fgrl.rl.td3 import TD3
+from fgrl.sim.client import SimulatorSilent
+from fgrl.task.config import MAX_RAYS_PER_BEAM, TaskConfig
+from fgrl.task.env import NavEnv, held_steps
+from fgrl.task.outcomes import ABORTED
+from fgrl.transport import channels
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 

@@ -12,8 +12,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO
 
-from fgrl import channels, msgs, paths
-from fgrl.simclient import SimClient
+from fgrl import paths
+from fgrl.sim.client import SimClient
+from fgrl.transport import channels, msgs
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 

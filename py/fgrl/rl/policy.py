@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fgrl.nav.config import TaskConfig
-from fgrl.nav.files import atomic_torch_save
-from fgrl.nav.networks import Actor
+from fgrl.files import atomic_torch_save
+from fgrl.rl.networks import Actor
+from fgrl.task.config import TaskConfig
 
 FORMAT = "fgrl-policy/1"
 
@@ -24,7 +24,7 @@ class PolicyError(ValueError):
 
 
 class Policy:
-    """obs (28 numbers, see fgrl.nav.observation) -> action in [-1, 1]^2, greedy."""
+    """obs (28 numbers, see fgrl.task.observation) -> action in [-1, 1]^2, greedy."""
 
     def __init__(self, actor: Actor, task: TaskConfig, meta: dict) -> None:
         self.actor, self.task, self.meta = actor.eval(), task, meta

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fgrl.nav.files import CheckpointError
+from fgrl.files import CheckpointError
 
 FIELDS = ("obs", "action", "reward", "next_obs", "discount")
 # `reward` is the (n-step) discounted sum of the rewards up to next_obs; `discount` is

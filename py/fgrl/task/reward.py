@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from fgrl.nav.config import RewardConfig, TaskConfig
+from fgrl.task.config import RewardConfig, TaskConfig
 
 
 @dataclass(frozen=True)

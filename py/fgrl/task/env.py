@@ -15,12 +15,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from fgrl import channels
-from fgrl.nav.config import RewardConfig, TaskConfig
-from fgrl.nav.observation import DecisionHistory, action_to_velocity, goal_polar, observation
-from fgrl.nav.reward import reward
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
-from fgrl.simclient import Observation, SimClient
+from fgrl.sim.client import Observation, SimClient
+from fgrl.task.config import RewardConfig, TaskConfig
+from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
+from fgrl.task.reward import reward
+from fgrl.transport import channels
 
 
 def judge(

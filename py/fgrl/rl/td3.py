@@ -7,8 +7,8 @@ import copy
 import numpy as np
 import torch
 
-from fgrl.nav.config import TD3Config
-from fgrl.nav.networks import Actor, TwinCritic
+from fgrl.rl.config import TD3Config
+from fgrl.rl.networks import Actor, TwinCritic
 
 
 def _adam(params, lr: float) -> torch.optim.Optimizer:

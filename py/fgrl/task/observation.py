@@ -17,7 +17,7 @@ from collections import deque
 
 import numpy as np
 
-from fgrl.nav.config import TaskConfig, wrap_angle
+from fgrl.task.config import TaskConfig, wrap_angle
 
 
 def goal_polar(x: float, y: float, yaw: float, goal: tuple[float, float]) -> tuple[float, float]:

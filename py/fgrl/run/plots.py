@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fgrl.nav.outcomes import ABORTED  # noqa: E402
+from fgrl.task.outcomes import ABORTED  # noqa: E402
 
 
 def read_episodes(path: Path) -> list[dict]:

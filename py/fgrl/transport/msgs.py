@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 try:
-    from fgrl import (  # type: ignore[attr-defined]
+    from fgrl_msgs import (
         episode_reset_t,
         laser_scan_t,
         model_chunk_t,

@@ -26,8 +26,8 @@ import time
 
 import lcm
 
-from fgrl.auth import AuthLCM, key_from_environment
-from fgrl.lcm_wrapper import WrappedLCM
+from fgrl.transport.auth import AuthLCM, key_from_environment
+from fgrl.transport.lcm_wrapper import WrappedLCM
 
 FAULTS_VARIABLE = "FGRL_FAULTS"
 
@@ -112,7 +112,7 @@ class FaultyLCM(WrappedLCM):
 
 def open_lcm(url: str | None = None, *, key: bytes | None = None):
     """The bus at url (LCM's default when None), degraded as FGRL_FAULTS says when it is set,
-    and authenticated (fgrl.auth) with key, or with the key file FGRL_AUTH_KEY_FILE names."""
+    and authenticated (fgrl.transport.auth) with key, or with the key file FGRL_AUTH_KEY_FILE names."""
     bus = lcm.LCM(url) if url else lcm.LCM()
     spec = os.environ.get(FAULTS_VARIABLE)
     if spec:

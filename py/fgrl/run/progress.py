@@ -11,7 +11,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from fgrl.plots import read_episodes
+from fgrl.run.plots import read_episodes
 
 RECENT = 20
 """The recent success rate is over this many of an agent's last episodes."""

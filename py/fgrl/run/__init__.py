@@ -1,0 +1,1 @@
+"""fgrl-launch: a run's processes, their supervision, progress and pictures."""

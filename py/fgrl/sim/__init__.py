@@ -1,0 +1,1 @@
+"""The simulator's client side: the robot client and the worlds it sends."""

@@ -1,0 +1,1 @@
+"""The navigation task: observation, action, reward, termination, and the Gymnasium environment."""

@@ -1,0 +1,117 @@
+"""The task's constants (sensor, limits, termination, reward), with the paper's values.
+
+Paper: Tian et al. 2024, sections 3.1.2-3.1.4 and Table 1; the contract where
+the paper is silent is docs/contract.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+MAX_RAYS_PER_BEAM = 64
+"""The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward of eq. 4-9."""
+
+    collision: float = -200.0
+    """r_collision when d_min <= d_lim (eq. 5)."""
+    delta: float = -15.0
+    """Collision adjustment coefficient in -exp(delta * (d_min / d_s - 0.5)) (eq. 5)."""
+    arrive: float = 200.0
+    """r_arrive on reaching the goal (eq. 6)."""
+    mu: float = 500.0
+    """Distance reward coefficient: r_distance = mu * (previous - current distance) (eq. 7)."""
+    speed_penalty: float = -5.0
+    """r_v and r_w each, when the speed reaches its permitted maximum (eq. 8-9)."""
+    v_max_fraction: float = 0.95
+    """v_max of eq. 8 as a fraction of the robot's top speed (the paper gives no value)."""
+    w_max_fraction: float = 0.95
+    """w_max of eq. 9 as a fraction of the robot's top turn rate (the paper gives no value)."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """What the robot senses, may do, and when an episode ends."""
+
+    range_max: float = 3.5
+    """d_s: the LiDAR's range, and what a beam with no return reads [m]."""
+    beams: int = 24
+    """LiDAR beams in the observation (front 180 degrees)."""
+    rays_per_beam: int = 8
+    """Rays the simulator casts across each beam's sector (its angle +- half the beam spacing),
+    the beam reading the nearest hit (`fgrl-sim --rays-per-beam`, whose default this must
+    equal; the bridge's `--beam-model sector` does the same with a real scan's 1-degree
+    readings). 1: one ray at the beam's angle, blind to a shelf leg between two beams (env6:
+    60-67% success, 83% with 8; docs/findings.md). A policy file records it; files from before
+    it existed mean 1."""
+    collision_distance: float = 0.5
+    """d_lim: a reading at or below this is a collision [m]."""
+    arrival_distance: float = 0.5
+    """The goal is reached when the robot's centre is this close [m]."""
+    max_steps: int = 1000
+    """Timeout: steps per episode (the paper does not say)."""
+    v_max: float = 1.0
+    """Top linear speed; actions map to [0, v_max] [m/s]."""
+    w_max: float = 1.0
+    """Top turn rate; actions map to [-w_max, w_max] [rad/s]."""
+    distance_scale: float = 10.0
+    """The goal distance enters the observation divided by this [m]."""
+    decision_steps: int = 3
+    """Scans per policy decision: the action holds for this many steps (1/30 s each), so the
+    policy decides at 10 Hz. Steps, timeouts and every reported count stay in scans (the
+    paper's steps). At 30 decisions per second one action changes the state so little that
+    the critics cannot tell actions apart (advantages shrink with the control period); see
+    docs/agents.md."""
+    step_s: float = 1 / 30
+    """The simulator's step in training [s] (fgrl-sim --rate 30). A policy file records it, so
+    `decision_period_s` tells a real robot how often the policy expects to decide."""
+    reward_per_decision: bool = True
+    """Evaluate eq. 4-9 once per decision, at its last scan (and at the scan that ends an
+    episode), with the distance progress since the previous decision; 0 in between. The
+    agent's step is then the decision, as for a 10 Hz robot: eq. 5's penalty near
+    obstacles counts once per 0.1 s instead of three times, while progress, arrival and
+    collision add up the same (greedy success in env1 71-79% -> 82-88% when it came).
+    Off: the reward of every scan."""
+
+    history: int = 1
+    """Decisions the policy sees: the current one's observation followed by those of `history - 1`
+    decisions before it, history_stride decisions apart, the newest first
+    (fgrl.task.observation.DecisionHistory). The paper's policy sees the current scan alone (1): it
+    remembers nothing, so a way round an obstacle that first turns from the goal must be chosen
+    again at every decision from scans that no longer show what it was for. Tried with stride 5
+    (docs/findings.md): TD3-env4 5 points up on the mean of env1-env6 in each of three
+    seeds, the federated models level; not a default (the input is no longer the paper's 28
+    numbers). A policy file records it; files from before it existed mean 1."""
+    history_stride: int = 1
+    """Decisions between two observations of the history (with decision_steps 3 and stride 5, the
+    policy of history 4 sees now, 0.5, 1 and 1.5 s ago)."""
+
+    @property
+    def decision_period_s(self) -> float:
+        """How long one decision holds in training [s] (0.1 s: 3 steps of 1/30 s)."""
+        return self.decision_steps * self.step_s
+
+    @property
+    def frame_size(self) -> int:
+        """Numbers in one decision's observation (fgrl.task.observation: ranges, goal, velocity)."""
+        return self.beams + 4
+
+    @property
+    def observation_size(self) -> int:
+        """Numbers in the policy's input: one frame per decision of the history."""
+        return self.frame_size * self.history
+
+    @property
+    def heading_index(self) -> int:
+        """Where the observation holds the goal's heading offset / pi."""
+        return self.beams + 1
+
+
+def wrap_angle(a: float) -> float:
+    """a in (-pi, pi]."""
+    a = math.remainder(a, 2 * math.pi)
+    return a + 2 * math.pi if a <= -math.pi else a
