@@ -18,11 +18,11 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     out = tmp_path / "paper"
     argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--seeds", "1", "--rounds", "1",
             "--episodes-per-round", "1", "--max-steps", "30", "--eval-episodes", "2", "--jobs", "2",
-            "--agent-args", "--n-step 3", "--lam", "0.5", "--out", str(out)]  # fmt: skip
+            "--n-step", "3", "--lam", "0.5", "--out", str(out)]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
-    for run in ("td3-env2", "fgrl"):  # every training's agents got the experiment's learner flags
-        assert json.loads((out / "seed-0" / run / "config.json").read_text())["agent_args"] == ["--n-step", "3"]
+    for run in ("td3-env2", "fgrl"):  # every training's agents got the experiment's learning flags
+        assert json.loads((out / "seed-0" / run / "config.json").read_text())["td3"]["n_step"] == 3
     assert json.loads((out / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.5  # FGRL's trainings only
     assert json.loads((out / "seed-0" / "fedavg" / "config.json").read_text())["algo"] == "fedavg"
     assert "seed 0 evaluated" in done.stdout  # as soon as its trainings were done
@@ -73,15 +73,17 @@ def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
         argv = [sys.executable, "-m", "fgrl.experiment.paper", "paper", "--out", str(tmp_path / "paper"), *args]
         return subprocess.run(argv, capture_output=True, text=True, timeout=60)
 
-    bad = experiment("--agent-args", "--robot r9")
-    assert bad.returncode == 2 and "not a learner flag" in bad.stderr and not (tmp_path / "paper").exists()
+    bad = experiment("--robot", "r9")  # not a learning setting: the launcher's to set
+    assert bad.returncode == 2 and "unrecognized arguments: --robot" in bad.stderr and not (tmp_path / "paper").exists()
+    bad = experiment("--n-step", "0")
+    assert bad.returncode == 2 and "--n-step must be >= 1" in bad.stderr and not (tmp_path / "paper").exists()
     bad = experiment("--lam", "1.5")
     assert bad.returncode == 2 and "--lam" in bad.stderr and not (tmp_path / "paper").exists()
     (tmp_path / "paper").mkdir()
     record = tmp_path / "paper" / "experiment.json"
-    record.write_text(json.dumps({"agent_args": "--n-step 3", "rounds": 40}))  # from before --lam existed
-    other = experiment("--report-only", "--agent-args", "--n-step 4")
-    assert other.returncode == 2 and "was started with --agent-args '--n-step 3'" in other.stderr
+    record.write_text(json.dumps({"learning": {"n_step": 3}, "rounds": 40}))  # from before --lam existed
+    other = experiment("--report-only", "--n-step", "4")
+    assert other.returncode == 2 and "was started with the learning flags --n-step 3" in other.stderr
     other = experiment("--report-only", "--lam", "0.5")  # the record's FGRL ran with the paper's 0.9
     assert other.returncode == 2 and "was started with --lam 0.9" in other.stderr
     other = experiment("--report-only", "--rounds", "20")
@@ -89,7 +91,7 @@ def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
     same = experiment("--report-only", "--rounds", "40")  # given as recorded, or left out: it goes on
     assert same.returncode == 0, same.stderr
     kept = json.loads(record.read_text())
-    assert kept["agent_args"] == "--n-step 3" and kept["lam"] == 0.9 and kept["episodes_per_round"] == 10
+    assert kept["learning"] == {"n_step": 3} and kept["lam"] == 0.9 and kept["episodes_per_round"] == 10
     record.write_text("[1, 2]")
     broken = experiment("--report-only")
     assert broken.returncode == 2 and "is not an experiment's configuration" in broken.stderr

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 from fgrl.agent.config import AgentConfig
-from fgrl.agent.learner import Learner, ResumeMismatch, train
+from fgrl.agent.learner import Learner, ResumeMismatch
+from fgrl.agent.training import train
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
 from fgrl.rl.augment import mirror_observations
 from fgrl.rl.config import TD3Config

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import torch
 from fgrl.agent.config import AgentConfig
-from fgrl.agent.learner import Learner, ResumeMismatch, train
+from fgrl.agent.learner import Learner, ResumeMismatch
+from fgrl.agent.training import train
 from fgrl.rl.config import TD3Config
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.rl.td3 import TD3
@@ -272,11 +273,11 @@ def test_twin_critic_is_two_independent_critics():
 
 
 def test_agent_cli_refuses_bad_flags(lcm_bus, tmp_path, capsys):
-    from fgrl.agent.learner import main as agent_main
+    from fgrl.agent.cli import main as agent_main
 
     def run(*args):
         return subprocess.run(
-            [sys.executable, "-m", "fgrl.agent.learner", *args], capture_output=True, text=True, timeout=60
+            [sys.executable, "-m", "fgrl.agent.cli", *args], capture_output=True, text=True, timeout=60
         )
 
     assert run("--episodes", "-1").returncode == 2  # the command itself exits 2
@@ -321,23 +322,26 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path, capsys):
         assert not never.exists()  # refused before anything is written or started
     ok, err = refused("--rays-per-beam", "0")
     assert ok and "--rays-per-beam must be in [1, 64]" in err and not never.exists()
-    wrong_agent_args = {
-        "--robot r9": "not a learner flag",  # the launcher's to set
-        "--bogus 1": "not a learner flag",
-        "--n-step 0": "--n-step",
-        "--n-step": "--n-step: expected one argument",  # fgrl-agent's parser's words
-        "--n-step two": "invalid int value",
-        "--n-step '3": "--agent-args",  # an unclosed quote
+    wrong_learning = {
+        ("--robot", "r9"): "unrecognized arguments: --robot",  # the launcher's to set for each agent
+        ("--bogus", "1"): "unrecognized arguments: --bogus",
+        ("--n-step", "0"): "--n-step must be >= 1",
+        ("--n-step",): "--n-step: expected one argument",
+        ("--n-step", "two"): "invalid int value",
+        ("--mirror-augmentation", "1.5"): "--mirror-augmentation must be in [0.0, 1.0]",
     }
-    for flags, why in wrong_agent_args.items():
-        ok, err = refused(f"--agent-args={flags}")
+    for flags, why in wrong_learning.items():
+        try:
+            ok, err = refused(*flags)
+        except SystemExit as exc:  # argparse's own refusals exit 2 from parse_args
+            ok, err = exc.code == 2, capsys.readouterr().err
         assert ok and why in err, (flags, err)
         assert not never.exists()
     resumed = tmp_path / "resumed"
     resumed.mkdir()
-    (resumed / "config.json").write_text(json.dumps({"rays_per_beam": 8, "agent_args": ["--n-step", "3"]}))
-    ok, err = refused("--resume", "--agent-args", "--n-step 4", run_dir=resumed)
-    assert ok and "was trained with --agent-args '--n-step 3'" in err
+    (resumed / "config.json").write_text(json.dumps({"rays_per_beam": 8, "td3": {"n_step": 3}}))
+    ok, err = refused("--resume", "--n-step", "4", run_dir=resumed)
+    assert ok and "was trained with --n-step 3 (given 4)" in err
     (resumed / "config.json").write_text("[1, 2]")
     ok, err = refused("--resume", run_dir=resumed)
     assert ok and "is not a run configuration" in err
@@ -359,11 +363,11 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
         "--episodes-per-round",
         "2",
         "--log",
-        "--agent-args",
-        "--updates-per-step 2",
+        "--updates-per-step",
+        "2",
     )
     assert done.returncode == 0, done.stderr
-    assert json.loads((run_dir / "config.json").read_text())["agent_args"] == ["--updates-per-step", "2"]
+    assert json.loads((run_dir / "config.json").read_text())["td3"]["updates_per_step"] == 2
     checkpoint = torch.load(run_dir / "agent1" / "checkpoint.pt", weights_only=False)
     assert checkpoint["config"]["td3"]["updates_per_step"] == 2  # every agent learned with it
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -436,7 +440,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         *(
             ["--lam", "0.5"]
             if algo == "fgrl"
-            else ["--rays-per-beam", "2", "--agent-args", "--history 2 --history-stride 3"]
+            else ["--rays-per-beam", "2", "--history", "2", "--history-stride", "3"]
         ),
     )
     assert done.returncode == 0, done.stderr

@@ -45,7 +45,7 @@ def test_a_program_killed_with_sigkill_leaves_no_child_behind():
             os.kill(child, signal.SIGKILL)
 
 
-@pytest.mark.parametrize("module", ["fgrl.run.launch", "fgrl.agent.learner", "fgrl.federated.aggregator"])
+@pytest.mark.parametrize("module", ["fgrl.run.launch", "fgrl.agent.cli", "fgrl.federated.aggregator"])
 def test_help_names_each_default_once(module):
     """An option whose help states its default, or that has none (None), gets no second
     "(default: None)" from argparse; the others still show theirs."""

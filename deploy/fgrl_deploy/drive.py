@@ -26,11 +26,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient, SimulatorSilent
-from fgrl.task.env import judge
-from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
+from fgrl.task.episode import Episode
+from fgrl.task.observation import action_to_velocity, goal_polar
 from fgrl.transport import channels
 
 
@@ -41,36 +40,31 @@ def start_frame_goal(start: tuple[float, float, float], local: tuple[float, floa
     return x0 + c * local[0] - s * local[1], y0 + s * local[0] + c * local[1]
 
 
-def _judge(o, goal, steps: int, task) -> str | None:
-    distance = goal_polar(o.x, o.y, o.yaw, goal)[0]
-    return judge(distance=distance, d_min=float(np.min(o.ranges)), in_contact=o.in_contact, steps=steps, task=task)[2]
-
-
 def drive_lockstep(client, policy, task, goal, o, args, stopping):
     """One command per observation, a decision every `decision_steps` of them (as in training)."""
-    started, steps, outcome = time.monotonic(), 0, None
+    started, outcome = time.monotonic(), None
     every = args.decision_steps or task.decision_steps
-    command = (0.0, 0.0)
-    history = DecisionHistory(task)  # the policy's past decisions, as in training (TaskConfig.history)
+    episode = Episode(goal, task)  # the policy's input (with its past decisions), and the outcome
+    obs, held = episode.begin(o), 0
     while not stopping() and outcome is None:
-        if steps % every == 0:
-            frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
-            command = action_to_velocity(policy.act(history.push(frame)), task)
+        if held == 0:
+            command, held = action_to_velocity(policy.act(obs), task), every
         client.send_command(*command)
         o = client.observe()
-        steps += 1
-        outcome = _judge(o, goal, steps, task)
+        held -= 1
+        step = episode.advance(o, command, stepped=1, decision_ends=held == 0)
+        obs, outcome = step.obs, step.outcome
         if outcome is None and args.max_seconds and time.monotonic() - started > args.max_seconds:
             outcome = "timeout"
-    return o, steps, outcome
+    return o, episode.steps, outcome
 
 
 def drive_realtime(client, policy, task, goal, o, args, stopping):
     """A decision every decision period on the newest observation; none on a stale one (zero instead)."""
     period = (args.decision_steps or task.decision_steps) * task.step_s  # the policy's decision period
     started = arrived = next_decision = time.monotonic()
-    steps, outcome = 0, None
-    history = DecisionHistory(task)
+    episode, outcome = Episode(goal, task), None
+    command = None
     while not stopping() and outcome is None:
         try:
             o, arrived = client.observe(timeout_s=max(0.001, next_decision - time.monotonic())), time.monotonic()
@@ -85,14 +79,16 @@ def drive_realtime(client, policy, task, goal, o, args, stopping):
         if now - arrived > args.max_scan_age:
             client.send_command(0.0, 0.0)  # never act on what the robot saw that long ago
             continue
-        steps += task.decision_steps  # counted in the paper's steps, as in training
-        outcome = _judge(o, goal, steps, task)
+        if command is None:  # the first decision: the episode begins with the newest observation
+            episode.begin(o)
+        step = episode.advance(o, command or (0.0, 0.0), stepped=task.decision_steps, decision_ends=True)
+        obs, outcome = step.obs, step.outcome  # steps counted in the paper's steps, as in training
         if outcome is None and args.max_seconds and now - started > args.max_seconds:
             outcome = "timeout"
         if outcome is None:
-            frame = observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, goal, task)
-            client.send_command(*action_to_velocity(policy.act(history.push(frame)), task))
-    return o, steps, outcome
+            command = action_to_velocity(policy.act(obs), task)
+            client.send_command(*command)
+    return o, episode.steps, outcome
 
 
 def build_parser() -> argparse.ArgumentParser:

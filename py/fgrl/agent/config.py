@@ -1,31 +1,85 @@
-"""One agent process's settings: how long it trains, where, and with what task and TD3."""
+"""One agent's settings: what it learns with (AgentConfig, recorded in its checkpoint) and how its
+process runs (AgentProcess); fgrl-agent's flags are made from both (fgrl.cli)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
+from fgrl.cli import check_bounds
 from fgrl.rl.config import TD3Config
-from fgrl.task.config import RewardConfig, TaskConfig
+from fgrl.task.config import TaskConfig
+from fgrl.transport.channels import DEFAULT_PREFIX
+
+LEARNER_TASK_FIELDS = (
+    "max_steps",
+    "decision_steps",
+    "reward_per_decision",
+    "rays_per_beam",
+    "history",
+    "history_stride",
+)
+"""The TaskConfig fields an agent's command may set: how long an episode lasts, how often the
+policy decides, what its sensor casts and what it sees of the past. The rest (the LiDAR's beams
+and range, the robot's limits, the distances of collision and arrival) are the task's."""
 
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """One agent process: how long it trains and where it writes."""
+    """One agent: how long it trains, with which seeds, task and TD3."""
 
     episodes: int = 400
     """Training episodes (paper: 400 per agent)."""
     seed: int = 0
     """Seeds torch, the exploration noise and the scenario's layouts."""
     init_seed: int | None = None
-    """Seeds the networks' initial weights (default: seed). Federated agents share one, as
-    federated learning's clients start from one global model: weights of networks that
-    started apart cannot be averaged meaningfully."""
+    """Seeds the networks' initial weights (default: seed). Federated agents share one, as federated
+    learning's clients start from one global model: weights of networks that started apart cannot be
+    averaged meaningfully."""
     device: str = "cpu"
     """torch device: cpu or cuda."""
     threads: int = 1
     """torch threads (one agent per core)."""
     eval_episodes: int = 0
     """Greedy evaluation episodes after training (0: none)."""
-    reward: RewardConfig = field(default_factory=RewardConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
     td3: TD3Config = field(default_factory=TD3Config)
+
+    def __post_init__(self) -> None:
+        check_bounds(self, {"episodes": (0, None), "eval_episodes": (0, None), "threads": (1, None)})
+
+
+@dataclass(frozen=True)
+class AgentProcess:
+    """Where an agent's process runs, what it writes and whom it talks to."""
+
+    robot: str = "r0"
+    """Robot name in the simulator (its channels)."""
+    env: str = "env1"
+    """Scenario: env1..env6 or a scenario file."""
+    run_dir: Path | None = None
+    """episodes.csv, checkpoint.pt and policy.pt go here (default: nowhere)."""
+    resume: bool = False
+    """Go on from the run directory's checkpoint."""
+    lcm_url: str | None = None
+    """LCM provider URL (default: LCM's)."""
+    prefix: str = DEFAULT_PREFIX
+    """Channel prefix of the run."""
+    federated: bool = False
+    """Exchange models with fgrl-aggregator every round."""
+    episodes_per_round: int = 10
+    """E: episodes between exchanges."""
+    round_timeout: float = 600.0
+    """Seconds to wait for the global model."""
+    global_model: Path | None = None
+    """The aggregator's global.safetensors: catch up from it after a restart or a missed round (default:
+    none; over LCM only)."""
+    simulator_wait: float = 120.0
+    """Seconds to wait for a silent simulator to come back."""
+    quiet: bool = False
+    """No line per episode."""
+
+    def __post_init__(self) -> None:
+        check_bounds(
+            self, {"episodes_per_round": (1, None), "round_timeout": (0.0, None), "simulator_wait": (0.0, None)}
+        )

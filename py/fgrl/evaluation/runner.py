@@ -20,8 +20,8 @@ from fgrl.rl.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
 from fgrl.sim.client import Observation, SimClient
 from fgrl.task.config import TaskConfig
-from fgrl.task.env import judge
-from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
+from fgrl.task.episode import Episode
+from fgrl.task.observation import action_to_velocity
 from fgrl.transport.bus import open_lcm
 
 EVAL_PREFIX = "fgrl-eval"
@@ -42,11 +42,12 @@ class EpisodeResult:
 class _Active:
     index: int
     layout: object
-    obs: Observation
-    steps: int = 0
+    last: Observation  # the robot's latest observation
+    episode: Episode
+    obs: np.ndarray  # the policy's input at the decision in flight
+    velocity: tuple[float, float] = (0.0, 0.0)
     held: int = 0  # scans the current action still holds for
     record: bool = False
-    history: DecisionHistory | None = None  # the policy's past decisions (TaskConfig.history)
     poses: list = field(default_factory=list)
     scans: list = field(default_factory=list)
 
@@ -119,46 +120,42 @@ class Evaluator:
         while todo or active:
             for k, client in enumerate(self.clients):
                 if k not in active and todo:
-                    i = todo.popleft()
-                    layout = layouts.layout(i)
-                    o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
-                    active[k] = _Active(i, layout, o, record=i in record, history=DecisionHistory(task))
+                    active[k] = self._begin(client, layouts, todo.popleft(), task, record)
             keys = list(active)
-            deciding = [k for k in keys if active[k].held == 0]
+            deciding = [k for k in keys if active[k].held <= 0]
             if deciding:
-                obs = np.stack([self._observe(active[k], task) for k in deciding])
-                actions = np.atleast_2d(policy.act(obs))
+                actions = np.atleast_2d(policy.act(np.stack([active[k].obs for k in deciding])))
                 for k, a in zip(deciding, actions, strict=True):
-                    active[k].held = task.decision_steps  # one command holds for the decision
-                    self.clients[k].step_async(*action_to_velocity(a, task), hold_steps=task.decision_steps)
+                    state = active[k]
+                    state.held, state.velocity = task.decision_steps, action_to_velocity(a, task)
+                    self.clients[k].step_async(*state.velocity, hold_steps=task.decision_steps)
             for k in keys:
-                state, client = active[k], self.clients[k]
-                o = client.step_wait()
-                stepped = o.seq - state.obs.seq  # 1, or 2 where an observation inside a hold was lost
-                state.obs, state.steps, state.held = o, state.steps + stepped, state.held - stepped
-                distance = goal_polar(o.x, o.y, o.yaw, state.layout.goal)[0]
-                d_min = float(np.min(o.ranges))
-                _, _, outcome = judge(
-                    distance=distance, d_min=d_min, in_contact=o.in_contact, steps=state.steps, task=task
-                )
+                state = active[k]
+                o = self.clients[k].step_wait()
+                stepped = o.seq - state.last.seq  # 1, or 2 where an observation inside a hold was lost
+                state.last, state.held = o, state.held - stepped
+                step = state.episode.advance(o, state.velocity, stepped=stepped, decision_ends=state.held <= 0)
+                state.obs = step.obs
                 if state.record:
                     self._remember(state, o)
-                if outcome is not None:
+                if step.outcome is not None:
                     layout = state.layout if state.record else None
-                    done.append(
-                        EpisodeResult(scenario, state.index, outcome, state.steps, layout, state.poses, state.scans)
-                    )
+                    done.append(EpisodeResult(scenario, state.index, step.outcome, step.steps, layout, state.poses,
+                                              state.scans))  # fmt: skip
                     del active[k]
                     if progress:
                         progress(len(done), episodes)
         return sorted(done, key=lambda r: r.index)
 
-    @staticmethod
-    def _observe(state: _Active, task: TaskConfig) -> np.ndarray:
-        o = state.obs
-        if state.record and not state.poses:
-            Evaluator._remember(state, o)
-        return state.history.push(observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, state.layout.goal, task))
+    def _begin(self, client: SimClient, layouts: LayoutGenerator, i: int, task: TaskConfig, record) -> _Active:
+        """Episode i on client's robot: its world built, its first observation read."""
+        layout = layouts.layout(i)
+        o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
+        episode = Episode(layout.goal, task)
+        state = _Active(i, layout, o, episode, episode.begin(o), record=i in record)
+        if state.record:
+            self._remember(state, o)
+        return state
 
     @staticmethod
     def _remember(state: _Active, o: Observation) -> None:

@@ -16,6 +16,7 @@ unfinished ones go on with --resume, finished evaluations are not repeated.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -26,13 +27,17 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
+from fgrl.agent.config import LEARNER_TASK_FIELDS
+from fgrl.cli import add_fields, given, to_argv
 from fgrl.evaluation import EVAL_LAYOUT_SEED
 from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
-from fgrl.run.launch import parse_agent_args
+from fgrl.rl.config import TD3Config
 from fgrl.run.processes import end_with_parent
+from fgrl.task.config import TaskConfig
 
 
 @dataclass(frozen=True)
@@ -156,8 +161,7 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
             "--episodes-per-round", str(args.episodes_per_round), "--prefix", f"fgrl-{t.seed}-{t.name}"]  # fmt: skip
     if args.max_steps:
         argv += ["--max-steps", str(args.max_steps)]
-    if args.agent_args:
-        argv.append(f"--agent-args={args.agent_args}")
+    argv += to_argv(SimpleNamespace(**args.learning), tuple(args.learning))
     if t.algo == "fgrl":  # FL-TD3's average replaces the local models: lambda is FGRL's alone
         argv += ["--lam", repr(args.lam)]
     if d.exists() and any(d.iterdir()):
@@ -243,9 +247,12 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
 
 
 TRAINING_SETTINGS = {"rounds": 40, "episodes_per_round": 10, "max_steps": None, "eval_episodes": 100,
-                     "agent_args": "", "lam": FGRL.lam}  # fmt: skip
+                     "learning": {}, "lam": FGRL.lam}  # fmt: skip
 """What makes an experiment's trainings and evaluations, with the defaults (the paper's). A record
-from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9)."""
+from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9).
+learning: the TD3 and task settings given (fgrl-launch's learning flags), by field."""
+
+LEARNING_TASK_FIELDS = tuple(f for f in LEARNER_TASK_FIELDS if f != "max_steps")  # --max-steps is the experiment's
 
 
 def resolve_settings(args, started: Path) -> str | None:
@@ -260,13 +267,17 @@ def resolve_settings(args, started: Path) -> str | None:
                 raise ValueError("not a JSON object")
         except (OSError, ValueError) as exc:
             return f"{started} is not an experiment's configuration ({exc})"
+    if recorded.get("agent_args"):
+        return f"{started} was started with --agent-args, which this version has not: resume it with that version"
     for name, default in TRAINING_SETTINGS.items():
         given = getattr(args, name)
         if started.is_file():
             kept = recorded.get(name, default)
             if given is not None and given != kept:
-                flag = "--" + name.replace("_", "-")
-                return f"{started.parent} was started with {flag} {kept!r}: leave {flag} out to go on with that"
+                what = " ".join(to_argv(SimpleNamespace(**kept), tuple(kept))) or "the defaults"
+                flag = "the learning flags" if name == "learning" else "--" + name.replace("_", "-")
+                kept = what if name == "learning" else repr(kept)
+                return f"{started.parent} was started with {flag} {kept}: leave {flag} out to go on with that"
             setattr(args, name, kept)
         elif given is None:
             setattr(args, name, default)
@@ -293,29 +304,40 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--max-steps", type=int, help="episode step limit (default: the task's 1000)")
     q.add_argument("--eval-episodes", type=int, help="evaluation episodes per model and environment (default: 100)")
     q.add_argument(
-        "--agent-args",
-        metavar="FLAGS",
-        help="fgrl-agent's learner flags for every agent of every training, as fgrl-launch --agent-args takes "
-        "them (default: none, the TD3 defaults)",
-    )
-    q.add_argument(
         "--lam",
         type=float,
         help=f"FGRL's soft-update weight lambda of eq. 13, for the FGRL trainings (default: the paper's {FGRL.lam}; "
         "FL-TD3's average replaces the local models)",
     )
     q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
+    learning = "every agent's learning in every training (fgrl-launch's flags of the same names)"
+    add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
+    add_fields(q.add_argument_group(learning), TD3Config, given_only=True)
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--rounds, --episodes-per-round, "
-        "--max-steps, --eval-episodes, --agent-args, --lam; DIR/experiment.json): leave them out to go on, "
+        "--max-steps, --eval-episodes, the learning flags, --lam; DIR/experiment.json): leave them out to go on, "
         "one given that differs is refused."
     )
     return p
 
 
+def learning_given(args) -> dict | None:
+    """The learning flags given, by field, as JSON records them (None: none given); ValueError when
+    one is out of range."""
+    values = given(args, LEARNING_TASK_FIELDS) | given(args, tuple(f.name for f in dataclasses.fields(TD3Config)))
+    TaskConfig(**{k: v for k, v in values.items() if k in LEARNING_TASK_FIELDS})  # checks them
+    TD3Config(**{k: v for k, v in values.items() if k not in LEARNING_TASK_FIELDS})
+    return json.loads(json.dumps(values)) if values else None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = args.out
+    try:
+        args.learning = learning_given(args)
+    except ValueError as exc:
+        print(f"fgrl-experiment: error: {exc}", file=sys.stderr)
+        return 2
     problem = resolve_settings(args, out / "experiment.json")
     if problem:
         print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
@@ -328,14 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
         return 2
-
-    _, problem = parse_agent_args(args.agent_args)
-    if problem:
-        print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
-        return 2
     out.mkdir(parents=True, exist_ok=True)
     write_gitignore(out)
-    config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "report_only"}
+    kept = ("experiment", "seeds", "out", "jobs", *TRAINING_SETTINGS)
+    config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k in kept}
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
     trainings = plan(args.seeds)
     failures: list[str] = []

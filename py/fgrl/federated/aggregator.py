@@ -28,6 +28,7 @@ from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strate
 from fgrl.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
+from fgrl.runconfig import RunConfigError, read_learning
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 
@@ -244,26 +245,6 @@ def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
     save_policy(path, actor, task, tuple(out for out, _ in shapes[:-1]), **meta)
 
 
-def task_from_json(text: str):
-    """A TaskConfig from a JSON object of the fields that differ from the defaults."""
-    import dataclasses
-
-    try:
-        fields = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"not JSON ({exc})") from None
-    if not isinstance(fields, dict):
-        raise ValueError("not a JSON object")
-    known = {f.name for f in dataclasses.fields(TaskConfig)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise ValueError(f"no such task field(s): {', '.join(unknown)}")
-    try:
-        return dataclasses.replace(TaskConfig(), **fields)
-    except TypeError as exc:
-        raise ValueError(str(exc)) from None
-
-
 def round_(x: float) -> float:
     return round(float(x), 6)
 
@@ -282,11 +263,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clip-factor", type=float, default=3.0, help="--robust: norms clipped to this x the median")
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
     p.add_argument(
-        "--task",
-        default="{}",
-        metavar="JSON",
-        help="the agents' task fields that differ from the defaults, recorded in global-policy.pt "
-        "(fgrl-launch passes them), e.g. '{\"rays_per_beam\": 8}'",
+        "--config",
+        type=Path,
+        default=None,
+        help="the run's config.json: the agents' task, recorded in global-policy.pt (default: the task's defaults)",
     )
     p.add_argument(
         "--run-dir",
@@ -308,9 +288,9 @@ def main(argv: list[str] | None = None) -> int:
         print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
         return 2
     try:
-        task = task_from_json(args.task)
-    except ValueError as exc:
-        print(f"fgrl-aggregator: error: --task: {exc}", file=sys.stderr)
+        task = read_learning(args.config)[1] if args.config else TaskConfig()
+    except RunConfigError as exc:
+        print(f"fgrl-aggregator: error: --config: {exc}", file=sys.stderr)
         return 2
     options = (
         {"psi": args.psi, "omega": args.omega, "lam": args.lam, "robust": args.robust, "trim": args.trim,

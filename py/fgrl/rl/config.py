@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fgrl.cli import check_bounds
+
 
 @dataclass(frozen=True)
 class TD3Config:
@@ -71,3 +73,14 @@ class TD3Config:
     """The learner stores reward x this: the paper's rewards reach hundreds per step, and
     critics that must output thousands learn slowly from a zero start. The reward, the
     returns logged and every reported number stay the paper's."""
+
+    def __post_init__(self) -> None:
+        at_least_one = ("batch_size", "policy_delay", "buffer_size", "n_step", "updates_per_step")
+        fractions = ("gamma", "tau", "noise_correlation", "velocity_augmentation", "mirror_augmentation")
+        check_bounds(
+            self,
+            {n: (1, None) for n in at_least_one}
+            | {n: (0.0, 1.0) for n in fractions}
+            | {n: (0.0, None) for n in ("learning_rate", "policy_noise", "noise_clip", "exploration_noise")}
+            | {n: (0, None) for n in ("warmup_steps", "preactivation_penalty", "reward_scale")},
+        )

@@ -9,26 +9,28 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import os
-import shlex
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-from fgrl.agent.learner import arguments_problem, learner_flags
-from fgrl.agent.learner import build_parser as agent_parser
-from fgrl.cli import DefaultsHelpFormatter
+from fgrl import runconfig
+from fgrl.agent.config import LEARNER_TASK_FIELDS
+from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
+from fgrl.rl.config import TD3Config
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.run.progress import TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
-from fgrl.task.config import MAX_RAYS_PER_BEAM, TaskConfig
+from fgrl.task.config import TaskConfig
 from fgrl.transport import channels
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
 
@@ -102,81 +104,23 @@ def _next_free(path: Path) -> Path:
     return candidate
 
 
-def _saved_config(args, run_dir: Path) -> tuple[dict | None, str]:
-    """A resumed run's config.json (None when not resuming or not there yet), or what is wrong with it."""
-    if not (args.resume and (run_dir / "config.json").is_file()):
-        return None, ""
+def learning_of(args, run_dir: Path) -> tuple[TD3Config, TaskConfig, str]:
+    """The TD3 and task settings every agent learns with: a resumed run's own (its config.json),
+    where a learning flag given beside --resume must agree; else the flags'. Or what is wrong."""
+    given_td3, given_task = given(args, TD3_FIELDS), given(args, LEARNER_TASK_FIELDS)
+    record = run_dir / runconfig.FILE
     try:
-        saved = json.loads((run_dir / "config.json").read_text())
-    except ValueError as exc:
-        return None, f"{run_dir / 'config.json'} is not a run configuration ({exc})"
-    if not isinstance(saved, dict):
-        return None, f"{run_dir / 'config.json'} is not a run configuration (not an object)"
-    return saved, ""
-
-
-def parse_agent_args(text: str) -> tuple[list[str], str]:
-    """fgrl-agent learner flags given as one string (--agent-args), split and checked as
-    fgrl-agent itself would check them; or what is wrong with them."""
-
-    try:
-        flags = shlex.split(text)
-    except ValueError as exc:
-        return [], f"--agent-args: {exc}"
-    parser = agent_parser()
-    allowed = learner_flags(parser)
-    for token in flags:
-        if token.startswith("-") and token.split("=", 1)[0] not in allowed:
-            return (
-                [],
-                f"--agent-args: {token} is not a learner flag of fgrl-agent (those of fgrl-agent --help "
-                "that set TD3, and --history, --history-stride; the launcher sets the rest itself)",
-            )
-    parser.exit_on_error = False
-    try:
-        parsed, extra = parser.parse_known_args(flags)
-    except argparse.ArgumentError as exc:
-        return [], f"--agent-args: {exc}"
-    if extra:
-        return [], f"--agent-args: cannot read {shlex.join(extra)!r}"
-    problem = arguments_problem(parsed)
-    return (flags, "") if not problem else ([], f"--agent-args: {problem}")
-
-
-def history_of(agent_args: list[str]) -> dict:
-    """The TaskConfig history fields that checked --agent-args set (fgrl-agent's --history, --history-stride)."""
-
-    parsed, _ = agent_parser().parse_known_args(agent_args)
-    return {"history": parsed.history, "history_stride": parsed.history_stride}
-
-
-def _agent_args(args, saved: dict | None, run_dir: Path) -> tuple[list[str], str]:
-    """The learner flags every agent gets: a resumed run's own (saved: its config.json), else
-    --agent-args' (parse_agent_args), before anything starts; or what is wrong with them."""
-    kept = saved.get("agent_args") if saved else None
-    if kept is None:
-        return parse_agent_args(args.agent_args or "")
-    if args.agent_args is not None:
-        flags, problem = parse_agent_args(args.agent_args)
-        if problem or flags != kept:
-            return [], problem or f"{run_dir} was trained with --agent-args {shlex.join(kept)!r}: resume it with that"
-    return parse_agent_args(shlex.join(kept))
-
-
-def _rays_per_beam(args, saved: dict | None, run_dir: Path) -> tuple[int, str]:
-    """The run's LiDAR model: a resumed run's own (runs from before the option had 1), else the flag's."""
-    flag = args.rays_per_beam
-    if flag is not None and not 1 <= flag <= MAX_RAYS_PER_BEAM:
-        return 0, f"--rays-per-beam must be in [1, {MAX_RAYS_PER_BEAM}], not {flag}"
-    kept = None
-    if saved is not None:
-        try:
-            kept = int(saved.get("rays_per_beam", 1))
-        except (ValueError, TypeError) as exc:
-            return 0, f"{run_dir / 'config.json'} is not a run configuration ({exc})"
-    if kept is not None and flag is not None and flag != kept:
-        return 0, f"{run_dir} was trained with --rays-per-beam {kept}: resume it with that, not {flag}"
-    return (kept or flag or TaskConfig().rays_per_beam), ""
+        if not (args.resume and record.is_file()):
+            td3 = dataclasses.replace(TD3Config(), **given_td3)
+            return td3, dataclasses.replace(TaskConfig(), **given_task), ""
+        td3, task = runconfig.read_learning(record)
+    except ValueError as exc:  # a value out of its range (ConfigError), a damaged record
+        return TD3Config(), TaskConfig(), str(exc)
+    differ = [f"{flag(k)} {getattr(c, k)!r} (given {v!r})" for c, g in ((td3, given_td3), (task, given_task))
+              for k, v in g.items() if getattr(c, k) != v]  # fmt: skip
+    if differ:
+        return td3, task, f"{run_dir} was trained with {', '.join(differ)}: resume it with its own settings"
+    return td3, task, ""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,23 +136,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--psi", type=float, default=FGRL.psi, help="--algo fgrl: eq. 10's weight psi of the success rate")
     p.add_argument("--omega", type=float, default=FGRL.omega, help="--algo fgrl: threshold Omega on eta")
-    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the task's 1000)")
-    p.add_argument(
-        "--rays-per-beam",
-        type=int,
-        default=None,
-        help="rays fgrl-sim casts across each LiDAR beam's sector, the beam reading the nearest hit; "
-        f"a resumed run keeps its own (default: {TaskConfig().rays_per_beam})",
-    )
-    p.add_argument(
-        "--agent-args",
-        default=None,
-        metavar="FLAGS",
-        help="fgrl-agent's learner flags for every agent, as one string, e.g. '--updates-per-step 2' or, for "
-        "one flag alone, --agent-args=--no-discount-per-decision (those of fgrl-agent --help that set TD3, and "
-        "--history, --history-stride); "
-        "recorded in config.json, and a resumed run keeps its own (default: the TD3 defaults)",
-    )
     p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
     p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
     p.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
@@ -249,7 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --foxglove: start nothing else until a viewer has connected (Ctrl-C gives up)",
     )
+    learning = "every agent's learning, recorded in config.json; a resumed run keeps its own"
+    add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
+    add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
     return p
+
+
+TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
 
 
 def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
@@ -270,79 +203,223 @@ def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
         time.sleep(0.1)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def arguments_problem(args) -> str | None:
+    """What is wrong with fgrl-launch's flags (values argparse's types let through), or None;
+    checked before anything is written or started."""
     if args.agents < 1 or args.rounds < 1 or args.episodes_per_round < 1:
-        print("fgrl-launch: error: --agents, --rounds and --episodes-per-round must be >= 1", file=sys.stderr)
-        return 2
+        return "--agents, --rounds and --episodes-per-round must be >= 1"
     if args.max_restarts < 0 or not args.restart_delay >= 0:
-        print("fgrl-launch: error: --max-restarts and --restart-delay must be >= 0", file=sys.stderr)
-        return 2
+        return "--max-restarts and --restart-delay must be >= 0"
     if args.foxglove_wait and args.foxglove is None:
-        print("fgrl-launch: error: --foxglove-wait needs --foxglove [PORT]", file=sys.stderr)
-        return 2
+        return "--foxglove-wait needs --foxglove [PORT]"
+    if args.algo == "td3" and args.role == "aggregator":
+        return "--algo td3 has no aggregator"
     problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
     if problem:
-        print(f"fgrl-launch: error: {problem}", file=sys.stderr)
-        return 2
-    args.episodes = args.rounds * args.episodes_per_round
-    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+        return problem
     try:
-        for e in envs:
+        for e in args.envs:
             resolve(e)  # bad scenarios fail here, before any process starts
-    except ScenarioError as exc:
-        print(f"fgrl-launch: error: {exc}", file=sys.stderr)
-        return 2
-    if args.auth_key:
-        try:
+        if args.auth_key:
             load_key(args.auth_key)
-        except AuthError as exc:
-            print(f"fgrl-launch: error: {exc}", file=sys.stderr)
-            return 2
-        os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
+    except (ScenarioError, AuthError) as exc:
+        return str(exc)
+    if not args.here or not all(0 <= k < args.agents for k in args.here):
+        return f"--agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}"
+    return None
+
+
+def _agent_ids(text: str | None, agents: int) -> list[int]:
     try:
-        here = sorted({int(k) for k in args.agent_ids.split(",")}) if args.agent_ids else list(range(args.agents))
+        return sorted({int(k) for k in text.split(",")}) if text else list(range(agents))
     except ValueError:
-        here = [-1]
-    if not here or not all(0 <= k < args.agents for k in here):
-        print(f"fgrl-launch: error: --agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    if args.algo == "td3" and args.role == "aggregator":
-        print("fgrl-launch: error: --algo td3 has no aggregator", file=sys.stderr)
-        return 2
+        return []
+
+
+def run_record(args, td3: TD3Config, task: TaskConfig) -> dict:
+    """The run's configuration as config.json records it (fgrl.runconfig reads it)."""
+    return {
+        "algo": args.algo, "agents": args.agents, "envs": [args.envs[k % len(args.envs)] for k in range(args.agents)],
+        "episodes": args.rounds * args.episodes_per_round, "rounds": args.rounds,
+        "episodes_per_round": args.episodes_per_round, "seed": args.seed, "lam": args.lam, "psi": args.psi,
+        "omega": args.omega, "prefix": args.prefix, "lcm_url": args.lcm_url, "rays_per_beam": task.rays_per_beam,
+        "td3": dataclasses.asdict(td3), "task": {k: getattr(task, k) for k in LEARNER_TASK_FIELDS},
+    }  # fmt: skip
+
+
+def _observers(args, run_dir: Path, bus_args: list[str]) -> list[Child]:
+    """The bus recorder (--log) and the live view (--foxglove): first to start, last to stop."""
+    observers = []
+    if args.log:
+        recorder = [sys.executable, "-m", "fgrl.logs.cli", "record", str(_next_free(run_dir / "bus.lcmlog"))]
+        observers.append(Child([*recorder, *bus_args], stderr=open(run_dir / "recorder.log", "a")))
+    if args.foxglove is not None:
+        foxglove_log = run_dir / "foxglove.log"
+        seen = foxglove_log.stat().st_size if foxglove_log.exists() else 0
+        observers.append(
+            Child(
+                [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove), *bus_args],
+                stderr=open(foxglove_log, "a"),
+            )
+        )
+        print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
+        if args.foxglove_wait:
+            wait_for_viewer(observers[-1], foxglove_log, seen, args.foxglove)
+    if observers:
+        time.sleep(0.5)  # let them subscribe before the first message
+    return observers
+
+
+def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[Supervised]:
+    """The run's processes on this host (--role): simulator, aggregator, agents."""
+    agents, procs = [f"agent{k}" for k in range(args.agents)], []
+    config = ["--config", str(run_dir / runconfig.FILE)]
+    if args.role in ("all", "sim"):
+        served = ["--rays-per-beam", str(record["rays_per_beam"])]
+        if args.role == "sim" and args.agent_ids:
+            served += ["--robots", ",".join(agents[k] for k in args.here)]
+        sim_log = open(run_dir / "sim.log", "a")
+        procs.append(Supervised("sim", lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log,
+                                                         extra_args=served)))  # fmt: skip
+    if args.algo != "td3" and args.role in ("all", "aggregator"):
+        agg = [
+            sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
+            "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
+            "--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega),
+            "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args, *config,
+        ]  # fmt: skip
+        (run_dir / "aggregator").mkdir(exist_ok=True)
+        agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
+        procs.append(Supervised("aggregator", lambda: Child(agg, stderr=agg_log)))
+    for k, name in enumerate(agents):
+        if args.role not in ("all", "agent") or k not in args.here:
+            continue
+        argv = [
+            sys.executable, "-m", "fgrl.agent.cli", "--robot", name, "--env", record["envs"][k],
+            "--episodes", str(record["episodes"]), "--seed", str(args.seed + 1000 * k),
+            "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
+            "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args, *config,
+        ]  # fmt: skip
+        if args.algo != "td3":
+            argv += [
+                "--federated", "--episodes-per-round", str(args.episodes_per_round),
+                "--round-timeout", str(global_model_wait_s(args.round_timeout)),
+                "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
+                "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
+            ]  # fmt: skip
+        (run_dir / name).mkdir(exist_ok=True)
+        agent_log = open(run_dir / name / "agent.log", "a")
+        procs.append(Supervised(name, lambda argv=argv, f=agent_log: Child(argv, stderr=f)))
+    return procs
+
+
+class Watch:
+    """The launcher's loop over a running run: supervision, progress, the rounds' lines."""
+
+    def __init__(self, args, run_dir: Path, procs: list[Supervised], clock: RunClock) -> None:
+        self.args, self.run_dir, self.procs, self.clock = args, run_dir, procs, clock
+        agents = [f"agent{k}" for k in range(args.agents)]
+        episodes = args.rounds * args.episodes_per_round
+        self.progress = TrainingProgress(run_dir, agents, episodes, args.episodes_per_round, live=sys.stdout.isatty())
+        self.events = EventLog(run_dir / "launch.log")
+        self.rounds_seen, self.rounds_size, self.pids = 0, [0], {}
+        self.agents_done_at = None
+
+    def _note_pids(self) -> None:
+        pids = {p.name: p.child.pid for p in self.procs if p.child is not None and p.child.alive()}
+        if pids != self.pids:  # who is who, for a person (or a test) who wants to signal one
+            self.pids = pids
+            try:
+                atomic_write_text(self.run_dir / "processes.json", json.dumps(pids, indent=2) + "\n")
+            except OSError:
+                pass  # a convenience; a full disk is reported by whoever needs the space
+
+    def _say_rounds(self) -> None:
+        lines, self.rounds_seen = _new_rounds(self.run_dir, self.rounds_seen, self.rounds_size)
+        for line in lines:
+            self.progress.say(line)
+
+    def _finished(self) -> bool:
+        workers = [p for p in self.procs if p.name != "sim"]  # none: a simulator host serves until stopped
+        local_agents = [p for p in workers if p.name != "aggregator"]
+        if not workers or not all(p.done for p in local_agents):
+            return False
+        # The aggregator writes its last round and the global model after the agents have
+        # theirs: let it finish on its own before anything is stopped.
+        self.agents_done_at = self.agents_done_at or time.monotonic()
+        aggregator = [p for p in workers if p.name == "aggregator"]
+        late = bool(local_agents) and time.monotonic() - self.agents_done_at > 60.0
+        return not aggregator or aggregator[0].done or late
+
+    def run(self, stopping: Callable[[], bool]) -> int:
+        """Until the run is done (0), a process is beyond restarting (1) or stopping() says so (0)."""
+        last = 0.0
+        while not stopping():
+            problem = supervise(self.procs, self.events, max_restarts=self.args.max_restarts,
+                                restart_delay_s=self.args.restart_delay)  # fmt: skip
+            self._note_pids()
+            if problem:
+                print(f"\nfgrl-launch: {problem}", file=sys.stderr)
+                return 1
+            self._say_rounds()
+            if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
+                self.clock.save()
+                self.progress.update()
+                last = time.monotonic()
+            if self._finished():
+                self._say_rounds()
+                return 0
+            time.sleep(0.2)
+        return 0
+
+
+def write_summary(args, run_dir: Path, record: dict, procs: list[Supervised], clock: RunClock) -> dict:
+    """summary.json and training.png of a run that ended."""
+    summary = {
+        "algo": args.algo, "agents": args.agents, "episodes": record["episodes"],
+        "wall_s": round(clock.total_s(), 1), "wall_s_last_run": round(clock.elapsed_s(), 1), "runs": clock.runs,
+        "restarts": {p.name: p.restarts for p in procs if p.restarts}, "per_agent": {},
+    }  # fmt: skip
+    curves = {}
+    for k in range(args.agents):
+        name = f"agent{k}"
+        if (run_dir / name / "summary.json").exists():
+            summary["per_agent"][name] = json.loads((run_dir / name / "summary.json").read_text())
+        if (run_dir / name / "episodes.csv").exists():
+            curves[f"{name} ({record['envs'][k]})"] = run_dir / name / "episodes.csv"
+    if curves:
+        training_curves(curves, run_dir / "training.png", title=f"{args.algo}, seed {args.seed}")
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
+    """The checked flags, the run directory and the run's record (written when the run is created);
+    SystemExit(2) with the reason when something is wrong, before anything starts."""
+    args = build_parser().parse_args(argv)
+    args.envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    args.here = _agent_ids(args.agent_ids, args.agents)
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if run_dir.exists() and not args.resume and any(run_dir.iterdir()):
-        print(f"fgrl-launch: error: {run_dir} is not empty: pass --resume or another --run-dir", file=sys.stderr)
-        return 2
-    saved, problem = _saved_config(args, run_dir)
-    rays, problem = (0, problem) if problem else _rays_per_beam(args, saved, run_dir)
-    agent_args, problem = ([], problem) if problem else _agent_args(args, saved, run_dir)
+    problem = arguments_problem(args)
+    if not problem and run_dir.exists() and not args.resume and any(run_dir.iterdir()):
+        problem = f"{run_dir} is not empty: pass --resume or another --run-dir"
+    td3, task, problem = (None, None, problem) if problem else learning_of(args, run_dir)
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
-        return 2
+        raise SystemExit(2)
+    if args.auth_key:
+        os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
+    record = run_record(args, td3, task)
     run_dir.mkdir(parents=True, exist_ok=True)
-    agents = [f"agent{k}" for k in range(args.agents)]
-    config = {
-        "algo": args.algo,
-        "agents": args.agents,
-        "envs": [envs[k % len(envs)] for k in range(args.agents)],
-        "episodes": args.episodes,
-        "rounds": args.rounds,
-        "episodes_per_round": args.episodes_per_round,
-        "seed": args.seed,
-        "lam": args.lam,
-        "psi": args.psi,
-        "omega": args.omega,
-        "prefix": args.prefix,
-        "lcm_url": args.lcm_url,
-        "rays_per_beam": rays,
-        "agent_args": agent_args,
-    }
-    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2) + "\n")
+    atomic_write_text(run_dir / runconfig.FILE, json.dumps(record, indent=2) + "\n")
+    return args, run_dir, record
 
-    procs: list[Supervised] = []  # simulator, aggregator, agents: restarted when they die
-    observers: list[Child] = []  # recorder and live view: first to start, last to stop
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args, run_dir, record = prepare(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     stopping = False
 
     def stop(*_):
@@ -350,86 +427,13 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
 
     signal.signal(signal.SIGTERM, stop)
-    clock = RunClock(run_dir / "wall.json")
-    code = 0
-    progress = None
+    clock, code, watch = RunClock(run_dir / "wall.json"), 0, None
+    procs: list[Supervised] = []
+    observers: list[Child] = []
     try:
         bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
-        if args.log:
-            observers.append(
-                Child(
-                    [
-                        sys.executable,
-                        "-m",
-                        "fgrl.logs.cli",
-                        "record",
-                        str(_next_free(run_dir / "bus.lcmlog")),
-                        *bus_args,
-                    ],
-                    stderr=open(run_dir / "recorder.log", "a"),
-                )
-            )
-        if args.foxglove is not None:
-            foxglove_log = run_dir / "foxglove.log"
-            seen = foxglove_log.stat().st_size if foxglove_log.exists() else 0
-            observers.append(
-                Child(
-                    [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove), *bus_args],
-                    stderr=open(foxglove_log, "a"),
-                )
-            )
-            print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
-            if args.foxglove_wait:
-                wait_for_viewer(observers[-1], foxglove_log, seen, args.foxglove)
-        if observers:
-            time.sleep(0.5)  # let them subscribe before the first message
-        served = ["--rays-per-beam", str(rays)]
-        if args.role == "sim" and args.agent_ids:
-            served += ["--robots", ",".join(agents[k] for k in here)]
-        if args.role in ("all", "sim"):
-            sim_log = open(run_dir / "sim.log", "a")
-            procs.append(
-                Supervised(
-                    "sim",
-                    lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log, extra_args=served),
-                )
-            )
-        # What the agents' TaskConfig differs in, for the aggregator's global-policy.pt.
-        agent_task = {"rays_per_beam": rays, **({"max_steps": args.max_steps} if args.max_steps else {})}
-        agent_task |= history_of(agent_args)
-        if args.algo != "td3" and args.role in ("all", "aggregator"):
-            agg = [
-                sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
-                "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
-                "--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega),
-                "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args,
-                "--task", json.dumps(agent_task),
-            ]  # fmt: skip
-            (run_dir / "aggregator").mkdir(exist_ok=True)
-            agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
-            procs.append(Supervised("aggregator", lambda: Child(agg, stderr=agg_log)))
-        for k, name in enumerate(agents):
-            if args.role not in ("all", "agent") or k not in here:
-                continue
-            argv_k = [
-                sys.executable, "-m", "fgrl.agent.learner", "--robot", name, "--env", config["envs"][k],
-                "--episodes", str(args.episodes), "--seed", str(args.seed + 1000 * k),
-                "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
-                "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args,
-            ]  # fmt: skip
-            argv_k += ["--rays-per-beam", str(rays), *agent_args]
-            if args.max_steps:
-                argv_k += ["--max-steps", str(args.max_steps)]
-            if args.algo != "td3":
-                argv_k += [
-                    "--federated", "--episodes-per-round", str(args.episodes_per_round),
-                    "--round-timeout", str(global_model_wait_s(args.round_timeout)),
-                    "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
-                    "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
-                ]  # fmt: skip
-            (run_dir / name).mkdir(exist_ok=True)
-            agent_log = open(run_dir / name / "agent.log", "a")
-            procs.append(Supervised(name, lambda argv=argv_k, f=agent_log: Child(argv, stderr=f)))
+        observers = _observers(args, run_dir, bus_args)
+        procs = _processes(args, run_dir, record, bus_args)
         try:
             for proc in procs:
                 proc.launch()
@@ -437,49 +441,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fgrl-launch: error: {exc}", file=sys.stderr)
             return 1
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
-        progress = TrainingProgress(run_dir, agents, args.episodes, args.episodes_per_round, live=sys.stdout.isatty())
-        events = EventLog(run_dir / "launch.log")
-        last, rounds_seen, rounds_size = 0.0, 0, [0]
-        agents_done_at = None
-        pids: dict[str, int] = {}
-        while not stopping:
-            problem = supervise(procs, events, max_restarts=args.max_restarts, restart_delay_s=args.restart_delay)
-            now_pids = {p.name: p.child.pid for p in procs if p.child is not None and p.child.alive()}
-            if now_pids != pids:  # who is who, for a person (or a test) who wants to signal one
-                pids = now_pids
-                try:
-                    atomic_write_text(run_dir / "processes.json", json.dumps(pids, indent=2) + "\n")
-                except OSError:
-                    pass  # a convenience; a full disk is reported by whoever needs the space
-            if problem:
-                print(f"\nfgrl-launch: {problem}", file=sys.stderr)
-                code = 1
-                break
-            finished_rounds, rounds_seen = _new_rounds(run_dir, rounds_seen, rounds_size)
-            for line in finished_rounds:
-                progress.say(line)
-            if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
-                clock.save()
-                progress.update()
-                last = time.monotonic()
-            workers = [p for p in procs if p.name != "sim"]  # none: a simulator host serves until stopped
-            local_agents = [p for p in workers if p.name != "aggregator"]
-            if workers and all(p.done for p in local_agents):
-                # The aggregator writes its last round and the global model after the agents
-                # have theirs: let it finish on its own before anything is stopped.
-                agents_done_at = agents_done_at or time.monotonic()
-                aggregator = [p for p in workers if p.name == "aggregator"]
-                late = bool(local_agents) and time.monotonic() - agents_done_at > 60.0
-                if not aggregator or aggregator[0].done or late:
-                    for line in _new_rounds(run_dir, rounds_seen, rounds_size)[0]:
-                        progress.say(line)
-                    break
-            time.sleep(0.2)
+        watch = Watch(args, run_dir, procs, clock)
+        code = watch.run(lambda: stopping)
     except KeyboardInterrupt:
         stopping = True
     finally:
-        if progress is not None:
-            progress.stop()
+        if watch is not None:
+            watch.progress.stop()
         for proc in reversed(procs):
             proc.stop()
         for c in reversed(observers):
@@ -492,27 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\nfgrl-launch: stopped; --resume continues the run", file=sys.stderr)
         return 130
     print()
-    summary = {
-        "algo": args.algo,
-        "agents": args.agents,
-        "episodes": args.episodes,
-        "wall_s": round(clock.total_s(), 1),
-        "wall_s_last_run": round(clock.elapsed_s(), 1),
-        "runs": clock.runs,
-        "restarts": {p.name: p.restarts for p in procs if p.restarts},
-        "per_agent": {},
-    }
-
-    curves = {}
-    for name in agents:
-        s = run_dir / name / "summary.json"
-        if s.exists():
-            summary["per_agent"][name] = json.loads(s.read_text())
-        if (run_dir / name / "episodes.csv").exists():
-            curves[f"{name} ({config['envs'][agents.index(name)]})"] = run_dir / name / "episodes.csv"
-    if curves:
-        training_curves(curves, run_dir / "training.png", title=f"{args.algo}, seed {args.seed}")
-    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    summary = write_summary(args, run_dir, record, procs, clock)
     print(f"fgrl-launch: done in {summary['wall_s']} s; {run_dir / 'summary.json'}")
     return code
 

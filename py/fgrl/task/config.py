@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from fgrl.cli import check_bounds
+
 MAX_RAYS_PER_BEAM = 64
 """The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
 
@@ -89,6 +91,10 @@ class TaskConfig:
     history_stride: int = 1
     """Decisions between two observations of the history (with decision_steps 3 and stride 5, the
     policy of history 4 sees now, 0.5, 1 and 1.5 s ago)."""
+
+    def __post_init__(self) -> None:
+        at_least_one = ("beams", "max_steps", "decision_steps", "history", "history_stride")
+        check_bounds(self, {"rays_per_beam": (1, MAX_RAYS_PER_BEAM)} | {n: (1, None) for n in at_least_one})
 
     @property
     def decision_period_s(self) -> float:

@@ -16,35 +16,11 @@ import gymnasium as gym
 import numpy as np
 
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
-from fgrl.sim.client import Observation, SimClient
+from fgrl.sim.client import SimClient
 from fgrl.task.config import RewardConfig, TaskConfig
-from fgrl.task.observation import DecisionHistory, action_to_velocity, goal_polar, observation
-from fgrl.task.reward import reward
+from fgrl.task.episode import Episode
+from fgrl.task.observation import action_to_velocity
 from fgrl.transport import channels
-
-
-def judge(
-    *, distance: float, d_min: float, in_contact: bool, steps: int, task: TaskConfig
-) -> tuple[bool, bool, str | None]:
-    """(arrived, collided, outcome or None while the episode goes on) after a step (spec: termination)."""
-    arrived = distance < task.arrival_distance
-    collided = d_min <= task.collision_distance or in_contact
-    if collided:
-        return arrived, True, "collision"
-    if arrived:
-        return True, False, "success"
-    return False, False, "timeout" if steps >= task.max_steps else None
-
-
-def held_steps(env):
-    """env.step_wait() for each step of the action in flight (env.step_async(action,
-    hold_steps=n)), until its hold is spent or the episode ends: the step results, in order."""
-    while True:
-        result = env.step_wait()
-        yield result
-        terminated, truncated = result[2], result[3]
-        if terminated or truncated or not env.holding:
-            return
 
 
 class NavEnv(gym.Env):
@@ -85,17 +61,12 @@ class NavEnv(gym.Env):
         high[self.task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
         history = self.task.history
         self.observation_space = gym.spaces.Box(np.tile(low, history), np.tile(high, history), dtype=np.float32)
-        self.history = DecisionHistory(self.task)  # the past decisions' frames, with history > 1
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.layout = None
+        self.current: Episode | None = None  # the episode in flight
         self._resets = 0
-        self._distance = 0.0
-        self._steps = 0
         self._seq = 0  # the simulator's seq of the last observation
         self._velocity = (0.0, 0.0)  # the action in flight between step_async and step_wait [m/s, rad/s]
-
-    def _frame(self, o: Observation) -> np.ndarray:
-        return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.layout.goal, self.task)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -106,13 +77,11 @@ class NavEnv(gym.Env):
         self.layout = self.layouts.layout(index)
         self.episode = index + 1
         self._resets += 1  # every reset is a new episode, even of a layout played before
-        self._steps = 0
         o = self.client.reset(self.layout.reset(robot=self.client.robot, episode_id=self._id_base + self._resets))
-        self._distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
         self._seq = o.seq
-        info = {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
-        self.history.clear()
-        return self.history.push(self._frame(o)), info | {"x": o.x, "y": o.y, "distance": self._distance}
+        self.current = Episode(self.layout.goal, self.task, self.reward_config)
+        obs = self.current.begin(o)
+        return obs, {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
 
     def step(self, action):
         self.step_async(action)
@@ -133,32 +102,18 @@ class NavEnv(gym.Env):
         step_wait()s than hold_steps complete a hold when an observation inside it was lost."""
         return self.client.holding
 
+    @property
+    def steps(self) -> int:
+        """Steps of the episode in flight so far."""
+        return self.current.steps if self.current else 0
+
     def step_wait(self):
-        v, w = self._velocity
         o = self.client.step_wait()
         stepped = o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
-        self._steps += stepped
         self._seq = o.seq
-        distance = goal_polar(o.x, o.y, o.yaw, self.layout.goal)[0]
-        d_min = float(np.min(o.ranges))
-        arrived, collided, outcome = judge(
-            distance=distance, d_min=d_min, in_contact=o.in_contact, steps=self._steps, task=self.task
-        )
-        terminated = collided or arrived
-        truncated = outcome == "timeout"
-        r = 0.0
-        if not self.task.reward_per_decision or outcome or self._steps % self.task.decision_steps == 0:
-            r = reward(
-                d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
-                arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
-            ).total  # fmt: skip
-            self._distance = distance  # progress counts from the last scan that was rewarded
-        info = {"outcome": outcome, "steps": self._steps, "stepped": stepped, "distance": distance, "d_min": d_min}
-        info |= {"x": o.x, "y": o.y}  # the simulator's pose [m]: for the learner's geodesic progress
-        # A decision ends with its hold (or the episode): the policy's next input counts its frame.
-        frame = self._frame(o)
-        obs = self.history.peek(frame) if self.holding and not (terminated or truncated) else self.history.push(frame)
-        return obs, float(r), terminated, truncated, info
+        step = self.current.advance(o, self._velocity, stepped=stepped, decision_ends=not self.holding)
+        info = {"outcome": step.outcome, "steps": step.steps, "stepped": stepped, "distance": step.distance}
+        return step.obs, step.reward, step.terminated, step.truncated, info
 
     def close(self) -> None:
         self.client.close()

@@ -1,0 +1,130 @@
+"""fgrl-agent: one TD3 agent learning to navigate one robot of a running simulator.
+
+Logs every episode (return, outcome, steps, wall time) to episodes.csv in its run directory
+and checkpoints after every episode, atomically: a killed agent loses at most the episode in
+flight, and --resume goes on from there. Its flags are AgentProcess's, AgentConfig's, TD3Config's
+and the task's that a learner may set (LEARNER_TASK_FIELDS); --config reads the TD3 and task
+settings of a run's config.json (what fgrl-launch gives every agent), flags beside it override.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import torch
+
+from fgrl.agent.config import LEARNER_TASK_FIELDS, AgentConfig, AgentProcess
+from fgrl.agent.learner import Learner, ResumeMismatch
+from fgrl.agent.training import train
+from fgrl.cli import DefaultsHelpFormatter, add_fields, from_args
+from fgrl.federated.client import FederatedClient
+from fgrl.files import CheckpointError
+from fgrl.rl.config import TD3Config
+from fgrl.runconfig import read_learning
+from fgrl.sim.client import SimulatorSilent
+from fgrl.task.config import TaskConfig
+from fgrl.task.env import NavEnv
+
+
+@dataclasses.dataclass(frozen=True)
+class Fields:
+    """The fields of each configuration that fgrl-agent's parser has flags for."""
+
+    process: tuple[str, ...]
+    agent: tuple[str, ...]
+    td3: tuple[str, ...]
+    task: tuple[str, ...]
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, Fields]:
+    p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
+    process = add_fields(p, AgentProcess)
+    agent = add_fields(p.add_argument_group("training"), AgentConfig)
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="a run's config.json: its td3 and task settings (default: none, the defaults below)",
+    )
+    learning = "learning (default: --config's, else these)"
+    td3 = add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
+    task = add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
+    return p, Fields(process, agent, td3, task)
+
+
+def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig]:
+    """The process's and the learner's configuration from the command line; ValueError
+    (ConfigError) names what is wrong."""
+    parser, fields = build_parser()
+    args = parser.parse_args(argv)
+    td3, task = read_learning(args.config) if args.config else (TD3Config(), TaskConfig())
+    config = from_args(
+        AgentConfig, args, fields.agent, base=AgentConfig(task=from_args(TaskConfig, args, fields.task, base=task),
+                                                         td3=from_args(TD3Config, args, fields.td3, base=td3)),
+    )  # fmt: skip
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("--device cuda, but torch sees no CUDA device")
+    return from_args(AgentProcess, args, fields.process), config
+
+
+def _learner(process: AgentProcess, config: AgentConfig) -> tuple[Learner | None, int]:
+    """The learner, resumed from its checkpoint where asked; or None and the exit status."""
+    env = NavEnv(process.env, robot=process.robot, lcm_url=process.lcm_url, prefix=process.prefix,
+                 layout_seed=config.seed, task=config.task)  # fmt: skip
+    learner = Learner(env, config, process.run_dir)
+    problem = None
+    if process.resume and not process.run_dir:
+        problem = "--resume needs --run-dir"
+    elif process.resume:
+        try:
+            if learner.load() and not process.quiet:
+                print(f"resumed at episode {learner.episode} ({learner.total_steps} steps)", flush=True)
+        except ResumeMismatch as exc:
+            problem = str(exc)
+    elif process.run_dir and learner.checkpoint_path.exists():
+        problem = f"{process.run_dir} holds a checkpoint: pass --resume or another --run-dir"
+    if problem:
+        print(f"fgrl-agent: error: {problem}", file=sys.stderr)
+        env.close()
+        return None, 2
+    return learner, 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        process, config = configs(argv)
+        learner, code = _learner(process, config)
+    except Exception as exc:  # a bad value, an unknown scenario: before anything starts
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 2
+    if learner is None:
+        return code
+    try:
+        federated = None
+        if process.federated:
+            federated = FederatedClient(
+                process.robot, lcm_url=process.lcm_url, prefix=process.prefix, timeout_s=process.round_timeout
+            )
+        train(
+            learner, episodes=config.episodes, eval_episodes=config.eval_episodes, quiet=process.quiet,
+            federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
+            simulator_wait_s=process.simulator_wait,
+        )  # fmt: skip
+    except SimulatorSilent as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 3
+    except CheckpointError as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 4
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        learner.env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

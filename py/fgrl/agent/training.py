@@ -1,0 +1,187 @@
+"""A learner's training: its episodes, logged to episodes.csv row by row; every E of them the
+federated round's exchange; at the end the policy file, the evaluation and summary.json."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+from fgrl.agent.learner import EPISODE_FIELDS, Learner
+from fgrl.evaluation import EVAL_LAYOUT_SEED
+from fgrl.federated.arithmetic import average_success_steps, success_rate
+from fgrl.federated.client import global_update, read_metadata
+from fgrl.files import atomic_write_text
+from fgrl.task.outcomes import ABORTED
+
+
+class EpisodeLog:
+    """episodes.csv, appended row by row; on resume, rows past the checkpoint are dropped."""
+
+    def __init__(self, path: Path, keep_below: int) -> None:
+        self.path = path
+        rows = []
+        if path.exists():
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["episode"]) < keep_below]
+        with path.open("w", newline="") as f:
+            w = csv.DictWriter(f, EPISODE_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+
+    def rows_from(self, episode: int) -> list[dict]:
+        with self.path.open() as f:
+            return [r for r in csv.DictReader(f) if int(r["episode"]) >= episode]
+
+    def append(self, record: dict) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, EPISODE_FIELDS).writerow({k: record[k] for k in EPISODE_FIELDS})
+            f.flush()
+
+
+def catch_up(learner: Learner, global_file: Path | None) -> bool:
+    """Mixes in the aggregator's latest global model from its file when it is newer than the
+    last one this agent applied (after a restart, or a round it missed); True if it did."""
+
+    if global_file is None or not global_file.exists():
+        return False
+    try:
+        payload = global_file.read_bytes()
+        if int(read_metadata(payload).get("round", "0")) <= learner.global_round:
+            return False
+        update = global_update(payload)
+    except Exception as exc:  # a damaged file: the LCM exchange goes on without it
+        print(f"fgrl-agent: ignoring {global_file}: {exc}", file=sys.stderr)
+        return False
+    learner.apply_global(update)
+    print(f"fgrl-agent: caught up with the global model of round {update.round} ({update.apply})", file=sys.stderr)
+    return True
+
+
+def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
+    """zeta and phi of one round's episodes."""
+
+    outcomes = [r["outcome"] for r in records]
+    return success_rate(outcomes), average_success_steps(
+        outcomes, [int(r["steps"]) for r in records], step_limit=step_limit
+    )
+
+
+class RoundExchange:
+    """The federated side of a training: the episodes of the round in flight, and the exchange
+    once a round's E episodes are done (or after a restart that interrupted one)."""
+
+    def __init__(self, learner: Learner, federated, log, *, per_round: int, global_file, quiet: bool) -> None:
+        self.learner, self.federated, self.per_round = learner, federated, per_round
+        self.global_file, self.quiet = global_file, quiet
+        # The episodes since the last completed exchange: the round in flight, or one whose
+        # exchange a restart interrupted.
+        self.records = (
+            [r for r in log.rows_from(learner.rounds_done * per_round) if r["outcome"] != ABORTED] if log else []
+        )
+        if catch_up(learner, global_file):
+            learner.save()
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            print(text, flush=True)
+
+    def if_due(self) -> None:
+        learner = self.learner
+        due = learner.episode // self.per_round
+        if due <= learner.rounds_done:
+            return
+        zeta, phi = round_scalars(self.records[-self.per_round :], learner.env.task.max_steps)
+        update = self.federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
+        if update is None:
+            if not catch_up(learner, self.global_file):
+                self.say(f"round {due}: no global model before the deadline; keeping the local model")
+        else:
+            learner.apply_global(update)
+            how = f"soft, lambda {update.lam:g}" if update.apply == "soft" else update.apply
+            self.say(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})")
+        learner.rounds_done = due
+        learner.save()
+        self.records.clear()
+
+
+def _episode_line(record: dict, episodes: int, recent: list[str]) -> str:
+    rate = sum(o == "success" for o in recent) / len(recent)
+    return (
+        f"episode {record['episode'] + 1}/{episodes}: {record['outcome']:9s} steps {record['steps']:4d} "
+        f"return {record['return']:9.1f}  success(last {len(recent)}) {rate:.0%}  [{record['wall_s']:.1f} s]"
+    )
+
+
+def _finish(learner: Learner, summary: dict, eval_episodes: int, quiet: bool) -> dict:
+    """The trained policy, the evaluation if asked, summary.json."""
+    run_dir = learner.run_dir
+    if run_dir:
+        learner.save_policy(
+            run_dir / "policy.pt",
+            keep_earlier="episodes",
+            scenario=learner.env.scenario.name,
+            seed=learner.config.seed,
+            episodes=learner.episode,
+        )
+    if eval_episodes:
+        summary["evaluation"] = learner.evaluate(eval_episodes, layout_seed=EVAL_LAYOUT_SEED + learner.config.seed)
+        if not quiet:
+            print(f"evaluation: {json.dumps(summary['evaluation'])}", flush=True)
+    if run_dir:
+        atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def train(
+    learner: Learner,
+    *,
+    episodes: int,
+    eval_episodes: int,
+    quiet: bool = False,
+    federated=None,
+    episodes_per_round: int = 10,
+    global_file: Path | None = None,
+    simulator_wait_s: float = 120.0,
+) -> dict:
+    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes.
+    global_file: the aggregator's latest global model, to catch up after a restart or a missed
+    round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
+    log = EpisodeLog(learner.run_dir / "episodes.csv", learner.episode) if learner.run_dir else None
+    rounds = None
+    if federated is not None:
+        rounds = RoundExchange(
+            learner, federated, log, per_round=episodes_per_round, global_file=global_file, quiet=quiet
+        )
+        rounds.if_due()  # a restart between an episode and its round's exchange
+    recent: list[str] = []
+    started = time.monotonic()
+    while learner.episode < episodes:
+        record = learner.run_episode()
+        if log:
+            log.append(record)
+        if record["outcome"] == ABORTED:
+            print(
+                f"fgrl-agent: episode {record['episode'] + 1} aborted after {record['steps']} steps: the simulator "
+                f"fell silent; waiting up to {simulator_wait_s:.0f} s for it",
+                file=sys.stderr,
+                flush=True,
+            )
+            learner.env.client.wait_for_simulator(simulator_wait_s)
+            continue
+        learner.save()
+        recent = (recent + [record["outcome"]])[-20:]
+        if not quiet:
+            print(_episode_line(record, episodes, recent), flush=True)
+        if rounds is not None:
+            rounds.records.append(record)
+            rounds.if_due()
+    summary = {
+        "episodes": learner.episode,
+        "total_steps": learner.total_steps,
+        "updates": learner.td3.updates,
+        "train_wall_s": round(time.monotonic() - started, 1),
+    }
+    return _finish(learner, summary, eval_episodes, quiet)

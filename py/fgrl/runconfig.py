@@ -1,0 +1,53 @@
+"""A run's recorded configuration, config.json in its run directory: written once by fgrl-launch
+when the run is created, and read by every process of the run (each agent's TD3 and task
+settings, the aggregator's task) and by a resume, so that no setting travels as a string."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from fgrl.cli import from_dict
+from fgrl.rl.config import TD3Config
+from fgrl.task.config import TaskConfig
+
+FILE = "config.json"
+
+
+class RunConfigError(ValueError):
+    """A config.json that is not a run's configuration."""
+
+
+def read(path: Path) -> dict:
+    """The JSON object of a run's config.json."""
+    try:
+        record = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise RunConfigError(f"{path} is not a run configuration ({exc})") from None
+    if not isinstance(record, dict):
+        raise RunConfigError(f"{path} is not a run configuration (not an object)")
+    return record
+
+
+def learning(record: dict, *, source: Path | str = FILE) -> tuple[TD3Config, TaskConfig]:
+    """The TD3 and task settings every agent of the run learns with. A record from before they
+    were recorded this way ran with the defaults, and with its top-level rays_per_beam."""
+    try:
+        td3 = from_dict(TD3Config, record.get("td3", {}))
+        task = from_dict(TaskConfig, record.get("task", {}), missing={"rays_per_beam": rays_per_beam(record)})
+    except (ValueError, TypeError) as exc:
+        raise RunConfigError(f"{source} is not a run configuration ({exc})") from None
+    return td3, task
+
+
+def rays_per_beam(record: dict) -> int:
+    """The LiDAR model the run's simulator cast (runs from before the option existed had 1)."""
+    task = record.get("task")
+    return int(
+        task["rays_per_beam"] if isinstance(task, dict) and "rays_per_beam" in task else record.get("rays_per_beam", 1)
+    )
+
+
+def read_learning(path: Path) -> tuple[TD3Config, TaskConfig]:
+    """learning() of the config.json at path."""
+    return learning(read(path), source=path)

@@ -1,0 +1,134 @@
+"""One robot's episode, the one place that turns what a robot sensed into what the policy sees,
+the reward it earned and whether the episode is over.
+
+The Gymnasium environment (fgrl.task.env), the evaluator (fgrl.evaluation.runner) and
+fgrl-drive each feed an Episode their robot's observations; `play` is the decide-and-step
+loop over the environment that the learner trains and evaluates with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fgrl.task.config import RewardConfig, TaskConfig
+from fgrl.task.observation import DecisionHistory, goal_polar, observation
+from fgrl.task.reward import reward
+
+
+def judge(
+    *, distance: float, d_min: float, in_contact: bool, steps: int, task: TaskConfig
+) -> tuple[bool, bool, str | None]:
+    """(arrived, collided, outcome or None while the episode goes on) after a step (docs/contract.md)."""
+    arrived = distance < task.arrival_distance
+    collided = d_min <= task.collision_distance or in_contact
+    if collided:
+        return arrived, True, "collision"
+    if arrived:
+        return True, False, "success"
+    return False, False, "timeout" if steps >= task.max_steps else None
+
+
+@dataclass
+class Step:
+    """What one observation of the robot meant."""
+
+    obs: np.ndarray
+    """The policy's input: a new decision's where a decision ends, else the one in flight's."""
+    reward: float
+    """Eq. 4-9 at the paper's scale (0 inside a decision with TaskConfig.reward_per_decision)."""
+    outcome: str | None
+    """success, collision or timeout; None while the episode goes on."""
+    steps: int
+    """Steps (scans) since the episode began."""
+    distance: float
+    """The goal's distance [m]."""
+
+    @property
+    def terminated(self) -> bool:
+        return self.outcome in ("success", "collision")
+
+    @property
+    def truncated(self) -> bool:
+        return self.outcome == "timeout"
+
+
+class Episode:
+    """The observation, reward and outcome of each step of one robot's way to one goal."""
+
+    def __init__(self, goal: tuple[float, float], task: TaskConfig, reward_config: RewardConfig | None = None):
+        self.goal, self.task = goal, task
+        self.reward_config = reward_config or RewardConfig()
+        self.history = DecisionHistory(task)  # the past decisions' frames, with history > 1
+        self.steps = 0
+        self._distance = 0.0  # the goal's distance at the last rewarded step
+
+    def _frame(self, o) -> np.ndarray:
+        return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.goal, self.task)
+
+    def begin(self, o) -> np.ndarray:
+        """The policy's first input, from the robot's first observation (o: ranges, x, y, yaw, v, w)."""
+        self.steps = 0
+        self._distance = goal_polar(o.x, o.y, o.yaw, self.goal)[0]
+        self.history.clear()
+        return self.history.push(self._frame(o))
+
+    def advance(self, o, velocity: tuple[float, float], *, stepped: int, decision_ends: bool) -> Step:
+        """The robot's next observation, `stepped` steps after the last (1; 2 where one was lost)
+        under the commanded `velocity` [m/s, rad/s]; decision_ends: the action's hold is over."""
+        self.steps += stepped
+        distance = goal_polar(o.x, o.y, o.yaw, self.goal)[0]
+        d_min = float(np.min(o.ranges))
+        arrived, collided, outcome = judge(
+            distance=distance, d_min=d_min, in_contact=o.in_contact, steps=self.steps, task=self.task
+        )
+        r = 0.0
+        if not self.task.reward_per_decision or outcome or decision_ends:
+            v, w = velocity
+            r = reward(
+                d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
+                arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
+            ).total  # fmt: skip
+            self._distance = distance  # progress counts from the last step that was rewarded
+        frame = self._frame(o)
+        obs = self.history.push(frame) if decision_ends or outcome else self.history.peek(frame)
+        return Step(obs, float(r), outcome, self.steps, distance)
+
+
+@dataclass
+class Decision:
+    """One policy decision on the environment: its action, held until its last step."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    scans: list[tuple[float, int]] = field(default_factory=list)
+    """(reward, steps) of each step of the hold, in order (steps 2 where an observation was lost)."""
+    next_obs: np.ndarray | None = None
+    terminated: bool = False
+    truncated: bool = False
+    info: dict = field(default_factory=dict)
+    """The last step's info: outcome, steps, distance, d_min."""
+
+
+def play(
+    env, decide: Callable[[np.ndarray], np.ndarray], *, layout: int, meanwhile: Callable[[], None] | None = None
+) -> Iterator[Decision]:
+    """One episode of env (fgrl.task.env.NavEnv) on `layout`: each decision of `decide`, held for
+    the task's decision_steps. meanwhile() runs while the simulator steps (the learner's updates)."""
+    obs, _ = env.reset(options={"layout": layout})
+    while True:
+        d = Decision(obs, decide(obs))
+        env.step_async(d.action, hold_steps=env.task.decision_steps)
+        if meanwhile is not None:
+            meanwhile()
+        while True:
+            d.next_obs, r, d.terminated, d.truncated, d.info = env.step_wait()
+            d.scans.append((r, d.info["stepped"]))
+            if d.terminated or d.truncated or not env.holding:
+                break
+        yield d
+        if d.terminated or d.truncated:
+            return
+        obs = d.next_obs
