@@ -7,8 +7,9 @@ import math
 
 import pytest
 import torch
+from fgrl.agent.config import AgentProcess
 from fgrl.federated import arithmetic as A
-from fgrl.federated.strategy import FGRL, FedAvg, LocalResult, NoAggregation, make_strategy
+from fgrl.federated.strategy import FGRL, FedAvg, LocalResult, make_strategy
 
 
 def model(value: float) -> dict:
@@ -107,12 +108,10 @@ def test_fgrl_an_agent_missing_a_round_keeps_its_history():
     assert out.decisions[0].eta == pytest.approx(0.377541, abs=1e-6)
 
 
-def test_fedavg_replaces_and_td3_keeps():
+def test_fedavg_replaces_and_unknown_strategies_are_refused():
     out = FedAvg().aggregate(4, [result("a", 4, 0.0, 1000, 1.0), result("b", 4, 1.0, 300, 3.0)])
     assert out.apply == "replace" and torch.allclose(out.global_model["actor.w"], torch.full((2, 2), 2.0))
     assert FedAvg(replace=False).aggregate(1, [result("a", 1, 0.5, 400, 1.0)]).apply == "soft"
-    none = NoAggregation().aggregate(1, [result("a", 1, 0.5, 400, 1.0)])
-    assert none.apply == "keep" and none.global_model is None
     assert make_strategy("fgrl", psi=0.3).psi == 0.3
     with pytest.raises(ValueError, match="unknown strategy"):
         make_strategy("median")
@@ -120,7 +119,7 @@ def test_fedavg_replaces_and_td3_keeps():
 
 def test_defaults_are_table_1():
     s = FGRL()
-    assert (s.psi, s.omega, s.lam, s.episodes_per_round) == (0.5, 0.1, 0.9, 10)
+    assert (s.psi, s.omega, s.lam, AgentProcess().episodes_per_round) == (0.5, 0.1, 0.9, 10)
 
 
 # -- beyond the paper: poisoned models and a robust rule --------------------------------

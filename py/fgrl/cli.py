@@ -71,6 +71,8 @@ def _argument(kind: Any) -> dict[str, Any]:
         return _argument(kind)
     if kind is bool:
         return {"action": argparse.BooleanOptionalAction}
+    if typing.get_origin(kind) is typing.Literal:
+        return {"choices": list(args)}
     if typing.get_origin(kind) is tuple:
         return {"type": args[0], "nargs": "+", "metavar": args[0].__name__.upper()}
     if kind in (int, float, str, Path):
@@ -85,9 +87,11 @@ def add_fields(
     only: tuple[str, ...] | None = None,
     exclude: tuple[str, ...] = (),
     given_only: bool = False,
+    extra: dict[str, dict[str, Any]] | None = None,
 ) -> tuple[str, ...]:
     """Adds a flag per field of the dataclass `cls` (those of `only`, less `exclude`; nested
-    dataclasses are left to their own call); returns the fields added. given_only: the flags
+    dataclasses are left to their own call); returns the fields added. extra: more argparse
+    keywords for a field's flag (a metavar, nargs="?" with a const). given_only: the flags
     default to UNSET, so a caller can tell a flag given from one left out (the help still
     names the field's default)."""
     docs, kinds, base = field_docs(cls), _field_types(cls), cls()
@@ -101,7 +105,11 @@ def add_fields(
         if given_only:
             text += f" (default: {shown})" if shown not in (None, "") else ""
         parser.add_argument(
-            flag(f.name), dest=f.name, default=UNSET if given_only else default, help=text, **_argument(kinds[f.name])
+            flag(f.name),
+            dest=f.name,
+            default=UNSET if given_only else default,
+            help=text,
+            **(_argument(kinds[f.name]) | (extra or {}).get(f.name, {})),
         )
         added.append(f.name)
     return tuple(added)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -24,7 +25,6 @@ BENCHMARKS = {
 
 
 def machine() -> dict:
-    import os
 
     return {
         "machine": platform.machine(),

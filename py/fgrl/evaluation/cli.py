@@ -22,6 +22,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
@@ -139,8 +140,6 @@ def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, re
     """One model in every environment: {env: summary}."""
     task = policy.task
     if args.max_steps:
-        from dataclasses import replace
-
         task = replace(task, max_steps=args.max_steps)
     out = {}
     for env in envs:

@@ -8,13 +8,13 @@ every model meets the very same episodes.
 
 from __future__ import annotations
 
-import math
 import os
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import binomtest
 
 from fgrl.rl.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
@@ -167,11 +167,9 @@ class Evaluator:
             c.close()
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% confidence interval of a rate from n episodes (how far 100 episodes can be trusted)."""
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    """95% Wilson confidence interval of a rate from n episodes (how far 100 episodes can be trusted)."""
     if n == 0:
         return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    ci = binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)

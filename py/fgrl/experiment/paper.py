@@ -36,8 +36,9 @@ from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
 from fgrl.rl.config import TD3Config
-from fgrl.run.processes import end_with_parent
+from fgrl.run.processes import Child
 from fgrl.task.config import TaskConfig
+from fgrl.transport.netns import NamespaceUnavailable, private_network
 
 
 @dataclass(frozen=True)
@@ -136,13 +137,6 @@ def provenance(record: Path | None = None) -> dict:
     }
 
 
-def _namespace_prefix() -> list[str]:
-    """unshare -n with loopback multicast, when this process may (root and the tools exist)."""
-    if os.geteuid() != 0 or not shutil.which("unshare") or not shutil.which("ip"):
-        return []
-    return ["unshare", "-n", "sh", "-c", 'ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec "$@"', "sh"]
-
-
 def discard_if_stale(t: Training, out: Path) -> None:
     """A run directory that can neither be resumed nor evaluated (its record came without the
     checkpoints and models, from another machine or an earlier session) is trained anew."""
@@ -180,17 +174,21 @@ def run_trainings(todo: list[Training], out: Path, args, on_seed_done=None) -> l
         return _run(todo, out, args, running, on_seed_done)
     finally:
         for _, proc in running:
-            if proc.poll() is None:
-                proc.terminate()
-        for _, proc in running:
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            proc.stop(timeout_s=60.0)  # each fgrl-launch checkpoints and stops its own processes
+
+
+def _start(t: Training, out: Path, args) -> Child:
+    """fgrl-launch of one training, on a bus of its own where this process may make one (a
+    private network namespace, which the child inherits), logging to its launch.log."""
+    log = (t.run_dir(out) / "launch.log").open("a")
+    try:
+        with private_network():
+            return Child(launch_argv(t, out, args), stdout=log, stderr=subprocess.STDOUT)
+    except NamespaceUnavailable:  # its own --prefix still keeps it apart from the others
+        return Child(launch_argv(t, out, args), stdout=log, stderr=subprocess.STDOUT)
 
 
 def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> list[str]:
-    prefix = _namespace_prefix()
     pending, failures = list(todo), []
     while pending or running:
         busy = sum(t.agents for t, _ in running)
@@ -198,26 +196,20 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
             t = pending.pop(0)
             discard_if_stale(t, out)
             t.run_dir(out).mkdir(parents=True, exist_ok=True)
-            log = (t.run_dir(out) / "launch.log").open("a")
-            # A training ends with this runner, however it ends: one left behind would train on
-            # while a resumed runner started the same training again.
-            proc = subprocess.Popen(
-                [*prefix, *launch_argv(t, out, args)],
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                preexec_fn=end_with_parent(os.getpid()),
-            )
-            running.append((t, proc))
+            # A training ends with this runner, however it ends (Child): one left behind would train
+            # on while a resumed runner started the same training again.
+            running.append((t, _start(t, out, args)))
             busy += t.agents
             print(f"started  seed {t.seed} {t.name} ({t.agents} agents)", flush=True)
         time.sleep(1.0)
         for t, proc in list(running):
-            if proc.poll() is not None:
+            if not proc.alive():
                 running.remove((t, proc))
-                ok = proc.returncode == 0 and finished(t, out)
-                print(f"{'finished' if ok else 'FAILED  '} seed {t.seed} {t.name} (exit {proc.returncode})", flush=True)
+                code = proc.popen.returncode
+                ok = code == 0 and finished(t, out)
+                print(f"{'finished' if ok else 'FAILED  '} seed {t.seed} {t.name} (exit {code})", flush=True)
                 if not ok:
-                    failures.append(f"seed {t.seed} {t.name}: exit {proc.returncode}, see {t.run_dir(out)}/launch.log")
+                    failures.append(f"seed {t.seed} {t.name}: exit {code}, see {t.run_dir(out)}/launch.log")
                 elif on_seed_done and all(finished(u, out) for u in plan(args.seeds) if u.seed == t.seed):
                     on_seed_done(t.seed)
     return failures

@@ -14,6 +14,7 @@ from fgrl.evaluation import EVAL_LAYOUT_SEED
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy.stats import binomtest  # noqa: E402
 
 from fgrl.federated.strategy import FGRL  # noqa: E402
 from fgrl.files import atomic_write_text  # noqa: E402
@@ -169,7 +170,6 @@ def sign_test_p(a_only: int, b_only: int) -> float:
     """McNemar's exact test on the discordant episodes (a two-sided sign test): the chance of a
     split at least this uneven if each model were as likely as the other to be the one that
     succeeded. The episodes both models succeed or fail in say nothing about which is better."""
-    from scipy.stats import binomtest
 
     n = a_only + b_only
     return 1.0 if n == 0 else float(binomtest(a_only, n, 0.5).pvalue)

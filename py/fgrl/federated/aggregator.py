@@ -17,13 +17,11 @@ import time
 from pathlib import Path
 
 import torch
-from safetensors.torch import load as load_tensors
-from safetensors.torch import save as save_tensors
 
-from fgrl.cli import DefaultsHelpFormatter
+from fgrl.cli import DefaultsHelpFormatter, add_fields
 from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated import arithmetic as A
-from fgrl.federated.exchange import Exchange
+from fgrl.federated.exchange import Exchange, pack_model, unpack_model
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
 from fgrl.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
 from fgrl.rl.networks import Actor
@@ -44,7 +42,7 @@ def global_payload(outcome: RoundOutcome) -> bytes:
         "round": str(outcome.round),
         "has_model": "1" if outcome.global_model else "0",
     }
-    return save_tensors({k: v.contiguous() for k, v in tensors.items()}, metadata=meta)
+    return pack_model(tensors, meta)
 
 
 class Aggregator:
@@ -199,7 +197,7 @@ class Aggregator:
         if not (0.0 <= got.zeta <= 1.0) or not (got.phi > 0 and math.isfinite(got.phi)):
             return None, f"zeta {got.zeta} or phi {got.phi} out of range"
         try:
-            model = dict(load_tensors(got.payload))
+            model = unpack_model(got.payload)
         except Exception as exc:  # a payload that passed its digest but is not a model
             return None, f"not a model ({exc})"
         reference = getattr(self.strategy, "global_model", None) or self._reference
@@ -245,6 +243,10 @@ def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
     save_policy(path, actor, task, tuple(out for out, _ in shapes[:-1]), **meta)
 
 
+STRATEGY_FIELDS = ("psi", "omega", "lam", "robust", "trim", "clip_factor")
+"""The FGRL options fgrl-aggregator has flags for."""
+
+
 def round_(x: float) -> float:
     return round(float(x), 6)
 
@@ -255,12 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", required=True, help="comma-separated roster of agent names")
     p.add_argument("--rounds", type=int, default=40, help="M")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
-    p.add_argument("--psi", type=float, default=FGRL.psi, help="eq. 10's weight of the success rate")
-    p.add_argument("--omega", type=float, default=FGRL.omega, help="threshold Omega on eta")
-    p.add_argument("--lam", type=float, default=FGRL.lam, help="eq. 13's soft-update weight lambda")
-    p.add_argument("--robust", action="store_true", help="fgrl: norm clipping and a trimmed mean in eq. 12")
-    p.add_argument("--trim", type=int, default=1, help="--robust: values dropped at each end per coordinate")
-    p.add_argument("--clip-factor", type=float, default=3.0, help="--robust: norms clipped to this x the median")
+    add_fields(p.add_argument_group("aggregation (--algo fedavg: --lam alone)"), FGRL, only=STRATEGY_FIELDS)
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
     p.add_argument(
         "--config",
@@ -292,12 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     except RunConfigError as exc:
         print(f"fgrl-aggregator: error: --config: {exc}", file=sys.stderr)
         return 2
-    options = (
-        {"psi": args.psi, "omega": args.omega, "lam": args.lam, "robust": args.robust, "trim": args.trim,
-         "clip_factor": args.clip_factor}
-        if args.algo == "fgrl"
-        else {"lam": args.lam}
-    )  # fmt: skip
+    options = {n: getattr(args, n) for n in STRATEGY_FIELDS} if args.algo == "fgrl" else {"lam": args.lam}
     agg = Aggregator(
         make_strategy(args.algo, **options),
         agents,

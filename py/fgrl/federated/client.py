@@ -8,9 +8,8 @@ import time
 from dataclasses import dataclass
 
 import torch
-from safetensors.torch import load as load_tensors
 
-from fgrl.federated.exchange import Exchange, pack_model
+from fgrl.federated.exchange import Exchange, pack_model, unpack_model
 from fgrl.transport import channels, msgs
 
 
@@ -37,7 +36,7 @@ def read_metadata(payload: bytes) -> dict[str, str]:
 def global_update(payload: bytes) -> GlobalUpdate:
     """The aggregator's global payload (as sent, or as its global.safetensors file) as an update."""
     meta = read_metadata(payload)
-    model = dict(load_tensors(payload)) if meta.get("has_model") == "1" else None
+    model = unpack_model(payload) if meta.get("has_model") == "1" else None
     return GlobalUpdate(int(meta.get("round", "0")), meta.get("apply", "keep"), float(meta.get("lambda", "0.9")), model)
 
 

@@ -41,11 +41,13 @@ MESSAGES_PER_POLL = 512
 RESEND_S_PER_POLL = 0.05
 
 
-def pack_model(tensors: dict[str, torch.Tensor]) -> bytes:
-    return save_tensors({k: v.detach().contiguous().cpu() for k, v in tensors.items()})
+def pack_model(tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> bytes:
+    """A model as safetensors bytes (no pickled code), with string metadata in its header."""
+    return save_tensors({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, metadata=metadata)
 
 
 def unpack_model(payload: bytes) -> dict[str, torch.Tensor]:
+    """pack_model's tensors back."""
     return dict(load_tensors(payload))
 
 

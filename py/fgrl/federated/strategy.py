@@ -1,10 +1,10 @@
-"""Aggregation strategies behind one small interface, in the spirit of Flower's Strategy:
-configure a round, aggregate its results. The arithmetic is in arithmetic.py.
+"""Aggregation strategies behind one small interface, in the spirit of Flower's Strategy: a
+round's results in, the global model and what each agent does with it out. The arithmetic is
+in arithmetic.py. (TD3 alone has no strategy: fgrl-launch --algo td3 starts no aggregator.)
 
 - FGRL: growth-weighted average of the agents that grew enough, soft-updated into each
   local model (paper 3.2);
-- FedAvg: the plain average of all, replacing each local model (FL-TD3);
-- NoAggregation: every agent alone (TD3).
+- FedAvg: the plain average of all, replacing each local model (FL-TD3).
 """
 
 from __future__ import annotations
@@ -47,9 +47,6 @@ class RoundOutcome:
 class Strategy(Protocol):
     name: str
 
-    def configure_round(self, round: int) -> dict:
-        """What agents need to know to run the round (E episodes)."""
-
     def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         """The round's global model and what each agent does with it."""
 
@@ -66,19 +63,20 @@ class FGRL:
     """Federated growing aggregation, with the paper's Table 1 defaults."""
 
     psi: float = 0.5
+    """Eq. 10's weight psi of the success rate's change (the steps' change weighs psi - 1: fewer is growth)."""
     omega: float = 0.1
+    """Threshold Omega on eta: an agent whose weight is at or below it is left out of the round."""
     lam: float = 0.9
-    episodes_per_round: int = 10
+    """Eq. 13's soft-update weight lambda (the local model's share)."""
     robust: bool = False
     """Beyond the paper: norm clipping and a coordinate-wise trimmed mean inside eq. 12."""
     trim: int = 1
+    """--robust: values dropped at each end per coordinate."""
     clip_factor: float = 3.0
+    """--robust: norms clipped to this x the median."""
     name: str = "fgrl"
     history: dict[str, tuple[float, float]] = field(default_factory=dict)  # agent -> previous (zeta, phi)
     global_model: dict | None = None
-
-    def configure_round(self, round: int) -> dict:
-        return {"round": round, "episodes": self.episodes_per_round}
 
     def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         decisions, kept_models, kept_weights = [], [], []
@@ -120,12 +118,8 @@ class FedAvg:
 
     replace: bool = True
     lam: float = 0.9
-    episodes_per_round: int = 10
     name: str = "fedavg"
     global_model: dict | None = None
-
-    def configure_round(self, round: int) -> dict:
-        return {"round": round, "episodes": self.episodes_per_round}
 
     def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         results = sorted(results, key=lambda r: r.agent)
@@ -135,23 +129,8 @@ class FedAvg:
         return RoundOutcome(round, model, decisions, "replace" if self.replace else "soft", self.lam)
 
 
-@dataclass
-class NoAggregation:
-    """TD3: every agent alone."""
-
-    episodes_per_round: int = 10
-    name: str = "td3"
-
-    def configure_round(self, round: int) -> dict:
-        return {"round": round, "episodes": self.episodes_per_round}
-
-    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
-        decisions = tuple(Decision(r.agent, None, 0.0, False, "no aggregation") for r in results)
-        return RoundOutcome(round, None, decisions, "keep")
-
-
 def make_strategy(name: str, **options) -> Strategy:
-    table = {"fgrl": FGRL, "fedavg": FedAvg, "td3": NoAggregation}
+    table = {"fgrl": FGRL, "fedavg": FedAvg}
     if name not in table:
-        raise ValueError(f"unknown strategy {name!r} (fgrl, fedavg, td3)")
+        raise ValueError(f"unknown strategy {name!r} (fgrl, fedavg)")
     return table[name](**options)

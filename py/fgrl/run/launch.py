@@ -21,17 +21,16 @@ from pathlib import Path
 
 from fgrl import runconfig
 from fgrl.agent.config import LEARNER_TASK_FIELDS
-from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, given
+from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
-from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
 from fgrl.rl.config import TD3Config
+from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.run.progress import TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.task.config import TaskConfig
-from fgrl.transport import channels
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
 
 
@@ -125,63 +124,15 @@ def learning_of(args, run_dir: Path) -> tuple[TD3Config, TaskConfig, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fgrl-launch", description=__doc__, formatter_class=DefaultsHelpFormatter)
-    p.add_argument("--algo", choices=["fgrl", "fedavg", "td3"], default="fgrl", help="training algorithm")
-    p.add_argument("--agents", type=int, default=4, help="number of agents K")
-    p.add_argument("--envs", default="env1,env2,env3,env4", help="scenarios; agent k gets env k (cycling)")
-    p.add_argument("--rounds", type=int, default=40, help="M: aggregation rounds")
-    p.add_argument("--episodes-per-round", type=int, default=10, help="E: each agent's episodes per round")
-    p.add_argument("--round-timeout", type=float, default=600.0, help="seconds the aggregator waits per round")
-    p.add_argument(
-        "--lam", type=float, default=FGRL.lam, help="eq. 13's soft-update weight lambda (the local model's share)"
-    )
-    p.add_argument("--psi", type=float, default=FGRL.psi, help="--algo fgrl: eq. 10's weight psi of the success rate")
-    p.add_argument("--omega", type=float, default=FGRL.omega, help="--algo fgrl: threshold Omega on eta")
-    p.add_argument("--seed", type=int, default=0, help="run seed; agent k uses seed + 1000 k")
-    p.add_argument("--run-dir", type=Path, default=None, help="default: runs/<algo>-<time>")
-    p.add_argument("--resume", action="store_true", help="continue the run in --run-dir")
-    p.add_argument("--eval-episodes", type=int, default=0, help="greedy episodes per agent after training")
-    p.add_argument("--device", default="cpu", help="torch device of the agents")
-    p.add_argument("--lcm-url", default=None, help="LCM provider URL (default: LCM's, host-local)")
-    p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of this run")
-    p.add_argument(
-        "--auth-key",
-        default=None,
-        metavar="FILE",
-        help="sign and check commands, resets and models with this key file's HMAC (fgrl.transport.auth); "
-        "every process of the run gets it (default: $FGRL_AUTH_KEY_FILE)",
-    )
-    p.add_argument(
-        "--role",
-        choices=["all", "sim", "aggregator", "agent"],
-        default="all",
-        help="start only this part of the run (one host of several on a LAN; docs/multi-host.md)",
-    )
-    p.add_argument(
-        "--agent-ids",
-        default=None,
-        help="--role agent: which of the K agents run here (e.g. 0,1); --role sim: whose robots this "
-        "simulator serves (default: all)",
-    )
-    p.add_argument(
-        "--max-restarts", type=int, default=3, help="restarts of each process that dies before the run stops"
-    )
-    p.add_argument("--restart-delay", type=float, default=2.0, help="seconds before a dead process is restarted")
-    p.add_argument("--log", action="store_true", help="record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)")
-    p.add_argument(
-        "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
-        help="serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)",
-    )  # fmt: skip
-    p.add_argument(
-        "--foxglove-wait",
-        action="store_true",
-        help="with --foxglove: start nothing else until a viewer has connected (Ctrl-C gives up)",
-    )
+    port = {"nargs": "?", "const": 8765, "metavar": "PORT"}
+    add_fields(p, LaunchConfig, extra={"foxglove": port, "auth_key": {"metavar": "FILE"}})
     learning = "every agent's learning, recorded in config.json; a resumed run keeps its own"
     add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
     add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
     return p
 
 
+LAUNCH_FIELDS = tuple(f.name for f in dataclasses.fields(LaunchConfig))
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
 
 
@@ -206,17 +157,10 @@ def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
 def arguments_problem(args) -> str | None:
     """What is wrong with fgrl-launch's flags (values argparse's types let through), or None;
     checked before anything is written or started."""
-    if args.agents < 1 or args.rounds < 1 or args.episodes_per_round < 1:
-        return "--agents, --rounds and --episodes-per-round must be >= 1"
-    if args.max_restarts < 0 or not args.restart_delay >= 0:
-        return "--max-restarts and --restart-delay must be >= 0"
-    if args.foxglove_wait and args.foxglove is None:
-        return "--foxglove-wait needs --foxglove [PORT]"
-    if args.algo == "td3" and args.role == "aggregator":
-        return "--algo td3 has no aggregator"
-    problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
-    if problem:
-        return problem
+    try:
+        LaunchConfig(**{n: getattr(args, n) for n in LAUNCH_FIELDS})  # its own checks
+    except ConfigError as exc:
+        return str(exc)
     try:
         for e in args.envs:
             resolve(e)  # bad scenarios fail here, before any process starts

@@ -228,45 +228,48 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
     familiar = data.get("familiar", True)
     if not isinstance(familiar, bool):
         raise r.fail("familiar", "must be true or false")
-
     a = r.table(data, "arena", {"width", "height"})
     arena = ArenaConfig(
         width=r.number(a, "width", "arena", 10.0, low=1.0, high=1000.0),
         height=r.number(a, "height", "arena", 10.0, low=1.0, high=1000.0),
     )
+    robot, goals, placement = _robot(r, data), _goals(r, data), _placement(r, data)
+    groups_data = data.get("obstacles", [])
+    if not isinstance(groups_data, list):
+        raise r.fail("obstacles", "must be an array of tables ([[obstacles]])")
+    groups = tuple(_group(r, gd, f"obstacles[{i}]", robot.lidar_height, base_dir) for i, gd in enumerate(groups_data))
+    scenario = Scenario(name, description, familiar, arena, robot, goals, placement, groups)
+    _check_reachable(r, scenario)
+    return scenario
 
+
+def _robot(r: _Reader, data: dict) -> RobotConfig:
     t = r.table(data, "robot", {"start", "start_yaw", "radius", "collision_distance", "lidar_height"})
-    start = r.point(t["start"], "robot.start") if "start" in t else None
-    robot = RobotConfig(
-        start=start,
+    return RobotConfig(
+        start=r.point(t["start"], "robot.start") if "start" in t else None,
         start_yaw=r.number(t, "start_yaw", "robot", 0.0) if "start_yaw" in t else None,
         radius=r.number(t, "radius", "robot", 0.2, low=0.0, strict_low=True, high=5.0),
         collision_distance=r.number(t, "collision_distance", "robot", 0.5, low=0.0, high=10.0),
         lidar_height=r.number(t, "lidar_height", "robot", 0.17, low=0.0, strict_low=True, high=10.0),
     )
 
+
+def _goals(r: _Reader, data: dict) -> GoalConfig:
     g = r.table(data, "goals", {"corner_margin", "points"})
     points = g.get("points", [])
     if not isinstance(points, list):
         raise r.fail("goals.points", "must be a list of [x, y]")
-    goals = GoalConfig(
+    return GoalConfig(
         corner_margin=r.number(g, "corner_margin", "goals", GoalConfig.corner_margin, low=0.0, strict_low=True),
         points=tuple(r.point(p, f"goals.points[{i}]") for i, p in enumerate(points)),
     )
 
-    p = r.table(
-        data,
-        "placement",
-        {
-            "start_clearance",
-            "goal_clearance",
-            "obstacle_clearance",
-            "wall_clearance",
-            "max_tries_per_obstacle",
-            "max_draws",
-        },
-    )
-    placement = PlacementConfig(
+
+def _placement(r: _Reader, data: dict) -> PlacementConfig:
+    keys = {"start_clearance", "goal_clearance", "obstacle_clearance", "wall_clearance", "max_tries_per_obstacle",
+            "max_draws"}  # fmt: skip
+    p = r.table(data, "placement", keys)
+    return PlacementConfig(
         start_clearance=r.number(p, "start_clearance", "placement", PlacementConfig.start_clearance, low=0.0),
         goal_clearance=r.number(p, "goal_clearance", "placement", PlacementConfig.goal_clearance, low=0.0),
         obstacle_clearance=r.number(p, "obstacle_clearance", "placement", 0.3, low=0.0),
@@ -275,64 +278,56 @@ def parse_scenario(data: dict, *, source: str, base_dir: Path | None = None) -> 
         max_draws=r.integer(p, "max_draws", "placement", 200, low=1),
     )
 
-    groups_data = data.get("obstacles", [])
-    if not isinstance(groups_data, list):
-        raise r.fail("obstacles", "must be an array of tables ([[obstacles]])")
-    groups = []
-    for i, gd in enumerate(groups_data):
-        where = f"obstacles[{i}]"
-        if not isinstance(gd, dict):
-            raise r.fail(where, "must be a table")
-        for k in gd:
-            if k not in _GROUP:
-                raise r.fail(f"{where}.{k}", f"unknown key (known: {', '.join(sorted(_GROUP))})")
-        if ("shape" in gd) == ("mesh" in gd):
-            raise r.fail(where, "needs exactly one of shape (built in) or mesh (a file)")
-        height = robot.lidar_height
-        mesh_path = None
-        if "shape" in gd:
-            shape = gd["shape"]
-            if shape not in shapes.BUILTIN:
-                raise r.fail(f"{where}.shape", f"unknown shape {shape!r} (built in: {', '.join(shapes.BUILTIN)})")
-            kind = shape
-            fp = shapes.builtin_footprint(shape, height)
-        else:
-            if not isinstance(gd["mesh"], str):
-                raise r.fail(f"{where}.mesh", "must be a file path")
-            mesh_path = Path(gd["mesh"])
-            if not mesh_path.is_absolute():
-                mesh_path = (base_dir or Path.cwd()) / mesh_path
-            if not mesh_path.is_file():
-                raise r.fail(f"{where}.mesh", f"no such file: {mesh_path}")
-            try:
-                fp = shapes.file_footprint(str(mesh_path), height, mesh_path.stat().st_mtime)
-            except shapes.ShapeError as exc:
-                raise r.fail(f"{where}.mesh", str(exc)) from exc
-            kind = mesh_path.stem
-        if "kind" in gd:
-            if not isinstance(gd["kind"], str) or not gd["kind"]:
-                raise r.fail(f"{where}.kind", "must be a non-empty string")
-            kind = gd["kind"]
-        if fp.empty:
-            raise r.fail(where, f"shape {kind!r} has no cross-section at the LiDAR height {height} m (it is invisible)")
-        if "count" not in gd:
-            raise r.fail(f"{where}.count", "is required")
-        count = r.count_range(gd["count"], f"{where}.count")
-        if "size" in gd and ("length" in gd or "width" in gd):
-            raise r.fail(where, "give either size (even scaling) or length and width")
-        if "size" in gd:
-            length, width = r.size_range(gd["size"], f"{where}.size"), None
-        elif "length" in gd and "width" in gd:
-            length = r.size_range(gd["length"], f"{where}.length")
-            width = r.size_range(gd["width"], f"{where}.width")
-        else:
-            raise r.fail(where, "needs size, or length and width [m]")
-        source = gd.get("shape") or str(mesh_path)
-        groups.append(ObstacleGroup(kind, count, length, width, fp, source, mesh_path))
 
-    scenario = Scenario(name, description, familiar, arena, robot, goals, placement, tuple(groups))
-    _check_reachable(r, scenario)
-    return scenario
+def _footprint(r: _Reader, gd: dict, where: str, height: float, base_dir: Path | None):
+    """(kind, footprint at the LiDAR's height, mesh path or None) of a group's shape or mesh."""
+    if "shape" in gd:
+        shape = gd["shape"]
+        if shape not in shapes.BUILTIN:
+            raise r.fail(f"{where}.shape", f"unknown shape {shape!r} (built in: {', '.join(shapes.BUILTIN)})")
+        return shape, shapes.builtin_footprint(shape, height), None
+    if not isinstance(gd["mesh"], str):
+        raise r.fail(f"{where}.mesh", "must be a file path")
+    mesh_path = Path(gd["mesh"])
+    if not mesh_path.is_absolute():
+        mesh_path = (base_dir or Path.cwd()) / mesh_path
+    if not mesh_path.is_file():
+        raise r.fail(f"{where}.mesh", f"no such file: {mesh_path}")
+    try:
+        fp = shapes.file_footprint(str(mesh_path), height, mesh_path.stat().st_mtime)
+    except shapes.ShapeError as exc:
+        raise r.fail(f"{where}.mesh", str(exc)) from exc
+    return mesh_path.stem, fp, mesh_path
+
+
+def _group(r: _Reader, gd: Any, where: str, height: float, base_dir: Path | None) -> ObstacleGroup:
+    if not isinstance(gd, dict):
+        raise r.fail(where, "must be a table")
+    for k in gd:
+        if k not in _GROUP:
+            raise r.fail(f"{where}.{k}", f"unknown key (known: {', '.join(sorted(_GROUP))})")
+    if ("shape" in gd) == ("mesh" in gd):
+        raise r.fail(where, "needs exactly one of shape (built in) or mesh (a file)")
+    kind, fp, mesh_path = _footprint(r, gd, where, height, base_dir)
+    if "kind" in gd:
+        if not isinstance(gd["kind"], str) or not gd["kind"]:
+            raise r.fail(f"{where}.kind", "must be a non-empty string")
+        kind = gd["kind"]
+    if fp.empty:
+        raise r.fail(where, f"shape {kind!r} has no cross-section at the LiDAR height {height} m (it is invisible)")
+    if "count" not in gd:
+        raise r.fail(f"{where}.count", "is required")
+    count = r.count_range(gd["count"], f"{where}.count")
+    if "size" in gd and ("length" in gd or "width" in gd):
+        raise r.fail(where, "give either size (even scaling) or length and width")
+    if "size" in gd:
+        length, width = r.size_range(gd["size"], f"{where}.size"), None
+    elif "length" in gd and "width" in gd:
+        length = r.size_range(gd["length"], f"{where}.length")
+        width = r.size_range(gd["width"], f"{where}.width")
+    else:
+        raise r.fail(where, "needs size, or length and width [m]")
+    return ObstacleGroup(kind, count, length, width, fp, gd.get("shape") or str(mesh_path), mesh_path)
 
 
 def _check_reachable(r: _Reader, s: Scenario) -> None:

@@ -1,0 +1,81 @@
+"""fgrl-launch's settings: one run of K agents, its aggregation, its supervision and its views.
+Its flags are made from it (fgrl.cli), with the learning flags of TD3Config and the task."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from fgrl.agent.config import AgentConfig, AgentProcess
+from fgrl.cli import ConfigError, check_bounds
+from fgrl.federated.strategy import FGRL, options_problem
+from fgrl.transport.channels import DEFAULT_PREFIX
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    """One run: which algorithm, how many agents where, for how long; and how it is watched."""
+
+    algo: Literal["fgrl", "fedavg", "td3"] = "fgrl"
+    """Training algorithm: growth-weighted aggregation, FL-TD3's plain average, or agents alone."""
+    agents: int = 4
+    """Number of agents K."""
+    envs: str = "env1,env2,env3,env4"
+    """Scenarios; agent k gets env k (cycling)."""
+    rounds: int = 40
+    """M: aggregation rounds (each agent trains M x E episodes)."""
+    episodes_per_round: int = AgentProcess.episodes_per_round
+    """E: each agent's episodes per round."""
+    round_timeout: float = 600.0
+    """Seconds the aggregator waits per round."""
+    lam: float = FGRL.lam
+    """Eq. 13's soft-update weight lambda (the local model's share)."""
+    psi: float = FGRL.psi
+    """--algo fgrl: eq. 10's weight psi of the success rate."""
+    omega: float = FGRL.omega
+    """--algo fgrl: threshold Omega on eta."""
+    seed: int = 0
+    """Run seed; agent k uses seed + 1000 k."""
+    run_dir: Path | None = None
+    """default: runs/<algo>-<time>."""
+    resume: bool = False
+    """Continue the run in --run-dir."""
+    eval_episodes: int = AgentConfig.eval_episodes
+    """Greedy episodes per agent after training."""
+    device: str = AgentConfig.device
+    """torch device of the agents."""
+    lcm_url: str | None = None
+    """LCM provider URL (default: LCM's, host-local)."""
+    prefix: str = DEFAULT_PREFIX
+    """Channel prefix of this run."""
+    auth_key: str | None = None
+    """Sign and check commands, resets and models with this key file's HMAC (fgrl.transport.auth); every process
+    of the run gets it (default: $FGRL_AUTH_KEY_FILE)."""
+    role: Literal["all", "sim", "aggregator", "agent"] = "all"
+    """Start only this part of the run (one host of several on a LAN; docs/multi-host.md)."""
+    agent_ids: str | None = None
+    """--role agent: which of the K agents run here (e.g. 0,1); --role sim: whose robots this simulator serves
+    (default: all)."""
+    max_restarts: int = 3
+    """Restarts of each process that dies before the run stops."""
+    restart_delay: float = 2.0
+    """Seconds before a dead process is restarted."""
+    log: bool = False
+    """Record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)."""
+    foxglove: int | None = None
+    """Serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)."""
+    foxglove_wait: bool = False
+    """With --foxglove: start nothing else until a viewer has connected (Ctrl-C gives up)."""
+
+    def __post_init__(self) -> None:
+        problem = options_problem(lam=self.lam, psi=self.psi, omega=self.omega)
+        if problem:
+            raise ConfigError(problem)
+        at_least_zero = ("max_restarts", "restart_delay", "eval_episodes", "round_timeout")
+        at_least_one = ("agents", "rounds", "episodes_per_round")
+        check_bounds(self, {n: (1, None) for n in at_least_one} | {n: (0, None) for n in at_least_zero})
+        if self.foxglove_wait and self.foxglove is None:
+            raise ConfigError("--foxglove-wait needs --foxglove [PORT]")
+        if self.algo == "td3" and self.role == "aggregator":
+            raise ConfigError("--algo td3 has no aggregator")
