@@ -711,9 +711,9 @@ def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bu
     every_scan = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task)
     per_decision = NavEnv("env1", robot="r1", lcm_url=lcm_bus, task=dataclasses.replace(task, reward_per_decision=True))
     action = np.array([0.2, 0.3], dtype=np.float32)
-    every_scan.reset(options={"layout": 3})
+    _, at_reset = every_scan.reset(options={"layout": 3})
     per_decision.reset(options={"layout": 3})
-    previous = every_scan._distance  # the distance at the reset, unrounded
+    previous = at_reset["distance"]  # the distance at the reset, unrounded
     v, w = action_to_velocity(action, task)
     for step in range(1, 7):
         _, r_scan, *_, info = every_scan.step(action)

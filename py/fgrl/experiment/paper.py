@@ -266,9 +266,10 @@ def resolve_settings(args, started: Path) -> str | None:
         if started.is_file():
             kept = recorded.get(name, default)
             if given is not None and given != kept:
-                what = " ".join(to_argv(SimpleNamespace(**kept), tuple(kept))) or "the defaults"
-                flag = "the learning flags" if name == "learning" else "--" + name.replace("_", "-")
-                kept = what if name == "learning" else repr(kept)
+                if name == "learning":
+                    flag, kept = "the learning flags", " ".join(to_argv(SimpleNamespace(**kept), tuple(kept)))
+                else:
+                    flag, kept = "--" + name.replace("_", "-"), repr(kept)
                 return f"{started.parent} was started with {flag} {kept}: leave {flag} out to go on with that"
             setattr(args, name, kept)
         elif given is None:

@@ -47,7 +47,7 @@ def decode(data: bytes) -> Any:
 
 def type_name(msg_or_cls: Any) -> str:
     cls = msg_or_cls if isinstance(msg_or_cls, type) else type(msg_or_cls)
-    return f"fgrl.{cls.__name__}"
+    return f"{cls.__module__.split('.')[0]}.{cls.__name__}"  # fgrl_msgs.laser_scan_t
 
 
 def _json_value(value: Any) -> Any:

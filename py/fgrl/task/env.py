@@ -81,7 +81,8 @@ class NavEnv(gym.Env):
         self._seq = o.seq
         self.current = Episode(self.layout.goal, self.task, self.reward_config)
         obs = self.current.begin(o)
-        return obs, {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
+        info = {"layout": index, "goal": self.layout.goal, "scenario": self.scenario.name}
+        return obs, info | {"distance": self.current.rewarded_distance}
 
     def step(self, action):
         self.step_async(action)
@@ -112,7 +113,8 @@ class NavEnv(gym.Env):
         stepped = o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
         self._seq = o.seq
         step = self.current.advance(o, self._velocity, stepped=stepped, decision_ends=not self.holding)
-        info = {"outcome": step.outcome, "steps": step.steps, "stepped": stepped, "distance": step.distance}
+        info = {"outcome": step.outcome, "steps": step.steps, "stepped": stepped, "distance": step.distance,
+                "d_min": step.d_min}  # fmt: skip
         return step.obs, step.reward, step.terminated, step.truncated, info
 
     def close(self) -> None:

@@ -45,6 +45,8 @@ class Step:
     """Steps (scans) since the episode began."""
     distance: float
     """The goal's distance [m]."""
+    d_min: float
+    """The smallest LiDAR reading [m]."""
 
     @property
     def terminated(self) -> bool:
@@ -63,7 +65,8 @@ class Episode:
         self.reward_config = reward_config or RewardConfig()
         self.history = DecisionHistory(task)  # the past decisions' frames, with history > 1
         self.steps = 0
-        self._distance = 0.0  # the goal's distance at the last rewarded step
+        self.rewarded_distance = 0.0
+        """The goal's distance at the last rewarded step (eq. 7's progress counts from it) [m]."""
 
     def _frame(self, o) -> np.ndarray:
         return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.goal, self.task)
@@ -71,7 +74,7 @@ class Episode:
     def begin(self, o) -> np.ndarray:
         """The policy's first input, from the robot's first observation (o: ranges, x, y, yaw, v, w)."""
         self.steps = 0
-        self._distance = goal_polar(o.x, o.y, o.yaw, self.goal)[0]
+        self.rewarded_distance = goal_polar(o.x, o.y, o.yaw, self.goal)[0]
         self.history.clear()
         return self.history.push(self._frame(o))
 
@@ -85,16 +88,17 @@ class Episode:
             distance=distance, d_min=d_min, in_contact=o.in_contact, steps=self.steps, task=self.task
         )
         r = 0.0
-        if not self.task.reward_per_decision or outcome or decision_ends:
+        # Once per decision_steps scans (TaskConfig.reward_per_decision), as the learner's decisions fall.
+        if not self.task.reward_per_decision or outcome or self.steps % self.task.decision_steps == 0:
             v, w = velocity
             r = reward(
-                d_min=d_min, previous_distance=self._distance, distance=distance, v=v, w=w,
+                d_min=d_min, previous_distance=self.rewarded_distance, distance=distance, v=v, w=w,
                 arrived=arrived and not collided, in_contact=o.in_contact, task=self.task, config=self.reward_config,
             ).total  # fmt: skip
-            self._distance = distance  # progress counts from the last step that was rewarded
+            self.rewarded_distance = distance
         frame = self._frame(o)
         obs = self.history.push(frame) if decision_ends or outcome else self.history.peek(frame)
-        return Step(obs, float(r), outcome, self.steps, distance)
+        return Step(obs, float(r), outcome, self.steps, distance, d_min)
 
 
 @dataclass
