@@ -1,5 +1,5 @@
 """Every equation of the growth-weighted aggregation against numbers worked out by hand,
-and every edge case of shared/reference/fgrl-spec.md."""
+and every edge case of docs/contract.md."""
 
 from __future__ import annotations
 

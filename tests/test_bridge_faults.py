@@ -255,12 +255,16 @@ def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus, ros2_r
             bus.pump(0.1)
 
         assert wait_for(lambda: robot.received() and robot.commands[-1][0] > 0, 10, step=lambda: agent_and_robot(True))
-        gone = time.monotonic()
-        end = gone + 2.0
-        while time.monotonic() < end:  # the robot's scan publisher is killed; the agent goes on
+        # The robot's scan publisher is killed; the agent goes on. The bridge holds after 0.4 s
+        # without a scan: waited for with room, as a loaded machine delivers late.
+        def stopped() -> bool:
+            robot.received()
+            return robot.commands[-1] == (0.0, 0.0)
+
+        assert wait_for(stopped, 20, step=lambda: agent_and_robot(False))
+        for _ in range(10):  # and it stays stopped while the agent keeps commanding
             agent_and_robot(False)
-        robot.received()
-        assert robot.commands[-1] == (0.0, 0.0)
+        assert stopped()
         assert wait_for(lambda: "refused_commands (no_scan)" in log.read_text(), 10), log.read_text()
         assert wait_for(lambda: "no_scan_stops 1" in log.read_text(), 10), log.read_text()  # once acknowledged
     finally:

@@ -45,7 +45,7 @@ def test_every_type_decodes_by_fingerprint_to_json_that_its_schema_describes(msg
     assert type(back) is type(msg)
     d = json.loads(json.dumps(codec.to_dict(back)))  # JSON all the way: no NaN, no bytes
     schema = codec.json_schema(type(msg))
-    assert schema["title"] == f"fgrl.{type(msg).__name__}"
+    assert schema["title"] == f"fgrl_msgs.{type(msg).__name__}"
     assert set(d) == set(schema["properties"]) == set(type(msg).__slots__)
     if isinstance(msg, msgs.model_chunk_t) and msg.num_bytes:
         assert base64.b64decode(d["data"]) == b"\x00\xffabc"
@@ -147,7 +147,7 @@ def test_mcap_has_foxglove_schemas_every_message_and_the_simulations_time(record
     assert schema_of["fgrl/r0/scene"] == "foxglove.SceneUpdate"
     assert schema_of["fgrl/r0/path"] == "foxglove.PosesInFrame"
     for topic in ("fgrl/r0/ODOM", "fgrl/r0/CMD", "fgrl/SIM/RESET", "fgrl/SIM/STATUS"):
-        assert schema_of[topic].startswith("fgrl.")
+        assert schema_of[topic].startswith("fgrl_msgs.")
     assert per_topic["fgrl/r0/SCAN"] == per_topic["fgrl/r0/tf"] == per_topic["fgrl/r0/ODOM"] == counts["fgrl/r0/SCAN"]
     assert per_topic["fgrl/r0/CMD"] == counts["fgrl/r0/CMD"]
     assert per_topic["fgrl/r0/scene"] == per_topic["fgrl/SIM/RESET"] == counts["fgrl/SIM/RESET"]

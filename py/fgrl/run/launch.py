@@ -8,10 +8,8 @@ alone, no aggregator). Agent k trains in env k (cycling) for M rounds of E episo
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
-import math
 import os
 import signal
 import sys
@@ -28,69 +26,10 @@ from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
-from fgrl.run.progress import TrainingProgress
+from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
-
-
-class RunClock:
-    """A run's wall time over all its runs (an interrupted run resumed with --resume goes on
-    counting), kept in RUN_DIR/wall.json every progress line and at the end."""
-
-    SAVE_EVERY_S = 30.0  # a terminal's progress line comes every second; the file need not
-
-    def __init__(self, path: Path) -> None:
-        self.path, self.started, self.saved_at = path, time.monotonic(), -math.inf
-        try:
-            saved = json.loads(path.read_text())
-            self.before_s, self.runs = float(saved["wall_s"]), int(saved["runs"]) + 1
-        except (OSError, ValueError, KeyError, TypeError):  # a first run (or a damaged file: start over)
-            self.before_s, self.runs = 0.0, 1
-
-    def elapsed_s(self) -> float:
-        return time.monotonic() - self.started
-
-    def total_s(self) -> float:
-        return self.before_s + self.elapsed_s()
-
-    def save(self, *, force: bool = False) -> None:
-        if not force and time.monotonic() - self.saved_at < self.SAVE_EVERY_S:
-            return
-        self.saved_at = time.monotonic()
-        try:
-            atomic_write_text(self.path, json.dumps({"wall_s": round(self.total_s(), 1), "runs": self.runs}) + "\n")
-        except OSError:
-            pass  # a record of time, not of training: a full disk is reported by the checkpoints
-
-
-def _new_rounds(run_dir: Path, seen: int, size_seen: list[int]) -> tuple[list[str], int]:
-    """Lines for the rounds the aggregator finished since the last call (read only when the file grew)."""
-    path = run_dir / "aggregator" / "rounds.csv"
-    if not path.exists() or path.stat().st_size == size_seen[0]:
-        return [], seen
-    size_seen[0] = path.stat().st_size
-    with path.open() as f:
-        rows = list(csv.DictReader(f))
-    lines, by_round = [], {}
-    for r in rows[seen:]:
-        by_round.setdefault(r["round"], []).append(r)
-    for m, rs in by_round.items():
-        cells = []
-        for r in rs:
-            if r["arrived"] != "1":
-                cells.append(f"{r['agent']} missing")
-                continue
-            if not r["zeta"]:  # arrived but refused (a poisoned model)
-                cells.append(f"{r['agent']} {r['reason']}")
-                continue
-            g = f" g {float(r['g']):+.2f}" if r["g"] else ""
-            cells.append(
-                f"{r['agent']} zeta {float(r['zeta']):.1f} phi {float(r['phi']):.0f}{g} "
-                f"eta {float(r['eta']):.2f}{'' if r['kept'] == '1' else ' (left out)'}"
-            )
-        lines.append(f"round {m}: " + "; ".join(cells))
-    return lines, len(rows)
 
 
 def _next_free(path: Path) -> Path:
@@ -266,7 +205,7 @@ class Watch:
         episodes = args.rounds * args.episodes_per_round
         self.progress = TrainingProgress(run_dir, agents, episodes, args.episodes_per_round, live=sys.stdout.isatty())
         self.events = EventLog(run_dir / "launch.log")
-        self.rounds_seen, self.rounds_size, self.pids = 0, [0], {}
+        self.rounds, self.pids = RoundLines(run_dir / "aggregator" / "rounds.csv"), {}
         self.agents_done_at = None
 
     def _note_pids(self) -> None:
@@ -279,8 +218,7 @@ class Watch:
                 pass  # a convenience; a full disk is reported by whoever needs the space
 
     def _say_rounds(self) -> None:
-        lines, self.rounds_seen = _new_rounds(self.run_dir, self.rounds_seen, self.rounds_size)
-        for line in lines:
+        for line in self.rounds.new():
             self.progress.say(line)
 
     def _finished(self) -> bool:

@@ -4,6 +4,9 @@ logs and pipes)."""
 
 from __future__ import annotations
 
+import csv
+import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -11,6 +14,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from fgrl.files import atomic_write_text
 from fgrl.run.plots import read_episodes
 
 RECENT = 20
@@ -97,3 +101,63 @@ class TrainingProgress:
     def stop(self) -> None:
         if self._bars is not None:
             self._bars.stop()
+
+
+class RunClock:
+    """A run's wall time over all its runs (an interrupted run resumed with --resume goes on
+    counting), kept in RUN_DIR/wall.json every progress line and at the end."""
+
+    SAVE_EVERY_S = 30.0  # a terminal's progress line comes every second; the file need not
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.started, self.saved_at = path, time.monotonic(), -math.inf
+        try:
+            saved = json.loads(path.read_text())
+            self.before_s, self.runs = float(saved["wall_s"]), int(saved["runs"]) + 1
+        except (OSError, ValueError, KeyError, TypeError):  # a first run (or a damaged file: start over)
+            self.before_s, self.runs = 0.0, 1
+
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self.started
+
+    def total_s(self) -> float:
+        return self.before_s + self.elapsed_s()
+
+    def save(self, *, force: bool = False) -> None:
+        if not force and time.monotonic() - self.saved_at < self.SAVE_EVERY_S:
+            return
+        self.saved_at = time.monotonic()
+        try:
+            atomic_write_text(self.path, json.dumps({"wall_s": round(self.total_s(), 1), "runs": self.runs}) + "\n")
+        except OSError:
+            pass  # a record of time, not of training: a full disk is reported by the checkpoints
+
+
+class RoundLines:
+    """A line per round the aggregator finished, from its rounds.csv (read only when it grew)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.seen, self.size = path, 0, -1
+
+    def new(self) -> list[str]:
+        """Lines for the rounds finished since the last call."""
+        if not self.path.exists() or self.path.stat().st_size == self.size:
+            return []
+        self.size = self.path.stat().st_size
+        with self.path.open() as f:
+            rows = list(csv.DictReader(f))
+        by_round: dict[str, list] = {}
+        for r in rows[self.seen :]:
+            by_round.setdefault(r["round"], []).append(r)
+        self.seen = len(rows)
+        return [f"round {m}: " + "; ".join(_cell(r) for r in rs) for m, rs in by_round.items()]
+
+
+def _cell(r: dict) -> str:
+    if r["arrived"] != "1":
+        return f"{r['agent']} missing"
+    if not r["zeta"]:  # arrived but refused (a poisoned model)
+        return f"{r['agent']} {r['reason']}"
+    g = f" g {float(r['g']):+.2f}" if r["g"] else ""
+    left_out = "" if r["kept"] == "1" else " (left out)"
+    return f"{r['agent']} zeta {float(r['zeta']):.1f} phi {float(r['phi']):.0f}{g} eta {float(r['eta']):.2f}{left_out}"
