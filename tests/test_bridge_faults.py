@@ -255,6 +255,7 @@ def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus, ros2_r
             bus.pump(0.1)
 
         assert wait_for(lambda: robot.received() and robot.commands[-1][0] > 0, 10, step=lambda: agent_and_robot(True))
+
         # The robot's scan publisher is killed; the agent goes on. The bridge holds after 0.4 s
         # without a scan: waited for with room, as a loaded machine delivers late.
         def stopped() -> bool:

@@ -14,8 +14,6 @@ def _modules() -> dict[str, Path]:
     out = {}
     for base, package in ((ROOT / "py", "fgrl"), (ROOT / "deploy", "fgrl_deploy")):
         for path in (base / package).rglob("*.py"):
-            if "_lcm" in path.parts:
-                continue
             parts = list(path.relative_to(base).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
@@ -63,3 +61,23 @@ def test_no_import_cycles_and_no_project_import_inside_a_function():
         if v not in state:
             cycle = visit(v, [])
             assert cycle is None, " -> ".join(cycle)
+
+
+LAYERS = ("transport", "sim", "task", "rl", "federated", "agent", "run")
+"""The learning core's packages, each using only those before it (the data flows up from the bus)."""
+
+
+def test_the_core_packages_import_only_the_layers_below_them():
+    modules = _modules()
+    upward = []
+    for name, path in modules.items():
+        parts = name.split(".")
+        if parts[0] != "fgrl" or len(parts) < 2 or parts[1] not in LAYERS:
+            continue
+        here = LAYERS.index(parts[1])
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and _project(node.module):
+                target = node.module.split(".")
+                if len(target) > 1 and target[1] in LAYERS and LAYERS.index(target[1]) > here:
+                    upward.append(f"{name} imports {node.module}")
+    assert upward == []

@@ -437,11 +437,7 @@ def test_launch_runs_a_two_agent_two_round_federated_training(lcm_bus, tmp_path,
         "--round-timeout",
         "60",
         # fedavg's agents see their last decisions too (--history): the global policy must record it.
-        *(
-            ["--lam", "0.5"]
-            if algo == "fgrl"
-            else ["--rays-per-beam", "2", "--history", "2", "--history-stride", "3"]
-        ),
+        *(["--lam", "0.5"] if algo == "fgrl" else ["--rays-per-beam", "2", "--history", "2", "--history-stride", "3"]),
     )
     assert done.returncode == 0, done.stderr
     assert "round 1: agent0 zeta" in done.stdout and "eta 1.00" in done.stdout  # the live round display

@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 
 from fgrl.agent.learner import EPISODE_FIELDS, Learner
-from fgrl.evaluation import EVAL_LAYOUT_SEED
 from fgrl.federated.arithmetic import average_success_steps, success_rate
 from fgrl.federated.client import global_update, read_metadata
 from fgrl.files import atomic_write_text
+from fgrl.task.config import EVAL_LAYOUT_SEED
 from fgrl.task.outcomes import ABORTED
 
 

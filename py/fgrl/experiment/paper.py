@@ -31,13 +31,12 @@ from types import SimpleNamespace
 
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import add_fields, given, to_argv
-from fgrl.evaluation import EVAL_LAYOUT_SEED
 from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
 from fgrl.rl.config import TD3Config
 from fgrl.run.processes import Child
-from fgrl.task.config import TaskConfig
+from fgrl.task.config import EVAL_LAYOUT_SEED, TaskConfig
 from fgrl.transport.netns import NamespaceUnavailable, private_network
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import matplotlib
 
-from fgrl.evaluation import EVAL_LAYOUT_SEED
+from fgrl.task.config import EVAL_LAYOUT_SEED
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -11,6 +11,10 @@ from dataclasses import dataclass
 
 from fgrl.cli import check_bounds
 
+EVAL_LAYOUT_SEED = 10_000
+"""Models trained with seed S are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S: layouts no
+training ever plays (training layouts are drawn from seed S's own stream)."""
+
 MAX_RAYS_PER_BEAM = 64
 """The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
 
