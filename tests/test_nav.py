@@ -869,3 +869,30 @@ def test_a_learner_holds_numpys_blas_to_its_threads_as_it_does_torch():
     Learner(_ScriptedEnv(scans=3, decision_steps=3), AgentConfig(), None)
     blas = [pool for pool in threadpool_info() if pool["user_api"] == "blas"]
     assert blas and all(pool["num_threads"] == 1 for pool in blas)
+
+
+def test_a_resumed_run_is_the_run_its_record_says(lcm_bus, tmp_path):
+    """--resume takes every setting from the record: a finished TD3 run extended by --rounds
+    alone stays a one-agent TD3 run of its seed; a flag that differs is refused by name; the
+    record is written once and the extension appended to its history."""
+    run_dir = tmp_path / "run"
+    first = launch(lcm_bus, run_dir, "--algo", "td3", "--agents", "1", "--envs", "env2", "--seed", "3", "--rounds", "1",
+                   "--episodes-per-round", "1", "--max-steps", "30", "--n-step", "3")  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    record = (run_dir / "config.json").read_text()
+    differing = {("--seed", "0"): "--seed 3 (given 0)", ("--algo", "fgrl"): "--algo 'td3' (given 'fgrl')",
+                 ("--agents", "4"): "--agents 1 (given 4)", ("--n-step", "5"): "--n-step 3 (given 5)"}  # fmt: skip
+    for flags, named in differing.items():
+        refused = launch(lcm_bus, run_dir, "--resume", *flags, timeout=60)
+        assert refused.returncode == 2 and named in refused.stderr, refused.stderr
+    more = launch(lcm_bus, run_dir, "--resume", "--rounds", "2")
+    assert more.returncode == 0, more.stderr
+    assert (run_dir / "config.json").read_text() == record  # written once
+    history = [json.loads(line) for line in (run_dir / "config-history.jsonl").read_text().splitlines()]
+    assert [(h["rounds"], h["episodes"]) for h in history] == [(2, 2)]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["algo"] == "td3" and summary["agents"] == 1 and not (run_dir / "agent1").exists()
+    rows = list(csv.DictReader((run_dir / "agent0" / "episodes.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [0, 1]
+    checkpoint = torch.load(run_dir / "agent0" / "checkpoint.pt", weights_only=False)
+    assert checkpoint["config"]["seed"] == 3 and checkpoint["config"]["td3"]["n_step"] == 3

@@ -5,6 +5,8 @@ settings, the aggregator's task) and by a resume, so that no setting travels as 
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 from fgrl.cli import from_dict
@@ -51,3 +53,33 @@ def rays_per_beam(record: dict) -> int:
 def read_learning(path: Path) -> tuple[TD3Config, TaskConfig]:
     """learning() of the config.json at path."""
     return learning(read(path), source=path)
+
+
+HISTORY = "config-history.jsonl"
+"""Beside config.json: one JSON object per line, each a change a resume made (a larger
+--rounds), with its time; config.json itself is written once, when the run is created."""
+
+
+def read_run(run_dir: Path) -> dict:
+    """A run's configuration as it stands: config.json with every change of its history applied."""
+    record = read(Path(run_dir) / FILE)
+    history = Path(run_dir) / HISTORY
+    if history.exists():
+        for n, line in enumerate(history.read_text().splitlines(), 1):
+            try:
+                change = json.loads(line)
+            except ValueError:  # a line cut short by a crash while it was appended: the change never happened
+                if n == len(history.read_text().splitlines()):
+                    break
+                raise RunConfigError(f"{history}:{n} is not a JSON object") from None
+            record |= {k: v for k, v in change.items() if k != "time"}
+    return record
+
+
+def append_change(run_dir: Path, change: dict) -> None:
+    """Records a resume's change of the run's settings as a new line of its history."""
+    line = json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **change})
+    with (Path(run_dir) / HISTORY).open("a") as f:
+        f.write(line + "\n")
+        f.flush()
+        os.fsync(f.fileno())

@@ -27,6 +27,8 @@ from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
+from fgrl.run.resume import MAY_CHANGE, record_of, recorded_settings
+from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
@@ -62,9 +64,10 @@ def learning_of(args, run_dir: Path) -> tuple[TD3Config, TaskConfig, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fgrl-launch", description=__doc__, formatter_class=DefaultsHelpFormatter)
+    p = argparse.ArgumentParser(prog="fgrl-launch", description=__doc__, formatter_class=DefaultsHelpFormatter,
+                                epilog=RESUMING)  # fmt: skip
     port = {"nargs": "?", "const": 8765, "metavar": "PORT"}
-    add_fields(p, LaunchConfig, extra={"foxglove": port, "auth_key": {"metavar": "FILE"}})
+    add_fields(p, LaunchConfig, extra={"foxglove": port, "auth_key": {"metavar": "FILE"}}, given_only=True)
     learning = "every agent's learning, recorded in config.json; a resumed run keeps its own"
     add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
     add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
@@ -72,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 LAUNCH_FIELDS = tuple(f.name for f in dataclasses.fields(LaunchConfig))
+RESUMING = (
+    "--resume takes every setting from the run directory's record (config.json and its history); a flag given "
+    f"beside it must agree with the record, except {', '.join(flag(n) for n in MAY_CHANGE if n != 'resume')}, "
+    "which a resume may set anew, and --rounds, which trains the run on or ends it sooner (recorded in "
+    "config-history.jsonl). Any other difference is refused before anything starts."
+)
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
 
 
@@ -125,7 +134,8 @@ def run_record(args, td3: TD3Config, task: TaskConfig) -> dict:
         "algo": args.algo, "agents": args.agents, "envs": [args.envs[k % len(args.envs)] for k in range(args.agents)],
         "episodes": args.rounds * args.episodes_per_round, "rounds": args.rounds,
         "episodes_per_round": args.episodes_per_round, "seed": args.seed, "lam": args.lam, "psi": args.psi,
-        "omega": args.omega, "prefix": args.prefix, "lcm_url": args.lcm_url, "rays_per_beam": task.rays_per_beam,
+        "omega": args.omega, "prefix": args.prefix, "lcm_url": args.lcm_url, "role": args.role,
+        "agent_ids": args.agent_ids, "rays_per_beam": task.rays_per_beam,
         "td3": dataclasses.asdict(td3), "task": {k: getattr(task, k) for k in LEARNER_TASK_FIELDS},
     }  # fmt: skip
 
@@ -275,14 +285,33 @@ def write_summary(args, run_dir: Path, record: dict, procs: list[Supervised], cl
     return summary
 
 
+def _settings(args, run_dir: Path) -> tuple[dict | None, dict, str]:
+    """Fills args' LaunchConfig fields: a resumed run's from its record, the rest from the flags
+    or the defaults; returns (the record or None, the changes a resume makes, what is refused)."""
+    flags, problem = given(args, LAUNCH_FIELDS), ""
+    record, settings, changes = None, {}, {}
+    if flags.get("resume"):
+        try:
+            record = record_of(run_dir)
+        except RunConfigError as exc:
+            problem = str(exc)
+        if record is not None:
+            settings, changes, problem = recorded_settings(record, flags, run_dir)
+    defaults = LaunchConfig()
+    for name in LAUNCH_FIELDS:
+        setattr(args, name, settings.get(name, flags.get(name, getattr(defaults, name))))
+    return record, changes, problem
+
+
 def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
-    """The checked flags, the run directory and the run's record (written when the run is created);
-    SystemExit(2) with the reason when something is wrong, before anything starts."""
+    """The checked flags, the run directory and the run's record (written once, when the run is
+    created); SystemExit(2) with the reason when something is wrong, before anything starts."""
     args = build_parser().parse_args(argv)
+    run_dir = args.run_dir or Path("runs") / f"{args.algo or LaunchConfig.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+    recorded, changes, problem = _settings(args, run_dir)
     args.envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     args.here = _agent_ids(args.agent_ids, args.agents)
-    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
-    problem = arguments_problem(args)
+    problem = problem or arguments_problem(args)
     if not problem and run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         problem = f"{run_dir} is not empty: pass --resume or another --run-dir"
     td3, task, problem = (None, None, problem) if problem else learning_of(args, run_dir)
@@ -293,7 +322,10 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
         os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
     record = run_record(args, td3, task)
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / runconfig.FILE, json.dumps(record, indent=2) + "\n")
+    if recorded is None:
+        atomic_write_text(run_dir / runconfig.FILE, json.dumps(record, indent=2) + "\n")
+    elif changes:
+        runconfig.append_change(run_dir, changes | {"episodes": record["episodes"]})
     return args, run_dir, record
 
 
