@@ -126,8 +126,7 @@ def _value(v: Any) -> Any:
 
 def from_args(cls: type, args: argparse.Namespace, names: tuple[str, ...], base: Any = None) -> Any:
     """base (default: cls()) with the fields of `names` as parsed (a flag left out keeps base's)."""
-    values = {n: _value(getattr(args, n)) for n in names if getattr(args, n) is not UNSET}
-    return dataclasses.replace(base if base is not None else cls(), **values)
+    return dataclasses.replace(base if base is not None else cls(), **given(args, names))
 
 
 def from_dict(cls: type, data: dict, *, base: Any = None, missing: dict | None = None) -> Any:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fgrl.cli import from_dict
 from fgrl.files import atomic_torch_save
 from fgrl.rl.networks import Actor
 from fgrl.task.config import TaskConfig
@@ -81,9 +82,7 @@ _BEFORE_THE_FIELD = {"rays_per_beam": 1}
 
 def task_from_dict(saved: dict) -> TaskConfig:
     """The TaskConfig a file recorded; unknown keys dropped, missing ones as they were before them."""
-    fields = {f.name for f in dataclasses.fields(TaskConfig)}
-    values = {**_BEFORE_THE_FIELD, **{k: v for k, v in saved.items() if k in fields}}
-    return TaskConfig(**values)
+    return from_dict(TaskConfig, saved, missing=_BEFORE_THE_FIELD)
 
 
 def load_policy(path: str | Path) -> Policy:
