@@ -10,6 +10,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -896,3 +897,41 @@ def test_a_resumed_run_is_the_run_its_record_says(lcm_bus, tmp_path):
     assert [int(r["episode"]) for r in rows] == [0, 1]
     checkpoint = torch.load(run_dir / "agent0" / "checkpoint.pt", weights_only=False)
     assert checkpoint["config"]["seed"] == 3 and checkpoint["config"]["td3"]["n_step"] == 3
+
+
+def test_two_runs_on_one_bus_never_share_a_prefix(lcm_bus, tmp_path):
+    """Two runs started at once on one bus without naming a prefix take two (the first free of
+    fgrl, fgrl-2, ...), and neither hears the other's robots; a run that names a prefix another
+    run holds is refused before it starts anything."""
+    argv = ["--algo", "td3", "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "3",
+            "--max-steps", "150"]  # fmt: skip
+    runs = {name: tmp_path / name for name in ("a", "b")}
+    procs = {
+        name: subprocess.Popen(
+            [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(d), "--lcm-url", lcm_bus, *argv],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for name, d in runs.items()
+    }
+    try:
+        deadline = time.monotonic() + 120
+        while not all((d / "config.json").exists() for d in runs.values()):
+            assert time.monotonic() < deadline, "the runs never started"
+            time.sleep(0.1)
+        held = json.loads((runs["a"] / "config.json").read_text())["prefix"]
+        refused = launch(lcm_bus, tmp_path / "c", *argv, "--prefix", held, timeout=60)
+        assert refused.returncode == 2 and f"prefix {held!r} is held by the run in" in refused.stderr, refused.stderr
+        assert not (tmp_path / "c").exists()
+        errors = {name: p.communicate(timeout=600)[1] for name, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+    assert all(p.returncode == 0 for p in procs.values()), errors
+    prefixes = {json.loads((d / "config.json").read_text())["prefix"] for d in runs.values()}
+    assert prefixes == {"fgrl", "fgrl-2"}
+    for d in runs.values():  # each run's robot heard its own simulator only: no episode aborted or repeated
+        rows = list(csv.DictReader((d / "agent0" / "episodes.csv").open()))
+        assert [(int(r["episode"]), r["outcome"] != "aborted") for r in rows] == [(0, True), (1, True), (2, True)]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -32,6 +33,7 @@ from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.run.processes import start_sim
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
+from fgrl.transport.buslock import PrefixTaken, claim
 from fgrl.transport.netns import private_network_or_default
 
 DEFAULT_ENVS = "env1,env2,env3,env4,env5,env6"
@@ -117,11 +119,16 @@ def main(argv: list[str] | None = None) -> int:
     for name, policy in policies.items():
         by_sensor.setdefault(policy.task.rays_per_beam, []).append(name)
     with private_network_or_default() as url:
+        try:  # another fgrl-eval on this bus must not hear this one's robots
+            prefix, _lock = claim(EVAL_PREFIX, url, may_choose=True, holder=f"fgrl-eval (pid {os.getpid()})")
+        except PrefixTaken as exc:
+            print(f"fgrl-eval: error: {exc}", file=sys.stderr)
+            return 2
         for rays, names in by_sensor.items():
             sim = start_sim(
-                lcm_url=url, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL, extra_args=["--rays-per-beam", str(rays)]
+                lcm_url=url, prefix=prefix, stderr=subprocess.DEVNULL, extra_args=["--rays-per-beam", str(rays)]
             )
-            evaluator = Evaluator(worlds=args.worlds, lcm_url=url)
+            evaluator = Evaluator(worlds=args.worlds, lcm_url=url, prefix=prefix)
             try:
                 for name in names:
                     results[name] = _evaluate(evaluator, name, policies[name], envs, args, render, started)

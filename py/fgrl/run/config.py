@@ -48,7 +48,8 @@ class LaunchConfig:
     lcm_url: str | None = None
     """LCM provider URL (default: LCM's, host-local)."""
     prefix: str = DEFAULT_PREFIX
-    """Channel prefix of this run."""
+    """Channel prefix of this run (default: fgrl, or for a new run the first of fgrl-2, fgrl-3, ... that no other
+    run on this machine's bus holds; recorded, and kept by a resume)."""
     auth_key: str | None = None
     """Sign and check commands, resets and models with this key file's HMAC (fgrl.transport.auth); every process
     of the run gets it (default: $FGRL_AUTH_KEY_FILE)."""

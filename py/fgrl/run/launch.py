@@ -32,6 +32,7 @@ from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, resolve
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
+from fgrl.transport.buslock import PrefixTaken, claim
 
 
 def _next_free(path: Path) -> Path:
@@ -303,10 +304,26 @@ def _settings(args, run_dir: Path) -> tuple[dict | None, dict, str]:
     return record, changes, problem
 
 
+def _claim_prefix(args, run_dir: Path, *, may_choose: bool) -> str:
+    """Holds the run's prefix on this machine's bus for the launcher's lifetime (args.bus_lock);
+    a new run that did not name one takes the first free; or what is refused."""
+    wanted = args.prefix
+    try:
+        args.prefix, args.bus_lock = claim(wanted, args.lcm_url, may_choose=may_choose,
+                                           holder=f"the run in {run_dir} (fgrl-launch pid {os.getpid()})")  # fmt: skip
+    except PrefixTaken as exc:
+        return str(exc)
+    if args.prefix != wanted:
+        print(f"fgrl-launch: prefix {wanted} is held by another run on this bus; this run uses {args.prefix}",
+              file=sys.stderr)  # fmt: skip
+    return ""
+
+
 def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
     """The checked flags, the run directory and the run's record (written once, when the run is
     created); SystemExit(2) with the reason when something is wrong, before anything starts."""
     args = build_parser().parse_args(argv)
+    named_prefix = args.prefix is not None
     run_dir = args.run_dir or Path("runs") / f"{args.algo or LaunchConfig.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
     recorded, changes, problem = _settings(args, run_dir)
     args.envs = [e.strip() for e in args.envs.split(",") if e.strip()]
@@ -315,6 +332,8 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
     if not problem and run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         problem = f"{run_dir} is not empty: pass --resume or another --run-dir"
     td3, task, problem = (None, None, problem) if problem else learning_of(args, run_dir)
+    if not problem and args.role == "all":  # a multi-host run's roles share their prefix by design
+        problem = _claim_prefix(args, run_dir, may_choose=recorded is None and not named_prefix)
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         raise SystemExit(2)
