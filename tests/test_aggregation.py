@@ -231,3 +231,23 @@ def test_the_aggregator_cli_refuses_options_out_of_range():
         bad = run("--agents", "agent0", flag, "1.5")
         assert bad.returncode == 2 and "must lie in [0, 1]" in bad.stderr
     assert run("--agents", "", "--lam", "0.5").returncode == 2  # and still refuses an empty roster
+
+
+def test_a_restarted_aggregator_keeps_the_rounds_it_checkpointed_and_no_more(lcm_bus, tmp_path):
+    """Killed between logging a round and checkpointing it, the aggregator does that round
+    again: its rows go, so rounds.csv holds each (round, agent) once."""
+    import csv as csv_
+
+    from fgrl.federated.aggregator import ROUND_FIELDS, Aggregator
+
+    with (tmp_path / "rounds.csv").open("w", newline="") as f:
+        w = csv_.DictWriter(f, ROUND_FIELDS)
+        w.writeheader()
+        w.writerows({"round": m, "agent": a, "arrived": 1} for m in (1, 2, 3) for a in ("a0", "a1"))
+    torch.save({"round": 2, "history": {}, "global_model": None}, tmp_path / "aggregator.pt")
+    agg = Aggregator(FGRL(), ["a0", "a1"], rounds=4, round_timeout_s=1.0, run_dir=tmp_path, lcm_url=lcm_bus)
+    try:
+        kept = [(int(r["round"]), r["agent"]) for r in csv_.DictReader((tmp_path / "rounds.csv").open())]
+        assert agg.round == 3 and kept == [(1, "a0"), (1, "a1"), (2, "a0"), (2, "a1")]
+    finally:
+        agg.exchange.close()

@@ -16,10 +16,23 @@ class CheckpointError(RuntimeError):
     """A checkpoint could not be written; the previous one is intact."""
 
 
+TEMPORARY = ".tmp-"
+"""What names a temporary file of an atomic write: .<name>.tmp-<random> beside <name>."""
+
+
+def remove_temporaries(root: Path) -> list[Path]:
+    """Removes the temporary files of atomic writes a killed process left under root (none is
+    in use: call it before the run's processes start); returns them."""
+    left = [p for p in Path(root).rglob(f".*{TEMPORARY}*") if p.is_file()]
+    for p in left:
+        p.unlink(missing_ok=True)
+    return left
+
+
 def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     """write() into a temporary file beside path, fsync, then rename it over path."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMPORARY}", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)

@@ -276,3 +276,64 @@ EOF
     assert "replay: cannot extend the replay buffer" in out  # an error, not a SIGBUS
     assert "read-only: cannot write" in out and "Read-only file system" in out
     assert "kept 10.0 ['ck.pt', 'replay']" in out
+
+
+def _power_cut(proc: subprocess.Popen, run_dir: Path, moment, what: str) -> None:
+    """SIGKILL to every process of the run at once (the launcher leads their process group) as
+    soon as moment() holds, as a power cut or the OOM killer of a process group would."""
+    deadline = time.monotonic() + 300
+    while not moment():
+        assert proc.poll() is None and time.monotonic() < deadline, f"the run ended before {what}" + run_state(run_dir)
+        time.sleep(0.002)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    wait_for(lambda: _group_gone(proc.pid), "every process of the run to be gone")
+
+
+def _group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _writing(run_dir: Path, name: str) -> bool:
+    return any(run_dir.rglob(f".{name}.tmp-*"))
+
+
+def test_a_power_cut_at_any_moment_loses_nothing_and_repeats_nothing(lcm_bus, tmp_path):
+    """Every process of a run killed at once, four times: mid-episode, while an agent writes its
+    checkpoint, while the aggregator writes the round's global model, and between rounds; each
+    time `--resume` alone goes on. The run ends with every episode and every (round, agent)
+    exactly once, summary.json agreeing with them, its record unchanged, no temporary file left."""
+    run_dir, rounds = tmp_path / "run", 5
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, *SHORT_RUN,
+            "--rounds", str(rounds)]  # fmt: skip
+
+    def start(*args: str) -> subprocess.Popen:
+        return subprocess.Popen([*args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)  # fmt: skip
+
+    def episodes(agent: str) -> int:
+        return len(rows(run_dir / agent / "episodes.csv"))
+
+    def rounds_logged() -> int:
+        return len(rows(run_dir / "aggregator" / "rounds.csv"))
+
+    resume = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--resume"]
+    _power_cut(start(*argv), run_dir, lambda: episodes("agent0") >= 1, "an episode")
+    record = (run_dir / "config.json").read_bytes()
+    _power_cut(start(*resume), run_dir, lambda: _writing(run_dir, "checkpoint.pt"), "a checkpoint's write")
+    _power_cut(start(*resume), run_dir, lambda: _writing(run_dir, "global.safetensors"), "a global model's write")
+    logged = rounds_logged()
+    _power_cut(start(*resume), run_dir, lambda: rounds_logged() > logged, "a round's end")
+    done = start(*resume)
+    code, _, err = finish(done)
+    assert code == 0, err + run_state(run_dir)
+    check_every_round_once(run_dir, rounds)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    for agent in ("agent0", "agent1"):
+        assert summary["per_agent"][agent]["episodes"] == len(completed(run_dir, agent)) == 2 * rounds
+    assert (run_dir / "config.json").read_bytes() == record
+    assert list(run_dir.rglob("*.tmp-*")) == []

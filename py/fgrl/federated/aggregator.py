@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import sys
@@ -92,12 +93,28 @@ class Aggregator:
     def _load(self) -> None:
         path = self.run_dir / "aggregator.pt"
         if not path.exists():
+            self._keep_logged_rounds(0)
             return
         state = torch.load(path, weights_only=False)
         self.round = int(state["round"]) + 1
+        self._keep_logged_rounds(int(state["round"]))
         if isinstance(self.strategy, FGRL):
             self.strategy.history = dict(state["history"])
             self.strategy.global_model = state["global_model"]
+
+    def _keep_logged_rounds(self, last: int) -> None:
+        """rounds.csv without the rows of rounds after the checkpoint's: a process killed between
+        logging a round and checkpointing it does that round again, and logs it once."""
+        path = self.run_dir / "rounds.csv"
+        if not path.exists():
+            return
+        with path.open() as f:
+            kept = [r for r in csv.DictReader(f) if r.get("round", "").isdigit() and int(r["round"]) <= last]
+        text = io.StringIO()
+        w = csv.DictWriter(text, ROUND_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(kept)
+        atomic_write_text(path, text.getvalue())
 
     def _save(self, round: int) -> None:
         if not self.run_dir:

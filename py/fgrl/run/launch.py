@@ -21,7 +21,7 @@ from fgrl import runconfig
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
-from fgrl.files import atomic_write_text
+from fgrl.files import atomic_write_text, remove_temporaries
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
@@ -337,6 +337,8 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
     if problem:
         print(f"fgrl-launch: error: {problem}", file=sys.stderr)
         raise SystemExit(2)
+    if recorded is not None and args.role == "all":  # what a killed run left (this launcher holds its prefix)
+        remove_temporaries(run_dir)
     if args.auth_key:
         os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
     record = run_record(args, td3, task)
