@@ -4,6 +4,7 @@ and every edge case of docs/contract.md."""
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 import torch
@@ -251,3 +252,18 @@ def test_a_restarted_aggregator_keeps_the_rounds_it_checkpointed_and_no_more(lcm
         assert agg.round == 3 and kept == [(1, "a0"), (1, "a1"), (2, "a0"), (2, "a1")]
     finally:
         agg.exchange.close()
+
+
+def test_a_restarted_aggregator_refuses_other_settings_than_its_checkpoints(lcm_bus, tmp_path):
+    from fgrl.federated.aggregator import Aggregator, ResumeRefused, strategy_settings
+
+    saved = strategy_settings(FGRL(lam=0.5), ["a0", "a1"])
+    torch.save({"settings": saved, "round": 2, "history": {}, "global_model": None}, tmp_path / "aggregator.pt")
+    for strategy, roster, named in ((FGRL(), ["a0", "a1"], "lam 0.5 (given 0.9)"),
+                                    (FGRL(lam=0.5), ["a0"], "agents ['a0', 'a1'] (given ['a0'])"),
+                                    (FedAvg(lam=0.5), ["a0", "a1"], "name 'fgrl' (given 'fedavg')")):  # fmt: skip
+        with pytest.raises(ResumeRefused, match=re.escape(named)):
+            Aggregator(strategy, roster, rounds=4, round_timeout_s=1.0, run_dir=tmp_path, lcm_url=lcm_bus)
+    agg = Aggregator(FGRL(lam=0.5), ["a1", "a0"], rounds=9, round_timeout_s=1.0, run_dir=tmp_path, lcm_url=lcm_bus)
+    assert agg.round == 3  # the same aggregation, more rounds: it goes on
+    agg.exchange.close()

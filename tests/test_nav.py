@@ -935,3 +935,19 @@ def test_two_runs_on_one_bus_never_share_a_prefix(lcm_bus, tmp_path):
     for d in runs.values():  # each run's robot heard its own simulator only: no episode aborted or repeated
         rows = list(csv.DictReader((d / "agent0" / "episodes.csv").open()))
         assert [(int(r["episode"]), r["outcome"] != "aborted") for r in rows] == [(0, True), (1, True), (2, True)]
+
+
+def test_fgrl_agent_resumes_only_with_its_own_settings(sim, lcm_bus, tmp_path, capsys):
+    from fgrl.agent.cli import main as agent_main
+
+    base = ["--env", "env1", "--run-dir", str(tmp_path), "--lcm-url", lcm_bus, "--max-steps", "30", "--quiet",
+            "--warmup-steps", "10"]  # fmt: skip
+    assert agent_main([*base, "--episodes", "1", "--n-step", "3", "--seed", "4"]) == 0
+    for flags, named in ((("--n-step", "4"), "--n-step 3 (given 4)"), (("--seed", "9"), "--seed 4 (given 9)"),
+                         (("--max-steps", "50"), "--max-steps 30 (given 50)")):  # fmt: skip
+        capsys.readouterr()
+        assert agent_main([*base, "--resume", "--episodes", "2", *flags]) == 2
+        assert named in capsys.readouterr().err
+    assert agent_main([*base, "--resume", "--episodes", "2", "--n-step", "3", "--seed", "4"]) == 0  # agrees: goes on
+    rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [0, 1]

@@ -19,7 +19,7 @@ import torch
 from fgrl.agent.config import LEARNER_TASK_FIELDS, AgentConfig, AgentProcess
 from fgrl.agent.learner import Learner, ResumeMismatch
 from fgrl.agent.training import train
-from fgrl.cli import DefaultsHelpFormatter, add_fields, from_args
+from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated.client import FederatedClient
 from fgrl.files import CheckpointError
 from fgrl.rl.config import TD3Config
@@ -42,7 +42,7 @@ class Fields:
 def build_parser() -> tuple[argparse.ArgumentParser, Fields]:
     p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
     process = add_fields(p, AgentProcess)
-    agent = add_fields(p.add_argument_group("training"), AgentConfig)
+    agent = add_fields(p.add_argument_group("training"), AgentConfig, given_only=True)
     p.add_argument(
         "--config",
         type=Path,
@@ -55,9 +55,28 @@ def build_parser() -> tuple[argparse.ArgumentParser, Fields]:
     return p, Fields(process, agent, td3, task)
 
 
-def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig]:
-    """The process's and the learner's configuration from the command line; ValueError
-    (ConfigError) names what is wrong."""
+RESUME_MAY_CHANGE = ("episodes", "device", "threads", "eval_episodes")
+"""What a resumed agent may be given anew: how long it trains, where, and its evaluation at the end."""
+
+
+def resume_conflicts(saved: dict, flags: dict[str, dict]) -> list[str]:
+    """The flags given that differ from what a checkpoint's training recorded (saved: its
+    AgentConfig as a dict; flags: the given flags of the agent's, td3's and task's fields)."""
+    differ = []
+    for part, values in flags.items():
+        recorded = saved if part == "agent" else saved.get(part, {})
+        for name, value in values.items():
+            if part == "agent" and name in RESUME_MAY_CHANGE or name not in recorded:
+                continue
+            kept = tuple(recorded[name]) if isinstance(recorded[name], list) else recorded[name]
+            if kept != value:
+                differ.append(f"{flag(name)} {kept!r} (given {value!r})")
+    return differ
+
+
+def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig, dict[str, dict]]:
+    """The process's and the learner's configuration from the command line, and the learning
+    flags given (for a resume's check); ValueError (ConfigError) names what is wrong."""
     parser, fields = build_parser()
     args = parser.parse_args(argv)
     td3, task = read_learning(args.config) if args.config else (TD3Config(), TaskConfig())
@@ -67,10 +86,26 @@ def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig]:
     )  # fmt: skip
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError("--device cuda, but torch sees no CUDA device")
-    return from_args(AgentProcess, args, fields.process), config
+    flags = {"agent": given(args, fields.agent), "td3": given(args, fields.td3), "task": given(args, fields.task)}
+    return from_args(AgentProcess, args, fields.process), config, flags
 
 
-def _learner(process: AgentProcess, config: AgentConfig) -> tuple[Learner | None, int]:
+def _resume(learner: Learner, flags: dict[str, dict], *, quiet: bool) -> str | None:
+    """Loads the learner's checkpoint; or why not (a flag given that differs from its training)."""
+    saved = torch.load(learner.checkpoint_path, map_location="cpu", weights_only=False).get("config", {})
+    differ = resume_conflicts(saved, flags)
+    if differ:
+        return f"{learner.checkpoint_path} was trained with {', '.join(differ)}: resume it with its own settings"
+    try:
+        learner.load()
+    except ResumeMismatch as exc:
+        return str(exc)
+    if not quiet:
+        print(f"resumed at episode {learner.episode} ({learner.total_steps} steps)", flush=True)
+    return None
+
+
+def _learner(process: AgentProcess, config: AgentConfig, flags: dict[str, dict]) -> tuple[Learner | None, int]:
     """The learner, resumed from its checkpoint where asked; or None and the exit status."""
     env = NavEnv(process.env, robot=process.robot, lcm_url=process.lcm_url, prefix=process.prefix,
                  layout_seed=config.seed, task=config.task)  # fmt: skip
@@ -78,12 +113,8 @@ def _learner(process: AgentProcess, config: AgentConfig) -> tuple[Learner | None
     problem = None
     if process.resume and not process.run_dir:
         problem = "--resume needs --run-dir"
-    elif process.resume:
-        try:
-            if learner.load() and not process.quiet:
-                print(f"resumed at episode {learner.episode} ({learner.total_steps} steps)", flush=True)
-        except ResumeMismatch as exc:
-            problem = str(exc)
+    elif process.resume and learner.checkpoint_path.exists():
+        problem = _resume(learner, flags, quiet=process.quiet)
     elif process.run_dir and learner.checkpoint_path.exists():
         problem = f"{process.run_dir} holds a checkpoint: pass --resume or another --run-dir"
     if problem:
@@ -95,8 +126,8 @@ def _learner(process: AgentProcess, config: AgentConfig) -> tuple[Learner | None
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        process, config = configs(argv)
-        learner, code = _learner(process, config)
+        process, config, flags = configs(argv)
+        learner, code = _learner(process, config, flags)
     except Exception as exc:  # a bad value, an unknown scenario: before anything starts
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 2

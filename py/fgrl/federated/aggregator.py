@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -46,6 +47,18 @@ def global_payload(outcome: RoundOutcome) -> bytes:
     return pack_model(tensors, meta)
 
 
+class ResumeRefused(ValueError):
+    """A checkpoint of an aggregation with other settings than the ones asked to resume it."""
+
+
+def strategy_settings(strategy, agents: list[str]) -> dict:
+    """What a checkpoint records of an aggregation, which a restart must not change: the
+    algorithm, its options and the roster (the number of rounds may grow)."""
+    options = {f.name: getattr(strategy, f.name) for f in dataclasses.fields(strategy)
+               if f.name not in ("history", "global_model")}  # fmt: skip
+    return {"agents": list(agents), **options}
+
+
 class Aggregator:
     def __init__(
         self,
@@ -62,6 +75,7 @@ class Aggregator:
         task=None,
     ) -> None:
         self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
+        self.settings = strategy_settings(strategy, self.agents)
         self.task = task  # the agents' TaskConfig, recorded in global-policy.pt (None: the default)
         self.max_model_norm = max_model_norm
         self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
@@ -96,6 +110,10 @@ class Aggregator:
             self._keep_logged_rounds(0)
             return
         state = torch.load(path, weights_only=False)
+        differ = [f"{k} {v!r} (given {self.settings.get(k)!r})" for k, v in state.get("settings", {}).items()
+                  if self.settings.get(k) != v]  # fmt: skip
+        if differ:
+            raise ResumeRefused(f"{path} was aggregated with {', '.join(differ)}: resume it with its own settings")
         self.round = int(state["round"]) + 1
         self._keep_logged_rounds(int(state["round"]))
         if isinstance(self.strategy, FGRL):
@@ -120,6 +138,7 @@ class Aggregator:
         if not self.run_dir:
             return
         state = {
+            "settings": self.settings,
             "round": round,
             "history": getattr(self.strategy, "history", {}),
             "global_model": getattr(self.strategy, "global_model", None),
@@ -307,17 +326,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fgrl-aggregator: error: --config: {exc}", file=sys.stderr)
         return 2
     options = {n: getattr(args, n) for n in STRATEGY_FIELDS} if args.algo == "fgrl" else {"lam": args.lam}
-    agg = Aggregator(
-        make_strategy(args.algo, **options),
-        agents,
-        rounds=args.rounds,
-        round_timeout_s=args.round_timeout,
-        run_dir=args.run_dir,
-        lcm_url=args.lcm_url,
-        prefix=args.prefix,
-        max_model_norm=args.max_model_norm,
-        task=task,
-    )
+    try:
+        agg = Aggregator(
+            make_strategy(args.algo, **options), agents, rounds=args.rounds, round_timeout_s=args.round_timeout,
+            run_dir=args.run_dir, lcm_url=args.lcm_url, prefix=args.prefix, max_model_norm=args.max_model_norm,
+            task=task,
+        )  # fmt: skip
+    except ResumeRefused as exc:
+        print(f"fgrl-aggregator: error: {exc}", file=sys.stderr)
+        return 2
     try:
         agg.run(quiet=args.quiet)
     except KeyboardInterrupt:
