@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 SHORT_RUN = ["--agents", "2", "--envs", "env1,env2", "--episodes-per-round", "2", "--max-steps", "60"]
 
@@ -337,3 +338,28 @@ def test_a_power_cut_at_any_moment_loses_nothing_and_repeats_nothing(lcm_bus, tm
         assert summary["per_agent"][agent]["episodes"] == len(completed(run_dir, agent)) == 2 * rounds
     assert (run_dir / "config.json").read_bytes() == record
     assert list(run_dir.rglob("*.tmp-*")) == []
+
+
+def test_a_td3_run_cut_and_resumed_is_the_uninterrupted_run(lcm_bus, tmp_path):
+    """Lockstep makes a trajectory reproducible and the checkpoint holds the replay buffer and every
+    random state: a run killed at once mid-training and resumed ends with the same episodes and
+    the same policy, bit for bit, as the same run left alone."""
+    argv = ["--algo", "td3", "--agents", "1", "--envs", "env2", "--seed", "5", "--rounds", "1",
+            "--episodes-per-round", "5", "--max-steps", "200", "--warmup-steps", "300"]  # fmt: skip
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    code, _, err = finish(launcher(lcm_bus, whole, *argv))
+    assert code == 0, err
+    proc = subprocess.Popen([sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(cut), "--lcm-url", lcm_bus,
+                             *argv], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    _power_cut(proc, cut, lambda: len(rows(cut / "agent0" / "episodes.csv")) >= 3, "the third episode")
+    code, _, err = finish(launcher(lcm_bus, cut, "--resume"))
+    assert code == 0, err
+
+    def played(run: Path) -> list[tuple]:
+        return [(r["episode"], r["outcome"], r["steps"], r["return"], r["total_steps"], r["updates"])
+                for r in rows(run / "agent0" / "episodes.csv")]  # fmt: skip
+
+    assert played(cut) == played(whole)
+    a, b = (torch.load(run / "agent0" / "policy.pt", weights_only=True)["actor"] for run in (whole, cut))
+    assert all(torch.equal(a[k], b[k]) for k in a)

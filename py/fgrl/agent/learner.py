@@ -76,6 +76,7 @@ class Learner:
                 "td3": self.td3.state_dict(),
                 "buffer": self.buffer.state_dict(),
                 "rng": self.rng.bit_generator.state,
+                "noise": self._last_noise.tolist(),  # the AR(1) exploration noise goes on across episodes
                 "episode": self.episode,
                 "total_steps": self.total_steps,
                 "rounds_done": self.rounds_done,
@@ -113,6 +114,7 @@ class Learner:
         self.td3.load_state_dict(state["td3"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
+        self._last_noise = np.asarray(state.get("noise", [0.0, 0.0]), dtype=np.float64)
         self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
         self.rounds_done = int(state.get("rounds_done", 0))
         self.global_round = int(state.get("global_round", self.rounds_done))
