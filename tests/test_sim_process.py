@@ -12,7 +12,7 @@ import lcm
 import numpy as np
 import pytest
 from fgrl import paths
-from fgrl.sim.client import ResetRejected, SimClient, SimulatorSilent
+from fgrl.sim.client import ResetRejected, SimClient, SimulatorConflict, SimulatorSilent
 from fgrl.sim.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import MAX_RAYS_PER_BEAM
 from fgrl.transport import channels, msgs
@@ -336,6 +336,58 @@ def test_two_simulators_split_the_robots_of_one_bus(sim_factory, lcm_bus):
     with SimClient("c0", lcm_url=lcm_bus, timeout_s=0.2, retries=2) as nobody:
         with pytest.raises(SimulatorSilent):  # neither serves it, neither answers
             nobody.reset(reset_message(one_robot("c0"), episode_id=78, seed=0))
+
+
+def test_two_simulators_serving_one_prefix_stop_and_say_so_and_split_ones_go_on(sim_factory, lcm_bus):
+    """A simulator that hears another answering the same robots (another run on this bus and
+    prefix) stops, exit 3, naming the prefix (whichever hears the other first; both when they
+    hear each other at once); two that split the robots (--robots) go on."""
+    split = [sim_factory("--robots", "a0", prefix="split"), sim_factory("--robots", "b0", prefix="split")]
+    pair = [sim_factory(prefix="same"), sim_factory(prefix="same")]
+    deadline = time.monotonic() + 30
+    while all(s.alive() for s in pair) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stopped = [s for s in pair if not s.alive()]
+    assert stopped and all(s.popen.returncode == 3 for s in stopped)
+    assert all("another simulator" in open(s.log.name).read() and "serves prefix 'same'" in open(s.log.name).read()
+               for s in stopped)  # fmt: skip
+    heard = {}  # the split pair's heartbeats: each has heard the other several times over
+    bus = lcm.LCM(lcm_bus)
+    bus.subscribe(
+        channels.status("split"),
+        lambda _, d: heard.update(
+            {msgs.sim_status_t.decode(d).instance: heard.get(msgs.sim_status_t.decode(d).instance, 0) + 1}
+        ),
+    )
+    while (len(heard) < 2 or min(heard.values()) < 5) and time.monotonic() < deadline:
+        bus.handle_timeout(100)
+    assert len(heard) == 2 and min(heard.values()) >= 5 and all(s.alive() for s in split)
+
+
+def test_a_client_that_hears_two_simulators_answer_for_its_robot_stops():
+    """A simulator restarted is a new instance; one replaced that speaks again is a second
+    simulator, and the client stops rather than mix two worlds' observations."""
+
+    class NoBus:
+        def subscribe(self, *_):
+            return self
+
+        def set_queue_capacity(self, *_):
+            pass
+
+    def status(instance: int) -> bytes:
+        s = msgs.sim_status_t()
+        s.kind, s.instance, s.robots, s.num_robots = msgs.sim_status_t.HEARTBEAT, instance, ["r0"], 1
+        return s.encode()
+
+    client = SimClient("r0", lc=NoBus())
+    for instance in (11, 11, 22, 22):  # the simulator restarted once
+        client._on_status("fgrl/SIM/STATUS", status(instance))
+    assert client.conflict is None
+    client._on_status("fgrl/SIM/STATUS", status(11))  # the first one was alive all along
+    assert "two simulators answer for robot 'r0' on prefix 'fgrl'" in client.conflict
+    with pytest.raises(SimulatorConflict, match="two simulators"):
+        client._pump(time.monotonic() + 0.1)  # every wait of reset, step and observe goes through it
 
 
 def test_realtime_clock_steps_on_its_own_and_the_deadman_stops_the_robot(sim_factory, lcm_bus):

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "channels.hpp"
 #include "fgrl_msgs/episode_reset_t.hpp"
@@ -100,7 +101,11 @@ SimNode::SimNode(lcm::LCM *lcm, const SimConfig &sim, NodeConfig node)
   scan_msg_.range_max = static_cast<float>(l.range_max);
   scan_msg_.num_ranges = l.beams;
   scan_msg_.ranges.resize(static_cast<size_t>(l.beams));
+  std::random_device entropy;
+  instance_ = static_cast<int64_t>(
+      ((static_cast<uint64_t>(entropy()) << 32) ^ entropy()) >> 1);
   lcm_->subscribe(regex_escape(reset_channel_), &SimNode::on_reset, this);
+  lcm_->subscribe(regex_escape(status_channel_), &SimNode::on_status, this);
   lcm_->subscribe(regex_escape(node_.prefix) + "/[^/]+/CMD",
                   &SimNode::on_command, this);
 }
@@ -177,6 +182,24 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
   publish_status(outcome.accepted ? fgrl_msgs::sim_status_t::RESET_ACCEPTED
                                   : fgrl_msgs::sim_status_t::RESET_REJECTED,
                  msg.episode_id, std::move(robots), outcome.reason);
+}
+
+void SimNode::on_status(const lcm::ReceiveBuffer *rbuf,
+                        const std::string & /*channel*/) {
+  fgrl_msgs::sim_status_t msg;
+  if (msg.decode(rbuf->data, 0, rbuf->data_size) < 0 ||
+      msg.instance == instance_ || msg.instance == 0 || !conflict_.empty())
+    return; // ours, undecodable, or from a simulator before instances existed
+  // Two simulators may share a prefix only when they serve robots apart (a run
+  // split over hosts, --robots); otherwise both would answer one robot.
+  bool overlap = node_.robots.empty() || msg.served.empty();
+  for (const auto &r : msg.served)
+    overlap = overlap || node_.robots.count(r) > 0;
+  if (overlap)
+    conflict_ = "another simulator (instance " + std::to_string(msg.instance) +
+                ") serves prefix '" + node_.prefix +
+                "' on this bus: both would answer the same robots (give each "
+                "run its own --prefix, or split the robots with --robots)";
 }
 
 void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
@@ -294,6 +317,9 @@ void SimNode::publish_status(int8_t kind, int64_t episode_id,
   s.unknown_robot_messages = c.unknown_robot_messages;
   s.expired_worlds = c.expired_worlds;
   s.max_reset_bytes = node_.max_reset_bytes;
+  s.instance = instance_;
+  s.served.assign(node_.robots.begin(), node_.robots.end());
+  s.num_served = static_cast<int32_t>(s.served.size());
   lcm_->publish(status_channel_, &s);
 }
 
@@ -325,6 +351,10 @@ int SimNode::run(const std::atomic<bool> &stop) {
     if (lcm_->handleTimeout(timeout_ms) < 0 && !stop.load()) {
       std::fprintf(stderr, "fgrl-sim: error: the LCM connection failed\n");
       return 1;
+    }
+    if (!conflict_.empty()) {
+      std::fprintf(stderr, "fgrl-sim: error: %s\n", conflict_.c_str());
+      return 3;
     }
     maybe_heartbeat();
     const double now = wall_seconds();

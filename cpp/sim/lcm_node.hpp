@@ -40,6 +40,7 @@ public:
 private:
   void on_reset(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
   void on_command(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
+  void on_status(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
   void publish(const Observation &obs);
   void publish_status(int8_t kind, int64_t episode_id,
                       std::vector<std::string> robots,
@@ -63,6 +64,10 @@ private:
   std::map<std::string, std::string> scan_channels_, odom_channels_;
   std::map<std::string, double> last_warning_s_;
   double next_heartbeat_s_ = 0.0;
+  int64_t instance_ =
+      0; // random, in every status: tells this simulator from another
+  std::string
+      conflict_; // why this simulator must stop: another serves its robots
   double next_expiry_check_s_ = 0.0;
   std::map<std::string, double> last_command_rejection_s_;
 };

@@ -79,7 +79,8 @@ other:
   --help               show this text and exit
   --version            print the version and exit
 
-SIGINT and SIGTERM stop the simulator cleanly (exit status 0).
+SIGINT and SIGTERM stop the simulator cleanly (exit status 0); another simulator
+heard serving the same prefix and robots stops it with an error (exit status 3).
 )";
 
 [[noreturn]] void usage_error(const std::string &what) {

@@ -24,7 +24,7 @@ from fgrl.federated.client import FederatedClient
 from fgrl.files import CheckpointError
 from fgrl.rl.config import TD3Config
 from fgrl.runconfig import read_learning
-from fgrl.sim.client import SimulatorSilent
+from fgrl.sim.client import SimulatorConflict, SimulatorSilent
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
 
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
             simulator_wait_s=process.simulator_wait,
         )  # fmt: skip
-    except SimulatorSilent as exc:
+    except (SimulatorSilent, SimulatorConflict) as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 3
     except CheckpointError as exc:

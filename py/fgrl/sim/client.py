@@ -25,6 +25,11 @@ class SimulatorSilent(RuntimeError):
     """No answer from the simulator (or bridge) within the client's timeout."""
 
 
+class SimulatorConflict(RuntimeError):
+    """Two simulators answer for this robot at once (another run on this bus and prefix): its
+    observations would be a mix of two worlds."""
+
+
 class ResetRejected(RuntimeError):
     """The simulator refused a reset; the message says why."""
 
@@ -89,6 +94,9 @@ class SimClient:
         self._odoms: dict[int, msgs.odometry_t] = {}
         # Bounded: heartbeats keep coming whether anyone reads them or not.
         self._statuses: deque[msgs.sim_status_t] = deque(maxlen=256)
+        # The simulator instance answering for this robot, and those it replaced (a restarted
+        # simulator is a new instance; a replaced one that speaks again is a second simulator).
+        self._instance, self._replaced, self.conflict = 0, set(), None
         self.max_reset_bytes: int | None = None  # what the simulator says its transport carries
         self.decode_errors = 0
         self.seq: int | None = None  # the observation the next command answers
@@ -132,9 +140,25 @@ class SimClient:
         if m is not None:
             self._statuses.append(m)
             self.max_reset_bytes = m.max_reset_bytes or None
+            if m.instance and self.robot in m.robots:
+                self._note_instance(m.instance)
+
+    def _note_instance(self, instance: int) -> None:
+        if instance in self._replaced and self.conflict is None:
+            self.conflict = (
+                f"two simulators answer for robot {self.robot!r} on prefix {self.prefix!r} (instances "
+                f"{self._instance} and {instance}): another run shares this bus and prefix; stopping instead "
+                "of learning from a mix of two worlds"
+            )
+        elif instance != self._instance:
+            if self._instance:
+                self._replaced.add(self._instance)
+            self._instance = instance
 
     def _pump(self, deadline: float) -> bool:
         """Handles messages until one arrives or the deadline passes."""
+        if self.conflict:
+            raise SimulatorConflict(self.conflict)
         left_ms = int((deadline - time.monotonic()) * 1000)
         try:
             return left_ms > 0 and self.lc.handle_timeout(left_ms) > 0
