@@ -900,9 +900,10 @@ def test_a_resumed_run_is_the_run_its_record_says(lcm_bus, tmp_path):
 
 
 def test_two_runs_on_one_bus_never_share_a_prefix(lcm_bus, tmp_path):
-    """Two runs started at once on one bus without naming a prefix take two (the first free of
-    fgrl, fgrl-2, ...), and neither hears the other's robots; a run that names a prefix another
-    run holds is refused before it starts anything."""
+    """Two runs started at once on one bus (one namespace for both, as a machine without one per
+    run) without naming a prefix take two (the first free of fgrl, fgrl-2, ...), and each plays
+    the very episodes it plays alone; a run that names a prefix another run holds is refused
+    before it starts anything."""
     argv = ["--algo", "td3", "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "3",
             "--max-steps", "150"]  # fmt: skip
     runs = {name: tmp_path / name for name in ("a", "b")}
@@ -932,9 +933,16 @@ def test_two_runs_on_one_bus_never_share_a_prefix(lcm_bus, tmp_path):
     assert all(p.returncode == 0 for p in procs.values()), errors
     prefixes = {json.loads((d / "config.json").read_text())["prefix"] for d in runs.values()}
     assert prefixes == {"fgrl", "fgrl-2"}
-    for d in runs.values():  # each run's robot heard its own simulator only: no episode aborted or repeated
-        rows = list(csv.DictReader((d / "agent0" / "episodes.csv").open()))
-        assert [(int(r["episode"]), r["outcome"] != "aborted") for r in rows] == [(0, True), (1, True), (2, True)]
+    alone = launch(lcm_bus, tmp_path / "alone", *argv)  # the same run with the bus to itself
+    assert alone.returncode == 0, alone.stderr
+
+    def played(d):
+        keys = ("episode", "layout", "outcome", "steps", "return", "total_steps", "updates")
+        return [tuple(r[k] for k in keys) for r in csv.DictReader((d / "agent0" / "episodes.csv").open())]
+
+    assert len(played(tmp_path / "alone")) == 3
+    for d in runs.values():  # each run's robot heard its own simulator only
+        assert played(d) == played(tmp_path / "alone")
 
 
 def test_fgrl_agent_resumes_only_with_its_own_settings(sim, lcm_bus, tmp_path, capsys):
