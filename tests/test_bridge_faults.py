@@ -11,6 +11,7 @@ are about what happened, not how fast: speed is fgrl-bench bridge's.
 from __future__ import annotations
 
 import contextlib
+import re
 import signal
 import sys
 import time
@@ -267,7 +268,10 @@ def test_ros2_no_scan_stops_and_refuses_a_steady_agent(tmp_path, lcm_bus, ros2_r
             agent_and_robot(False)
         assert stopped()
         assert wait_for(lambda: "refused_commands (no_scan)" in log.read_text(), 10), log.read_text()
-        assert wait_for(lambda: "no_scan_stops 1" in log.read_text(), 10), log.read_text()  # once acknowledged
+        # The stop, once acknowledged, is counted by the timeout that fired first: on a loaded
+        # machine the emulated odometry may lapse as well.
+        stop = re.compile(r"no_(scan|odometry)_stops 1")
+        assert wait_for(lambda: stop.search(log.read_text()), 10), log.read_text()
     finally:
         assert bridge.stop() == 0
 

@@ -375,14 +375,18 @@ def test_a_client_that_hears_two_simulators_answer_for_its_robot_stops():
         def set_queue_capacity(self, *_):
             pass
 
+    clock = iter(range(1, 10**6))
+
     def status(instance: int) -> bytes:
         s = msgs.sim_status_t()
         s.kind, s.instance, s.robots, s.num_robots = msgs.sim_status_t.HEARTBEAT, instance, ["r0"], 1
+        s.clock, s.utime = "lockstep", next(clock)
         return s.encode()
 
     client = SimClient("r0", lc=NoBus())
-    for instance in (11, 11, 22, 22):  # the simulator restarted once
-        client._on_status("fgrl/SIM/STATUS", status(instance))
+    rng = np.random.default_rng(0)
+    for instance in (11, 11, 11, *rng.integers(1, 2**62, size=300), 22, 22, 22):  # garbage, then a restart
+        client._on_status("fgrl/SIM/STATUS", status(int(instance)))
     assert client.conflict is None
     client._on_status("fgrl/SIM/STATUS", status(11))  # the first one was alive all along
     assert "two simulators answer for robot 'r0' on prefix 'fgrl'" in client.conflict

@@ -187,9 +187,23 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
 void SimNode::on_status(const lcm::ReceiveBuffer *rbuf,
                         const std::string & /*channel*/) {
   fgrl_msgs::sim_status_t msg;
-  if (msg.decode(rbuf->data, 0, rbuf->data_size) < 0 ||
+  if (!sim_status_counts_fit(rbuf->data, static_cast<int>(rbuf->data_size)) ||
+      msg.decode(rbuf->data, 0, rbuf->data_size) < 0 ||
       msg.instance == instance_ || msg.instance == 0 || !conflict_.empty())
     return; // ours, undecodable, or from a simulator before instances existed
+  // Only a simulator's own heartbeats count, several of them, each newer than
+  // the last: a garbled or replayed status proves nothing.
+  if (msg.kind != fgrl_msgs::sim_status_t::HEARTBEAT ||
+      (msg.clock != "lockstep" && msg.clock != "realtime"))
+    return;
+  auto &seen = foreign_heartbeats_[msg.instance];
+  if (msg.utime <= seen.second)
+    return;
+  seen = {seen.first + 1, msg.utime};
+  if (foreign_heartbeats_.size() > 256)
+    foreign_heartbeats_.clear(); // a flood of made-up instances: start over
+  if (seen.first < 3)
+    return;
   // Two simulators may share a prefix only when they serve robots apart (a run
   // split over hosts, --robots); otherwise both would answer one robot.
   bool overlap = node_.robots.empty() || msg.served.empty();

@@ -68,6 +68,8 @@ private:
       0; // random, in every status: tells this simulator from another
   std::string
       conflict_; // why this simulator must stop: another serves its robots
+  // Another instance's heartbeats: how many, and the newest one's utime.
+  std::map<int64_t, std::pair<int, int64_t>> foreign_heartbeats_;
   double next_expiry_check_s_ = 0.0;
   std::map<std::string, double> last_command_rejection_s_;
 };

@@ -81,6 +81,24 @@ bool velocity_command_counts_fit(const void *data, int size) {
          c.skip(robot_len) && c.skip(8 + 4 + 2 * 8);
 }
 
+bool sim_status_counts_fit(const void *data, int size) {
+  Cursor c(data, size);
+  auto strings = [&c](int32_t n) {
+    for (int32_t i = 0; i < n; ++i) {
+      int32_t len = 0;
+      if (!c.read_i32(&len) || len < 1 || !c.skip(len))
+        return false;
+    }
+    return true;
+  };
+  int32_t robots = 0, served = 0;
+  // hash, utime, kind, episode_id; robots; reason and clock; num_worlds and
+  // ten counters; instance; served
+  return c.skip(8 + 8 + 1 + 8) && c.read_i32(&robots) && robots >= 0 &&
+         strings(robots) && strings(2) && c.skip(4 + 10 * 8 + 8) &&
+         c.read_i32(&served) && served >= 0 && strings(served);
+}
+
 std::string episode_reset_string_problem(const void *data, int size) {
   Cursor c(data, size);
   int32_t obstacles = 0;

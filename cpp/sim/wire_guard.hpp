@@ -19,6 +19,10 @@ bool episode_reset_counts_fit(const void *data, int size);
 // bytes).
 bool velocity_command_counts_fit(const void *data, int size);
 
+// The same for an encoded fgrl_msgs.sim_status_t (another simulator's, heard on
+// the status channel).
+bool sim_status_counts_fit(const void *data, int size);
+
 // lcm-gen's string decoder takes length - 1 bytes and never looks at the last
 // one, so a string without its terminating NUL loses its last character
 // ("badbotX" of length 7 becomes "badbot") and one with a NUL inside is cut

@@ -102,7 +102,7 @@ def add_fields(
         default = getattr(base, f.name)
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         text = docs.get(f.name, "").replace("%", "%%")
-        if given_only:
+        if given_only and "(default:" not in text:
             text += f" (default: {shown})" if shown not in (None, "") else ""
         parser.add_argument(
             flag(f.name),

@@ -25,6 +25,11 @@ class SimulatorSilent(RuntimeError):
     """No answer from the simulator (or bridge) within the client's timeout."""
 
 
+ESTABLISHED = 3
+"""Statuses of one simulator instance naming a robot before the client counts that instance
+(a real simulator says one every heartbeat; garbage or a forged status is not repeated)."""
+
+
 class SimulatorConflict(RuntimeError):
     """Two simulators answer for this robot at once (another run on this bus and prefix): its
     observations would be a mix of two worlds."""
@@ -97,6 +102,7 @@ class SimClient:
         # The simulator instance answering for this robot, and those it replaced (a restarted
         # simulator is a new instance; a replaced one that speaks again is a second simulator).
         self._instance, self._replaced, self.conflict = 0, set(), None
+        self._heard: dict[int, tuple[int, int]] = {}  # statuses naming this robot by instance: count, newest utime
         self.max_reset_bytes: int | None = None  # what the simulator says its transport carries
         self.decode_errors = 0
         self.seq: int | None = None  # the observation the next command answers
@@ -140,10 +146,21 @@ class SimClient:
         if m is not None:
             self._statuses.append(m)
             self.max_reset_bytes = m.max_reset_bytes or None
-            if m.instance and self.robot in m.robots:
-                self._note_instance(m.instance)
+            if m.instance and self.robot in m.robots and m.clock in ("lockstep", "realtime"):
+                self._note_instance(m.instance, m.utime)
 
-    def _note_instance(self, instance: int) -> None:
+    def _note_instance(self, instance: int, utime: int) -> None:
+        heard, newest = self._heard.get(instance, (0, -1))
+        if utime <= newest:  # replayed or out of order: proves nothing
+            return
+        heard += 1
+        self._heard[instance] = (heard, utime)
+        if heard < ESTABLISHED:  # a message or two prove nothing: garbage, a forged status
+            if len(self._heard) > 256:
+                self._heard = {i: h for i, h in self._heard.items() if h[0] >= ESTABLISHED}
+            return
+        if instance == self._instance:
+            return
         if instance in self._replaced and self.conflict is None:
             self.conflict = (
                 f"two simulators answer for robot {self.robot!r} on prefix {self.prefix!r} (instances "
