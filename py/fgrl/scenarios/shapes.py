@@ -60,6 +60,19 @@ def hexagonal_prism() -> trimesh.Trimesh:
     return _extrude(_regular(6), 0.8)
 
 
+def pentagonal_prism() -> trimesh.Trimesh:
+    return _extrude(_regular(5, phase=math.pi / 2), 0.8)
+
+
+def octagonal_prism() -> trimesh.Trimesh:
+    return _extrude(_regular(8, phase=math.pi / 8), 0.8)
+
+
+def elliptic_cylinder() -> trimesh.Trimesh:
+    """A unit disc of 24 sides; drawn with length and width apart, an ellipse."""
+    return _extrude(_regular(24), 0.8)
+
+
 def l_wall() -> trimesh.Trimesh:
     t = 0.3  # arm thickness, as a fraction of the bounding box
     return _extrude([(0, 0), (1, 0), (1, t), (t, t), (t, 1), (0, 1)], 1.0)
@@ -68,6 +81,17 @@ def l_wall() -> trimesh.Trimesh:
 def u_wall() -> trimesh.Trimesh:
     t = 0.25
     return _extrude([(0, 0), (1, 0), (1, 1), (1 - t, 1), (1 - t, t), (t, t), (t, 1), (0, 1)], 1.0)
+
+
+def dead_end() -> trimesh.Trimesh:
+    """A corridor closed at one end, 1 x 1 in its box: walls of a tenth, open along +x."""
+    t = 0.1
+    return _extrude([(0, 0), (1, 0), (1, t), (t, t), (t, 1 - t), (1, 1 - t), (1, 1), (0, 1)], 1.0)
+
+
+def doorway_wall() -> trimesh.Trimesh:
+    """A partition 1 long with a door of 0.4 in its middle: two slabs, 2 m tall."""
+    return trimesh.util.concatenate([_box(0.3, 0.04, 2.0, -0.35), _box(0.3, 0.04, 2.0, 0.35)])
 
 
 def cross() -> trimesh.Trimesh:
@@ -130,8 +154,13 @@ BUILTIN = {
     "box": box,
     "triangular_prism": triangular_prism,
     "hexagonal_prism": hexagonal_prism,
+    "pentagonal_prism": pentagonal_prism,
+    "octagonal_prism": octagonal_prism,
+    "elliptic_cylinder": elliptic_cylinder,
     "l_wall": l_wall,
     "u_wall": u_wall,
+    "dead_end": dead_end,
+    "doorway_wall": doorway_wall,
     "cross": cross,
     "t_block": t_block,
     "star": star,
