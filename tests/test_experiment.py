@@ -234,3 +234,27 @@ def test_success_by_detour_pools_the_seeds_by_each_episodes_class(tmp_path):
     detour_lines(tmp_path, envs=("env4",))
     again = json.loads((tmp_path / "seed-1" / "detours.json").read_text())
     assert again["layout_seed"] == 10_001 and len(again["ratios"]["env4"]) == 4 and min(again["ratios"]["env4"]) >= 1
+
+
+def test_an_experiment_on_the_concave_set_trains_and_reports_its_own_scenarios(tmp_path):
+    from fgrl.experiment.paper import plan
+    from fgrl.experiment.report import write_report
+
+    trainings = plan(1, "concave")
+    assert [t.name for t in trainings] == ["td3-env1", "td3-env2", "td3-env3", "td3-concave-walls", "fedavg", "fgrl"]
+    assert trainings[-1].envs == ("env1", "env2", "env3", "concave-walls")
+    scenarios = ("env1", "env2", "env3", "concave-walls", "concave-crosses", "concave-bays")
+    result = {"success_rate": 0.5, "collision_rate": 0.5, "timeout_rate": 0.0, "avg_success_steps": 200,
+              "outcomes": "sc"}  # fmt: skip
+    (tmp_path / "seed-0").mkdir()
+    (tmp_path / "seed-0" / "eval.json").write_text(json.dumps({t.label: dict.fromkeys(scenarios, result)
+                                                               for t in trainings}))  # fmt: skip
+    (tmp_path / "experiment.json").write_text(json.dumps({"scenarios": "concave", "eval_episodes": 2}))
+    write_report(tmp_path, trainings)
+    report = (tmp_path / "report.md").read_text()
+    assert "Scenario set: concave" in report
+    assert "## Table 3: concave-crosses (unfamiliar)" in report and "## Table 4: concave-bays (unfamiliar)" in report
+    assert "| TD3-concave-walls | 50 ± 0% |" in report
+    assert "paper (success / steps)" not in report  # the paper's figures belong to its own set
+    assert "- concave-bays: FGRL 50%, FL-TD3 50%, best TD3 50%" in report
+    assert (tmp_path / "figure9.png").read_bytes()[:4] == b"\x89PNG"

@@ -11,13 +11,15 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
-from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, load_scenario, resolve, shapes
+from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, load_scenario, resolve, scenario_sets, shapes
 from fgrl.scenarios.cli import main as scenario_cli
 from fgrl.sim.world import Circle
 from fgrl.transport import msgs
 from scipy import ndimage
 
-ENVS = ["env1", "env2", "env3", "env4", "env5", "env6"]
+CONVEX = ["env1", "env2", "env3", "env4", "env5", "env6"]
+CONCAVE = ["env1", "env2", "env3", "concave-walls", "concave-crosses", "concave-bays"]
+ENVS = sorted(set(CONVEX + CONCAVE))
 LAYOUTS_PER_ENV = 200
 
 
@@ -66,7 +68,7 @@ def env_layouts(request):
 def test_six_scenarios_are_shipped():
     assert builtin_names() == ENVS
     for name in ENVS:
-        assert resolve(name).familiar == (name in ENVS[:4])
+        assert resolve(name).familiar == (name in CONVEX[:4] + CONCAVE[:4])
 
 
 def test_layouts_are_deterministic_and_new_every_episode():
@@ -187,20 +189,54 @@ def test_scaled_section_is_the_section_of_the_scaled_mesh(name):
     assert direct.symmetric_difference(ours).area < 1e-9
 
 
-def test_unfamiliar_environments_use_no_familiar_shape():
-    familiar_kinds = set().union(*(resolve(n).kinds for n in ENVS[:4]))
-    familiar_sources = {g.source for n in ENVS[:4] for g in resolve(n).obstacles}
-    for name in ("env5", "env6"):
+@pytest.mark.parametrize("group", ["convex", "concave"])
+def test_unfamiliar_environments_use_no_familiar_shape(group):
+    chosen = scenario_sets()[group]
+    assert len(chosen.familiar) == 4 and len(chosen.unfamiliar) == 2
+    familiar_kinds = set().union(*(resolve(n).kinds for n in chosen.familiar))
+    familiar_sources = {g.source for n in chosen.familiar for g in resolve(n).obstacles}
+    for name in chosen.unfamiliar:
         s = resolve(name)
         assert not (s.kinds & familiar_kinds), name
         assert not ({g.source for g in s.obstacles} & familiar_sources), name
+
+
+def _concave_pieces(name: str) -> list[str]:
+    """The kinds of a scenario whose section at the LiDAR's height has a piece with a concave outline."""
+    return [g.kind for g in resolve(name).obstacles for p in g.footprint.pieces
+            if shapely.Polygon(p).convex_hull.area - shapely.Polygon(p).area > 1e-6]  # fmt: skip
+
+
+def test_the_paper_set_is_convex_and_the_concave_set_is_not():
+    assert scenario_sets()["convex"].scenarios == tuple(CONVEX)
+    assert scenario_sets()["concave"].scenarios == tuple(CONCAVE)
+    for name in CONVEX:
+        assert _concave_pieces(name) == [], name
+    for name in CONCAVE[3:]:
+        assert _concave_pieces(name), name
+    assert set(_concave_pieces("concave-bays")) == {"bay", "dead_end"}  # the doorway's slabs are convex
+
+
+def test_a_list_of_scenarios_takes_sets_names_and_files(tmp_path):
+    from fgrl.scenarios import expand
+
+    assert expand("convex", trained=True) == ["env1", "env2", "env3", "env4"]
+    assert expand("convex", trained=False) == CONVEX
+    assert expand("concave", trained=True) == CONCAVE[:4]
+    mine = tmp_path / "mine.toml"
+    mine.write_text(GOOD)
+    assert expand(f" env5, concave ,{mine}", trained=True) == ["env5", *CONCAVE[:4], str(mine)]
+    for bad, said in (("env9", "neither a shipped scenario"), (" , ", "names no scenario"), ("convex,nope", "nope")):
+        with pytest.raises(ScenarioError, match=said):
+            expand(bad, trained=False)
 
 
 def test_concave_footprints_go_as_loops_convex_as_polygons():
     from fgrl.sim.world import ClosedLoop, ConvexPolygon
 
     for layout in (
-        LayoutGenerator(resolve("env4"), seed=2).layout(0),
+        LayoutGenerator(resolve("concave-walls"), seed=2).layout(0),
+        LayoutGenerator(resolve("concave-crosses"), seed=2).layout(0),
         LayoutGenerator(resolve("env5"), seed=2).layout(0),
     ):
         for o in layout.obstacles:
@@ -363,7 +399,7 @@ def test_no_way_at_the_clearance_is_an_infinite_detour():
 def test_every_generated_layout_has_a_finite_detour_at_its_clearance():
     from fgrl.scenarios.detour import detour_ratio
 
-    for name in ("env4", "env6"):
+    for name in ("env4", "env6", "concave-bays"):
         s = resolve(name)
         gen = LayoutGenerator(s, seed=3)
         # The grid differs from the generator's exact check by its 3% and half a cell.

@@ -31,12 +31,10 @@ from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.run.processes import start_sim
-from fgrl.scenarios import ScenarioError, resolve
+from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
 from fgrl.transport.buslock import PrefixTaken, claim
 from fgrl.transport.netns import private_network_or_default
-
-DEFAULT_ENVS = "env1,env2,env3,env4,env5,env6"
 
 
 def find_policy(path: Path) -> Path:
@@ -81,7 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fgrl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="policy files or run directories")
-    p.add_argument("--envs", default=DEFAULT_ENVS, help=f"environments (default: {DEFAULT_ENVS})")
+    p.add_argument("--envs", default=DEFAULT_SET,
+                   help="scenarios, comma-separated: shipped names, files, or a set, all of its scenarios "
+                        f"(fgrl-scenario list; default: {DEFAULT_SET}, env1-env6)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=100, help="episodes per model and environment (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="layout seed; the same for every model (default: 0)")
     p.add_argument("--worlds", type=int, default=16, help="episodes run at once (default: 16)")
@@ -98,10 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or args.worlds < 1:
         print("fgrl-eval: error: --episodes and --worlds must be >= 1", file=sys.stderr)
         return 2
-    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
     try:
-        for e in envs:
-            resolve(e)
+        envs = expand(args.envs, trained=False)
         paths = [find_policy(m) for m in args.models]
         policies, taken = {}, set()
         for path in paths:

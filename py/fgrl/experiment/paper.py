@@ -1,8 +1,9 @@
 """fgrl-experiment paper: the paper's section 4, as one resumable command.
 
-For every seed: TD3 alone in each of env1-env4 (four models), FL-TD3 (fedavg) and FGRL
-with four agents in env1-env4; as soon as a seed's six trainings are done, its models are
-evaluated greedily in env1-env6 on the same episodes (fgrl-eval), and DIR/report.md gets Tables 2-4 (mean and standard
+For every seed: TD3 alone in each familiar scenario of the set (--scenarios; the paper's
+convex set: env1-env4, four models), FL-TD3 (fedavg) and FGRL with an agent in each; as soon
+as a seed's six trainings are done, its models are evaluated greedily in every scenario of
+the set (env1-env6) on the same episodes (fgrl-eval), and DIR/report.md gets Tables 2-4 (mean and standard
 deviation over seeds, beside the paper's figures), Figure 6 (training curves, mean and
 standard deviation over seeds) and Figures 7-9 (bar charts).
 
@@ -36,6 +37,7 @@ from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
 from fgrl.rl.config import TD3Config
 from fgrl.run.processes import Child
+from fgrl.scenarios import DEFAULT_SET, scenario_sets
 from fgrl.task.config import EVAL_LAYOUT_SEED, TaskConfig
 from fgrl.transport.netns import NamespaceUnavailable, private_network
 
@@ -63,12 +65,15 @@ class Training:
         return {"fgrl": "FGRL", "fedavg": "FL-TD3"}.get(self.algo, f"TD3-{self.envs[0]}")
 
 
-def plan(seeds: int) -> list[Training]:
+def plan(seeds: int, scenarios: str = DEFAULT_SET) -> list[Training]:
+    """Every training of the experiment, seed by seed: TD3 alone in each familiar scenario of the
+    set, then FL-TD3 and FGRL with one agent in each."""
+    familiar = scenario_sets()[scenarios].familiar
     out = []
     for s in range(seeds):
-        out += [Training(s, f"td3-env{k}", "td3", (f"env{k}",)) for k in range(1, 5)]
-        out += [Training(s, "fedavg", "fedavg", ("env1", "env2", "env3", "env4"))]
-        out += [Training(s, "fgrl", "fgrl", ("env1", "env2", "env3", "env4"))]
+        out += [Training(s, f"td3-{env}", "td3", (env,)) for env in familiar]
+        out += [Training(s, "fedavg", "fedavg", familiar)]
+        out += [Training(s, "fgrl", "fgrl", familiar)]
     return out
 
 
@@ -188,6 +193,7 @@ def _start(t: Training, out: Path, args) -> Child:
 
 
 def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> list[str]:
+    todo_all = plan(args.seeds, args.scenarios)
     pending, failures = list(todo), []
     while pending or running:
         busy = sum(t.agents for t, _ in running)
@@ -209,7 +215,7 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
                 print(f"{'finished' if ok else 'FAILED  '} seed {t.seed} {t.name} (exit {code})", flush=True)
                 if not ok:
                     failures.append(f"seed {t.seed} {t.name}: exit {code}, see {t.run_dir(out)}/launch.log")
-                elif on_seed_done and all(finished(u, out) for u in plan(args.seeds) if u.seed == t.seed):
+                elif on_seed_done and all(finished(u, out) for u in todo_all if u.seed == t.seed):
                     on_seed_done(t.seed)
     return failures
 
@@ -229,18 +235,21 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             shutil.copyfile(t.model(out), p)
             paths.append(str(p))
         argv = [sys.executable, "-m", "fgrl.evaluation.cli", *paths, "--episodes", str(args.eval_episodes),
-                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(target), "--quiet"]  # fmt: skip
+                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(target), "--quiet",
+                "--envs", args.scenarios]  # fmt: skip
         if args.max_steps:
             argv += ["--max-steps", str(args.max_steps)]
-        print(f"evaluating seed {seed}: {len(paths)} models in env1-env6", flush=True)
+        scenarios = ", ".join(scenario_sets()[args.scenarios].scenarios)
+        print(f"evaluating seed {seed}: {len(paths)} models in {scenarios}", flush=True)
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
         atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(out), indent=2) + "\n")
 
 
-TRAINING_SETTINGS = {"rounds": 40, "episodes_per_round": 10, "max_steps": None, "eval_episodes": 100,
-                     "learning": {}, "lam": FGRL.lam}  # fmt: skip
+TRAINING_SETTINGS = {"scenarios": DEFAULT_SET, "rounds": 40, "episodes_per_round": 10, "max_steps": None,
+                     "eval_episodes": 100, "learning": {}, "lam": FGRL.lam}  # fmt: skip
 """What makes an experiment's trainings and evaluations, with the defaults (the paper's). A record
-from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9).
+from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9, the
+scenarios the convex names).
 learning: the TD3 and task settings given (fgrl-launch's learning flags), by field."""
 
 LEARNING_TASK_FIELDS = tuple(f for f in LEARNER_TASK_FIELDS if f != "max_steps")  # --max-steps is the experiment's
@@ -291,6 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="agents at once (default: the cores)")
     # The settings that shape the trainings have no default here (None): a resumed experiment takes
     # its own from experiment.json, a new one the paper's (TRAINING_SETTINGS).
+    q.add_argument("--scenarios", choices=sorted(scenario_sets()),
+                   help="the scenario set: TD3 alone in each familiar one, FL-TD3 and FGRL with an agent in "
+                   f"each, every model evaluated in all (fgrl-scenario list; default: {DEFAULT_SET}, the "
+                   "paper's)")  # fmt: skip
     q.add_argument("--rounds", type=int, help="M (default: the paper's 40)")
     q.add_argument("--episodes-per-round", type=int, help="E (default: the paper's 10)")
     q.add_argument("--max-steps", type=int, help="episode step limit (default: the task's 1000)")
@@ -306,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
     add_fields(q.add_argument_group(learning), TD3Config, given_only=True)
     q.epilog = (
-        "An experiment resumed keeps the settings it was started with (--rounds, --episodes-per-round, "
+        "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
         "--max-steps, --eval-episodes, the learning flags, --lam; DIR/experiment.json): leave them out to go on, "
         "one given that differs is refused."
     )
@@ -347,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     kept = ("experiment", "seeds", "out", "jobs", *TRAINING_SETTINGS)
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k in kept}
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
-    trainings = plan(args.seeds)
+    trainings = plan(args.seeds, args.scenarios)
     failures: list[str] = []
 
     def evaluate_and_report(seed: int) -> None:

@@ -19,21 +19,38 @@ from scipy.stats import binomtest  # noqa: E402
 from fgrl.federated.strategy import FGRL  # noqa: E402
 from fgrl.files import atomic_write_text  # noqa: E402
 from fgrl.run.plots import read_episodes  # noqa: E402
-from fgrl.scenarios import LayoutGenerator, resolve
+from fgrl.scenarios import DEFAULT_SET, LayoutGenerator, ScenarioSet, resolve, scenario_sets
 from fgrl.scenarios.detour import DETOUR_BINS, METHOD, bin_label, detour_bin, detour_ratio, success_by_class
 
-FAMILIAR = ("env1", "env2", "env3", "env4")
-# The paper's figures (docs/contract.md): success [%] and average successful steps.
+# The paper's figures (docs/contract.md): success [%] and average successful steps, in its own
+# (convex) setting; another set's tables have no paper column.
 PAPER = {
     "TD3": {"familiar": "94-96% / 444-482", "env5": "0-92% / 505-523", "env6": "0-14%"},
     "FL-TD3": {"familiar": "99-100% / 439-447", "env5": "96% / 404", "env6": "31%"},
     "FGRL": {"familiar": "100% / 430-440", "env5": "100% / 349", "env6": "79%"},
 }
-ORDER = ["TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"]
+PAPER_SET = "convex"
 
 
 def _family(label: str) -> str:
     return "TD3" if label.startswith("TD3") else label
+
+
+def ordered(labels) -> list[str]:
+    """The models as the tables list them: the TD3 ones in the order given (the set's), then
+    FL-TD3, then FGRL."""
+    rank = {"TD3": 0, "FL-TD3": 1, "FGRL": 2}
+    return sorted(dict.fromkeys(labels), key=lambda m: rank.get(_family(m), 3))
+
+
+def experiment_set(out: Path) -> ScenarioSet:
+    """The scenario set the experiment in `out` trains and evaluates on (experiment.json's
+    scenarios; a record from before sets ran on the convex names)."""
+    try:
+        name = json.loads((out / "experiment.json").read_text()).get("scenarios", DEFAULT_SET)
+    except (OSError, ValueError):
+        name = DEFAULT_SET
+    return scenario_sets()[name]
 
 
 def load_evaluations(out: Path) -> dict[str, dict[str, list[dict]]]:
@@ -60,22 +77,25 @@ def _fmt(stat, pct: bool) -> str:
     return f"{m:.0f} ± {s:.0f}%" if pct else f"{m:.0f} ± {s:.0f}"
 
 
-def table(evals, envs: tuple[str, ...], paper_key: str) -> str:
-    head = "| model | " + " | ".join(f"{e} success | {e} steps" for e in envs) + " | paper (success / steps) |"
-    lines = [head, "|" + "---|" * (2 * len(envs) + 2)]
-    for label in [m for m in ORDER if m in evals]:
+def table(evals, envs: tuple[str, ...], paper_key: str | None) -> str:
+    """Success and steps per model; with the paper's figure for its key (None: no paper column)."""
+    paper = " paper (success / steps) |" if paper_key else ""
+    head = "| model | " + " | ".join(f"{e} success | {e} steps" for e in envs) + " |" + paper
+    lines = [head, "|" + "---|" * (2 * len(envs) + 1 + bool(paper_key))]
+    for label in ordered(evals):
         cells = []
         for e in envs:
             rs = evals[label].get(e, [])
             cells += [_fmt(_stat(rs, "success_rate", 100), True), _fmt(_stat(rs, "avg_success_steps"), False)]
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {PAPER[_family(label)][paper_key]} |")
+        figure = f" {PAPER[_family(label)][paper_key]} |" if paper_key else ""
+        lines.append(f"| {label} | " + " | ".join(cells) + " |" + figure)
     return "\n".join(lines)
 
 
 def failures_table(evals, envs: tuple[str, ...]) -> str:
     """How the episodes that did not succeed ended: collision % / timeout %, means over seeds."""
     lines = ["| model | " + " | ".join(envs) + " |", "|" + "---|" * (len(envs) + 1)]
-    for label in [m for m in ORDER if m in evals]:
+    for label in ordered(evals):
         cells = []
         for e in envs:
             rs = evals[label].get(e, [])
@@ -102,7 +122,7 @@ def training_figure(out: Path, trainings, path: Path) -> None:
             n = min(len(c) for c in curves)
             by_name.setdefault(t.label, []).append(np.mean([c[:n] for c in curves], axis=0))
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    for label in [m for m in ORDER if m in by_name]:
+    for label in ordered(by_name):
         runs = by_name[label]
         n = min(len(r) for r in runs)
         a = np.array([r[:n] for r in runs])
@@ -123,7 +143,7 @@ def training_figure(out: Path, trainings, path: Path) -> None:
 
 def bars(evals, envs: tuple[str, ...], path: Path, title: str) -> None:
     """Figures 7-9: success rate and average successful steps per model, mean over seeds with std."""
-    labels = [m for m in ORDER if m in evals]
+    labels = ordered(evals)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=110)
     width = 0.8 / max(len(envs), 1)
     for j, (key, scale, name) in enumerate((("success_rate", 100, "success rate [%]"),
@@ -143,10 +163,11 @@ def bars(evals, envs: tuple[str, ...], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def ordering(evals) -> list[str]:
-    """Whether the paper's ordering (FGRL > FL-TD3 > every TD3 model) holds in env5 and env6."""
+def ordering(evals, envs: tuple[str, ...]) -> list[str]:
+    """Whether the paper's ordering (FGRL > FL-TD3 > every TD3 model) holds in each of envs (the
+    unfamiliar scenarios)."""
     lines = []
-    for env in ("env5", "env6"):
+    for env in envs:
         mean = {m: (_stat(evals[m].get(env, []), "success_rate", 100) or (float("nan"), 0))[0] for m in evals}
         td3 = max((v for m, v in mean.items() if m.startswith("TD3")), default=float("nan"))
         fgrl, fl = mean.get("FGRL", float("nan")), mean.get("FL-TD3", float("nan"))
@@ -175,7 +196,7 @@ def sign_test_p(a_only: int, b_only: int) -> float:
     return 1.0 if n == 0 else float(binomtest(a_only, n, 0.5).pvalue)
 
 
-def paired_lines(out: Path, envs: tuple[str, ...] = ("env5", "env6")) -> list[str]:
+def paired_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
     """FGRL against FL-TD3 and every TD3 model, and FL-TD3 against every TD3 model, on the
     very same episodes, pooled over the seeds whose eval.json has every episode's outcome."""
     seeds = []
@@ -184,7 +205,7 @@ def paired_lines(out: Path, envs: tuple[str, ...] = ("env5", "env6")) -> list[st
             seeds.append(json.loads(path.read_text()))
         except (OSError, ValueError):
             continue
-    td3 = [m for m in ORDER if m.startswith("TD3")]
+    td3 = [m for m in ordered(m for e in seeds for m in e) if m.startswith("TD3")]
     pairs = [("FGRL", "FL-TD3"), *(("FGRL", t) for t in td3), *(("FL-TD3", t) for t in td3)]
     rows = []
     for env in envs:
@@ -237,7 +258,7 @@ def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[s
     return {env: ratios[env][:episodes] for env in envs}
 
 
-def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6")) -> list[str]:
+def detour_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
     """Each model's success by how far the episode's shortest way to the goal is from the straight
     line (fgrl-scenario detours), pooled over the seeds whose eval.json has every outcome."""
 
@@ -269,7 +290,7 @@ def detour_lines(out: Path, envs: tuple[str, ...] = (*FAMILIAR, "env5", "env6"))
              "radius + collision distance from everything (0.7 m), over the straight distance (`fgrl-scenario "
              "detours`: 1 is a free straight line). Success % of each model in each class, pooled over the seeds; "
              "the header gives the episodes in the class.", ""]  # fmt: skip
-    models = [m for m in ORDER if any((m, e, k) in won for e in envs for k in classes)]
+    models = ordered(m for m, _, _ in won)
     detour_figure(won, layouts, models, envs, out / "figure-detours.png")
     parts += ["![Success by detour](figure-detours.png)", ""]
     for env in envs:
@@ -379,6 +400,33 @@ def _lidar_models(out: Path) -> list[int]:
     return sorted(found)
 
 
+def result_lines(out: Path, evals, group: ScenarioSet) -> list[str]:
+    """Tables 2-4 and Figures 7-9 as the paper has them, for a set's familiar scenarios and each
+    of its unfamiliar ones; the paper's column only in the paper's own set."""
+    paper = group.name == PAPER_SET
+    parts = [
+        f"Scenario set: {group.name} ({', '.join(group.scenarios)}): {group.description}",
+        "",
+        "## Table 2: familiar environments",
+        "",
+        table(evals, group.familiar, "familiar" if paper else None),
+        "",
+    ]
+    for k, env in enumerate(group.unfamiliar):
+        parts += [f"## Table {3 + k}: {env} (unfamiliar)", "", table(evals, (env,), env if paper else None), ""]
+    parts += ["## The paper's ordering", "", *ordering(evals, group.unfamiliar), "",
+              "## How the other episodes ended", "",
+              "Collision % / timeout % (means over seeds; success is the rest).", "",
+              failures_table(evals, group.scenarios), "", *paired_lines(out, group.unfamiliar),
+              *detour_lines(out, group.scenarios), *growth_lines(out)]  # fmt: skip
+    bars(evals, group.familiar, out / "figure7.png", "Figure 7: familiar environments")
+    figures = ["![Figure 7](figure7.png)"]
+    for k, env in enumerate(group.unfamiliar):
+        bars(evals, (env,), out / f"figure{8 + k}.png", f"Figure {8 + k}: {env}")
+        figures.append(f"![Figure {8 + k}](figure{8 + k}.png)")
+    return parts + figures + [""]
+
+
 def write_report(out: Path, trainings) -> None:
     evals = load_evaluations(out)
     seeds = sorted({t.seed for t in trainings})
@@ -408,18 +456,7 @@ def write_report(out: Path, trainings) -> None:
     if not evals:
         parts.append("No evaluation yet.")
     else:
-        parts += ["## Table 2: familiar environments", "", table(evals, FAMILIAR, "familiar"), "",
-                  "## Table 3: env5 (unfamiliar)", "", table(evals, ("env5",), "env5"), "",
-                  "## Table 4: env6 (unfamiliar factory)", "", table(evals, ("env6",), "env6"), "",
-                  "## The paper's ordering", "", *ordering(evals), "",
-                  "## How the other episodes ended", "",
-                  "Collision % / timeout % (means over seeds; success is the rest).", "",
-                  failures_table(evals, (*FAMILIAR, "env5", "env6")), "", *paired_lines(out), *detour_lines(out),
-                  *growth_lines(out)]  # fmt: skip
-        bars(evals, FAMILIAR, out / "figure7.png", "Figure 7: familiar environments")
-        bars(evals, ("env5",), out / "figure8.png", "Figure 8: env5")
-        bars(evals, ("env6",), out / "figure9.png", "Figure 9: env6")
-        parts += ["![Figure 7](figure7.png)", "![Figure 8](figure8.png)", "![Figure 9](figure9.png)", ""]
+        parts += result_lines(out, evals, experiment_set(out))
     training_figure(out, trainings, out / "figure6.png")
     parts += ["## Figure 6: training", "", "![Figure 6](figure6.png)", ""]
     atomic_write_text(out / "report.md", "\n".join(parts))

@@ -10,6 +10,7 @@ from typing import Literal
 from fgrl.agent.config import AgentConfig, AgentProcess
 from fgrl.cli import ConfigError, check_bounds
 from fgrl.federated.strategy import FGRL, options_problem
+from fgrl.scenarios import DEFAULT_SET
 from fgrl.transport.channels import DEFAULT_PREFIX
 
 
@@ -21,8 +22,9 @@ class LaunchConfig:
     """Training algorithm: growth-weighted aggregation, FL-TD3's plain average, or agents alone."""
     agents: int = 4
     """Number of agents K."""
-    envs: str = "env1,env2,env3,env4"
-    """Scenarios; agent k gets env k (cycling)."""
+    envs: str = DEFAULT_SET
+    """Scenarios, comma-separated: shipped names, files, or a set (its familiar scenarios:
+    convex is env1-env4); agent k gets the k-th (cycling)."""
     rounds: int = 40
     """M: aggregation rounds (each agent trains M x E episodes)."""
     episodes_per_round: int = AgentProcess.episodes_per_round

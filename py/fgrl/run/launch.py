@@ -29,7 +29,7 @@ from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
 from fgrl.run.resume import MAY_CHANGE, record_of, recorded_settings
 from fgrl.runconfig import RunConfigError
-from fgrl.scenarios import ScenarioError, resolve
+from fgrl.scenarios import ScenarioError, expand
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
 from fgrl.transport.buslock import PrefixTaken, claim
@@ -111,11 +111,9 @@ def arguments_problem(args) -> str | None:
     except ConfigError as exc:
         return str(exc)
     try:
-        for e in args.envs:
-            resolve(e)  # bad scenarios fail here, before any process starts
         if args.auth_key:
             load_key(args.auth_key)
-    except (ScenarioError, AuthError) as exc:
+    except AuthError as exc:
         return str(exc)
     if not args.here or not all(0 <= k < args.agents for k in args.here):
         return f"--agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}"
@@ -326,7 +324,10 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
     named_prefix = args.prefix is not None
     run_dir = args.run_dir or Path("runs") / f"{args.algo or LaunchConfig.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
     recorded, changes, problem = _settings(args, run_dir)
-    args.envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    try:  # a set names its familiar scenarios; bad scenarios fail here, before any process starts
+        args.envs = expand(args.envs, trained=True)
+    except ScenarioError as exc:
+        args.envs, problem = [], problem or str(exc)
     args.here = _agent_ids(args.agent_ids, args.agents)
     problem = problem or arguments_problem(args)
     if not problem and run_dir.exists() and not args.resume and any(run_dir.iterdir()):

@@ -15,6 +15,7 @@ from pathlib import Path
 from fgrl import runconfig
 from fgrl.cli import flag
 from fgrl.run.config import LaunchConfig
+from fgrl.scenarios import ScenarioError, expand
 
 RECORDED = ("algo", "agents", "envs", "rounds", "episodes_per_round", "seed", "lam", "psi", "omega", "prefix",
             "lcm_url", "role", "agent_ids")  # fmt: skip
@@ -27,8 +28,11 @@ end, the device, the key file's path, the supervision (--max-restarts, --restart
 
 
 def _cycled(envs: str, agents: int) -> list[str]:
-    names = [e.strip() for e in envs.split(",") if e.strip()]
-    return [names[k % len(names)] for k in range(agents)] if names else []
+    try:
+        names = expand(envs, trained=True)
+    except ScenarioError:
+        return []
+    return [names[k % len(names)] for k in range(agents)]
 
 
 def recorded_settings(record: dict, given: dict, run_dir: Path) -> tuple[dict, dict, str]:

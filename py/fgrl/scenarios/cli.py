@@ -9,7 +9,7 @@ import textwrap
 from pathlib import Path
 
 from fgrl.files import atomic_write_text
-from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, resolve
+from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, resolve, scenario_sets, sets_of
 from fgrl.scenarios.detour import (
     DETOUR_BINS,
     any_success,
@@ -24,13 +24,28 @@ from fgrl.scenarios.render import gallery, render
 
 
 def _list(_args) -> int:
-    for name in builtin_names():
+    print("sets (fgrl-launch --envs SET trains in its familiar scenarios, fgrl-eval --envs SET evaluates all):")
+    for group in scenario_sets().values():
+        print(f"  {group.name}: {', '.join(group.scenarios)}")
+        print(textwrap.indent(textwrap.fill(group.description, 84), "      "))
+    print("\nscenarios:")
+    width = max(len(n) for n in builtin_names())
+    for name in _in_set_order():
         s = resolve(name)
         kinds = ", ".join(sorted(s.kinds))
         counts = sum(g.count[1] for g in s.obstacles)
-        print(f"{name}  {'familiar  ' if s.familiar else 'unfamiliar'}  up to {counts:2d} obstacles  ({kinds})")
-        print(textwrap.indent(textwrap.fill(s.description, 88), "      "))
+        member = ", ".join(sets_of(name)) or "no set"
+        print(f"  {name:<{width}}  {member:<15}  {'familiar  ' if s.familiar else 'unfamiliar'}  "
+              f"up to {counts:2d} obstacles  ({kinds})")  # fmt: skip
+        print(textwrap.indent(textwrap.fill(s.description, 84), " " * (width + 4)))
     return 0
+
+
+def _in_set_order() -> list[str]:
+    """The shipped scenarios, each once: the sets' in their order, then any in no set."""
+    names = [n for group in scenario_sets().values() for n in group.scenarios]
+    names += builtin_names()
+    return list(dict.fromkeys(names))
 
 
 def _render(args) -> int:
@@ -52,9 +67,10 @@ def _render(args) -> int:
 def _gallery(args) -> int:
 
     layouts = []
-    for name in builtin_names():
+    for name in _in_set_order():
         s = resolve(name)
-        layouts.append((LayoutGenerator(s, seed=args.seed).layout(0), "familiar" if s.familiar else "unfamiliar"))
+        caption = f"{', '.join(sets_of(name)) or 'no set'}, {'familiar' if s.familiar else 'unfamiliar'}"
+        layouts.append((LayoutGenerator(s, seed=args.seed).layout(0), caption))
     gallery(layouts, args.output)
     print(f"wrote {args.output}")
     return 0
@@ -169,9 +185,9 @@ def _outcomes_of(path: str, scenario: str, args) -> dict[str, str] | None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fgrl-scenario", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sub.add_parser("list", help="the shipped scenarios").set_defaults(run=_list)
+    sub.add_parser("list", help="the shipped scenario sets and scenarios").set_defaults(run=_list)
     p = sub.add_parser("render", help="a PNG of one layout: arena, obstacles, start, goal, LiDAR beams")
-    p.add_argument("scenario", help="a shipped scenario (env1..env6) or a scenario file")
+    p.add_argument("scenario", help="a shipped scenario (fgrl-scenario list) or a scenario file")
     p.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
     p.add_argument("--index", type=int, default=0, help="which layout of that seed (default 0)")
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
@@ -179,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         "--way", action="store_true", help="draw the shortest way to the goal at the robot's clearance (see detours)"
     )
     p.set_defaults(run=_render)
-    p = sub.add_parser("gallery", help="a PNG of one layout of each shipped scenario")
+    p = sub.add_parser("gallery", help="a PNG of one layout of each shipped scenario, set by set")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", required=True)
     p.set_defaults(run=_gallery)
@@ -197,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         "success in each class and in all (the episodes of an fgrl-eval run with the same --seed, episode i being "
         "layout i).",
     )
-    p.add_argument("scenario", help="a shipped scenario (env1..env6) or a scenario file")
+    p.add_argument("scenario", help="a shipped scenario (fgrl-scenario list) or a scenario file")
     p.add_argument("--seed", type=int, default=0, help="layout seed (fgrl-eval --seed; default 0)")
     p.add_argument("--layouts", type=int, default=100, help="layouts 0..N-1 (default 100)")
     p.add_argument("--clearance", type=float, default=None,

@@ -107,7 +107,7 @@ def render(layout: Layout, path: str, *, description: str = "", way: np.ndarray 
 
 
 def gallery(layouts: Sequence[tuple[Layout, str]], path: str) -> None:
-    """Several layouts side by side (two rows of three for env1-env6)."""
+    """Several layouts side by side, three to a row."""
     cols = 3
     rows = math.ceil(len(layouts) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.5 * rows), dpi=110, squeeze=False)

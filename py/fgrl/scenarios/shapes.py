@@ -89,6 +89,12 @@ def dead_end() -> trimesh.Trimesh:
     return _extrude([(0, 0), (1, 0), (1, t), (t, t), (t, 1 - t), (1, 1 - t), (1, 1), (0, 1)], 1.0)
 
 
+def bay() -> trimesh.Trimesh:
+    """An open bay, 1 x 1 in its box: thin walls (a twelfth) on three sides, as wide as deep."""
+    t = 1 / 12
+    return _extrude([(0, 0), (1, 0), (1, 1), (1 - t, 1), (1 - t, t), (t, t), (t, 1), (0, 1)], 1.0)
+
+
 def doorway_wall() -> trimesh.Trimesh:
     """A partition 1 long with a door of 0.4 in its middle: two slabs, 2 m tall."""
     return trimesh.util.concatenate([_box(0.3, 0.04, 2.0, -0.35), _box(0.3, 0.04, 2.0, 0.35)])
@@ -144,6 +150,11 @@ def pallet_stack() -> trimesh.Trimesh:
     return trimesh.util.concatenate(parts)
 
 
+def slab() -> trimesh.Trimesh:
+    """A slender upright slab, 1 x 0.1 m, 1.2 m tall."""
+    return _box(1.0, 0.1, 1.2)
+
+
 def wall_segment() -> trimesh.Trimesh:
     """A thin factory partition, 1 x 0.1 m, 2 m tall."""
     return _box(1.0, 0.1, 2.0)
@@ -159,6 +170,7 @@ BUILTIN = {
     "elliptic_cylinder": elliptic_cylinder,
     "l_wall": l_wall,
     "u_wall": u_wall,
+    "bay": bay,
     "dead_end": dead_end,
     "doorway_wall": doorway_wall,
     "cross": cross,
@@ -168,6 +180,7 @@ BUILTIN = {
     "shelf": shelf,
     "rack": rack,
     "pallet_stack": pallet_stack,
+    "slab": slab,
     "wall_segment": wall_segment,
 }
 CIRCULAR = frozenset({"cylinder"})  # sections that are discs, sent as circles when scaled evenly
