@@ -43,10 +43,10 @@ system-deps:
 # Also re-run when the environment's fgrl is another checkout's.
 python: $(STAMPS)/python
 	@$(PYTHON) -c "import fgrl, fgrl_msgs, pathlib, sys; sys.exit(any(pathlib.Path(m.__file__).resolve().parent != pathlib.Path(p).resolve() for m, p in ((fgrl, 'py/fgrl'), (fgrl_msgs, 'py/fgrl_msgs'))))" 2>/dev/null \
-	  || { $(MSGS_PLACEHOLDER); $(PYTHON) -m pip install --quiet -e ".[dev]"; }
+	  || { $(MSGS_PLACEHOLDER); $(PYTHON) -m pip install --quiet -e ".[dev,peer]"; }
 $(STAMPS)/python: pyproject.toml
 	$(MSGS_PLACEHOLDER)
-	$(PYTHON) -m pip install --quiet -e ".[dev]"
+	$(PYTHON) -m pip install --quiet -e ".[dev,peer]"
 	@mkdir -p $(STAMPS) && touch $@
 
 msgs: $(PY_TYPES) $(JAVA_JAR)

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from fgrl.run.processes import Child
+from fgrl.process import Child
 from fgrl_deploy import dxl
 from fgrl_deploy.conventions import BURGER, PAPER, to_robot
 from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for

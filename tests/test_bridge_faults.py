@@ -17,7 +17,7 @@ import sys
 import time
 
 import pytest
-from fgrl.run.processes import Child
+from fgrl.process import Child
 from fgrl_deploy import dxl
 from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 

@@ -13,7 +13,7 @@ from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_int
 from fgrl.rl.config import TD3Config
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import Policy, save_policy
-from fgrl.run.processes import start_sim
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
 
@@ -45,10 +45,8 @@ def test_batched_episodes_equal_one_at_a_time_episodes_of_the_gymnasium_env(lcm_
         single = []
         for i in range(12):
             obs, _ = env.reset(options={"layout": i})
-            for t in range(10**6):
-                if t % decision_steps == 0:
-                    a = policy.act(obs)  # the action holds for decision_steps scans
-                obs, _, terminated, truncated, info = env.step(a)
+            while True:  # a step is a decision: its action holds for decision_steps scans
+                obs, _, terminated, truncated, info = env.step(policy.act(obs))
                 if terminated or truncated:
                     break
             single.append((info["outcome"], info["steps"]))

@@ -19,7 +19,7 @@ from fgrl.rl.config import TD3Config
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import Policy, load_policy
 from fgrl.rl.replay import ReplayBuffer
-from fgrl.run.processes import start_sim
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
 from fgrl.task.observation import DecisionHistory
@@ -112,11 +112,9 @@ def test_the_evaluator_feeds_a_history_policy_what_the_gymnasium_env_does(lcm_bu
         for i in range(8):
             obs, _ = env.reset(options={"layout": i})
             inputs = []  # each decision's
-            while True:
-                if not env.holding:  # one command holds for the decision's scans
-                    inputs.append(obs)
-                    env.step_async(policy.act(obs), hold_steps=task.decision_steps)
-                obs, _, terminated, truncated, info = env.step_wait()
+            while True:  # a step is a decision, its command held for the decision's scans
+                inputs.append(obs)
+                obs, _, terminated, truncated, info = env.step(policy.act(obs))
                 if terminated or truncated:
                     break
             single.append((info["outcome"], info["steps"]))

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from fgrl.logs import codec
 from fgrl.logs.mcap_export import export_mcap, read_log
-from fgrl.run.processes import Child
+from fgrl.process import Child
 from fgrl.task.env import NavEnv
 from fgrl.transport import msgs
 from mcap.reader import make_reader
@@ -72,7 +72,7 @@ def test_garbage_truncated_and_forged_bytes_are_decode_errors_not_crashes():
 def _drive(url: str, steps: int, robot: str = "r0") -> Counter:
     """Random actions in env2 (episodes end and reset); what the agent saw."""
     seen = Counter()
-    env = NavEnv("env2", robot=robot, lcm_url=url, layout_seed=5)
+    env = NavEnv("env2", robot=robot, lcm_url=url, layout_seed=5, decision_steps=1)  # a command per scan
     env.reset()
     seen["resets"] += 1
     rng = np.random.default_rng(1)

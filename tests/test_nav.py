@@ -23,7 +23,7 @@ from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.rl.td3 import TD3
 from fgrl.sim.client import SimulatorSilent
 from fgrl.task.config import RewardConfig, TaskConfig
-from fgrl.task.env import NavEnv
+from fgrl.task.env import NavEnv, task_spaces
 from fgrl.task.observation import action_to_velocity, goal_polar, observation
 from fgrl.task.reward import reward
 from gymnasium.utils.env_checker import check_env
@@ -636,26 +636,24 @@ def test_velocity_augmentation_redraws_only_the_observed_velocities_of_obs():
     assert torch.all(obs == 0.5)
 
 
-class _ScriptedEnv:
-    """Every scan pays 1.0; the episode times out after `scans` scans (no simulator)."""
+class _ScriptedEnv(NavEnv):
+    """NavEnv's decisions over scripted scans: every scan pays 1.0; the episode times out after
+    `scans` scans (no simulator)."""
 
-    def __init__(self, scans: int, decision_steps: int, lost: frozenset[int] = frozenset()) -> None:
+    def __init__(self, scans: int, decision_steps: int, lost: frozenset[int] = frozenset(), reward_scale=0.01):
         """lost: the scans whose observation never comes (the next one comes instead)."""
-        import gymnasium as gym
-
         self.lost = lost
-
         self.task = TaskConfig(decision_steps=decision_steps, max_steps=scans)
-        self.reward_config = RewardConfig()
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(28,), dtype=np.float32)
+        self.reward_config, self.reward_scale = RewardConfig(), reward_scale
+        self.observation_space, self.action_space = task_spaces(self.task)
         self._steps = 0
         self.holds: list[int] = []  # the hold_steps of every command
 
-    def reset(self, options=None):
+    def reset(self, *, seed=None, options=None):
         self._steps = 0
         return np.zeros(28, dtype=np.float32), {"layout": 0}
 
-    def step_async(self, action, hold_steps: int = 1) -> None:
+    def command(self, action, hold_steps: int = 1) -> None:
         self.holds.append(hold_steps)
         self._hold_end = self._steps + hold_steps
 
@@ -663,7 +661,7 @@ class _ScriptedEnv:
     def holding(self) -> bool:
         return self._steps < self._hold_end
 
-    def step_wait(self):
+    def scan(self):
         before = self._steps
         self._steps += 1
         while self._steps in self.lost:
@@ -683,7 +681,7 @@ class _ScriptedEnv:
 def test_a_decision_of_three_scans_is_one_transition(per_decision, expected_reward, expected_discount):
     td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
                     discount_per_decision=per_decision)  # fmt: skip
-    learner = Learner(_ScriptedEnv(scans=6, decision_steps=3), AgentConfig(td3=td3), None)
+    learner = Learner(_ScriptedEnv(scans=6, decision_steps=3, reward_scale=1.0), AgentConfig(td3=td3), None)
     record = learner.run_episode()
     assert record["steps"] == 6 and record["outcome"] == "timeout" and learner.buffer.size == 2
     assert learner.env.holds == [3, 3]  # one command per decision, holding for its three scans
@@ -695,7 +693,8 @@ def test_a_decision_of_three_scans_is_one_transition(per_decision, expected_rewa
 def test_a_scan_lost_inside_a_decision_ends_the_decision_on_time_and_counts_its_step():
     td3 = TD3Config(gamma=0.5, n_step=1, reward_scale=1.0, warmup_steps=10**6, velocity_augmentation=0.0,
                     discount_per_decision=False)  # fmt: skip
-    learner = Learner(_ScriptedEnv(scans=6, decision_steps=3, lost=frozenset({4})), AgentConfig(td3=td3), None)
+    scripted = _ScriptedEnv(scans=6, decision_steps=3, lost=frozenset({4}), reward_scale=1.0)
+    learner = Learner(scripted, AgentConfig(td3=td3), None)
     record = learner.run_episode()
     assert record["steps"] == 6 and learner.total_steps == 6 and learner.env.holds == [3, 3]
     assert learner.buffer.size == 2  # the second decision ended after two observations, not three
@@ -705,16 +704,19 @@ def test_a_scan_lost_inside_a_decision_ends_the_decision_on_time_and_counts_its_
 
 def test_reward_per_decision_is_eq_4_to_9_at_the_decisions_last_scan(sim, lcm_bus):
     task = TaskConfig(decision_steps=3, reward_per_decision=False)
-    every_scan = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task)
-    per_decision = NavEnv("env1", robot="r1", lcm_url=lcm_bus, task=dataclasses.replace(task, reward_per_decision=True))
+    every_scan = NavEnv("env1", robot="r0", lcm_url=lcm_bus, task=task, layout_seed=0)
+    per_decision = NavEnv("env1", robot="r1", lcm_url=lcm_bus, task=dataclasses.replace(task, reward_per_decision=True),
+                          layout_seed=0)  # fmt: skip
     action = np.array([0.2, 0.3], dtype=np.float32)
     _, at_reset = every_scan.reset(options={"layout": 3})
     per_decision.reset(options={"layout": 3})
     previous = at_reset["distance"]  # the distance at the reset, unrounded
     v, w = action_to_velocity(action, task)
+    for env in (every_scan, per_decision):
+        env.command(action, hold_steps=6)  # the scans of two decisions, one by one
     for step in range(1, 7):
-        _, r_scan, *_, info = every_scan.step(action)
-        _, r_decision, *_, info_b = per_decision.step(action)
+        _, r_scan, *_, info = every_scan.scan()
+        _, r_decision, *_, info_b = per_decision.scan()
         assert info_b["distance"] == pytest.approx(info["distance"])  # the same world, the same motion
         if step % 3:
             assert r_decision == 0.0
@@ -959,3 +961,8 @@ def test_fgrl_agent_resumes_only_with_its_own_settings(sim, lcm_bus, tmp_path, c
     assert agent_main([*base, "--resume", "--episodes", "2", "--n-step", "3", "--seed", "4"]) == 0  # agrees: goes on
     rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
     assert [int(r["episode"]) for r in rows] == [0, 1]
+
+
+def test_the_learner_learns_from_the_environments_reward_and_refuses_another_scale():
+    with pytest.raises(ValueError, match="scales rewards by 1.0, the TD3 settings by 0.01"):
+        Learner(_ScriptedEnv(scans=3, decision_steps=3, reward_scale=1.0), AgentConfig(), None)

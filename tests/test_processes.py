@@ -13,7 +13,7 @@ import pytest
 
 START_A_CHILD = """
 import sys, time
-from fgrl.run.processes import Child
+from fgrl.process import Child
 child = Child([sys.executable, "-c", "import time; time.sleep(600)"])
 print(child.pid, flush=True)
 time.sleep(600)

@@ -26,9 +26,10 @@ import time
 from pathlib import Path
 
 from fgrl.files import atomic_write_text
+from fgrl.process import Child
 from fgrl.rl.policy import PolicyError, load_policy
-from fgrl.run.processes import Child, start_sim
 from fgrl.sim.client import SimClient
+from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
 from fgrl.transport import channels
 

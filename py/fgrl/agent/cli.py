@@ -108,7 +108,7 @@ def _resume(learner: Learner, flags: dict[str, dict], *, quiet: bool) -> str | N
 def _learner(process: AgentProcess, config: AgentConfig, flags: dict[str, dict]) -> tuple[Learner | None, int]:
     """The learner, resumed from its checkpoint where asked; or None and the exit status."""
     env = NavEnv(process.env, robot=process.robot, lcm_url=process.lcm_url, prefix=process.prefix,
-                 layout_seed=config.seed, task=config.task)  # fmt: skip
+                 layout_seed=config.seed, task=config.task, reward_scale=config.td3.reward_scale)  # fmt: skip
     learner = Learner(env, config, process.run_dir)
     problem = None
     if process.resume and not process.run_dir:

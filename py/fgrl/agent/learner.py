@@ -40,6 +40,9 @@ class Learner:
     def __init__(self, env: NavEnv, config: AgentConfig, run_dir: Path | None) -> None:
         # The checkpoint records the task the env really runs (its TaskConfig, not the default).
         self.env, self.config, self.run_dir = env, dataclasses.replace(config, task=env.task), run_dir
+        if env.reward_scale != config.td3.reward_scale:
+            raise ValueError(f"the environment scales rewards by {env.reward_scale}, the TD3 settings by "
+                             f"{config.td3.reward_scale}: make it with reward_scale=td3.reward_scale")  # fmt: skip
         torch.set_num_threads(config.threads)
         # numpy's BLAS too (the replay's augmentation draws): OpenBLAS would otherwise hand work to
         # a worker thread per core, beside the other agents' processes.
@@ -111,6 +114,7 @@ class Learner:
             print(f"fgrl-agent: resuming with the checkpoint's TD3 settings: {changed}", file=sys.stderr)
             self.config = dataclasses.replace(self.config, td3=saved_td3)
             self.td3.config = saved_td3
+            self.env.reward_scale = saved_td3.reward_scale  # the rewards it learned from, as recorded
         self.td3.load_state_dict(state["td3"])
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -213,15 +217,18 @@ class Learner:
     def _episode(self) -> dict:
         c = self.config.td3
         ret, pending = 0.0, []  # pending: the decisions not yet in the buffer (see _store)
-        per_scan_gamma = 1.0 if c.discount_per_decision else c.gamma
         for d in play(self.env, lambda obs: self.action(obs, explore=True), layout=self.episode, meanwhile=self._learn):
-            reward, g = 0.0, 1.0  # this decision's discounted scaled reward and gamma^scans
+            if c.discount_per_decision:  # the environment's reward, discounted once per decision
+                reward, g = d.reward, c.gamma
+            else:  # gamma per scan: within the decision too
+                reward, g = 0.0, 1.0
+                for r, stepped in d.scans:
+                    reward += g * r * self.env.reward_scale
+                    g *= c.gamma**stepped  # by the simulator's count: 2 where an observation was lost
             for r, stepped in d.scans:
-                reward += g * r * c.reward_scale
                 ret += r
-                g *= per_scan_gamma**stepped  # by the simulator's count: 2 where an observation was lost
                 self.total_steps += stepped
-            pending.append((d.obs, d.action, reward, c.gamma if c.discount_per_decision else g))
+            pending.append((d.obs, d.action, reward, g))
             self._store(pending, d.next_obs, terminal=d.terminated, flush=d.terminated or d.truncated)
         return {"outcome": d.info["outcome"], "steps": d.info["steps"], "return": round(ret, 3)}
 

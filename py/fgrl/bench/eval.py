@@ -17,7 +17,7 @@ from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
 from fgrl.rl.config import TD3Config
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import Policy, load_policy
-from fgrl.run.processes import start_sim
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.transport.netns import private_network_or_default
 

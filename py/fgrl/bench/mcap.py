@@ -22,7 +22,7 @@ import numpy as np
 
 from fgrl.bench.train import measure_overhead
 from fgrl.logs.mcap_export import export_mcap
-from fgrl.run.processes import Child
+from fgrl.process import Child
 from fgrl.transport import msgs
 from fgrl.transport.netns import private_network_or_default
 

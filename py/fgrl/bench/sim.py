@@ -19,8 +19,8 @@ import time
 
 from fgrl import paths
 from fgrl.bench.worlds import thirty_boxes
-from fgrl.run.processes import start_sim
 from fgrl.sim.client import SimClient
+from fgrl.sim.process import start_sim
 from fgrl.sim.world import reset_message
 from fgrl.transport.netns import private_network_or_default
 

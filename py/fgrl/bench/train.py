@@ -29,7 +29,7 @@ from fgrl.agent.config import AgentConfig
 from fgrl.agent.learner import Learner
 from fgrl.rl.config import TD3Config
 from fgrl.rl.td3 import TD3
-from fgrl.run.processes import start_sim
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
 from fgrl.transport.netns import private_network_or_default
@@ -164,7 +164,7 @@ def measure_overhead(steps: int, lcm_url: str | None) -> dict:
 
     sim = start_sim(lcm_url=lcm_url, stderr=subprocess.DEVNULL)
     try:
-        env = NavEnv("env1", robot="bench", lcm_url=lcm_url)
+        env = NavEnv("env1", robot="bench", lcm_url=lcm_url, layout_seed=0)
         config = AgentConfig(td3=TD3Config(warmup_steps=256))
         learner = Learner(env, config, None)
         td3 = learner.td3

@@ -30,9 +30,9 @@ from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_int
 from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
 from fgrl.rl.policy import PolicyError, load_policy
-from fgrl.run.processes import start_sim
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
+from fgrl.sim.process import start_sim
 from fgrl.transport.buslock import PrefixTaken, claim
 from fgrl.transport.netns import private_network_or_default
 

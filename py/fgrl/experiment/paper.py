@@ -35,8 +35,8 @@ from fgrl.cli import add_fields, given, to_argv
 from fgrl.experiment.report import write_report
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
+from fgrl.process import Child
 from fgrl.rl.config import TD3Config
-from fgrl.run.processes import Child
 from fgrl.scenarios import DEFAULT_SET, scenario_sets
 from fgrl.task.config import EVAL_LAYOUT_SEED, TaskConfig
 from fgrl.transport.netns import NamespaceUnavailable, private_network

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from fgrl.cli import check_bounds
+from fgrl.task.config import REWARD_SCALE
 
 
 @dataclass(frozen=True)
@@ -69,10 +70,11 @@ class TD3Config:
     sits on tanh's flat tail (v pinned at 0, say) gets almost no gradient from the critic
     and stays there; the penalty keeps outputs off the tails (greedy success in env1 96/91/87%
     -> 98/97/92% for seeds 0/1/2 when it came). 0: off (plain TD3)."""
-    reward_scale: float = 0.01
-    """The learner stores reward x this: the paper's rewards reach hundreds per step, and
-    critics that must output thousands learn slowly from a zero start. The reward, the
-    returns logged and every reported number stay the paper's."""
+    reward_scale: float = REWARD_SCALE
+    """The reward the learner learns from is eq. 4-9's times this (the environment's
+    reward_scale, fgrl.task.config.REWARD_SCALE): the paper's rewards reach hundreds per step,
+    and critics that must output thousands learn slowly from a zero start. The returns logged
+    and every reported number stay the paper's."""
 
     def __post_init__(self) -> None:
         at_least_one = ("batch_size", "policy_delay", "buffer_size", "n_step", "updates_per_step")

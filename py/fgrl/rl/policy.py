@@ -1,7 +1,8 @@
 """A trained policy as one file: the actor's weights and the spec it was trained with.
 
 Loadable for evaluation and on a real robot without anything of the training
-(no critics, no optimiser, no replay buffer).
+(no critics, no optimiser, no replay buffer). load_policy reads a Stable-Baselines3 model
+file too (fgrl.rl.sb3).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import torch
 from fgrl.cli import from_dict
 from fgrl.files import atomic_torch_save
 from fgrl.rl.networks import Actor
+from fgrl.rl.sb3 import SB3Error, actor_from_sb3, is_sb3_model
 from fgrl.task.config import TaskConfig
 
 FORMAT = "fgrl-policy/1"
@@ -86,7 +88,14 @@ def task_from_dict(saved: dict) -> TaskConfig:
 
 
 def load_policy(path: str | Path) -> Policy:
+    """A policy file of ours, an agent's checkpoint.pt, or a Stable-Baselines3 TD3/DDPG/SAC
+    model file (its zip, read without SB3; the task's defaults assumed, fgrl.rl.sb3)."""
     path = Path(path)
+    if is_sb3_model(path):
+        try:
+            return Policy(*actor_from_sb3(path))
+        except SB3Error as exc:
+            raise PolicyError(str(exc)) from None
     try:
         # Policy files travel (to robots, between people): no pickled code in them. A
         # checkpoint.pt is the user's own training state (numpy RNG states need pickle).

@@ -22,14 +22,16 @@ from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.files import atomic_write_text, remove_temporaries
+from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
-from fgrl.run.processes import Child, EventLog, Supervised, start_sim, supervise
+from fgrl.run.processes import EventLog, Supervised, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
 from fgrl.run.resume import MAY_CHANGE, record_of, recorded_settings
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
 from fgrl.transport.buslock import PrefixTaken, claim

@@ -2,107 +2,13 @@
 
 from __future__ import annotations
 
-import ctypes
-import os
 import signal
-import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
-from typing import IO
 
-from fgrl import paths
-from fgrl.sim.client import SimClient
-from fgrl.transport import channels, msgs
-
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def end_with_parent(parent: int) -> Callable[[], None] | None:
-    """A preexec_fn that has the kernel send the child SIGTERM when this process dies: a
-    program killed with SIGKILL (or crashing) cannot stop its children, and a run's simulator
-    and agents left behind would go on training and holding the bus. The kernel sends it when
-    the thread that started the child ends, so children are started from the main thread."""
-    if not sys.platform.startswith("linux"):
-        return None
-
-    def arm() -> None:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-        if os.getppid() != parent:  # it died before the line above: nobody will send the signal
-            os.kill(os.getpid(), signal.SIGTERM)
-
-    return arm
-
-
-class Child:
-    """A process this program started; stop() ends it and only it. It ends with this process,
-    too, however this process ends."""
-
-    def __init__(
-        self,
-        argv: Sequence[str],
-        *,
-        stderr: IO | int | None = None,
-        stdout: IO | int | None = None,
-        env: dict[str, str] | None = None,
-    ) -> None:
-        self.argv = list(argv)
-        self.popen = subprocess.Popen(
-            self.argv,
-            stdin=subprocess.DEVNULL,
-            stdout=stdout,
-            stderr=stderr,
-            env=env,
-            preexec_fn=end_with_parent(os.getpid()),
-        )
-
-    @property
-    def pid(self) -> int:
-        return self.popen.pid
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
-    def stop(self, timeout_s: float = 5.0) -> int:
-        """SIGTERM, then SIGKILL after timeout_s; returns the exit status."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGTERM)
-            try:
-                self.popen.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
-        return self.popen.returncode
-
-
-def start_sim(
-    *,
-    lcm_url: str | None = None,
-    prefix: str = channels.DEFAULT_PREFIX,
-    extra_args: Sequence[str] = (),
-    ready_timeout_s: float = 10.0,
-    stderr: IO | int | None = None,
-    binary: Path | None = None,
-) -> Child:
-    """Starts fgrl-sim and returns once its first heartbeat is on the bus."""
-    argv = [str(binary or paths.sim_binary()), "--prefix", prefix, *extra_args]
-    if lcm_url:
-        argv += ["--lcm-url", lcm_url]
-    probe = SimClient("probe", lcm_url=lcm_url, prefix=prefix)
-    child = Child(argv, stderr=stderr)
-    try:
-        deadline = time.monotonic() + ready_timeout_s
-        while time.monotonic() < deadline:
-            if probe.wait_status(msgs.sim_status_t.HEARTBEAT, 0.2) is not None:
-                return child
-            if not child.alive():
-                raise RuntimeError(f"fgrl-sim exited with status {child.popen.returncode}: {argv}")
-        child.stop()
-        raise RuntimeError(f"fgrl-sim sent no heartbeat within {ready_timeout_s} s: {argv}")
-    finally:
-        probe.close()
-
+from fgrl.process import Child
 
 # Exit statuses that a restart cannot cure (fgrl-agent and fgrl-aggregator use them).
 PERMANENT_EXITS = {2: "bad arguments or configuration", 4: "a checkpoint could not be written"}

@@ -15,6 +15,11 @@ EVAL_LAYOUT_SEED = 10_000
 """Models trained with seed S are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S: layouts no
 training ever plays (training layouts are drawn from seed S's own stream)."""
 
+REWARD_SCALE = 0.01
+"""What the environment multiplies eq. 4-9's reward by before a learner sees it: the paper's
+rewards reach hundreds per step, and critics that must output thousands learn slowly from a zero
+start. Episode returns logged and every reported number stay at the paper's scale."""
+
 MAX_RAYS_PER_BEAM = 64
 """The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
 

@@ -1,14 +1,27 @@
-"""A Gymnasium environment that drives one robot of fgrl-sim (or a bridged real robot) over LCM.
+"""fgrl/Navigation-v0: the task as a Gymnasium environment, one robot of fgrl-sim (or a bridged
+real robot) over LCM; the project's learner trains on this very class.
 
-reset() draws the next layout of a scenario and sends it as the simulator's reset;
-step(action) sends the velocity command and waits for that robot's next scan and
-odometry. A silent simulator raises SimulatorSilent instead of hanging. With
-TaskConfig.history > 1 an observation is the stack of the current decision's frame and past
-decisions' (DecisionHistory); a decision ends where its hold does.
+A step is one policy decision: the action holds for the task's decision_steps scans (1/30 s
+each; 3, a decision every 0.1 s), and the reward is eq. 4-9's over those scans times
+reward_scale (0.01). reset() draws the next layout of the scenario and sends it as the
+simulator's reset. With start_simulator (what gymnasium.make gives) the environment starts
+the fgrl-sim it needs on a bus that stays on this host, shares it with the process's other
+environments and stops it on close() (fgrl.sim.hosted); without, it talks to the simulator
+or bridge on lcm_url and prefix. A silent simulator raises SimulatorSilent instead of hanging.
+With TaskConfig.history > 1 an observation is the stack of the current decision's frame and
+past decisions' (DecisionHistory).
+
+Seeding as Gymnasium has it: reset(seed=s) starts layout stream s at its first layout, and
+later resets without a seed go on along it; a first reset without any seed draws the stream
+from the environment's np_random (layout_seed fixes it instead). reset(options={"layout": i})
+plays layout i of the stream (the same i gives every model the same world), and the stream
+goes on from i + 1.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 from typing import Any
 
@@ -17,7 +30,8 @@ import numpy as np
 
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
 from fgrl.sim.client import SimClient
-from fgrl.task.config import RewardConfig, TaskConfig
+from fgrl.sim.hosted import HostedSimulator
+from fgrl.task.config import REWARD_SCALE, RewardConfig, TaskConfig
 from fgrl.task.episode import Episode
 from fgrl.task.observation import action_to_velocity
 from fgrl.transport import channels
@@ -32,48 +46,69 @@ class NavEnv(gym.Env):
         self,
         scenario: str | Scenario = "env1",
         *,
-        robot: str = "r0",
+        task: TaskConfig | None = None,
+        decision_steps: int | None = None,
+        reward_scale: float = REWARD_SCALE,
+        reward_config: RewardConfig | None = None,
+        layout_seed: int | None = None,
+        start_simulator: bool = False,
+        robot: str | None = None,
         lcm_url: str | None = None,
-        prefix: str = channels.DEFAULT_PREFIX,
-        layout_seed: int = 0,
+        prefix: str | None = None,
         first_episode: int = 0,
         episode_id_base: int | None = None,
-        task: TaskConfig | None = None,
-        reward_config: RewardConfig | None = None,
         timeout_s: float = 0.5,
         retries: int = 6,
     ) -> None:
+        """scenario: a shipped name or a file. task: the sensor, limits and termination (the
+        paper's); decision_steps replaces its scans per decision. start_simulator: start (or
+        share) this process's own simulator; else robot, lcm_url and prefix name a running one
+        (defaults r0, LCM's default bus, fgrl)."""
         self.task = task or TaskConfig()
+        if decision_steps is not None:
+            self.task = dataclasses.replace(self.task, decision_steps=decision_steps)
+        if not (isinstance(reward_scale, (int, float)) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
+        self.reward_scale = float(reward_scale)
         self.reward_config = reward_config or RewardConfig()
         self.scenario = scenario if isinstance(scenario, Scenario) else resolve(scenario)
-        self.layouts = LayoutGenerator(self.scenario, seed=layout_seed)
+        self.layouts = LayoutGenerator(self.scenario, seed=layout_seed) if layout_seed is not None else None
         self.episode = first_episode  # index of the next layout
         # Episode ids must be unique on the bus, across restarts too: a restarted agent
         # that re-sent an old id with the same layout would get the old world back.
         nonce = int.from_bytes(os.urandom(4), "big") >> 1
         self._id_base = episode_id_base if episode_id_base is not None else nonce << 32
-        self.client = SimClient(robot, lcm_url=lcm_url, prefix=prefix, timeout_s=timeout_s, retries=retries)
-        n = self.task.frame_size
-        low = np.full(n, -1.0, dtype=np.float32)
-        high = np.full(n, 1.0, dtype=np.float32)
-        low[: self.task.beams] = 0.0
-        low[self.task.beams] = 0.0
-        high[self.task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
-        history = self.task.history
-        self.observation_space = gym.spaces.Box(np.tile(low, history), np.tile(high, history), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.hosted = self._host(start_simulator, lcm_url, prefix)
+        if self.hosted:
+            lcm_url, prefix, robot = self.hosted.url, self.hosted.prefix, robot or HostedSimulator.robot_name()
+        with self.hosted.inside() if self.hosted else contextlib.nullcontext():
+            self.client = SimClient(robot or "r0", lcm_url=lcm_url, prefix=prefix or channels.DEFAULT_PREFIX,
+                                    timeout_s=timeout_s, retries=retries)  # fmt: skip
+        self.observation_space, self.action_space = task_spaces(self.task)
         self.layout = None
         self.current: Episode | None = None  # the episode in flight
         self._resets = 0
         self._seq = 0  # the simulator's seq of the last observation
-        self._velocity = (0.0, 0.0)  # the action in flight between step_async and step_wait [m/s, rad/s]
+        self._velocity = (0.0, 0.0)  # the action in flight [m/s, rad/s]
+
+    def _host(self, start_simulator: bool, lcm_url: str | None, prefix: str | None) -> HostedSimulator | None:
+        if not start_simulator:
+            return None
+        if lcm_url is not None or prefix is not None:
+            raise ValueError("start_simulator makes the environment's own bus: give no lcm_url or prefix")
+        return HostedSimulator.acquire(self.task.rays_per_beam)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         if seed is not None:  # a seed picks a layout stream; episodes then follow it
             self.layouts = LayoutGenerator(self.scenario, seed=seed)
             self.episode = 0
+        elif self.layouts is None:  # no seed ever given: a stream of the env's own randomness
+            self.layouts = LayoutGenerator(self.scenario, seed=int(self.np_random.integers(2**31)))
         index = (options or {}).get("layout", self.episode)
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
+            raise ValueError(f"options['layout'] must be a layout index >= 0, got {index!r}")
+        index = int(index)
         self.layout = self.layouts.layout(index)
         self.episode = index + 1
         self._resets += 1  # every reset is a new episode, even of a layout played before
@@ -88,10 +123,26 @@ class NavEnv(gym.Env):
         self.step_async(action)
         return self.step_wait()
 
-    def step_async(self, action, hold_steps: int = 1) -> None:
-        """Sends the action and returns at once; step_wait() completes the step. Between the
-        two the simulator steps while the caller computes (the learner's TD3 update). With
-        hold_steps n the action holds for n steps (a decision): one command, then n step_wait()s."""
+    def step_async(self, action) -> None:
+        """Sends the decision's action and returns at once; step_wait() completes the step. In
+        between the simulator steps while the caller computes (the learner's TD3 update)."""
+        self.command(action, hold_steps=self.task.decision_steps)
+
+    def step_wait(self):
+        """The decision's outcome: its last scan's observation, the reward of all its scans
+        times reward_scale, and in info each scan's (reward at the paper's scale, steps) under
+        "scans" (steps 2 where an observation inside the hold was lost)."""
+        scans, total = [], 0.0
+        while True:
+            obs, r, terminated, truncated, info = self.scan()
+            scans.append((r, info["stepped"]))
+            total += r * self.reward_scale
+            if terminated or truncated or not self.holding:
+                return obs, total, terminated, truncated, info | {"scans": scans}
+
+    def command(self, action, hold_steps: int = 1) -> None:
+        """The velocity command of `action`, held for hold_steps scans: one command, then a
+        scan() per scan of the hold."""
         if self.layout is None:
             raise RuntimeError("reset() first")
         self._velocity = action_to_velocity(action, self.task)
@@ -99,16 +150,18 @@ class NavEnv(gym.Env):
 
     @property
     def holding(self) -> bool:
-        """Whether the action in flight holds for steps still to come (step_wait them). Fewer
-        step_wait()s than hold_steps complete a hold when an observation inside it was lost."""
+        """Whether the action in flight holds for scans still to come (scan() them). Fewer
+        scans than hold_steps complete a hold when an observation inside it was lost."""
         return self.client.holding
 
     @property
     def steps(self) -> int:
-        """Steps of the episode in flight so far."""
+        """Steps (scans) of the episode in flight so far."""
         return self.current.steps if self.current else 0
 
-    def step_wait(self):
+    def scan(self):
+        """The robot's next scan under the command in flight, as (obs, reward at the paper's
+        scale, terminated, truncated, info)."""
         o = self.client.step_wait()
         stepped = o.seq - self._seq  # 1, or 2 where an observation inside a hold was lost
         self._seq = o.seq
@@ -119,3 +172,19 @@ class NavEnv(gym.Env):
 
     def close(self) -> None:
         self.client.close()
+        if self.hosted:
+            self.hosted.release()
+            self.hosted = None
+
+
+def task_spaces(task: TaskConfig) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """(observation space, action space) of the task: beams in [0, 1], the goal's distance over
+    distance_scale in [0, 100], its bearing and the velocities in [-1, 1], history frames."""
+    n = task.frame_size
+    low = np.full(n, -1.0, dtype=np.float32)
+    high = np.full(n, 1.0, dtype=np.float32)
+    low[: task.beams] = 0.0
+    low[task.beams] = 0.0
+    high[task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
+    observation = gym.spaces.Box(np.tile(low, task.history), np.tile(high, task.history), dtype=np.float32)
+    return observation, gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -9,7 +9,7 @@ loop over the environment that the learner trains and evaluates with.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -103,35 +103,36 @@ class Episode:
 
 @dataclass
 class Decision:
-    """One policy decision on the environment: its action, held until its last step."""
+    """One policy decision on the environment (a step of fgrl.task.env.NavEnv)."""
 
     obs: np.ndarray
     action: np.ndarray
-    scans: list[tuple[float, int]] = field(default_factory=list)
-    """(reward, steps) of each step of the hold, in order (steps 2 where an observation was lost)."""
-    next_obs: np.ndarray | None = None
-    terminated: bool = False
-    truncated: bool = False
-    info: dict = field(default_factory=dict)
-    """The last step's info: outcome, steps, distance, d_min."""
+    next_obs: np.ndarray
+    reward: float
+    """The environment's reward: eq. 4-9 over the decision's scans, times its reward_scale."""
+    terminated: bool
+    truncated: bool
+    info: dict
+    """The last scan's info (outcome, steps, distance, d_min) and `scans`: (reward at the paper's
+    scale, steps) of each scan of the hold, in order (steps 2 where an observation was lost)."""
+
+    @property
+    def scans(self) -> list[tuple[float, int]]:
+        return self.info["scans"]
 
 
 def play(
     env, decide: Callable[[np.ndarray], np.ndarray], *, layout: int, meanwhile: Callable[[], None] | None = None
 ) -> Iterator[Decision]:
-    """One episode of env (fgrl.task.env.NavEnv) on `layout`: each decision of `decide`, held for
-    the task's decision_steps. meanwhile() runs while the simulator steps (the learner's updates)."""
+    """One episode of env (fgrl.task.env.NavEnv) on `layout`: each decision of `decide`.
+    meanwhile() runs while the simulator steps (the learner's updates)."""
     obs, _ = env.reset(options={"layout": layout})
     while True:
-        d = Decision(obs, decide(obs))
-        env.step_async(d.action, hold_steps=env.task.decision_steps)
+        action = decide(obs)
+        env.step_async(action)
         if meanwhile is not None:
             meanwhile()
-        while True:
-            d.next_obs, r, d.terminated, d.truncated, d.info = env.step_wait()
-            d.scans.append((r, d.info["stepped"]))
-            if d.terminated or d.truncated or not env.holding:
-                break
+        d = Decision(obs, action, *env.step_wait())  # step_wait: next_obs, reward, terminated, truncated, info
         yield d
         if d.terminated or d.truncated:
             return

@@ -69,3 +69,36 @@ def private_network_or_default() -> Iterator[str | None]:
         yield url
     finally:
         cm.__exit__(None, None, None)
+
+
+class PrivateNetwork:
+    """A private network namespace held open by a file descriptor, to go back into: sockets
+    opened and processes started inside() it stay on its loopback for as long as they live,
+    after the thread has left it. Raises NamespaceUnavailable where this process may not make one."""
+
+    def __init__(self) -> None:
+        with private_network() as url:
+            self.url = url
+            self._fd = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+
+    @contextlib.contextmanager
+    def inside(self) -> Iterator[str]:
+        """The calling thread in this namespace for the block; yields its LCM URL."""
+        libc = _libc()
+        previous = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+        try:
+            if libc.setns(self._fd, CLONE_NEWNET) != 0:
+                raise OSError(ctypes.get_errno(), "setns into the private network failed")
+            try:
+                yield self.url
+            finally:
+                if libc.setns(previous, CLONE_NEWNET) != 0:
+                    raise OSError(ctypes.get_errno(), "setns back to the original network failed")
+        finally:
+            os.close(previous)
+
+    def close(self) -> None:
+        """Lets the namespace go once nothing inside it is left (its sockets, its processes)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1

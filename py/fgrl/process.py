@@ -1,0 +1,70 @@
+"""A child process this program started, stopped by its id only, ending with this program."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from typing import IO
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def end_with_parent(parent: int) -> Callable[[], None] | None:
+    """A preexec_fn that has the kernel send the child SIGTERM when this process dies: a
+    program killed with SIGKILL (or crashing) cannot stop its children, and a run's simulator
+    and agents left behind would go on training and holding the bus. The kernel sends it when
+    the thread that started the child ends, so children are started from the main thread."""
+    if not sys.platform.startswith("linux"):
+        return None
+
+    def arm() -> None:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # it died before the line above: nobody will send the signal
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return arm
+
+
+class Child:
+    """A process this program started; stop() ends it and only it. It ends with this process,
+    too, however this process ends."""
+
+    def __init__(
+        self,
+        argv: Sequence[str],
+        *,
+        stderr: IO | int | None = None,
+        stdout: IO | int | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
+        self.argv = list(argv)
+        self.popen = subprocess.Popen(
+            self.argv,
+            stdin=subprocess.DEVNULL,
+            stdout=stdout,
+            stderr=stderr,
+            env=env,
+            preexec_fn=end_with_parent(os.getpid()),
+        )
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGTERM, then SIGKILL after timeout_s; returns the exit status."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+            try:
+                self.popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        return self.popen.returncode
