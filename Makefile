@@ -75,14 +75,14 @@ test-py:
 	$(PYTHON) -m pytest -q
 
 lint:
-	$(PYTHON) -m ruff check py deploy tests
-	$(PYTHON) -m ruff format --check py deploy tests
+	$(PYTHON) -m ruff check py deploy tests examples scripts
+	$(PYTHON) -m ruff format --check py deploy tests examples scripts
 	@command -v clang-format >/dev/null || { echo "make lint needs clang-format: apt-get install clang-format"; exit 1; }
 	clang-format --dry-run --Werror cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp cpp/clients/*.c
 
 format:
-	$(PYTHON) -m ruff format py deploy tests
-	$(PYTHON) -m ruff check --fix py deploy tests
+	$(PYTHON) -m ruff format py deploy tests examples scripts
+	$(PYTHON) -m ruff check --fix py deploy tests examples scripts
 	clang-format -i cpp/sim/*.cpp cpp/sim/*.hpp cpp/tests/*.cpp cpp/clients/*.c
 
 bench:

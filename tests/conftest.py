@@ -5,6 +5,7 @@ and parallel runs cannot hear each other."""
 from __future__ import annotations
 
 import pytest
+
 from fgrl.sim.process import start_sim
 from fgrl.transport.netns import private_network
 

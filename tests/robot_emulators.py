@@ -17,6 +17,7 @@ import tty
 from pathlib import Path
 
 import lcm
+
 from fgrl.transport import msgs
 from fgrl_deploy import dxl, lds
 
@@ -67,6 +68,7 @@ class Ros2Robot:
         from cyclonedds.qos import Policy
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
+
         from fgrl_deploy import ros2_types as rt
 
         self.rt = rt

@@ -8,6 +8,7 @@ import re
 
 import pytest
 import torch
+
 from fgrl.agent.config import AgentProcess
 from fgrl.federated import arithmetic as A
 from fgrl.federated.strategy import FGRL, FedAvg, LocalResult, make_strategy
@@ -175,8 +176,9 @@ def test_the_robust_rule_equals_the_plain_one_on_agreeing_models_without_trimmin
 def test_the_aggregator_refuses_poisoned_local_models_with_the_reason(lcm_bus):
     from types import SimpleNamespace
 
-    from fgrl.federated.aggregator import Aggregator
     from safetensors.torch import save as save_tensors
+
+    from fgrl.federated.aggregator import Aggregator
 
     agg = Aggregator(FGRL(), ["a0", "a1"], rounds=1, round_timeout_s=1.0, run_dir=None, lcm_url=lcm_bus)
     good = {"w": torch.zeros(4, 4), "b": torch.zeros(4)}

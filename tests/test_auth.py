@@ -10,6 +10,7 @@ import time
 
 import lcm
 import pytest
+
 from fgrl.transport import auth, msgs
 from fgrl.transport.auth import AuthError, AuthLCM, Signer, Verifier, host_local, load_key
 

@@ -13,10 +13,11 @@ import sys
 
 import numpy as np
 import pytest
+from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
+
 from fgrl.process import Child
 from fgrl_deploy import dxl
 from fgrl_deploy.conventions import BURGER, PAPER, to_robot
-from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 
 BRIDGE = [sys.executable, "-m", "fgrl_deploy.bridge"]
 
@@ -123,6 +124,7 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
     import json
 
     import torch
+
     from fgrl.rl.config import TD3Config
     from fgrl.rl.networks import Actor
     from fgrl.rl.policy import save_policy

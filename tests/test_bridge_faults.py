@@ -17,9 +17,10 @@ import sys
 import time
 
 import pytest
+from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
+
 from fgrl.process import Child
 from fgrl_deploy import dxl
-from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
 
 BRIDGE = [sys.executable, "-m", "fgrl_deploy.bridge"]
 OPEN = lambda a: 3000  # noqa: E731  mm, nothing near
@@ -311,6 +312,7 @@ def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_
 
     import lcm
     import torch
+
     from fgrl.rl.config import TD3Config
     from fgrl.rl.networks import Actor
     from fgrl.rl.policy import save_policy

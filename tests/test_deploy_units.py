@@ -8,6 +8,7 @@ import struct
 
 import numpy as np
 import pytest
+
 from fgrl_deploy import dxl, lds
 from fgrl_deploy.conventions import (
     BURGER,

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
 from fgrl.rl.config import TD3Config
 from fgrl.rl.networks import Actor

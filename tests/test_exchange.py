@@ -7,6 +7,7 @@ import threading
 import time
 
 import torch
+
 from fgrl.federated.exchange import GAP_S, Exchange, pack_model, unpack_model
 from fgrl.rl.config import TD3Config
 from fgrl.rl.td3 import TD3

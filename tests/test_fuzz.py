@@ -17,6 +17,7 @@ from collections import Counter
 
 import lcm
 import numpy as np
+
 from fgrl.transport import msgs
 
 

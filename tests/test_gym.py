@@ -11,14 +11,15 @@ import json
 import subprocess
 import sys
 
-import fgrl
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
+
+import fgrl
 from fgrl.sim.hosted import HostedSimulator
 from fgrl.task.config import TaskConfig
 from fgrl.transport.netns import private_network
-from gymnasium.utils.env_checker import check_env
 
 
 def _sb3():
@@ -184,6 +185,7 @@ def test_a_file_that_is_not_a_usable_sb3_model_is_refused_with_the_reason(tmp_pa
     import zipfile
 
     import torch
+
     from fgrl.rl.policy import PolicyError, load_policy
 
     path = tmp_path / "odd.zip"
@@ -224,3 +226,24 @@ def test_without_a_namespace_the_bus_stays_on_the_host(monkeypatch):
             for sim in (first, second):
                 sim.users = 1
                 sim.release()
+
+
+@pytest.mark.parametrize(
+    "script, args, output",
+    [
+        ("cleanrl_style.py", ["--robots", "2", "--decisions", "60"], "my-policy.pt"),
+        ("sb3_td3.py", ["--steps", "120"], "sb3-td3.zip"),
+    ],
+)
+def test_the_documented_examples_train_and_write_a_model_fgrl_eval_reads(tmp_path, script, args, output):
+    if script.startswith("sb3"):
+        _sb3()
+    from pathlib import Path
+
+    from fgrl.rl.policy import load_policy
+
+    example = Path(__file__).resolve().parents[1] / "examples" / script
+    done = subprocess.run([sys.executable, str(example), *args, "--out", str(tmp_path / output)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert load_policy(tmp_path / output).act(np.zeros(28, dtype=np.float32)).shape == (2,)

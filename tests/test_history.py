@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+
 from fgrl.agent.config import AgentConfig
 from fgrl.agent.learner import Learner, ResumeMismatch
 from fgrl.agent.training import train

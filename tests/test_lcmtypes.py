@@ -7,6 +7,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
 from fgrl.transport import msgs
 
 ROOT = Path(__file__).resolve().parents[1]

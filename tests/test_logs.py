@@ -17,12 +17,13 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+
 from fgrl.logs import codec
 from fgrl.logs.mcap_export import export_mcap, read_log
 from fgrl.process import Child
 from fgrl.task.env import NavEnv
 from fgrl.transport import msgs
-from mcap.reader import make_reader
 
 LOG_CLI = [sys.executable, "-m", "fgrl.logs.cli"]
 
@@ -312,8 +313,9 @@ def test_the_live_view_serves_viewers_of_either_subprotocol_name(sim, lcm_bus, t
 
 @pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Xvfb is not installed (make sim installs it as root)")
 def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
-    from fgrl.logs.spy import spy_command
     from PIL import ImageGrab
+
+    from fgrl.logs.spy import spy_command
 
     display = f":{50 + os.getpid() % 1000}"
     xvfb = Child(["Xvfb", display, "-screen", "0", "1024x640x24", "-nolisten", "tcp"], stderr=subprocess.DEVNULL)

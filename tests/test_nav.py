@@ -15,6 +15,8 @@ import time
 import numpy as np
 import pytest
 import torch
+from gymnasium.utils.env_checker import check_env
+
 from fgrl.agent.config import AgentConfig
 from fgrl.agent.learner import Learner, ResumeMismatch
 from fgrl.agent.training import train
@@ -26,7 +28,6 @@ from fgrl.task.config import RewardConfig, TaskConfig
 from fgrl.task.env import NavEnv, task_spaces
 from fgrl.task.observation import action_to_velocity, goal_polar, observation
 from fgrl.task.reward import reward
-from gymnasium.utils.env_checker import check_env
 
 TASK, CFG = TaskConfig(), RewardConfig()
 

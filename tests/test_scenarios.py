@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
+from scipy import ndimage
+
 from fgrl.scenarios import LayoutGenerator, ScenarioError, builtin_names, load_scenario, resolve, scenario_sets, shapes
 from fgrl.scenarios.cli import main as scenario_cli
 from fgrl.sim.world import Circle
 from fgrl.transport import msgs
-from scipy import ndimage
 
 CONVEX = ["env1", "env2", "env3", "env4", "env5", "env6"]
 CONCAVE = ["env1", "env2", "env3", "concave-walls", "concave-crosses", "concave-bays"]

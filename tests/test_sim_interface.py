@@ -13,6 +13,7 @@ import time
 
 import lcm
 import pytest
+
 from fgrl import paths
 from fgrl.sim.client import ResetRejected, SimClient
 from fgrl.sim.world import Circle, ConvexPolygon, RobotStart, WorldSpec, reset_message

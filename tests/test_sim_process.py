@@ -11,12 +11,13 @@ import time
 import lcm
 import numpy as np
 import pytest
+from geometry_oracle import expected_scan
+
 from fgrl import paths
 from fgrl.sim.client import ResetRejected, SimClient, SimulatorConflict, SimulatorSilent
 from fgrl.sim.world import Circle, ClosedLoop, ConvexPolygon, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import MAX_RAYS_PER_BEAM
 from fgrl.transport import channels, msgs
-from geometry_oracle import expected_scan
 
 EXACT = 1e-4  # [m]
 

@@ -30,11 +30,11 @@ import time
 from collections import Counter, deque
 
 import lcm
+
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import AuthError, AuthLCM, host_local, key_from_environment, load_key
 from fgrl.transport.bus import open_lcm
-
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
 from fgrl_deploy.opencr import PortUnavailable

@@ -32,7 +32,6 @@ from fgrl.sim.client import SimClient
 from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
 from fgrl.transport import channels
-
 from fgrl_deploy.bridge import beam_model
 
 

@@ -161,6 +161,7 @@ def test_a_killed_simulator_aborts_the_episodes_in_flight_and_the_run_goes_on(lc
 
 def test_a_killed_aggregator_restarts_from_its_checkpoint_and_gets_the_models_again(lcm_bus, tmp_path):
     import lcm
+
     from fgrl.transport import msgs
 
     run_dir = tmp_path / "run"

@@ -16,15 +16,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-from fgrl_deploy.bridge import Bridge
-from fgrl_deploy.conventions import BURGER
-from fgrl_deploy.transports import Sample
 
 from fgrl.rl.config import TD3Config
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
 from fgrl.task.config import TaskConfig
 from fgrl.transport.netns import private_network_or_default
+from fgrl_deploy.bridge import Bridge
+from fgrl_deploy.conventions import BURGER
+from fgrl_deploy.transports import Sample
 
 
 class _ScanSource:

@@ -1,0 +1,86 @@
+"""A CleanRL-style single-file training loop on fgrl/Navigation-v0's vector environment, with the
+project's TD3 and replay buffer: what a script of one's own looks like.
+
+    python examples/cleanrl_style.py --robots 4 --decisions 20000 --out my-policy.pt
+    fgrl-eval my-policy.pt --envs convex
+
+`gymnasium.make_vec` gives N robots of one simulator that step together; an episode that ends
+is reset on the next step (Gymnasium's NEXT_STEP autoreset), whose transition is skipped here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import fgrl  # registers fgrl/Navigation-v0
+from fgrl.cli import add_fields, from_args
+from fgrl.rl.config import TD3Config
+from fgrl.rl.policy import save_policy
+from fgrl.rl.replay import ReplayBuffer
+from fgrl.rl.td3 import TD3
+
+
+@dataclass(frozen=True)
+class Args:
+    """The script's settings; TD3's are TD3Config's (the protocol's)."""
+
+    scenario: str = "env1"
+    """A shipped scenario, or a scenario file."""
+    robots: int = 4
+    """Robots stepping together in one simulator."""
+    decisions: int = 20_000
+    """Decisions of all robots together to train for."""
+    seed: int = 0
+    """Layout streams (robot k: seed + k), exploration and the networks."""
+    out: str = "my-policy.pt"
+    """The policy file to write (fgrl-eval, fgrl-drive and the bridge read it)."""
+
+
+def main() -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_fields(parser, Args)
+    args = from_args(Args, parser.parse_args(), tuple(f.name for f in dataclasses.fields(Args)))
+    td3_config = TD3Config()
+    envs = gym.make_vec(fgrl.ENV_ID, num_envs=args.robots, scenario=args.scenario)
+    task = envs.unwrapped.envs[0].task
+    obs_dim = envs.single_observation_space.shape[0]
+    agent = TD3(obs_dim, 2, td3_config, seed=args.seed)
+    buffer = ReplayBuffer(td3_config.buffer_size, obs_dim, 2, seed=args.seed + 1)
+    rng = np.random.default_rng(args.seed + 2)
+    obs, _ = envs.reset(seed=args.seed)
+    just_reset = np.zeros(args.robots, dtype=bool)
+    episodes, wins = 0, 0
+    for step in range(0, args.decisions, args.robots):
+        if step < td3_config.warmup_steps // task.decision_steps:
+            actions = rng.uniform(-1, 1, size=(args.robots, 2))
+        else:
+            noise = rng.normal(0.0, td3_config.exploration_noise, size=(args.robots, 2))
+            actions = np.clip(np.stack([agent.act(o) for o in obs]) + noise, -1.0, 1.0)
+        next_obs, rewards, terminated, truncated, infos = envs.step(actions.astype(np.float32))
+        for k in np.flatnonzero(~just_reset):  # a step that reset a robot is no transition
+            discount = 0.0 if terminated[k] else td3_config.gamma
+            buffer.add(obs[k], actions[k], float(rewards[k]), next_obs[k], discount)
+        done = terminated | truncated
+        episodes += int(done.sum())
+        wins += int(sum(1 for k in np.flatnonzero(done) if infos["outcome"][k] == "success"))
+        just_reset, obs = done, next_obs
+        if buffer.size >= td3_config.batch_size and step >= td3_config.warmup_steps // task.decision_steps:
+            for _ in range(args.robots):  # one update per decision
+                agent.update(*buffer.sample(td3_config.batch_size, torch.device("cpu")))
+        if episodes and step % (50 * args.robots) == 0:
+            print(f"decision {step}: {episodes} episodes, {wins / episodes:.0%} reached the goal", flush=True)
+    save_policy(args.out, agent.actor, task, td3_config.hidden, source="examples/cleanrl_style.py",
+                **dataclasses.asdict(args))  # fmt: skip
+    envs.close()
+    print(f"wrote {args.out}: fgrl-eval {args.out} evaluates it")
+
+
+if __name__ == "__main__":
+    main()
