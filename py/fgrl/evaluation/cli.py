@@ -1,7 +1,8 @@
 """fgrl-eval: greedy evaluation of trained policies, as in the paper's section 4.1.
 
-Each MODEL (a policy file, an agent's checkpoint.pt, or a run or agent directory
-holding policy.pt or global-policy.pt) runs N episodes in each environment. Episode i of an environment
+Each MODEL (a policy file, an agent's checkpoint.pt, a Stable-Baselines3 TD3, DDPG or SAC model
+zip trained on fgrl/Navigation-v0 with its default options, or a run or agent directory holding
+policy.pt or global-policy.pt) runs N episodes in each environment. Episode i of an environment
 is the same layout for every model at a given --seed, so models are compared on
 identical episodes. Reports success, collision and timeout rates and the average
 steps of successful episodes, as a table and, with --json, as
