@@ -31,3 +31,28 @@ def test_train_bench_json_reports_every_figure_and_they_add_up():
     assert r["env_overhead_without_sampling"] + r["sample_fraction"] == __import__("pytest").approx(
         r["env_step_overhead"], abs=2e-4
     )
+
+
+@pytest.mark.slow
+def test_peer_bench_compares_the_two_trainings_and_says_when_the_peer_is_missing(tmp_path):
+    pytest.importorskip("stable_baselines3", reason="the [peer] extra (make sim installs it)")
+    argv = [sys.executable, "-m", "fgrl.bench.cli", "peer", "--json", "--decisions", "60", "--updates", "20",
+            "--rounds", "1"]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    for side in ("project", "sb3"):
+        assert r[side]["training_decisions_per_s"] > 0 and r[side]["updates_per_s"] > 0
+    p, s = r["project"], r["sb3"]
+    assert r["training_decisions_per_s_ratio"] == pytest.approx(
+        p["training_decisions_per_s"] / s["training_decisions_per_s"], rel=0.01
+    )
+    assert r["updates_per_s_ratio"] == pytest.approx(p["updates_per_s"] / s["updates_per_s"], rel=0.01)
+    # Without Stable-Baselines3 importable, it says what is missing and exits 2.
+    hide = tmp_path / "stable_baselines3"
+    hide.mkdir()
+    (hide / "__init__.py").write_text("raise ImportError('hidden for the test')\n")
+    env = {**__import__("os").environ, "PYTHONPATH": str(tmp_path)}
+    missing = subprocess.run([sys.executable, "-m", "fgrl.bench.cli", "peer", "--json"], capture_output=True,
+                             text=True, timeout=120, env=env)  # fmt: skip
+    assert missing.returncode == 2 and "[peer] extra" in missing.stderr

@@ -10,7 +10,7 @@ import platform
 import sys
 import time
 
-from fgrl.bench import bridge, exchange, mcap, scenarios, sim, train
+from fgrl.bench import Unavailable, bridge, exchange, mcap, peer, scenarios, sim, train
 from fgrl.bench import eval as eval_bench
 
 BENCHMARKS = {
@@ -21,6 +21,7 @@ BENCHMARKS = {
     "mcap": mcap,
     "eval": eval_bench,
     "bridge": bridge,
+    "peer": peer,
 }
 
 
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     try:
         results = module.run(args)
+    except Unavailable as exc:
+        print(f"fgrl-bench {args.name}: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # a benchmark that fails says so, and exits non-zero
         print(f"fgrl-bench {args.name}: error: {exc}", file=sys.stderr)
         return 1
