@@ -319,9 +319,11 @@ def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
 
     display = f":{50 + os.getpid() % 1000}"
     xvfb = Child(["Xvfb", display, "-screen", "0", "1024x640x24", "-nolisten", "tcp"], stderr=subprocess.DEVNULL)
-    command, env = spy_command(["--lcm-url", lcm_bus])
+    command, env, relay = spy_command(["--lcm-url", lcm_bus])
+    assert (relay is not None) == lcm_bus.startswith("mpudpm://")  # Java's LCM speaks udpm only
     env["DISPLAY"] = display
     out = tmp_path / "spy.out"
+    relaying = Child(relay) if relay else None
     try:
         time.sleep(1.0)
         spy = Child(command, stderr=subprocess.STDOUT, env=env, stdout=out.open("w"))
@@ -344,6 +346,8 @@ def test_lcm_spy_finds_every_project_type_under_xvfb(sim, lcm_bus, tmp_path):
             spy.stop()
     finally:
         xvfb.stop()
+        if relaying:
+            relaying.stop()
     types = len(list(Path(__file__).resolve().parents[1].joinpath("lcmtypes").glob("*.lcm")))
     assert f"Found {types} LCM types" in out.read_text()
 

@@ -25,6 +25,7 @@ from fgrl.sim.world import reset_message
 from fgrl.transport.netns import private_network_or_default
 
 EPISODE_STEPS = 500  # reset every so often, as training does
+WARMUP_STEPS = 200
 
 
 def core(steps: int, *rays_per_beam: int) -> dict:
@@ -34,7 +35,8 @@ def core(steps: int, *rays_per_beam: int) -> dict:
 
 
 def drive(robot: str, lcm_url: str | None, duration_s: float, start=None, result=None) -> float:
-    """Steps one robot for duration_s; returns steps per second."""
+    """Steps one robot for duration_s; returns steps per second (and puts (steps per second, every
+    step it took, warm-up included) on `result`)."""
     with SimClient(robot, lcm_url=lcm_url, timeout_s=2.0) as c:
         episode = 0
         spec = thirty_boxes(robot)
@@ -45,7 +47,7 @@ def drive(robot: str, lcm_url: str | None, duration_s: float, start=None, result
             return c.reset(reset_message(spec, episode_id=episode, seed=episode))
 
         reset()
-        for _ in range(200):  # warm up
+        for _ in range(WARMUP_STEPS):
             c.step(0.6, 0.3)
         if start is not None:
             start.wait()
@@ -57,11 +59,13 @@ def drive(robot: str, lcm_url: str | None, duration_s: float, start=None, result
             steps += 1
         rate = steps / (time.perf_counter() - t0)
     if result is not None:
-        result.put(rate)
+        result.put((robot, rate, WARMUP_STEPS + steps))
     return rate
 
 
-def many(clients: int, lcm_url: str | None, duration_s: float) -> float:
+def many(clients: int, lcm_url: str | None, duration_s: float) -> dict[str, tuple[float, int]]:
+    """Robots bench0, bench1, ... each stepped by a process of its own, together for
+    duration_s after their warm-up: robot -> (steps per second, every step it took)."""
     ctx = mp.get_context("spawn")
     start, result = ctx.Barrier(clients), ctx.Queue()
     workers = [
@@ -69,10 +73,10 @@ def many(clients: int, lcm_url: str | None, duration_s: float) -> float:
     ]
     for w in workers:
         w.start()
-    rates = [result.get(timeout=120) for _ in workers]
+    rates = [result.get(timeout=120 + 10 * clients) for _ in workers]
     for w in workers:
         w.join(30)
-    return sum(rates)
+    return {robot: (rate, steps) for robot, rate, steps in rates}
 
 
 def run(args) -> dict:
@@ -83,7 +87,7 @@ def run(args) -> dict:
         sim = start_sim(lcm_url=lcm_url, prefix="fgrl", stderr=subprocess.DEVNULL)
         try:
             results["lcm_steps_per_s_1"] = round(drive("bench", lcm_url, args.duration))
-            results["lcm_steps_per_s_4"] = round(many(4, lcm_url, args.duration))
+            results["lcm_steps_per_s_4"] = round(sum(rate for rate, _ in many(4, lcm_url, args.duration).values()))
         finally:
             sim.stop()
     results["private_network"] = lcm_url is not None

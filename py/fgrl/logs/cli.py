@@ -49,7 +49,7 @@ QUEUE_CAPACITY = 100_000  # LCM's default, 30 messages, drops whole bursts when 
 def listening_url(url: str | None) -> str:
     """The bus URL with a large socket buffer: a listener must not lose what a busy machine delays."""
     url = url or os.environ.get("LCM_DEFAULT_URL") or "udpm://239.255.76.67:7667?ttl=0"
-    if not url.startswith("udpm://") or "recv_buf_size=" in url:
+    if not url.startswith(("udpm://", "mpudpm://")) or "recv_buf_size=" in url:
         return url
     return f"{url}{'&' if '?' in url else '?'}recv_buf_size={RECEIVE_BUFFER}"
 

@@ -134,14 +134,14 @@ class AuthLCM(WrappedLCM):
 
 
 def host_local(url: str | None) -> bool:
-    """Whether an LCM URL keeps its traffic on this host: LCM's default, or udpm with ttl=0."""
+    """Whether an LCM URL keeps its traffic on this host: LCM's default, or udpm or mpudpm with ttl=0."""
     if not url:
         url = os.environ.get("LCM_DEFAULT_URL", "")
         if not url:
             return True  # LCM's own default is udpm://239.255.76.67:7667?ttl=0
     if url.startswith("memq://"):
         return True
-    if not url.startswith("udpm://"):
+    if not url.startswith(("udpm://", "mpudpm://")):
         return False
     match = re.search(r"[?&]ttl=(\d+)", url)
     return match is None or int(match.group(1)) == 0

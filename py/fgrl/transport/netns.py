@@ -16,7 +16,7 @@ import subprocess
 from collections.abc import Iterator
 
 CLONE_NEWNET = 0x40000000
-PRIVATE_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+PRIVATE_LCM_URL = "mpudpm://239.255.76.67:7667?ttl=0"
 
 
 class NamespaceUnavailable(RuntimeError):
