@@ -106,8 +106,27 @@ SimNode::SimNode(lcm::LCM *lcm, const SimConfig &sim, NodeConfig node)
       ((static_cast<uint64_t>(entropy()) << 32) ^ entropy()) >> 1);
   lcm_->subscribe(regex_escape(reset_channel_), &SimNode::on_reset, this);
   lcm_->subscribe(regex_escape(status_channel_), &SimNode::on_status, this);
+  // Commands are subscribed robot by robot as their worlds are built
+  // (on_reset): on LCM's multi-port provider an exact channel's socket is bound
+  // at once, where a pattern learns a new channel's port only from its
+  // publisher's announcement, and the first command would be lost. The pattern
+  // stays, for the commands of robots in no world: they are counted and warned
+  // about.
   lcm_->subscribe(regex_escape(node_.prefix) + "/[^/]+/CMD",
-                  &SimNode::on_command, this);
+                  &SimNode::on_stray_command, this);
+}
+
+void SimNode::on_stray_command(const lcm::ReceiveBuffer *rbuf,
+                               const std::string &channel) {
+  if (commanded_.count(robot_of(channel, node_.prefix)) == 0)
+    on_command(rbuf, channel);
+}
+
+void SimNode::listen_for_commands(const std::vector<std::string> &robots) {
+  for (const auto &robot : robots)
+    if (commanded_.insert(robot).second)
+      lcm_->subscribe(regex_escape(channels::command(node_.prefix, robot)),
+                      &SimNode::on_command, this);
 }
 
 void SimNode::warn(const std::string &key, const std::string &text) {
@@ -179,6 +198,8 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
                  outcome.repeated ? "re-acknowledged" : "built",
                  spec.robots.size(), spec.obstacles.size());
   }
+  if (outcome.accepted)
+    listen_for_commands(robots); // before the client hears the world is ready
   publish_status(outcome.accepted ? fgrl_msgs::sim_status_t::RESET_ACCEPTED
                                   : fgrl_msgs::sim_status_t::RESET_REJECTED,
                  msg.episode_id, std::move(robots), outcome.reason);

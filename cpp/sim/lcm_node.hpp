@@ -40,6 +40,9 @@ public:
 private:
   void on_reset(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
   void on_command(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
+  void on_stray_command(const lcm::ReceiveBuffer *rbuf,
+                        const std::string &channel);
+  void listen_for_commands(const std::vector<std::string> &robots);
   void on_status(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
   void publish(const Observation &obs);
   void publish_status(int8_t kind, int64_t episode_id,
@@ -72,6 +75,8 @@ private:
   std::map<int64_t, std::pair<int, int64_t>> foreign_heartbeats_;
   double next_expiry_check_s_ = 0.0;
   std::map<std::string, double> last_command_rejection_s_;
+  std::set<std::string>
+      commanded_; // robots whose command channel is subscribed
 };
 
 // Wall-clock seconds since the Unix epoch.

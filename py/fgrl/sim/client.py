@@ -232,7 +232,10 @@ class SimClient:
                 "bytes the simulator's transport carries (its max_reset_bytes: raise net.core.rmem_max, "
                 "docs/simulator.md)"
             )
-        floor = -1 if self.seq is None else self.seq
+        # The past world's observations may still come, after this reset's answer even: channels
+        # on ports of their own (LCM's mpudpm) are not delivered in the order they were sent. The
+        # new world's first observation is newer than any the past world's last command can make.
+        floor = max(-1 if self.seq is None else self.seq, self._in_flight.last if self._in_flight else -1)
         self._statuses.clear()
         self._in_flight = None
         for _ in range(self.retries):
