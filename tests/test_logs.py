@@ -107,9 +107,11 @@ def test_the_recorder_keeps_every_message_of_a_run(recorded_log):
     path, seen = recorded_log
     counts = Counter(channel for _, channel, _ in read_log(path))
     assert counts["fgrl/r0/CMD"] == seen["steps"]
-    # every step and every reset is answered by one scan and one odometry
-    assert counts["fgrl/r0/SCAN"] == counts["fgrl/r0/ODOM"] == seen["steps"] + seen["resets"]
     assert counts["fgrl/SIM/RESET"] >= seen["resets"]  # a reset may be retransmitted
+    # Every step and every reset is answered by one scan and one odometry; a retransmitted reset is
+    # answered again with the same first observation.
+    assert counts["fgrl/r0/SCAN"] == counts["fgrl/r0/ODOM"]
+    assert seen["steps"] + seen["resets"] <= counts["fgrl/r0/SCAN"] <= seen["steps"] + counts["fgrl/SIM/RESET"]
 
 
 def test_stats_and_echo_read_a_log(recorded_log):
@@ -117,7 +119,7 @@ def test_stats_and_echo_read_a_log(recorded_log):
     out = subprocess.run([*LOG_CLI, "stats", "--log", str(path), "--json"], capture_output=True, text=True, check=True)
     rows = {r["channel"]: r for r in json.loads(out.stdout.strip().splitlines()[-1])["channels"]}
     assert rows["fgrl/r0/SCAN"]["type"] == "fgrl_msgs.laser_scan_t"
-    assert rows["fgrl/r0/SCAN"]["messages"] == seen["steps"] + seen["resets"]
+    assert rows["fgrl/r0/SCAN"]["messages"] == rows["fgrl/r0/ODOM"]["messages"] >= seen["steps"] + seen["resets"]
     assert rows["PROBE"]["decode_errors"] == rows["PROBE"]["messages"] > 0  # not a project message: counted
     out = subprocess.run(
         [*LOG_CLI, "echo", "fgrl/r0/ODOM", "--log", str(path), "--count", "3"],

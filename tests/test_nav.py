@@ -967,3 +967,27 @@ def test_fgrl_agent_resumes_only_with_its_own_settings(sim, lcm_bus, tmp_path, c
 def test_the_learner_learns_from_the_environments_reward_and_refuses_another_scale():
     with pytest.raises(ValueError, match="scales rewards by 1.0, the TD3 settings by 0.01"):
         Learner(_ScriptedEnv(scans=3, decision_steps=3, reward_scale=1.0), AgentConfig(), None)
+
+
+@pytest.mark.slow
+def test_sixteen_agents_train_two_federated_rounds_on_one_machine(lcm_bus, tmp_path):
+    """Four agents in each of the convex set's four familiar scenarios, one simulator, one bus:
+    every agent trains both rounds and the aggregator takes all sixteen models in each."""
+    from fgrl.transport.netns import FLEET_LCM_URL
+
+    run_dir = tmp_path / "sixteen"  # on the multi-port bus, where a client hears its own robot only
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", FLEET_LCM_URL, "--algo",
+            "fgrl", "--agents", "16", "--envs", "convex", "--rounds", "2", "--episodes-per-round", "1",
+            "--max-steps", "60", "--warmup-steps", "60", "--round-timeout", "300"]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((run_dir / "config.json").read_text())
+    assert record["envs"] == ["env1", "env2", "env3", "env4"] * 4
+    rows = list(csv.DictReader((run_dir / "aggregator" / "rounds.csv").open()))
+    assert sorted((int(r["round"]), r["agent"]) for r in rows) == sorted(
+        (k, f"agent{a}") for k in (1, 2) for a in range(16)
+    )
+    for a in range(16):
+        episodes = list(csv.DictReader((run_dir / f"agent{a}" / "episodes.csv").open()))
+        assert [int(e["episode"]) for e in episodes] == [0, 1]
+    assert (run_dir / "aggregator" / "global-policy.pt").is_file()

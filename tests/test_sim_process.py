@@ -182,13 +182,19 @@ def test_bad_input_is_counted_and_answered_and_the_simulator_keeps_serving(sim, 
         c.send_command(0.1, float("inf"))
         ghost = msgs.velocity_command_t()
         ghost.robot, ghost.answers_seq = "ghost", 0
-        raw.publish(channels.command("fgrl", "ghost"), ghost.encode())
+        # A robot in no world has no command channel the simulator listens to by name: it hears
+        # it by pattern, which on LCM's mpudpm learns the channel's port from the first message's
+        # announcement and may miss that message. Sent until heard, each counted.
+        for _ in range(20):
+            raw.publish(channels.command("fgrl", "ghost"), ghost.encode())
+            if latest_status(c).unknown_robot_messages:
+                break
         ghost.robot = "other"
         raw.publish(channels.command("fgrl", "r0"), ghost.encode())
         status = latest_status(c)
         assert status.decode_errors == 10  # 4 + 4 garbage, the forged count, the wrong robot
         assert status.rejected_commands == 2
-        assert status.unknown_robot_messages == 1
+        assert status.unknown_robot_messages >= 1
         # Out-of-limit commands are clamped, and the robot still answers.
         obs = c.step(5.0, -7.0)
         assert obs.v == pytest.approx(1.0, abs=1e-4) and obs.w == pytest.approx(-1.0, abs=1e-4)

@@ -28,10 +28,10 @@ docs/architecture.md.
 
 transport:
   --lcm-url URL        LCM provider URL (default: $LCM_DEFAULT_URL, else LCM's
-                       udpm://239.255.76.67:7667?ttl=0, host-local). A udpm URL
-                       without recv_buf_size gets recv_buf_size=8388608: the
-                       kernel's default socket buffer loses a reset of a few
-                       thousand obstacles whole. The kernel grants at most
+                       udpm://239.255.76.67:7667?ttl=0, host-local). A udpm or
+                       mpudpm URL without recv_buf_size gets
+                       recv_buf_size=8388608: the kernel's default socket
+                       buffer loses a reset of a few thousand obstacles whole. The kernel grants at most
                        net.core.rmem_max; the largest reset carried is in
                        every status (max_reset_bytes)
   --prefix NAME        channel prefix of this run (default: fgrl)
@@ -89,10 +89,11 @@ heard serving the same prefix and robots stops it with an error (exit status 3).
   std::exit(2);
 }
 
-// LCM's udpm provider asks the kernel for recv_buf_size bytes of receive
-// buffer; the kernel grants at most net.core.rmem_max. A reset larger than the
-// buffer arrives as fragments that overflow it and is lost whole, without a
-// word, so the simulator asks for a large buffer and says what it can carry.
+// LCM's udpm and mpudpm providers ask the kernel for recv_buf_size bytes of
+// receive buffer; the kernel grants at most net.core.rmem_max. A reset larger
+// than the buffer arrives as fragments that overflow it and is lost whole,
+// without a word, so the simulator asks for a large buffer and says what it can
+// carry.
 constexpr int64_t kReceiveBuffer = 8 << 20;
 
 std::string with_receive_buffer(std::string url, int64_t *max_reset_bytes) {
@@ -100,7 +101,7 @@ std::string with_receive_buffer(std::string url, int64_t *max_reset_bytes) {
     const char *env = std::getenv("LCM_DEFAULT_URL");
     url = env && *env ? env : "udpm://239.255.76.67:7667?ttl=0";
   }
-  if (url.rfind("udpm://", 0) != 0) {
+  if (url.rfind("udpm://", 0) != 0 && url.rfind("mpudpm://", 0) != 0) {
     *max_reset_bytes = INT32_MAX; // memq, file, tcpq: no socket buffer to fill
     return url;
   }

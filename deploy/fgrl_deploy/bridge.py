@@ -90,8 +90,12 @@ class Bridge:
         self._stop_reason: str | None = None  # a stop asked for and not yet confirmed
         self._stop_since = self._next_stop_try = self._next_stop_error = self._next_refusal_note = 0.0
         self._own_cmd = channels.command(prefix, robot)
-        # Every run's commands for a robot of this name, so that foreign ones are counted, not just unheard.
-        self._sub = lc.subscribe(f".*/{re.escape(robot)}/CMD", self._on_command)
+        # Its own run's commands on their exact channel: on LCM's multi-port provider a pattern
+        # learns a new channel's port from its publisher's announcement and misses what came first.
+        # Every run's commands for a robot of this name by pattern, so that foreign ones are
+        # counted, not just unheard.
+        self._subs = [lc.subscribe(channels.exact(self._own_cmd), self._on_command),
+                      lc.subscribe(f".*/{re.escape(robot)}/CMD", self._on_stray_command)]  # fmt: skip
         # When each observation left, to time the command that answers it (fgrl-bench bridge).
         self._published: dict[int, float] = {}
         self.latencies_s: deque[float] = deque(maxlen=10_000)
@@ -142,10 +146,11 @@ class Bridge:
             self.log(f"refusing commands: {what} for longer than the timeout; the robot stays stopped")
 
     # -- LCM in and out -------------------------------------------------------------------
-    def _on_command(self, channel: str, data: bytes) -> None:
-        if channel != self._own_cmd:
+    def _on_stray_command(self, channel: str, _data: bytes) -> None:
+        if channel != self._own_cmd:  # its own come to _on_command
             self.counters["foreign_prefix_commands"] += 1
-            return
+
+    def _on_command(self, channel: str, data: bytes) -> None:
         try:
             m = msgs.velocity_command_t.decode(data)
         except Exception:
@@ -228,7 +233,8 @@ class Bridge:
 
     def close(self) -> bool:
         """Zero velocity and (serial) torque off, confirmed; True when it was."""
-        self.lc.unsubscribe(self._sub)
+        for sub in self._subs:
+            self.lc.unsubscribe(sub)
         return self.transport.shutdown()
 
 

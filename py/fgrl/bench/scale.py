@@ -6,9 +6,10 @@ lockstep_steps_per_s: the steps per second of all K robots together;
 packets_per_client_step: the datagrams one client's sockets received (robot bench0's), per step
   of its own robot. A probe binds the very ports that client listens on and counts what arrives
   there while the robots run.
-Measured on the project's bus (fgrl.transport.netns.PRIVATE_LCM_URL, LCM's multi-port provider:
-every channel on its own port of one group, so a socket hears only its channels) and, for the
-comparison, on LCM's single-port udpm (`udpm`: every client hears every robot).
+Measured on LCM's multi-port provider (fgrl.transport.netns.FLEET_LCM_URL, `--lcm-url
+mpudpm://...` for a run: every channel on its own port of one group, so a socket hears only
+its channels) and on LCM's single-port udpm, the default (`udpm_` keys: every client hears
+every robot).
 """
 
 from __future__ import annotations
@@ -23,10 +24,9 @@ from urllib.parse import parse_qs, urlparse
 from fgrl.bench.sim import many
 from fgrl.sim.process import start_sim
 from fgrl.transport import channels
-from fgrl.transport.netns import PRIVATE_LCM_URL, private_network_or_default
+from fgrl.transport.netns import FLEET_LCM_URL, PRIVATE_LCM_URL, private_network_or_default
 
 FLEETS = (1, 2, 4, 8, 16)
-SINGLE_PORT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
 
 def add_arguments(p) -> None:
@@ -118,21 +118,21 @@ def run(args) -> dict:
     with private_network_or_default() as url:
         if url is None:
             raise RuntimeError("needs a private network namespace (root): the probe and 16 robots must not meet a LAN")
-        for name, bus in (("project", PRIVATE_LCM_URL), ("udpm", SINGLE_PORT_URL)):
+        for name, bus in (("project", FLEET_LCM_URL), ("udpm", PRIVATE_LCM_URL)):
             steps, packets = {}, {}
             for k in ks:
                 rate, per_step = fleet(bus, k, args.duration)
                 steps[str(k)], packets[str(k)] = round(rate, 1), round(per_step, 2)
             key = "" if name == "project" else "udpm_"
             out[f"{key}lockstep_steps_per_s"], out[f"{key}packets_per_client_step"] = steps, packets
-        out["url"] = PRIVATE_LCM_URL
+        out["url"] = FLEET_LCM_URL
     big, small = str(max(ks)), "4" if 4 in ks else str(min(ks))
     out["aggregate_ratio_16_over_4"] = round(out["lockstep_steps_per_s"][big] / out["lockstep_steps_per_s"][small], 3)
     return out
 
 
 def report(r: dict) -> list[str]:
-    lines = [f"K robots, one simulator, a process each (project's bus {r['url']}; udpm for comparison):"]
+    lines = [f"K robots, one simulator, a process each ({r['url']}; the default udpm beside it):"]
     for k in map(str, r["fleets"]):
         lines.append(
             f"  K={k:>2}: {r['lockstep_steps_per_s'][k]:8.0f} steps/s, {r['packets_per_client_step'][k]:5.2f} "

@@ -44,3 +44,14 @@ def global_model(prefix: str) -> str:
 def transfer_requests(prefix: str) -> str:
     """Receivers' answers to transfers: missing chunks, complete, rejected."""
     return f"{prefix}/FL/REQUEST"
+
+
+_REGEX_SPECIAL = frozenset("\\^$.|?*+()[]{}")
+
+
+def exact(channel: str) -> str:
+    """The LCM subscription pattern that matches `channel` alone. LCM takes a regular
+    expression; the characters that mean something there are escaped, and nothing else, so
+    that a plain name stays plain: LCM's multi-port provider binds a plain name's port at once
+    and learns a pattern's ports only from announcements (missing what came before)."""
+    return "".join("\\" + c if c in _REGEX_SPECIAL else c for c in channel)

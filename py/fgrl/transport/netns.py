@@ -16,7 +16,12 @@ import subprocess
 from collections.abc import Iterator
 
 CLONE_NEWNET = 0x40000000
-PRIVATE_LCM_URL = "mpudpm://239.255.76.67:7667?ttl=0"
+PRIVATE_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+FLEET_LCM_URL = "mpudpm://239.255.76.67:7667?ttl=0"
+"""LCM's multi-port provider on this host: each channel on a port of its own, so a client's
+sockets receive its own robot's traffic, not the fleet's (fgrl-bench scale). What it costs: a
+pattern subscriber (a recorder, fgrl-log record) may miss the first message of a channel that
+appears after it started, and LCM's Java tools do not speak it (fgrl-spy relays it)."""
 
 
 class NamespaceUnavailable(RuntimeError):
