@@ -92,10 +92,11 @@ class Bridge:
         self._own_cmd = channels.command(prefix, robot)
         # Its own run's commands on their exact channel: on LCM's multi-port provider a pattern
         # learns a new channel's port from its publisher's announcement and misses what came first.
-        # Every run's commands for a robot of this name by pattern, so that foreign ones are
-        # counted, not just unheard.
+        # Every other run's commands for a robot of this name by pattern (its own excluded: each
+        # message meets one subscription, and is verified once), so that they are counted.
+        others = f"(?!{channels.exact(self._own_cmd)}$).*/{re.escape(robot)}/CMD"
         self._subs = [lc.subscribe(channels.exact(self._own_cmd), self._on_command),
-                      lc.subscribe(f".*/{re.escape(robot)}/CMD", self._on_stray_command)]  # fmt: skip
+                      lc.subscribe(others, self._on_foreign_command)]  # fmt: skip
         # When each observation left, to time the command that answers it (fgrl-bench bridge).
         self._published: dict[int, float] = {}
         self.latencies_s: deque[float] = deque(maxlen=10_000)
@@ -146,9 +147,8 @@ class Bridge:
             self.log(f"refusing commands: {what} for longer than the timeout; the robot stays stopped")
 
     # -- LCM in and out -------------------------------------------------------------------
-    def _on_stray_command(self, channel: str, _data: bytes) -> None:
-        if channel != self._own_cmd:  # its own come to _on_command
-            self.counters["foreign_prefix_commands"] += 1
+    def _on_foreign_command(self, _channel: str, _data: bytes) -> None:
+        self.counters["foreign_prefix_commands"] += 1
 
     def _on_command(self, channel: str, data: bytes) -> None:
         try:
