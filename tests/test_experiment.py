@@ -47,6 +47,21 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
     assert "- FGRL's soft-update weight lambda (eq. 13): 0.5\n" in report
 
+    # Shipping: each model's file, its card, the check's floor from the record's own outcomes.
+    models = tmp_path / "models"
+    shipped = subprocess.run([*argv[:3], "ship", str(out), "--to", str(models)], capture_output=True, text=True)
+    assert shipped.returncode == 0, shipped.stderr
+    card = json.loads((models / "card.json").read_text())
+    assert sorted(p.name for p in models.glob("*.pt")) == sorted(m["file"] for m in card["models"])
+    assert {m["file"] for m in card["models"]} == {"td3-env1.pt", "td3-env2.pt", "td3-env3.pt", "td3-env4.pt",
+                                                    "fl-td3.pt", "fgrl.pt"}  # fmt: skip
+    fgrl = next(m for m in card["models"] if m["model"] == "FGRL")
+    record = evaluation["FGRL"]["env1"]["outcomes"]
+    assert fgrl["check"]["episodes"] == len(record) and fgrl["seed"] == 0
+    assert fgrl["check"]["floor"] == pytest.approx(record.count("s") / len(record) - 0.05)
+    assert "--lam 0.5" in fgrl["command"] and "--resume" not in fgrl["command"]
+    assert "| FGRL | `fgrl.pt` | 0 |" in (models / "README.md").read_text()
+
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.
     def git(*a, cwd=out):
@@ -65,6 +80,19 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert resumed.returncode == 0 and "6 of 6 trainings done; 0 to run" in resumed.stdout, resumed.stderr
     table = report[report.index("## Table 2") : report.index("## Figure 6") if "## Figure 6" in report else None]
     assert table in (clone / "report.md").read_text()
+    # the record alone has no model files to ship: said, nothing written
+    refused = subprocess.run([*argv[:3], "ship", str(clone), "--to", str(tmp_path / "m2")], capture_output=True,
+                             text=True)  # fmt: skip
+    assert refused.returncode == 2 and "model file is not here" in refused.stderr, refused.stderr
+    assert not (tmp_path / "m2").exists()
+
+
+def test_the_shipped_seed_is_the_one_nearest_the_mean_over_seeds():
+    from fgrl.experiment.ship import closest_seed
+
+    runs = {0: {"env1": 0.9, "env5": 0.5}, 1: {"env1": 0.95, "env5": 0.7}, 2: {"env1": 1.0, "env5": 0.9}}
+    assert closest_seed(runs) == (1, pytest.approx(0.0))
+    assert closest_seed({3: {"env1": 0.5}, 4: {"env1": 0.7}})[0] == 3  # a tie goes to the lower seed
 
 
 @pytest.mark.slow

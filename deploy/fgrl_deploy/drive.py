@@ -26,6 +26,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from fgrl.paths import shipped_model
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient, SimulatorSilent
 from fgrl.task.episode import Episode
@@ -96,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fgrl-drive", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--robot", required=True)
-    p.add_argument("--policy", type=Path, required=True, help="a policy file (policy.pt, global-policy.pt)")
+    p.add_argument("--policy", type=Path, default=shipped_model(),
+                   help="a policy file (policy.pt, global-policy.pt; default: the shipped FGRL model, "
+                   f"{shipped_model()})")  # fmt: skip
     p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("FORWARD", "LEFT"), help="[m], start frame")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
     p.add_argument("--lcm-url", default=None)

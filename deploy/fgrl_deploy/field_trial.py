@@ -8,10 +8,11 @@ Each trial writes OUT/trial-NN.json (per robot: outcome, steps, time to goal) an
 OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success rate and the
 mean time to goal over all robot runs.
 
+  fgrl-field-trial --sim --trials 3 --out trial-sim/
+      (both robots in one simulated world, each a moving obstacle for the other; the shipped
+      FGRL model, models/fgrl.pt, unless --policy names another)
   fgrl-field-trial --policy runs/x/aggregator/global-policy.pt --robots tb3_0 tb3_1 --out trial/
       (with an fgrl-bridge running for each robot; you are asked to reset the robots between trials)
-  fgrl-field-trial --policy ... --sim --trials 3 --out trial-sim/
-      (both robots in one simulated world, each a moving obstacle for the other)
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 
 from fgrl.files import atomic_write_text
+from fgrl.paths import shipped_model
 from fgrl.process import Child
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient
@@ -59,7 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fgrl-field-trial", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--policy", type=Path, required=True, help="the trained (global) policy file")
+    p.add_argument(
+        "--policy",
+        type=Path,
+        default=shipped_model(),
+        help=f"the trained (global) policy file (default: the shipped FGRL model, {shipped_model()})",
+    )
     p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default: 20, as the paper)")
     p.add_argument("--out", type=Path, required=True, help="directory for the trial records and bus logs")

@@ -7,6 +7,13 @@ import shutil
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+SHIPPED_MODELS = REPO_ROOT / "models"  # the trained models the repository ships (models/README.md)
+
+
+def shipped_model(name: str = "fgrl.pt") -> Path:
+    """One of the shipped models (models/README.md): the default policy of fgrl-drive and
+    fgrl-field-trial."""
+    return SHIPPED_MODELS / name
 
 
 def _binary(name: str, env: str) -> Path:

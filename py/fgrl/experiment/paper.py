@@ -33,10 +33,13 @@ from types import SimpleNamespace
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import add_fields, given, to_argv
 from fgrl.experiment.report import write_report
+from fgrl.experiment.ship import ShipError, ship
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
+from fgrl.paths import REPO_ROOT, SHIPPED_MODELS
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
+from fgrl.rl.policy import PolicyError
 from fgrl.scenarios import DEFAULT_SET, scenario_sets
 from fgrl.task.config import EVAL_LAYOUT_SEED, TaskConfig
 from fgrl.transport.netns import NamespaceUnavailable, private_network
@@ -318,6 +321,10 @@ def build_parser() -> argparse.ArgumentParser:
     learning = "every agent's learning in every training (fgrl-launch's flags of the same names)"
     add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
     add_fields(q.add_argument_group(learning), TD3Config, given_only=True)
+    r = sub.add_parser("ship", help="an experiment's typical models (per model, the seed nearest the mean) into "
+                       "models/ with their card")  # fmt: skip
+    r.add_argument("record", type=Path, metavar="DIR", help="the experiment's directory (fgrl-experiment paper --out)")
+    r.add_argument("--to", type=Path, default=SHIPPED_MODELS, help=f"where the models go (default: {SHIPPED_MODELS})")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
         "--max-steps, --eval-episodes, the learning flags, --lam; DIR/experiment.json): leave them out to go on, "
@@ -337,6 +344,8 @@ def learning_given(args) -> dict | None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.experiment == "ship":
+        return ship_main(args)
     out = args.out
     try:
         args.learning = learning_given(args)
@@ -385,6 +394,26 @@ def main(argv: list[str] | None = None) -> int:
     for f in failures:
         print(f"fgrl-experiment: failed: {f}", file=sys.stderr)
     return 1 if failures else 0
+
+
+def ship_main(args) -> int:
+    try:
+        card = ship(args.record, args.to, relative_record=_relative(args.record))
+    except (ShipError, PolicyError, OSError, ValueError) as exc:
+        print(f"fgrl-experiment ship: error: {exc}", file=sys.stderr)
+        return 2
+    for m in card["models"]:
+        print(f"{args.to / m['file']}: {m['model']} of seed {m['seed']} (of {len(m['seeds_in_record'])} seeds)")
+    print(f"fgrl-experiment ship: {args.to / 'README.md'}")
+    return 0
+
+
+def _relative(path: Path) -> str:
+    """The record's path as the card names it: from the repository's top when it lies inside."""
+    try:
+        return path.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
 
 
 if __name__ == "__main__":

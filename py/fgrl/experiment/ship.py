@@ -1,0 +1,219 @@
+"""fgrl-experiment ship: an experiment's trained models, chosen and carded, into models/.
+
+For each model of the record (TD3-env1..TD3-envN, FL-TD3, FGRL) the seed whose evaluation is
+closest to the mean over the record's seeds (success rates in every scenario, Euclidean) is the
+one shipped: a typical model, not the luckiest. Its policy file is copied to DIR/<name>.pt
+(fgrl.pt, fl-td3.pt, td3-env1.pt, ...), and DIR/card.json and DIR/README.md say what each is: the
+command that trained it, the code's commit, the seed, its evaluation, the LiDAR model, the
+decision period, and the check CI runs on it (tests/test_models.py).
+
+The check is a short greedy evaluation that is deterministic: the first CHECK_EPISODES episodes
+of the record's own evaluation in CHECK_ENV (the same layouts), whose outcomes the record holds.
+The floor lies CHECK_SLACK points under the record's figure on those episodes, one episode of
+twenty: room for a processor whose floating point rounds differently, none for a model that no
+longer drives.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+from fgrl.experiment.report import experiment_set, load_evaluations, ordered
+from fgrl.files import atomic_write_text
+from fgrl.rl.policy import load_policy
+from fgrl.task.config import EVAL_LAYOUT_SEED
+
+CHECK_ENV = "env1"
+CHECK_EPISODES = 20
+CHECK_SLACK = 0.05
+
+
+class ShipError(Exception):
+    """The record cannot give shipped models (no evaluated seed, a model file missing)."""
+
+
+def file_name(label: str) -> str:
+    """TD3-env1 -> td3-env1.pt, FL-TD3 -> fl-td3.pt, FGRL -> fgrl.pt."""
+    return f"{label.lower()}.pt"
+
+
+def closest_seed(per_seed: dict[int, dict[str, float]]) -> tuple[int, float]:
+    """The seed whose success rates (scenario -> rate) lie nearest the seeds' mean, and its
+    distance; ties go to the lowest seed."""
+    envs = sorted(set.intersection(*(set(r) for r in per_seed.values())))
+    mean = {e: sum(r[e] for r in per_seed.values()) / len(per_seed) for e in envs}
+    dist = {s: math.sqrt(sum((r[e] - mean[e]) ** 2 for e in envs)) for s, r in per_seed.items()}
+    best = min(dist, key=lambda s: (dist[s], s))
+    return best, dist[best]
+
+
+def seed_evaluations(record: Path) -> dict[int, dict]:
+    """seed -> that seed's eval.json, for every evaluated seed."""
+    out = {}
+    for path in sorted(record.glob("seed-*/eval.json")):
+        out[int(path.parent.name.removeprefix("seed-"))] = json.loads(path.read_text())
+    return out
+
+
+def experiment_settings(record: Path) -> SimpleNamespace:
+    """The record's experiment.json over the defaults it ran with when a setting was left out."""
+    from fgrl.experiment.paper import TRAINING_SETTINGS
+
+    return SimpleNamespace(**{**TRAINING_SETTINGS, **json.loads((record / "experiment.json").read_text())})
+
+
+def training_command(record: Path, label: str, seed: int, relative_record: str) -> str:
+    """The fgrl-launch command the experiment ran for this model (without --resume)."""
+    from fgrl.experiment.paper import launch_argv, plan
+
+    args = experiment_settings(record)
+    training = next(t for t in plan(seed + 1, args.scenarios) if t.seed == seed and t.label == label)
+    argv = [a for a in launch_argv(training, record, args)[3:] if a != "--resume"]
+    run_dir = argv.index("--run-dir") + 1
+    argv[run_dir] = f"{relative_record}/seed-{seed}/{training.name}"
+    return "fgrl-launch " + " ".join(argv)
+
+
+def card_entry(record: Path, label: str, evals: dict[int, dict], relative_record: str) -> dict:
+    success = {s: {e: r["success_rate"] for e, r in ev[label].items()} for s, ev in evals.items() if label in ev}
+    seed, distance = closest_seed(success)
+    chosen = evals[seed][label]
+    source = record / f"seed-{seed}" / "models" / f"{label}.pt"
+    if not source.is_file():
+        raise ShipError(f"{source}: the model file is not here (the record keeps it only on the machine it ran on)")
+    task = load_policy(source).task
+    provenance = json.loads((record / f"seed-{seed}" / "provenance.json").read_text())
+    outcomes = chosen[CHECK_ENV]["outcomes"][:CHECK_EPISODES]
+    figure = outcomes.count("s") / len(outcomes)
+    return {
+        "file": file_name(label),
+        "model": label,
+        "seed": seed,
+        "seeds_in_record": sorted(success),
+        "distance_to_mean": round(distance, 4),
+        "record": relative_record,
+        "command": training_command(record, label, seed, relative_record),
+        "commit": provenance.get("commit"),
+        "evaluation": {
+            e: {k: r[k] for k in ("success_rate", "collision_rate", "timeout_rate", "avg_success_steps", "episodes")}
+            for e, r in chosen.items()
+        },
+        "mean_success_over_seeds": {e: round(sum(r[e] for r in success.values()) / len(success), 4) for e in chosen},
+        "layout_seed": chosen[CHECK_ENV].get("layout_seed", EVAL_LAYOUT_SEED + seed),
+        "lidar": {"beams": task.beams, "rays_per_beam": task.rays_per_beam, "range_max_m": task.range_max},
+        "decision_period_s": round(task.decision_steps * task.step_s, 6),
+        "check": {
+            "env": CHECK_ENV,
+            "episodes": len(outcomes),
+            "layout_seed": chosen[CHECK_ENV].get("layout_seed", EVAL_LAYOUT_SEED + seed),
+            "record_success_rate": figure,
+            "floor": round(figure - CHECK_SLACK, 4),
+        },
+    }
+
+
+def ship(record: Path, to: Path, relative_record: str | None = None) -> dict:
+    """Chooses, copies and cards the record's models into `to`; returns the card."""
+    evals = seed_evaluations(record)
+    if not evals:
+        raise ShipError(f"{record}: no evaluated seed (seed-*/eval.json)")
+    labels = ordered(label for ev in evals.values() for label in ev)
+    relative_record = relative_record or str(record)
+    entries = [card_entry(record, label, evals, relative_record) for label in labels]
+    to.mkdir(parents=True, exist_ok=True)
+    for entry in entries:
+        shutil.copyfile(record / f"seed-{entry['seed']}" / "models" / f"{entry['model']}.pt", to / entry["file"])
+    group = experiment_set(record)
+    settings = experiment_settings(record)
+    card = {"record": relative_record, "scenarios": group.name, "envs": list(group.scenarios),
+            "familiar": list(group.familiar), "rounds": settings.rounds,
+            "episodes_per_round": settings.episodes_per_round, "lam": settings.lam, "models": entries}  # fmt: skip
+    atomic_write_text(to / "card.json", json.dumps(card, indent=2) + "\n")
+    atomic_write_text(to / "README.md", card_markdown(card, load_evaluations(record)))
+    return card
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def card_markdown(card: dict, evals: dict) -> str:
+    envs = card["envs"]
+    models = card["models"]
+    first = models[0]
+    lidar = first["lidar"]
+    beam = "sector" if lidar["rays_per_beam"] > 1 else "nearest"  # the bridge's names (fgrl_deploy.bridge.beam_model)
+    rays = (
+        f"each beam is the nearest return over its sector, cast as {lidar['rays_per_beam']} rays, so a slender shelf "
+        "leg cannot fall between two beams"
+        if lidar["rays_per_beam"] > 1
+        else "one ray per beam, as a Gazebo sensor of 24 samples gives"
+    )
+    head = "| model | file | seed | " + " | ".join(envs) + " |"
+    rows = [head, "|" + "---|" * (3 + len(envs))]
+    for m in models:
+        cells = [f"{_pct(m['evaluation'][e]['success_rate'])} ({_pct(m['mean_success_over_seeds'][e])})" for e in envs]
+        rows.append(f"| {m['model']} | `{m['file']}` | {m['seed']} | " + " | ".join(cells) + " |")
+    seeds = sorted({s for m in models for s in m["seeds_in_record"]})
+    commands = [f"- `{m['file']}` (seed {m['seed']}, commit `{(m['commit'] or '?')[:12]}`):\n  `{m['command']}`"
+                for m in models]  # fmt: skip
+    checks = [f"| `{m['file']}` | {round(m['check']['record_success_rate'] * m['check']['episodes'])}/"
+              f"{m['check']['episodes']} | {_pct(m['check']['floor'])} |" for m in models]  # fmt: skip
+    return "\n".join([
+        "# The shipped models",
+        "",
+        f"Trained and evaluated by `fgrl-experiment paper` in `{card['record']}` (the paper's protocol on the "
+        f"{card['scenarios']} scenarios: {card['rounds'] * card['episodes_per_round']} episodes per agent, "
+        f"E = {card['episodes_per_round']}, M = {card['rounds']}, FGRL's lambda {card['lam']:g}); written by "
+        f"`fgrl-experiment ship {card['record']} --to models`. Of the record's seeds ({', '.join(map(str, seeds))}), "
+        "each model here is the one whose success rates in the scenarios lie nearest the mean over the seeds.",
+        "",
+        "Use them without training:",
+        "",
+        "```sh",
+        "fgrl-eval models/fgrl.pt --episodes 20         # greedy success in env1-env6",
+        "fgrl-field-trial --sim --out trial/             # the two-robot trial in fgrl-sim (models/fgrl.pt)",
+        "fgrl-drive --robot tb3_0 --goal 2 0             # one robot to one goal (fgrl-sim or fgrl-bridge on the bus)",
+        "```",
+        "",
+        "## What they sense and how often they decide",
+        "",
+        f"- LiDAR: {lidar['beams']} beams over the front 180 degrees, range {lidar['range_max_m']:g} m; {rays} "
+        f"(`fgrl-sim --rays-per-beam {lidar['rays_per_beam']}`; on a robot, `fgrl-bridge --beam-model {beam}`, "
+        "which fgrl-field-trial names).",
+        f"- Decision period: {first['decision_period_s']:g} s (one action held for three 30 Hz scans).",
+        "- Input: the 24 ranges over the range, the goal's distance and heading in the robot's frame, and the "
+        "previous action; output: linear and angular velocity in [-1, 1], mapped to the task's limits.",
+        "",
+        "## Evaluation",
+        "",
+        f"Greedy success in {first['evaluation'][envs[0]]['episodes']} episodes per scenario, the record's episodes "
+        "of that seed (in brackets: the mean over "
+        "the record's seeds). "
+        f"{', '.join(card['familiar'])} are the familiar scenarios; "
+        f"{', '.join(e for e in envs if e not in card['familiar'])} were never trained in.",
+        "",
+        *rows,
+        "",
+        "Collision and timeout rates and the steps of each are in `card.json`; the whole comparison (paired tests, "
+        f"detours, growth weights) in `{card['record']}/report.md`.",
+        "",
+        "## The check CI runs",
+        "",
+        f"`tests/test_models.py` loads every file here and runs the first {first['check']['episodes']} episodes of the "
+        f"record's evaluation in {first['check']['env']} (the same layouts, greedy); each must reach its floor, "
+        f"{CHECK_SLACK * 100:.0f} points under what the record saw on those episodes:",
+        "",
+        "| file | record | floor |",
+        "|---|---|---|",
+        *checks,
+        "",
+        "## How each was trained",
+        "",
+        *commands,
+        "",
+    ])  # fmt: skip
