@@ -269,6 +269,17 @@ def test_twin_critic_is_two_independent_critics():
     assert q.shape == (2, 5, 1)
     assert torch.allclose(q[0], c.q1(obs, act))
     assert not torch.allclose(q[0], q[1])  # independently initialised
+    # each is the plain MLP of its own weights, in value and in gradient
+    x = torch.cat([obs, act], dim=-1)
+    for k in range(2):
+        h = x
+        for i, (w, b) in enumerate(zip(c.weights, c.biases, strict=True)):
+            h = h @ w[k] + b[k]
+            h = h.relu() if i < len(c.weights) - 1 else h
+        assert torch.allclose(q[k], h, atol=1e-6)
+        (grad_ours,) = torch.autograd.grad(q[k].sum(), c.weights[-1], retain_graph=True)
+        (grad_plain,) = torch.autograd.grad(h.sum(), c.weights[-1], retain_graph=True)
+        assert torch.allclose(grad_ours, grad_plain, atol=1e-6)
 
 
 # -- the command lines -------------------------------------------------------------------------
@@ -374,6 +385,19 @@ def test_launch_runs_two_td3_agents_end_to_end(lcm_bus, tmp_path):
     assert checkpoint["config"]["td3"]["updates_per_step"] == 2  # every agent learned with it
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["algo"] == "td3" and summary["agents"] == 2 and summary["wall_s"] > 0
+    # where the time went: each agent's parts add up to its wall clock; the simulator's CPU and
+    # all the children's, which hold the agents' own
+    agents_cpu = 0.0
+    for name, agent in summary["per_agent"].items():
+        spent = agent["time_this_run"]
+        known = {"acting", "updates", "storage", "checkpoints", "exchange", "other"}
+        assert {"storage", "checkpoints", "other"} <= set(spent["parts"]) <= known, name
+        assert ("updates" in spent["parts"]) == (agent["updates"] > 0)
+        walls = sum(p["wall_s"] for p in spent["parts"].values())
+        assert walls == pytest.approx(spent["wall_s"], abs=0.05) and spent["parts"]["other"]["wall_s"] >= 0
+        agents_cpu += spent["process_cpu_s"]
+    cpu = summary["cpu_s_last_run"]
+    assert "sim" in cpu and cpu["all_children"] >= agents_cpu + cpu["sim"] - 0.1
     for k, env in enumerate(["env1", "env2"]):
         rows = list(csv.DictReader((run_dir / f"agent{k}" / "episodes.csv").open()))
         assert len(rows) == 2

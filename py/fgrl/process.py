@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import IO
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -57,6 +58,16 @@ class Child:
 
     def alive(self) -> bool:
         return self.popen.poll() is None
+
+    def cpu_s(self) -> float | None:
+        """User and system CPU seconds the process has used so far (Linux; None where that cannot
+        be read, or once it ended)."""
+        try:
+            stat = Path(f"/proc/{self.pid}/stat").read_text()
+        except OSError:
+            return None
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state is fields[0]
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
 
     def stop(self, timeout_s: float = 5.0) -> int:
         """SIGTERM, then SIGKILL after timeout_s; returns the exit status."""

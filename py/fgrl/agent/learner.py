@@ -14,6 +14,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from fgrl.agent.config import AgentConfig
+from fgrl.agent.timing import TimeSpent
 from fgrl.cli import from_dict
 from fgrl.federated.arithmetic import soft_update
 from fgrl.files import atomic_torch_save
@@ -62,6 +63,7 @@ class Learner:
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
         self.global_round = 0  # the round of the last global model mixed in
+        self.time = TimeSpent()  # where this process's training time goes (summary.json)
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
 
@@ -152,7 +154,8 @@ class Learner:
             if c.noise_correlation > 0.0:  # a random walk of actions around the middle
                 return np.clip(self._noise(0.6), -1.0, 1.0).astype(np.float32)
             return self.rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
-        a = self.td3.act(obs)
+        with self.time.part("acting"):
+            a = self.td3.act(obs)
         if explore:
             a = a + self._noise(c.exploration_noise)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
@@ -211,8 +214,9 @@ class Learner:
         """The updates of one decision, once the warm-up is over (they run while the simulator steps)."""
         c = self.config.td3
         if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
-            for _ in range(c.updates_per_step):
-                self.td3.update(*self.sample(c.batch_size, self.td3.device))
+            with self.time.part("updates"):  # the batch draw included
+                for _ in range(c.updates_per_step):
+                    self.td3.update(*self.sample(c.batch_size, self.td3.device))
 
     def _episode(self) -> dict:
         c = self.config.td3
@@ -229,7 +233,8 @@ class Learner:
                 ret += r
                 self.total_steps += stepped
             pending.append((d.obs, d.action, reward, g))
-            self._store(pending, d.next_obs, terminal=d.terminated, flush=d.terminated or d.truncated)
+            with self.time.part("storage"):
+                self._store(pending, d.next_obs, terminal=d.terminated, flush=d.terminated or d.truncated)
         return {"outcome": d.info["outcome"], "steps": d.info["steps"], "return": round(ret, 3)}
 
     def evaluate(self, episodes: int, *, layout_seed: int) -> dict:

@@ -171,17 +171,22 @@ def train(
             )
             learner.env.client.wait_for_simulator(simulator_wait_s)
             continue
-        learner.save()
+        with learner.time.part("checkpoints"):
+            learner.save()
         recent = (recent + [record["outcome"]])[-20:]
         if not quiet:
             print(_episode_line(record, episodes, recent), flush=True)
         if rounds is not None:
             rounds.records.append(record)
-            rounds.if_due()
+            with learner.time.part("exchange"):
+                rounds.if_due()
     summary = {
         "episodes": learner.episode,
         "total_steps": learner.total_steps,
         "updates": learner.td3.updates,
         "train_wall_s": round(time.monotonic() - started, 1),
+        # This run's (a resumed one's since its start): "other" is the simulator's round trips,
+        # the environment's Python and the loop around the parts.
+        "time_this_run": learner.time.summary(),
     }
     return _finish(learner, summary, eval_episodes, quiet)

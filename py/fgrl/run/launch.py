@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import json
 import os
+import resource
 import signal
 import sys
 import time
@@ -266,12 +267,22 @@ class Watch:
         return 0
 
 
+def cpu_spent(procs: list[Supervised]) -> dict:
+    """CPU seconds of this run's processes: those still running at the end (the simulator, an
+    aggregator that had not ended) by name, and all of this launcher's children together (the
+    agents' own figures are in their summaries)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    running = {p.name: round(p.cpu_s_at_stop, 1) for p in procs if p.cpu_s_at_stop is not None}
+    return running | {"all_children": round(children.ru_utime + children.ru_stime, 1)}
+
+
 def write_summary(args, run_dir: Path, record: dict, procs: list[Supervised], clock: RunClock) -> dict:
     """summary.json and training.png of a run that ended."""
     summary = {
         "algo": args.algo, "agents": args.agents, "episodes": record["episodes"],
         "wall_s": round(clock.total_s(), 1), "wall_s_last_run": round(clock.elapsed_s(), 1), "runs": clock.runs,
         "restarts": {p.name: p.restarts for p in procs if p.restarts}, "per_agent": {},
+        "cpu_s_last_run": cpu_spent(procs),
     }  # fmt: skip
     curves = {}
     for k in range(args.agents):

@@ -47,12 +47,14 @@ class Supervised:
         self.restarts = 0
         self.done = False  # finished its work (exit status 0); the simulator never is
         self.restart_at: float | None = None
+        self.cpu_s_at_stop: float | None = None  # the CPU it had used when stopped (None: it had ended)
 
     def launch(self) -> None:
         self.child = self.start()
 
     def stop(self) -> None:
         if self.child is not None:
+            self.cpu_s_at_stop = self.child.cpu_s() if self.child.alive() else None
             self.child.stop()
 
 
