@@ -47,6 +47,23 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
     assert "- FGRL's soft-update weight lambda (eq. 13): 0.5\n" in report
 
+    # FGRL again with another lambda, the rest taken from this experiment: only FGRL trains
+    other = tmp_path / "lam09"
+    argv_other = [*argv[:-3], "0.9", "--out", str(other), "--reuse-from", str(out)]
+    assert argv[-4:-2] == ["--lam", "0.5"]
+    again = subprocess.run(argv_other, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert again.stdout.count("taken    seed 0") == 5 and again.stdout.count("started  seed 0") == 1
+    assert "started  seed 0 fgrl" in again.stdout
+    theirs = json.loads((other / "seed-0" / "eval.json").read_text())
+    assert set(theirs) == set(evaluation) and theirs["TD3-env3"] == evaluation["TD3-env3"]
+    assert theirs["FL-TD3"] == evaluation["FL-TD3"]
+    assert json.loads((other / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.9
+    assert "taken with --reuse-from" in (other / "report.md").read_text()
+    refused = subprocess.run([*argv_other[:-4], "--out", str(tmp_path / "x"), "--rounds", "2", "--reuse-from",
+                              str(out)], capture_output=True, text=True)  # fmt: skip
+    assert refused.returncode == 2 and "it ran with rounds 1" in refused.stderr, refused.stderr
+
     # Shipping: each model's file, its card, the check's floor from the record's own outcomes.
     models = tmp_path / "models"
     shipped = subprocess.run([*argv[:3], "ship", str(out), "--to", str(models)], capture_output=True, text=True)

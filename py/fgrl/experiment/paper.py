@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fnmatch
 import json
 import os
 import platform
@@ -227,8 +228,9 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
     """fgrl-eval of every model of a seed on that seed's episodes (layout seed EVAL_LAYOUT_SEED + seed)."""
     for seed in sorted({t.seed for t in trainings}):
         target = out / f"seed-{seed}" / "eval.json"
-        models = [t for t in trainings if t.seed == seed]
-        if target.exists() and set(json.loads(target.read_text())) == {t.label for t in models}:
+        done = _read_json(target)
+        models = [t for t in trainings if t.seed == seed and t.label not in done]
+        if not models:
             continue
         staging = out / f"seed-{seed}" / "models"
         staging.mkdir(parents=True, exist_ok=True)
@@ -237,23 +239,78 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             p = staging / f"{t.label}.pt"
             shutil.copyfile(t.model(out), p)
             paths.append(str(p))
+        fresh = out / f"seed-{seed}" / "eval-new.json"
         argv = [sys.executable, "-m", "fgrl.evaluation.cli", *paths, "--episodes", str(args.eval_episodes),
-                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(target), "--quiet",
+                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(fresh), "--quiet",
                 "--envs", args.scenarios]  # fmt: skip
         if args.max_steps:
             argv += ["--max-steps", str(args.max_steps)]
         scenarios = ", ".join(scenario_sets()[args.scenarios].scenarios)
         print(f"evaluating seed {seed}: {len(paths)} models in {scenarios}", flush=True)
         subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
+        # the models evaluated before (or taken with --reuse-from) stay as they were
+        atomic_write_text(target, json.dumps(done | json.loads(fresh.read_text()), indent=2) + "\n")
+        fresh.unlink()
         atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(out), indent=2) + "\n")
 
 
 TRAINING_SETTINGS = {"scenarios": DEFAULT_SET, "rounds": 40, "episodes_per_round": 10, "max_steps": None,
-                     "eval_episodes": 100, "learning": {}, "lam": FGRL.lam}  # fmt: skip
+                     "eval_episodes": 100, "learning": {}, "lam": FGRL.lam, "reuse_from": None}  # fmt: skip
 """What makes an experiment's trainings and evaluations, with the defaults (the paper's). A record
 from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9, the
 scenarios the convex names).
-learning: the TD3 and task settings given (fgrl-launch's learning flags), by field."""
+learning: the TD3 and task settings given (fgrl-launch's learning flags), by field.
+reuse_from: another experiment's directory whose trainings that do not depend on lambda (TD3
+alone, FL-TD3) this one takes instead of training them again."""
+
+# The settings two experiments must share for one to take the other's trainings: all but FGRL's own.
+SHARED_SETTINGS = tuple(k for k in TRAINING_SETTINGS if k not in ("lam", "reuse_from"))
+
+
+def reuse_problem(args) -> str | None:
+    """Why args.reuse_from cannot lend its trainings to this experiment, or None."""
+    other = Path(args.reuse_from)
+    if other.resolve() == Path(args.out).resolve():
+        return "--reuse-from names this experiment's own directory"
+    try:
+        theirs = {**TRAINING_SETTINGS, **json.loads((other / "experiment.json").read_text())}
+    except (OSError, ValueError) as exc:
+        return f"--reuse-from {other}: not an experiment's directory ({exc})"
+    for name in SHARED_SETTINGS:
+        if theirs[name] != getattr(args, name):
+            return (f"--reuse-from {other}: it ran with {name} {theirs[name]!r}, this experiment with "
+                    f"{getattr(args, name)!r}: its trainings are not this experiment's")  # fmt: skip
+    return None
+
+
+def adopt(trainings: list[Training], out: Path, source: Path) -> list[Training]:
+    """Takes each training that does not depend on lambda (all but FGRL's) from the experiment in
+    `source` where it finished there and not here: its record, its model, its evaluation (the
+    same episodes: a seed's evaluation layouts depend on the seed alone). Returns those taken."""
+    taken = []
+    for t in trainings:
+        if t.algo == "fgrl" or finished(t, out) or not finished(t, source):
+            continue
+        src, dst = t.run_dir(source), t.run_dir(out)
+        for path in src.rglob("*"):
+            kept = any(fnmatch.fnmatch(path.name, pattern) for pattern in KEPT_FILES) or path == t.model(source)
+            if path.is_file() and kept:
+                (dst / path.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(path, dst / path.relative_to(src))
+        theirs = _read_json(source / f"seed-{t.seed}" / "eval.json")
+        if t.label in theirs:
+            target = out / f"seed-{t.seed}" / "eval.json"
+            atomic_write_text(target, json.dumps(_read_json(target) | {t.label: theirs[t.label]}, indent=2) + "\n")
+        taken.append(t)
+    return taken
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
 
 LEARNING_TASK_FIELDS = tuple(f for f in LEARNER_TASK_FIELDS if f != "max_steps")  # --max-steps is the experiment's
 
@@ -317,6 +374,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"FGRL's soft-update weight lambda of eq. 13, for the FGRL trainings (default: the paper's {FGRL.lam}; "
         "FL-TD3's average replaces the local models)",
     )
+    q.add_argument("--reuse-from", metavar="DIR",
+                   help="take the trainings that do not depend on --lam (TD3 alone, FL-TD3), with their "
+                   "evaluations, from the experiment in DIR where it finished them (its settings but --lam must "
+                   "be this one's); FGRL alone is trained")  # fmt: skip
     q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     learning = "every agent's learning in every training (fgrl-launch's flags of the same names)"
     add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
@@ -327,8 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--to", type=Path, default=SHIPPED_MODELS, help=f"where the models go (default: {SHIPPED_MODELS})")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
-        "--max-steps, --eval-episodes, the learning flags, --lam; DIR/experiment.json): leave them out to go on, "
-        "one given that differs is refused."
+        "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from; DIR/experiment.json): leave them "
+        "out to go on, one given that differs is refused."
     )
     return p
 
@@ -361,6 +422,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     problem = options_problem(lam=args.lam, psi=FGRL.psi, omega=FGRL.omega)
+    if not problem and args.reuse_from:
+        problem = reuse_problem(args)
     if problem:
         print(f"fgrl-experiment: error: {problem}", file=sys.stderr)
         return 2
@@ -377,6 +440,9 @@ def main(argv: list[str] | None = None) -> int:
         write_report(out, trainings)
         print(f"fgrl-experiment: seed {seed} evaluated: {out / 'report.md'}", flush=True)
 
+    if args.reuse_from and not args.report_only:
+        for t in adopt(trainings, out, Path(args.reuse_from)):
+            print(f"taken    seed {t.seed} {t.name} from {args.reuse_from}", flush=True)
     if not args.report_only:
         todo = [t for t in trainings if not finished(t, out)]
         print(f"fgrl-experiment: {len(trainings) - len(todo)} of {len(trainings)} trainings done; {len(todo)} to run",
