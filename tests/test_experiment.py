@@ -47,37 +47,8 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert f"- LiDAR: {TaskConfig().rays_per_beam} ray(s) per beam" in report  # the sensor the runs had
     assert "- FGRL's soft-update weight lambda (eq. 13): 0.5\n" in report
 
-    # FGRL again with another lambda, the rest taken from this experiment: only FGRL trains
-    other = tmp_path / "lam09"
-    argv_other = [*argv[:-3], "0.9", "--out", str(other), "--reuse-from", str(out)]
-    assert argv[-4:-2] == ["--lam", "0.5"]
-    again = subprocess.run(argv_other, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stdout + again.stderr
-    assert again.stdout.count("taken    seed 0") == 5 and again.stdout.count("started  seed 0") == 1
-    assert "started  seed 0 fgrl" in again.stdout
-    theirs = json.loads((other / "seed-0" / "eval.json").read_text())
-    assert set(theirs) == set(evaluation) and theirs["TD3-env3"] == evaluation["TD3-env3"]
-    assert theirs["FL-TD3"] == evaluation["FL-TD3"]
-    assert json.loads((other / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.9
-    assert "taken with --reuse-from" in (other / "report.md").read_text()
-    refused = subprocess.run([*argv_other[:-4], "--out", str(tmp_path / "x"), "--rounds", "2", "--reuse-from",
-                              str(out)], capture_output=True, text=True)  # fmt: skip
-    assert refused.returncode == 2 and "it ran with rounds 1" in refused.stderr, refused.stderr
-
-    # Shipping: each model's file, its card, the check's floor from the record's own outcomes.
-    models = tmp_path / "models"
-    shipped = subprocess.run([*argv[:3], "ship", str(out), "--to", str(models)], capture_output=True, text=True)
-    assert shipped.returncode == 0, shipped.stderr
-    card = json.loads((models / "card.json").read_text())
-    assert sorted(p.name for p in models.glob("*.pt")) == sorted(m["file"] for m in card["models"])
-    assert {m["file"] for m in card["models"]} == {"td3-env1.pt", "td3-env2.pt", "td3-env3.pt", "td3-env4.pt",
-                                                    "fl-td3.pt", "fgrl.pt"}  # fmt: skip
-    fgrl = next(m for m in card["models"] if m["model"] == "FGRL")
-    record = evaluation["FGRL"]["env1"]["outcomes"]
-    assert fgrl["check"]["episodes"] == len(record) and fgrl["seed"] == 0
-    assert fgrl["check"]["floor"] == pytest.approx(record.count("s") / len(record) - 0.05)
-    assert "--lam 0.5" in fgrl["command"] and "--resume" not in fgrl["command"]
-    assert "| FGRL | `fgrl.pt` | 0 |" in (models / "README.md").read_text()
+    _reuse_trains_fgrl_alone(argv, out, evaluation, tmp_path)
+    _ship_chooses_cards_and_floors(argv, out, evaluation, tmp_path)
 
     # What the experiment's .gitignore keeps is enough to go on elsewhere: a clone that holds only
     # the tracked files trains and evaluates nothing again, and writes the same tables.
@@ -102,6 +73,42 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
                              text=True)  # fmt: skip
     assert refused.returncode == 2 and "model file is not here" in refused.stderr, refused.stderr
     assert not (tmp_path / "m2").exists()
+
+
+def _reuse_trains_fgrl_alone(argv, out, evaluation, tmp_path):
+    """FGRL again with another lambda, the rest taken from the experiment in out: only FGRL trains."""
+    other = tmp_path / "lam09"
+    argv_other = [*argv[:-3], "0.9", "--out", str(other), "--reuse-from", str(out)]
+    assert argv[-4:-2] == ["--lam", "0.5"]
+    again = subprocess.run(argv_other, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert again.stdout.count("taken    seed 0") == 5 and again.stdout.count("started  seed 0") == 1
+    assert "started  seed 0 fgrl" in again.stdout
+    theirs = json.loads((other / "seed-0" / "eval.json").read_text())
+    assert set(theirs) == set(evaluation) and theirs["TD3-env3"] == evaluation["TD3-env3"]
+    assert theirs["FL-TD3"] == evaluation["FL-TD3"]
+    assert json.loads((other / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.9
+    assert "taken with --reuse-from" in (other / "report.md").read_text()
+    refused = subprocess.run([*argv_other[:-4], "--out", str(tmp_path / "x"), "--rounds", "2", "--reuse-from",
+                              str(out)], capture_output=True, text=True)  # fmt: skip
+    assert refused.returncode == 2 and "it ran with rounds 1" in refused.stderr, refused.stderr
+
+
+def _ship_chooses_cards_and_floors(argv, out, evaluation, tmp_path):
+    """Shipping: each model's file, its card, the check's floor from the record's own outcomes."""
+    models = tmp_path / "models"
+    shipped = subprocess.run([*argv[:3], "ship", str(out), "--to", str(models)], capture_output=True, text=True)
+    assert shipped.returncode == 0, shipped.stderr
+    card = json.loads((models / "card.json").read_text())
+    assert sorted(p.name for p in models.glob("*.pt")) == sorted(m["file"] for m in card["models"])
+    assert {m["file"] for m in card["models"]} == {"td3-env1.pt", "td3-env2.pt", "td3-env3.pt", "td3-env4.pt",
+                                                    "fl-td3.pt", "fgrl.pt"}  # fmt: skip
+    fgrl = next(m for m in card["models"] if m["model"] == "FGRL")
+    record = evaluation["FGRL"]["env1"]["outcomes"]
+    assert fgrl["check"]["episodes"] == len(record) and fgrl["seed"] == 0
+    assert fgrl["check"]["floor"] == pytest.approx(record.count("s") / len(record) - 0.05)
+    assert "--lam 0.5" in fgrl["command"] and "--resume" not in fgrl["command"]
+    assert "| FGRL | `fgrl.pt` | 0 |" in (models / "README.md").read_text()
 
 
 def test_the_shipped_seed_is_the_one_nearest_the_mean_over_seeds():
