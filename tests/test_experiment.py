@@ -151,7 +151,8 @@ def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
 
 @pytest.mark.slow
 def test_a_kept_record_without_its_model_is_trained_again(tmp_path):
-    from fgrl.experiment.paper import discard_if_stale, finished, plan
+    from fgrl.experiment.paper import discard_if_stale
+    from fgrl.experiment.record import finished, plan
 
     t = next(u for u in plan(1) if u.name == "td3-env1")
     d = t.run_dir(tmp_path)
@@ -289,7 +290,7 @@ def test_success_by_detour_pools_the_seeds_by_each_episodes_class(tmp_path):
 
 
 def test_an_experiment_on_the_concave_set_trains_and_reports_its_own_scenarios(tmp_path):
-    from fgrl.experiment.paper import plan
+    from fgrl.experiment.record import plan
     from fgrl.experiment.report import write_report
 
     trainings = plan(1, "concave")

@@ -22,6 +22,7 @@ import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
+from fgrl.experiment.record import TRAINING_SETTINGS, launch_argv, plan
 from fgrl.experiment.report import experiment_set, load_evaluations, ordered
 from fgrl.files import atomic_write_text
 from fgrl.rl.policy import load_policy
@@ -61,15 +62,11 @@ def seed_evaluations(record: Path) -> dict[int, dict]:
 
 def experiment_settings(record: Path) -> SimpleNamespace:
     """The record's experiment.json over the defaults it ran with when a setting was left out."""
-    from fgrl.experiment.paper import TRAINING_SETTINGS
-
     return SimpleNamespace(**{**TRAINING_SETTINGS, **json.loads((record / "experiment.json").read_text())})
 
 
 def training_command(record: Path, label: str, seed: int, relative_record: str) -> str:
     """The fgrl-launch command the experiment ran for this model (without --resume)."""
-    from fgrl.experiment.paper import launch_argv, plan
-
     args = experiment_settings(record)
     training = next(t for t in plan(seed + 1, args.scenarios) if t.seed == seed and t.label == label)
     argv = [a for a in launch_argv(training, record, args)[3:] if a != "--resume"]
