@@ -255,8 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     learning = "every agent's learning in every training (fgrl-launch's flags of the same names)"
     add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
     add_fields(q.add_argument_group(learning), TD3Config, given_only=True)
-    r = sub.add_parser("ship", help="an experiment's typical models (per model, the seed nearest the mean) into "
-                       "models/ with their card")  # fmt: skip
+    r = sub.add_parser(
+        "ship",
+        help="an experiment's typical models (per model, the seed nearest the mean) into models/ with their card",
+        description=sys.modules[ship.__module__].__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("record", type=Path, metavar="DIR", help="the experiment's directory (fgrl-experiment paper --out)")
     r.add_argument("--to", type=Path, default=SHIPPED_MODELS, help=f"where the models go (default: {SHIPPED_MODELS})")
     q.epilog = (

@@ -2,8 +2,8 @@
 
 For each model of the record (TD3-env1..TD3-envN, FL-TD3, FGRL) the seed whose evaluation is
 closest to the mean over the record's seeds (success rates in every scenario, Euclidean) is the
-one shipped: a typical model, not the luckiest. Its policy file is copied to DIR/<name>.pt
-(fgrl.pt, fl-td3.pt, td3-env1.pt, ...), and DIR/card.json and DIR/README.md say what each is: the
+one shipped: a typical model, not the luckiest. Its policy file is copied into --to (models/)
+as fgrl.pt, fl-td3.pt, td3-env1.pt, ..., and card.json and README.md there say what each is: the
 command that trained it, the code's commit, the seed, its evaluation, the LiDAR model, the
 decision period, and the check CI runs on it (tests/test_models.py).
 
