@@ -109,13 +109,18 @@ alone, FL-TD3) this one takes instead of training them again."""
 SHARED_SETTINGS = tuple(k for k in TRAINING_SETTINGS if k not in ("lam", "reuse_from"))
 
 
+def experiment_settings(record: Path) -> SimpleNamespace:
+    """The record's experiment.json over the defaults it ran with where a setting was left out."""
+    return SimpleNamespace(**{**TRAINING_SETTINGS, **json.loads((record / "experiment.json").read_text())})
+
+
 def reuse_problem(args) -> str | None:
     """Why args.reuse_from cannot lend its trainings to this experiment, or None."""
     other = Path(args.reuse_from)
     if other.resolve() == Path(args.out).resolve():
         return "--reuse-from names this experiment's own directory"
     try:
-        theirs = {**TRAINING_SETTINGS, **json.loads((other / "experiment.json").read_text())}
+        theirs = vars(experiment_settings(other))
     except (OSError, ValueError) as exc:
         return f"--reuse-from {other}: not an experiment's directory ({exc})"
     for name in SHARED_SETTINGS:

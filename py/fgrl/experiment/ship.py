@@ -20,10 +20,9 @@ import json
 import math
 import shutil
 from pathlib import Path
-from types import SimpleNamespace
 
-from fgrl.experiment.record import TRAINING_SETTINGS, launch_argv, plan
-from fgrl.experiment.report import experiment_set, load_evaluations, ordered
+from fgrl.experiment.record import experiment_settings, launch_argv, plan
+from fgrl.experiment.report import experiment_set, ordered
 from fgrl.files import atomic_write_text
 from fgrl.rl.policy import load_policy
 from fgrl.task.config import EVAL_LAYOUT_SEED
@@ -58,11 +57,6 @@ def seed_evaluations(record: Path) -> dict[int, dict]:
     for path in sorted(record.glob("seed-*/eval.json")):
         out[int(path.parent.name.removeprefix("seed-"))] = json.loads(path.read_text())
     return out
-
-
-def experiment_settings(record: Path) -> SimpleNamespace:
-    """The record's experiment.json over the defaults it ran with when a setting was left out."""
-    return SimpleNamespace(**{**TRAINING_SETTINGS, **json.loads((record / "experiment.json").read_text())})
 
 
 def training_command(record: Path, label: str, seed: int, relative_record: str) -> str:
@@ -130,7 +124,7 @@ def ship(record: Path, to: Path, relative_record: str | None = None) -> dict:
             "familiar": list(group.familiar), "rounds": settings.rounds,
             "episodes_per_round": settings.episodes_per_round, "lam": settings.lam, "models": entries}  # fmt: skip
     atomic_write_text(to / "card.json", json.dumps(card, indent=2) + "\n")
-    atomic_write_text(to / "README.md", card_markdown(card, load_evaluations(record)))
+    atomic_write_text(to / "README.md", card_markdown(card))
     return card
 
 
@@ -138,7 +132,7 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f}%"
 
 
-def card_markdown(card: dict, evals: dict) -> str:
+def card_markdown(card: dict) -> str:
     envs = card["envs"]
     models = card["models"]
     first = models[0]
