@@ -60,7 +60,9 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     git("-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-qm", "record")
     kept = git("ls-files").split()
     assert "seed-0/eval.json" in kept and "seed-0/fgrl/agent0/episodes.csv" in kept and "seed-0/detours.json" in kept
-    assert not [f for f in kept if f.endswith((".pt", ".log")) or "/replay/" in f], kept
+    # of the heavy state only the evaluated models, one file per model: no checkpoint, buffer or log
+    assert sorted(f for f in kept if f.endswith(".pt")) == sorted(f"seed-0/models/{label}.pt" for label in evaluation)
+    assert not [f for f in kept if f.endswith(".log") or "/replay/" in f], kept
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(out), str(clone)], check=True)
     argv_clone = [*argv[:-1], str(clone)]
@@ -68,11 +70,16 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert resumed.returncode == 0 and "6 of 6 trainings done; 0 to run" in resumed.stdout, resumed.stderr
     table = report[report.index("## Table 2") : report.index("## Figure 6") if "## Figure 6" in report else None]
     assert table in (clone / "report.md").read_text()
-    # the record alone has no model files to ship: said, nothing written
-    refused = subprocess.run([*argv[:3], "ship", str(clone), "--to", str(tmp_path / "m2")], capture_output=True,
+    # a clone ships the same files; a model no seed kept is said, and nothing is written
+    shipped = subprocess.run([*argv[:3], "ship", str(clone), "--to", str(tmp_path / "m2")], capture_output=True,
                              text=True)  # fmt: skip
-    assert refused.returncode == 2 and "model file is not here" in refused.stderr, refused.stderr
-    assert not (tmp_path / "m2").exists()
+    assert shipped.returncode == 0, shipped.stderr
+    assert (tmp_path / "m2" / "fgrl.pt").read_bytes() == (tmp_path / "models" / "fgrl.pt").read_bytes()
+    (clone / "seed-0" / "models" / "FL-TD3.pt").unlink()
+    refused = subprocess.run([*argv[:3], "ship", str(clone), "--to", str(tmp_path / "m3")], capture_output=True,
+                             text=True)  # fmt: skip
+    assert refused.returncode == 2 and "no seed's FL-TD3 model file is here" in refused.stderr, refused.stderr
+    assert not (tmp_path / "m3").exists()
 
 
 def _reuse_trains_fgrl_alone(argv, out, evaluation, tmp_path):
@@ -87,6 +94,8 @@ def _reuse_trains_fgrl_alone(argv, out, evaluation, tmp_path):
     theirs = json.loads((other / "seed-0" / "eval.json").read_text())
     assert set(theirs) == set(evaluation) and theirs["TD3-env3"] == evaluation["TD3-env3"]
     assert theirs["FL-TD3"] == evaluation["FL-TD3"]
+    taken_model = other / "seed-0" / "models" / "FL-TD3.pt"  # what a later ship of this record copies
+    assert taken_model.read_bytes() == (out / "seed-0" / "models" / "FL-TD3.pt").read_bytes()
     assert json.loads((other / "seed-0" / "fgrl" / "config.json").read_text())["lam"] == 0.9
     assert "taken with --reuse-from" in (other / "report.md").read_text()
     refused = subprocess.run([*argv_other[:-4], "--out", str(tmp_path / "x"), "--rounds", "2", "--reuse-from",
@@ -117,6 +126,9 @@ def test_the_shipped_seed_is_the_one_nearest_the_mean_over_seeds():
     runs = {0: {"env1": 0.9, "env5": 0.5}, 1: {"env1": 0.95, "env5": 0.7}, 2: {"env1": 1.0, "env5": 0.9}}
     assert closest_seed(runs) == (1, pytest.approx(0.0))
     assert closest_seed({3: {"env1": 0.5}, 4: {"env1": 0.7}})[0] == 3  # a tie goes to the lower seed
+    # with seed 1's model lost: the nearest of those kept, to the mean over all three
+    lost = {0: {"env1": 0.5}, 1: {"env1": 0.8}, 2: {"env1": 0.9}}
+    assert closest_seed(lost)[0] == 1 and closest_seed(lost, among={0, 2}) == (2, pytest.approx(0.9 - 2.2 / 3))
 
 
 @pytest.mark.slow

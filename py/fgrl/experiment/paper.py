@@ -35,6 +35,7 @@ from fgrl.experiment.record import (
     TRAINING_SETTINGS,
     Training,
     adopt,
+    evaluated_model,
     finished,
     launch_argv,
     plan,
@@ -163,11 +164,10 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
         models = [t for t in trainings if t.seed == seed and t.label not in done]
         if not models:
             continue
-        staging = out / f"seed-{seed}" / "models"
-        staging.mkdir(parents=True, exist_ok=True)
         paths = []
         for t in models:  # fgrl-eval names a model after its file: copy each to its label
-            p = staging / f"{t.label}.pt"
+            p = evaluated_model(out, t.seed, t.label)
+            p.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(t.model(out), p)
             paths.append(str(p))
         fresh = out / f"seed-{seed}" / "eval-new.json"

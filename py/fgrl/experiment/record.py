@@ -69,15 +69,22 @@ def finished(t: Training, out: Path) -> bool:
 
 
 # What an experiment directory keeps under version control (its own .gitignore): the record
-# that the report is made of and that tells a later session or machine what is done. The
-# checkpoints, replay buffers and models are the heavy part, rebuilt by training.
+# that the report is made of and that tells a later session or machine what is done, and the
+# models it evaluated (a policy file is 0.3 MB: six per seed), so that a clone can ship, check
+# and evaluate them again. Checkpoints and replay buffers are the heavy part, rebuilt by training.
 KEPT_FILES = ("experiment.json", "report.md", "figure*.png", "eval.json", "provenance.json", "summary.json",
               "config.json", "episodes.csv", "rounds.csv", "detours.json")  # fmt: skip
+EVALUATED_MODELS = "seed-*/models/*.pt"  # the evaluation's copy of each model, named by its label
+
+
+def evaluated_model(out: Path, seed: int | str, label: str) -> Path:
+    """The evaluation's copy of a model of the experiment in `out` (EVALUATED_MODELS)."""
+    return out / f"seed-{seed}" / "models" / f"{label}.pt"
 
 
 def write_gitignore(out: Path) -> None:
-    lines = ["# written by fgrl-experiment: keep the record, not the heavy training state", "*", "!*/",
-             "!.gitignore", *(f"!{name}" for name in KEPT_FILES)]  # fmt: skip
+    lines = ["# written by fgrl-experiment: keep the record and the evaluated models, not the training state",
+             "*", "!*/", "!.gitignore", *(f"!{name}" for name in KEPT_FILES), f"!{EVALUATED_MODELS}"]  # fmt: skip
     atomic_write_text(out / ".gitignore", "\n".join(lines) + "\n")
 
 
@@ -132,7 +139,7 @@ def reuse_problem(args) -> str | None:
 
 def adopt(trainings: list[Training], out: Path, source: Path) -> list[Training]:
     """Takes each training that does not depend on lambda (all but FGRL's) from the experiment in
-    `source` where it finished there and not here: its record, its model, its evaluation (the
+    `source` where it finished there and not here: its record, its models, its evaluation (the
     same episodes: a seed's evaluation layouts depend on the seed alone). Returns those taken."""
     taken = []
     for t in trainings:
@@ -145,6 +152,10 @@ def adopt(trainings: list[Training], out: Path, source: Path) -> list[Training]:
                 (dst / path.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(path, dst / path.relative_to(src))
         theirs = read_json(source / f"seed-{t.seed}" / "eval.json")
+        their_model, our_model = evaluated_model(source, t.seed, t.label), evaluated_model(out, t.seed, t.label)
+        if their_model.is_file():
+            our_model.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(their_model, our_model)
         if t.label in theirs:
             target = out / f"seed-{t.seed}" / "eval.json"
             atomic_write_text(target, json.dumps(read_json(target) | {t.label: theirs[t.label]}, indent=2) + "\n")

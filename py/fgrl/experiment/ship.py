@@ -21,7 +21,7 @@ import math
 import shutil
 from pathlib import Path
 
-from fgrl.experiment.record import experiment_settings, launch_argv, plan
+from fgrl.experiment.record import evaluated_model, experiment_settings, launch_argv, plan
 from fgrl.experiment.report import experiment_set, ordered
 from fgrl.files import atomic_write_text
 from fgrl.rl.policy import load_policy
@@ -41,13 +41,13 @@ def file_name(label: str) -> str:
     return f"{label.lower()}.pt"
 
 
-def closest_seed(per_seed: dict[int, dict[str, float]]) -> tuple[int, float]:
-    """The seed whose success rates (scenario -> rate) lie nearest the seeds' mean, and its
-    distance; ties go to the lowest seed."""
+def closest_seed(per_seed: dict[int, dict[str, float]], among: set[int] | None = None) -> tuple[int, float]:
+    """The seed of `among` (default: all) whose success rates (scenario -> rate) lie nearest the
+    mean over all seeds, and its distance; ties go to the lowest seed."""
     envs = sorted(set.intersection(*(set(r) for r in per_seed.values())))
     mean = {e: sum(r[e] for r in per_seed.values()) / len(per_seed) for e in envs}
     dist = {s: math.sqrt(sum((r[e] - mean[e]) ** 2 for e in envs)) for s, r in per_seed.items()}
-    best = min(dist, key=lambda s: (dist[s], s))
+    best = min(among if among is not None else dist, key=lambda s: (dist[s], s))
     return best, dist[best]
 
 
@@ -71,12 +71,12 @@ def training_command(record: Path, label: str, seed: int, relative_record: str) 
 
 def card_entry(record: Path, label: str, evals: dict[int, dict], relative_record: str) -> dict:
     success = {s: {e: r["success_rate"] for e, r in ev[label].items()} for s, ev in evals.items() if label in ev}
-    seed, distance = closest_seed(success)
+    kept = {s for s in success if evaluated_model(record, s, label).is_file()}
+    if not kept:
+        raise ShipError(f"{record}: no seed's {label} model file is here ({evaluated_model(record, '*', label)})")
+    seed, distance = closest_seed(success, among=kept)
     chosen = evals[seed][label]
-    source = record / f"seed-{seed}" / "models" / f"{label}.pt"
-    if not source.is_file():
-        raise ShipError(f"{source}: the model file is not here (the record keeps it only on the machine it ran on)")
-    task = load_policy(source).task
+    task = load_policy(evaluated_model(record, seed, label)).task
     provenance = json.loads((record / f"seed-{seed}" / "provenance.json").read_text())
     outcomes = chosen[CHECK_ENV]["outcomes"][:CHECK_EPISODES]
     figure = outcomes.count("s") / len(outcomes)
@@ -85,6 +85,7 @@ def card_entry(record: Path, label: str, evals: dict[int, dict], relative_record
         "model": label,
         "seed": seed,
         "seeds_in_record": sorted(success),
+        "seeds_without_model": sorted(set(success) - kept),
         "distance_to_mean": round(distance, 4),
         "record": relative_record,
         "command": training_command(record, label, seed, relative_record),
@@ -117,7 +118,7 @@ def ship(record: Path, to: Path, relative_record: str | None = None) -> dict:
     entries = [card_entry(record, label, evals, relative_record) for label in labels]
     to.mkdir(parents=True, exist_ok=True)
     for entry in entries:
-        shutil.copyfile(record / f"seed-{entry['seed']}" / "models" / f"{entry['model']}.pt", to / entry["file"])
+        shutil.copyfile(evaluated_model(record, entry["seed"], entry["model"]), to / entry["file"])
     group = experiment_set(record)
     settings = experiment_settings(record)
     card = {"record": relative_record, "scenarios": group.name, "envs": list(group.scenarios),
@@ -130,6 +131,15 @@ def ship(record: Path, to: Path, relative_record: str | None = None) -> dict:
 
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.0f}%"
+
+
+def _missing_models(models: list[dict]) -> str:
+    """The card's words for seeds that were evaluated but whose model files the record lacks."""
+    missing = sorted({s for m in models for s in m.get("seeds_without_model", [])})
+    if not missing:
+        return ""
+    return (f", among the seeds whose model files the record kept (seed {', '.join(map(str, missing))}: evaluated, "
+            "its models lost before the record kept them; it counts in the mean)")  # fmt: skip
 
 
 def card_markdown(card: dict) -> str:
@@ -161,7 +171,8 @@ def card_markdown(card: dict) -> str:
         f"{card['scenarios']} scenarios: {card['rounds'] * card['episodes_per_round']} episodes per agent, "
         f"E = {card['episodes_per_round']}, M = {card['rounds']}, FGRL's lambda {card['lam']:g}); written by "
         f"`fgrl-experiment ship {card['record']} --to models`. Of the record's seeds ({', '.join(map(str, seeds))}), "
-        "each model here is the one whose success rates in the scenarios lie nearest the mean over the seeds.",
+        "each model here is the one whose success rates in the scenarios lie nearest the mean over the seeds"
+        + _missing_models(models) + ".",
         "",
         "Use them without training:",
         "",
