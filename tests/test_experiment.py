@@ -30,8 +30,18 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
     report = (out / "report.md").read_text()
-    for heading in ("Table 2", "Table 3", "Table 4", "Figure 6", "ordering", "How the other episodes ended",
-                    "Paired comparisons", "Where the models fail: success by detour"):  # fmt: skip
+    headings = (
+        "Table 2",
+        "Table 3",
+        "Table 4",
+        "Figure 6",
+        "The paper's bar",
+        "ordering",
+        "How the other episodes ended",
+        "Paired comparisons",
+        "Where the models fail: success by detour",
+    )
+    for heading in headings:
         assert heading in report
     assert all(len(r["outcomes"]) == 2 for per_env in evaluation.values() for r in per_env.values())
     for k in ("6", "7", "8", "9", "-detours"):
@@ -129,6 +139,21 @@ def test_the_shipped_seed_is_the_one_nearest_the_mean_over_seeds():
     # with seed 1's model lost: the nearest of those kept, to the mean over all three
     lost = {0: {"env1": 0.5}, 1: {"env1": 0.8}, 2: {"env1": 0.9}}
     assert closest_seed(lost)[0] == 1 and closest_seed(lost, among={0, 2}) == (2, pytest.approx(0.9 - 2.2 / 3))
+
+
+def test_the_report_checks_the_papers_bar_and_ordering_on_the_seed_means():
+    from fgrl.experiment.report import bar_lines, ordering
+
+    def runs(*rates):  # one evaluation per seed
+        return [{"success_rate": r} for r in rates]
+
+    evals = {"FL-TD3": {"env1": runs(0.96, 0.94), "env2": runs(1.0, 1.0), "env5": runs(0.9, 0.8)},
+             "FGRL": {"env1": runs(0.95, 0.95), "env2": runs(0.97, 0.92), "env5": runs(0.9, 0.9)},
+             "TD3-env1": {"env5": runs(0.8, 0.84)}}  # fmt: skip
+    fl, fgrl = bar_lines(evals, ("env1", "env2"))
+    assert fl == "- FL-TD3: env1 95%, env2 100%: the bar of 95% is reached in every one."
+    assert fgrl == "- FGRL: env1 95%, env2 94%: the bar of 95% is NOT reached in env2."
+    assert ordering(evals, ("env5",)) == ["- env5: FGRL 90%, FL-TD3 85%, best TD3 82%: the paper's ordering holds."]
 
 
 @pytest.mark.slow

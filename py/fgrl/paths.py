@@ -1,4 +1,4 @@
-"""Where the built programs are."""
+"""Where the built programs, the shipped models and the repository are."""
 
 from __future__ import annotations
 
@@ -8,6 +8,14 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODELS = REPO_ROOT / "models"  # the trained models the repository ships (models/README.md)
+
+
+def in_repository(path: Path) -> str:
+    """A path as the project's records name it: from the repository's top when it lies inside."""
+    try:
+        return Path(path).resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def shipped_model(name: str = "fgrl.pt") -> Path:

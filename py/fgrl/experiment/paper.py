@@ -47,7 +47,7 @@ from fgrl.experiment.report import write_report
 from fgrl.experiment.ship import ShipError, ship
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
-from fgrl.paths import REPO_ROOT, SHIPPED_MODELS
+from fgrl.paths import SHIPPED_MODELS, in_repository
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.rl.policy import PolicyError
@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def ship_main(args) -> int:
     try:
-        card = ship(args.record, args.to, relative_record=_relative(args.record))
+        card = ship(args.record, args.to, relative_record=in_repository(args.record))
     except (ShipError, PolicyError, OSError, ValueError) as exc:
         print(f"fgrl-experiment ship: error: {exc}", file=sys.stderr)
         return 2
@@ -349,14 +349,6 @@ def ship_main(args) -> int:
         print(f"{args.to / m['file']}: {m['model']} of seed {m['seed']} (of {len(m['seeds_in_record'])} seeds)")
     print(f"fgrl-experiment ship: {args.to / 'README.md'}")
     return 0
-
-
-def _relative(path: Path) -> str:
-    """The record's path as the card names it: from the repository's top when it lies inside."""
-    try:
-        return path.resolve().relative_to(REPO_ROOT).as_posix()
-    except ValueError:
-        return str(path)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from scipy.stats import binomtest  # noqa: E402
 
 from fgrl.federated.strategy import FGRL  # noqa: E402
 from fgrl.files import atomic_write_text  # noqa: E402
+from fgrl.paths import in_repository  # noqa: E402
 from fgrl.run.plots import read_episodes  # noqa: E402
 from fgrl.scenarios import DEFAULT_SET, LayoutGenerator, ScenarioSet, resolve, scenario_sets
 from fgrl.scenarios.detour import DETOUR_BINS, METHOD, bin_label, detour_bin, detour_ratio, success_by_class
@@ -174,6 +175,24 @@ def ordering(evals, envs: tuple[str, ...]) -> list[str]:
         holds = fgrl > fl > td3
         lines.append(f"- {env}: FGRL {fgrl:.0f}%, FL-TD3 {fl:.0f}%, best TD3 {td3:.0f}%: the paper's ordering "
                      f"{'holds' if holds else 'does NOT hold'}.")  # fmt: skip
+    return lines
+
+
+PAPER_BAR = 95  # % greedy success the federated models must reach in each familiar scenario (the paper: 99-100)
+
+
+def bar_lines(evals, envs: tuple[str, ...]) -> list[str]:
+    """Whether FL-TD3's and FGRL's global models reach PAPER_BAR in each of envs (the familiar
+    scenarios) on the mean over the evaluated seeds."""
+    lines = []
+    for model in ("FL-TD3", "FGRL"):
+        if model not in evals:
+            continue
+        means = {env: (_stat(evals[model].get(env, []), "success_rate", 100) or (float("nan"), 0))[0] for env in envs}
+        short = [env for env, m in means.items() if not m >= PAPER_BAR]
+        cells = ", ".join(f"{env} {m:.0f}%" for env, m in means.items())
+        verdict = "reached in every one" if not short else f"NOT reached in {', '.join(short)}"
+        lines.append(f"- {model}: {cells}: the bar of {PAPER_BAR}% is {verdict}.")
     return lines
 
 
@@ -414,7 +433,10 @@ def result_lines(out: Path, evals, group: ScenarioSet) -> list[str]:
     ]
     for k, env in enumerate(group.unfamiliar):
         parts += [f"## Table {3 + k}: {env} (unfamiliar)", "", table(evals, (env,), env if paper else None), ""]
-    parts += ["## The paper's ordering", "", *ordering(evals, group.unfamiliar), "",
+    parts += ["## The paper's bar", "",
+              f"The federated global models at {PAPER_BAR}% or more in each familiar scenario, on the mean over the "
+              "evaluated seeds (the paper has 99-100%).", "", *bar_lines(evals, group.familiar), "",
+              "## The paper's ordering", "", *ordering(evals, group.unfamiliar), "",
               "## How the other episodes ended", "",
               "Collision % / timeout % (means over seeds; success is the rest).", "",
               failures_table(evals, group.scenarios), "", *paired_lines(out, group.unfamiliar),
@@ -431,7 +453,7 @@ def write_report(out: Path, trainings) -> None:
     evals = load_evaluations(out)
     seeds = sorted({t.seed for t in trainings})
     config = json.loads((out / "experiment.json").read_text()) if (out / "experiment.json").exists() else {}
-    parts = [f"# fgrl-experiment paper: {out}", "",
+    parts = [f"# fgrl-experiment paper: {in_repository(out)}", "",
              f"Configuration: {json.dumps(config)}.", "",
              f"Seeds planned: {len(seeds)}; evaluated: {len(list(out.glob('seed-*/eval.json')))}. "
              "Every cell is the mean "
