@@ -138,8 +138,9 @@ def _missing_models(models: list[dict]) -> str:
     missing = sorted({s for m in models for s in m.get("seeds_without_model", [])})
     if not missing:
         return ""
-    return (f", among the seeds whose model files the record kept (seed {', '.join(map(str, missing))}: evaluated, "
-            "its models lost before the record kept them; it counts in the mean)")  # fmt: skip
+    seeds = f"seed{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))}"
+    return (f", among the seeds whose model files the record kept ({seeds}: evaluated, but trained before records "
+            "kept their models, and lost since; counted in the mean)")  # fmt: skip
 
 
 def card_markdown(card: dict) -> str:
