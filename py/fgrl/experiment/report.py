@@ -164,12 +164,17 @@ def bars(evals, envs: tuple[str, ...], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def _mean_success(evals, model: str, env: str) -> float:
+    """A model's success % in env on the mean over the seeds (nan where it was not evaluated)."""
+    return (_stat(evals[model].get(env, []), "success_rate", 100) or (float("nan"), 0))[0]
+
+
 def ordering(evals, envs: tuple[str, ...]) -> list[str]:
     """Whether the paper's ordering (FGRL > FL-TD3 > every TD3 model) holds in each of envs (the
     unfamiliar scenarios)."""
     lines = []
     for env in envs:
-        mean = {m: (_stat(evals[m].get(env, []), "success_rate", 100) or (float("nan"), 0))[0] for m in evals}
+        mean = {m: _mean_success(evals, m, env) for m in evals}
         td3 = max((v for m, v in mean.items() if m.startswith("TD3")), default=float("nan"))
         fgrl, fl = mean.get("FGRL", float("nan")), mean.get("FL-TD3", float("nan"))
         holds = fgrl > fl > td3
@@ -188,7 +193,7 @@ def bar_lines(evals, envs: tuple[str, ...]) -> list[str]:
     for model in ("FL-TD3", "FGRL"):
         if model not in evals:
             continue
-        means = {env: (_stat(evals[model].get(env, []), "success_rate", 100) or (float("nan"), 0))[0] for env in envs}
+        means = {env: _mean_success(evals, model, env) for env in envs}
         short = [env for env, m in means.items() if not m >= PAPER_BAR]
         cells = ", ".join(f"{env} {m:.0f}%" for env, m in means.items())
         verdict = "reached in every one" if not short else f"NOT reached in {', '.join(short)}"
