@@ -144,11 +144,14 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["trials"] == 3 and summary["robot_runs"] == 6 and summary["mode"] == "sim"
-    assert summary["success_rate"] + summary["collision_rate"] + summary["timeout_rate"] == pytest.approx(1.0)
+    rates = [summary[f"{o}_rate"] for o in ("success", "collision", "timeout", "error")]
+    assert sum(rates) == pytest.approx(1.0)
+    records = [json.loads((out / f"trial-{k:02d}.json").read_text()) for k in range(3)]
+    # A drive that errs says why (a lockstep world waits for a slow peer, so only a dead simulator may end one).
+    assert summary["error_rate"] == 0, [r for rec in records for r in rec["robots"].values()]
     from fgrl.logs.mcap_export import read_log
 
-    for k in range(3):
-        record = json.loads((out / f"trial-{k:02d}.json").read_text())
+    for record in records:
         assert set(record["robots"]) == {"tb3_0", "tb3_1"}
         for r in record["robots"].values():
             assert r["outcome"] in ("success", "collision", "timeout") and 0 < r["steps"] <= 150

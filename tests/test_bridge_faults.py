@@ -307,27 +307,77 @@ def test_ros2_a_best_effort_odometry_publisher_matches_and_a_wrong_namespace_is_
 
 
 # -- decisions on the robot ---------------------------------------------------------------
-def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_path, lcm_bus):
-    import json
-
-    import lcm
+def untrained_policy(tmp_path):
     import torch
 
     from fgrl.rl.config import TD3Config
     from fgrl.rl.networks import Actor
     from fgrl.rl.policy import save_policy
     from fgrl.task.config import TaskConfig
-    from fgrl.transport import msgs
 
     torch.manual_seed(0)
     policy = tmp_path / "policy.pt"
     task = TaskConfig()
     save_policy(policy, Actor(task.observation_size, 2, TD3Config().hidden), task, TD3Config().hidden)
-    drive = Child(
-        [sys.executable, "-m", "fgrl_deploy.drive", "--robot", "tb3_0", "--policy", str(policy), "--goal", "50", "0",
-         "--clock", "realtime", "--lcm-url", lcm_bus],
+    return policy
+
+
+def start_drive(tmp_path, lcm_bus, *extra: str) -> Child:
+    return Child(
+        [sys.executable, "-m", "fgrl_deploy.drive", "--robot", "tb3_0", "--policy", str(untrained_policy(tmp_path)),
+         "--goal", "50", "0", "--lcm-url", lcm_bus, *extra],
         stdout=(tmp_path / "drive.out").open("w"), stderr=(tmp_path / "drive.err").open("w"),
     )  # fmt: skip
+
+
+def publish_observation(lc, seq: int) -> None:
+    """What fgrl-sim (or fgrl-bridge, one LDS turn) publishes for one step: ODOM, then SCAN."""
+    from fgrl.transport import msgs
+
+    o, s = msgs.odometry_t(), msgs.laser_scan_t()
+    o.utime = s.utime = int(time.time() * 1e6)
+    o.robot = s.robot = "tb3_0"
+    o.seq = s.seq = seq
+    s.angle_min, s.angle_increment, s.range_max = -1.5708, 3.1416 / 23, 3.5
+    s.ranges, s.num_ranges = [3.0] * 24, 24
+    lc.publish("fgrl/tb3_0/ODOM", o.encode())
+    lc.publish("fgrl/tb3_0/SCAN", s.encode())
+
+
+def test_a_lockstep_drive_sends_again_a_command_the_bus_lost(tmp_path, lcm_bus):
+    import lcm
+
+    from fgrl.transport import msgs
+
+    # Lockstep: the world waits for this command before it steps. A long observation timeout: the drive
+    # must not give up (and send its parting zero) before the test has seen it ask again.
+    drive = start_drive(tmp_path, lcm_bus, "--observation-timeout", "30")
+    lc = lcm.LCM(lcm_bus)
+    answers: list[int] = []
+    lc.subscribe("fgrl/tb3_0/CMD", lambda _c, d: answers.append(msgs.velocity_command_t.decode(d).answers_seq))
+    try:
+        assert wait_for(lambda: "ready" in (tmp_path / "drive.out").read_text(), 30)
+        publish_observation(lc, 0)
+        assert wait_for(lambda: answers, 10, step=lambda: lc.handle_timeout(20)), "no command for observation 0"
+        # The simulator never got that command (as if UDP had dropped it): the drive must ask again, or
+        # every robot of the world would wait for it until they all gave up.
+        assert wait_for(lambda: len(answers) >= 2, 10, step=lambda: lc.handle_timeout(20)), answers
+        assert answers[:2] == [0, 0]
+        publish_observation(lc, 1)
+        assert wait_for(lambda: 1 in answers, 10, step=lambda: lc.handle_timeout(20)), answers
+        assert drive.alive(), (tmp_path / "drive.err").read_text()
+    finally:
+        drive.stop()
+
+
+def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_path, lcm_bus):
+    import json
+
+    import lcm
+
+    from fgrl.transport import msgs
+
+    drive = start_drive(tmp_path, lcm_bus, "--clock", "realtime")
     lc = lcm.LCM(lcm_bus)
     commands: list[tuple[float, float, float]] = []  # (monotonic, v, w)
 
@@ -337,21 +387,11 @@ def test_drive_decides_at_the_policys_period_and_never_acts_on_a_stale_scan(tmp_
 
     lc.subscribe("fgrl/tb3_0/CMD", on_command)
 
-    def publish(seq: int) -> None:  # what fgrl-bridge publishes for one LDS turn: ODOM, then SCAN
-        o, s = msgs.odometry_t(), msgs.laser_scan_t()
-        o.utime = s.utime = int(time.time() * 1e6)
-        o.robot = s.robot = "tb3_0"
-        o.seq = s.seq = seq
-        s.angle_min, s.angle_increment, s.range_max = -1.5708, 3.1416 / 23, 3.5
-        s.ranges, s.num_ranges = [3.0] * 24, 24
-        lc.publish("fgrl/tb3_0/ODOM", o.encode())
-        lc.publish("fgrl/tb3_0/SCAN", s.encode())
-
     try:
         assert wait_for(lambda: "ready" in (tmp_path / "drive.out").read_text(), 30)
         seq, end = 0, time.monotonic() + 3.0
         while time.monotonic() < end:  # a 5 Hz LiDAR
-            publish(seq)
+            publish_observation(lc, seq)
             seq += 1
             until = time.monotonic() + 0.2
             while time.monotonic() < until:

@@ -33,6 +33,8 @@ from fgrl.task.episode import Episode
 from fgrl.task.observation import action_to_velocity, goal_polar
 from fgrl.transport import channels
 
+RESEND_S = 0.5  # lockstep: seconds before an unanswered command is sent again (UDP may lose it)
+
 
 def start_frame_goal(start: tuple[float, float, float], local: tuple[float, float]) -> tuple[float, float]:
     """A goal given in the start frame (forward, left) in the odometry frame."""
@@ -50,8 +52,7 @@ def drive_lockstep(client, policy, task, goal, o, args, stopping):
     while not stopping() and outcome is None:
         if held == 0:
             command, held = action_to_velocity(policy.act(obs), task), every
-        client.send_command(*command)
-        o = client.observe()
+        o = client.step(*command)  # re-sends a command the bus lost: the world waits for every robot's
         held -= 1
         step = episode.advance(o, command, stepped=1, decision_ends=held == 0)
         obs, outcome = step.obs, step.outcome
@@ -150,9 +151,11 @@ def main(argv: list[str] | None = None) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, stop)  # ends the loop; the finally below sends zero
+    # Lockstep: a command the bus lost is sent again every RESEND_S until --observation-timeout.
     client = SimClient(
-        args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=args.observation_timeout, retries=1
-    )
+        args.robot, lcm_url=args.lcm_url, prefix=args.prefix, timeout_s=RESEND_S,
+        retries=max(1, math.ceil(args.observation_timeout / RESEND_S)),
+    )  # fmt: skip
     print(json.dumps({"robot": args.robot, "ready": True}), flush=True)  # subscribed: a world may start
     try:
         o = client.observe(timeout_s=args.start_timeout)

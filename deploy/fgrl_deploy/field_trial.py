@@ -23,6 +23,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +36,10 @@ from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
 from fgrl.transport import channels
 from fgrl_deploy.bridge import beam_model
+
+# Seconds a simulated drive waits for its next observation before it gives up (fgrl-drive's default
+# of 2 s is for a real robot, whose scans stop only when something is wrong).
+SIM_OBSERVATION_TIMEOUT_S = 60.0
 
 
 def layout(
@@ -93,10 +98,15 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
                     "--goal", f"{forward:.4f}", f"{left:.4f}", "--prefix", args.prefix, "--hold",
                     *bus_args]  # fmt: skip
             argv += ["--max-steps", str(args.max_steps)] if args.max_steps and args.sim else []
+            # In lockstep the world waits for both robots, so a slow machine stalls the other driver's
+            # observations without any robot being stale: only a dead simulator should end a drive.
+            argv += ["--observation-timeout", str(SIM_OBSERVATION_TIMEOUT_S)] if args.sim else []
             # On robots: decisions at the policy's own period on the newest scan (fgrl-drive --clock realtime).
             argv += ["--max-seconds", str(args.max_seconds), "--clock", "realtime"] if not args.sim else []
-            drivers.append((name, subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)))
-        for name, proc in drivers:  # each says when it listens: only then may the world start
+            errors = tempfile.TemporaryFile("w+")  # a file, not a pipe: a chatty driver cannot block on it
+            proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, stderr=errors, text=True)
+            drivers.append((name, proc, errors))
+        for name, proc, _ in drivers:  # each says when it listens: only then may the world start
             if '"ready"' not in proc.stdout.readline():
                 raise RuntimeError(f"fgrl-drive for {name} did not start (exit {proc.poll()})")
         if args.sim:
@@ -108,21 +118,27 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
             with SimClient(args.robots[0], lcm_url=args.lcm_url, prefix=args.prefix) as c:
                 c.reset(reset_message(spec, episode_id=(int.from_bytes(os.urandom(3), "big") << 16) + k, seed=k))
         results = {}
-        for name, proc in drivers:
+        for name, proc, _ in drivers:
             line = proc.stdout.readline()
             try:
                 results[name] = json.loads(line)
             except json.JSONDecodeError:
-                results[name] = {"robot": name, "outcome": "error", "detail": f"drive exited {proc.poll()}"}
+                results[name] = {"robot": name, "outcome": "error"}
     finally:
-        for _, proc in drivers:
+        for _, proc, _ in drivers:
             proc.terminate()
-        for _, proc in drivers:
+        for _, proc, _ in drivers:
             try:
                 proc.wait(5)
             except subprocess.TimeoutExpired:
                 proc.kill()
         recorder.stop()
+    for name, proc, errors in drivers:
+        if results.get(name, {}).get("outcome") == "error":
+            errors.seek(0)
+            said = [line.strip() for line in errors if line.strip()]
+            results[name]["detail"] = f"fgrl-drive exited {proc.returncode}" + (f": {said[-1]}" if said else "")
+        errors.close()
     for r in results.values():
         if r.get("outcome") == "success":
             r["time_to_goal_s"] = r["robot_time_s"] if args.sim else r["wall_s"]
@@ -179,12 +195,17 @@ def main(argv: list[str] | None = None) -> int:
         "success_rate": sum(r["outcome"] == "success" for r in runs) / len(runs) if runs else 0.0,
         "collision_rate": sum(r["outcome"] == "collision" for r in runs) / len(runs) if runs else 0.0,
         "timeout_rate": sum(r["outcome"] == "timeout" for r in runs) / len(runs) if runs else 0.0,
+        # A drive that ended without an outcome (no observation, a crash): counted, never hidden.
+        "error_rate": sum(r["outcome"] == "error" for r in runs) / len(runs) if runs else 0.0,
         "mean_time_to_goal_s": sum(times) / len(times) if times else None,
         "policy": str(args.policy),
     }  # fmt: skip
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
     mean = f"{summary['mean_time_to_goal_s']:.2f} s" if times else "-"
     print(f"success {summary['success_rate']:.0%} of {len(runs)} robot runs, mean time to goal {mean}")
+    if summary["error_rate"]:
+        print(f"fgrl-field-trial: {summary['error_rate']:.0%} of the robot runs ended in an error; see the "
+              f"trial records in {args.out}", file=sys.stderr)  # fmt: skip
     return 0 if len(records) == args.trials else 130
 
 

@@ -258,13 +258,14 @@ class SimClient:
     def observe(self, timeout_s: float | None = None) -> Observation:
         """Waits for the next observation without commanding (realtime clock, bridge)."""
         floor = -1 if self.seq is None else self.seq
-        deadline = time.monotonic() + (self.timeout_s if timeout_s is None else timeout_s)
+        wait_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + wait_s
         while True:
             seq = self._newest_complete(floor)
             if seq is not None:
                 return self._take(seq)
             if not self._pump(deadline) and time.monotonic() >= deadline:
-                raise SimulatorSilent(self._silence("observation", channels.scan(self.prefix, self.robot)))
+                raise SimulatorSilent(self._silence("observation", channels.scan(self.prefix, self.robot), wait_s))
 
     def send_command(self, v: float, w: float, answers_seq: int | None = None, hold_steps: int = 1) -> None:
         """Publishes one velocity command answering the current (or given) observation; in
@@ -337,12 +338,15 @@ class SimClient:
             if not self._pump(deadline) and time.monotonic() >= deadline:
                 return None
 
-    def _silence(self, what: str, channel: str) -> str:
-        total = self.timeout_s * self.retries
+    def _silence(self, what: str, channel: str, waited_s: float | None = None) -> str:
+        """What went unanswered; waited_s for a plain wait (observe), else the retried sends."""
+        if waited_s is None:
+            waited = f"{self.timeout_s * self.retries:.1f} s after {self.retries} sends on {channel}"
+        else:
+            waited = f"{waited_s:.1f} s on {channel}"
         return (
-            f"no {what} for robot {self.robot!r} within {total:.1f} s after {self.retries} sends "
-            f"on {channel}: is fgrl-sim (or fgrl-bridge) running with --prefix {self.prefix} "
-            f"on this LCM URL?"
+            f"no {what} for robot {self.robot!r} within {waited}: is fgrl-sim (or fgrl-bridge) running "
+            f"with --prefix {self.prefix} on this LCM URL?"
         )
 
     def wait_for_simulator(self, timeout_s: float) -> None:
