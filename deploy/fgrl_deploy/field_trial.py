@@ -5,8 +5,9 @@ upper-right corner, robot B's the lower-left one, so their paths cross; four obs
 stand between them. One fgrl-drive process per robot runs the trained policy; the goals
 are handed to it in each robot's start frame (odometry frame of the trial's start).
 Each trial writes OUT/trial-NN.json (per robot: outcome, steps, time to goal) and
-OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success rate and the
-mean time to goal over all robot runs.
+OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success, collision, timeout
+and error rates (an error: a drive that ended without an outcome, its reason in the trial's
+record) and the mean time to goal over all robot runs.
 
   fgrl-field-trial --sim --trials 3 --out trial-sim/
       (both robots in one simulated world, each a moving obstacle for the other; the shipped
