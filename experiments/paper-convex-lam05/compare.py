@@ -15,13 +15,18 @@ ENVS = ("env1", "env2", "env3", "env4", "env5", "env6")
 
 
 def evals(record: Path) -> dict[int, dict]:
-    return {int(p.parent.name.split("-")[1]): json.loads(p.read_text()) for p in sorted(record.glob("seed-*/eval.json"))}
+    return {
+        int(p.parent.name.split("-")[1]): json.loads(p.read_text()) for p in sorted(record.glob("seed-*/eval.json"))
+    }
 
 
 ours, base = evals(HERE), evals(BASE)
 seeds = sorted(s for s in ours if "FGRL" in ours[s] and s in base)
-models = {"FGRL lambda 0.5": {s: ours[s]["FGRL"] for s in seeds}, "FGRL lambda 0.9": {s: base[s]["FGRL"] for s in seeds},
-          "FL-TD3": {s: base[s]["FL-TD3"] for s in seeds}}  # fmt: skip
+models = {
+    "FGRL lambda 0.5": {s: ours[s]["FGRL"] for s in seeds},
+    "FGRL lambda 0.9": {s: base[s]["FGRL"] for s in seeds},
+    "FL-TD3": {s: base[s]["FL-TD3"] for s in seeds},
+}
 print(f"seeds {seeds}, 100 greedy episodes per model, scenario and seed")
 print("\nsuccess, mean over the seeds (per seed)")
 print("| model | " + " | ".join(ENVS) + " |\n|---|" + "---|" * len(ENVS))
