@@ -1,10 +1,14 @@
-"""Writing files so that a crash never leaves half of one."""
+"""Writing files so that a crash never leaves half of one, and reading them so that a file
+from somebody else never runs code."""
 
 from __future__ import annotations
 
 import io
 import os
+import pickle
+import re
 import tempfile
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO
@@ -14,6 +18,41 @@ import torch
 
 class CheckpointError(RuntimeError):
     """A checkpoint could not be written; the previous one is intact."""
+
+
+class FileRefused(ValueError):
+    """A file that cannot be read as what it was given as: missing, damaged, not ours, or
+    holding objects whose loading could run code. The message names the file and what was
+    expected."""
+
+
+def load_torch_file(path: str | Path, what: str, *, map_location="cpu"):
+    """What torch.save wrote into path (a policy, a checkpoint), read with torch's restricted
+    unpickler: tensors, containers and plain values only. Every file the project writes holds
+    nothing else, so nothing it reads, from whomever, can execute anything while loading.
+    FileRefused, in the project's words, for anything else; `what` names the expected file."""
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():  # torch's warnings on foreign files ask to file issues with torch
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except FileNotFoundError:
+        raise FileRefused(f"{path}: no such file (expected {what})") from None
+    except IsADirectoryError:
+        raise FileRefused(f"{path} is a directory, not {what}") from None
+    except OSError as exc:
+        raise FileRefused(f"cannot read {path}: {exc.strerror or exc}") from None
+    except pickle.UnpicklingError as exc:
+        # torch's own message advises loading the file unrestricted: never passed on.
+        wanted = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        if wanted:
+            raise FileRefused(
+                f"{path}: refused: it is not {what}; it holds a Python object ({wanted.group(1)}) that "
+                f"could run code when loaded, which no file of this project holds"
+            ) from None
+        raise FileRefused(f"{path}: not {what} (damaged, or not a file torch.save wrote)") from None
+    except Exception:  # torch reports a damaged or foreign file in several ways (RuntimeError, EOFError...)
+        raise FileRefused(f"{path}: not {what} (damaged, or not a file torch.save wrote)") from None
 
 
 TEMPORARY = ".tmp-"

@@ -21,7 +21,7 @@ from fgrl.agent.learner import Learner, ResumeMismatch
 from fgrl.agent.training import train
 from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated.client import FederatedClient
-from fgrl.files import CheckpointError
+from fgrl.files import CheckpointError, FileRefused, load_torch_file
 from fgrl.rl.config import TD3Config
 from fgrl.runconfig import read_learning
 from fgrl.sim.client import SimulatorConflict, SimulatorSilent
@@ -92,7 +92,13 @@ def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig, dict[str
 
 def _resume(learner: Learner, flags: dict[str, dict], *, quiet: bool) -> str | None:
     """Loads the learner's checkpoint; or why not (a flag given that differs from its training)."""
-    saved = torch.load(learner.checkpoint_path, map_location="cpu", weights_only=False).get("config", {})
+    try:
+        saved = load_torch_file(learner.checkpoint_path, "an agent's checkpoint")
+    except FileRefused as exc:
+        return str(exc)
+    if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
+        return f"{learner.checkpoint_path}: not an agent's checkpoint (no training configuration in it)"
+    saved = saved["config"]
     differ = resume_conflicts(saved, flags)
     if differ:
         return f"{learner.checkpoint_path} was trained with {', '.join(differ)}: resume it with its own settings"

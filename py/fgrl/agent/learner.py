@@ -17,7 +17,7 @@ from fgrl.agent.config import AgentConfig
 from fgrl.agent.timing import TimeSpent
 from fgrl.cli import from_dict
 from fgrl.federated.arithmetic import soft_update
-from fgrl.files import atomic_torch_save
+from fgrl.files import atomic_torch_save, load_torch_file
 from fgrl.rl.augment import mirror_some
 from fgrl.rl.config import TD3Config
 from fgrl.rl.policy import save_policy, task_from_dict
@@ -94,7 +94,7 @@ class Learner:
     def load(self) -> bool:
         if not (self.run_dir and self.checkpoint_path.exists()):
             return False
-        state = torch.load(self.checkpoint_path, map_location=self.td3.device, weights_only=False)
+        state = load_torch_file(self.checkpoint_path, "an agent's checkpoint", map_location=self.td3.device)
         saved_task = task_from_dict(state["config"]["task"])
         for name, what in (("rays_per_beam", "the sensor"), ("history", "the input"), ("history_stride", "the input")):
             saved, asked = getattr(saved_task, name), getattr(self.env.task, name)

@@ -25,7 +25,7 @@ from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange, pack_model, unpack_model
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
-from fgrl.files import atomic_torch_save, atomic_write_bytes, atomic_write_text
+from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
 from fgrl.runconfig import RunConfigError, read_learning
@@ -109,7 +109,9 @@ class Aggregator:
         if not path.exists():
             self._keep_logged_rounds(0)
             return
-        state = torch.load(path, weights_only=False)
+        state = load_torch_file(path, "the aggregator's checkpoint")
+        if not isinstance(state, dict) or "round" not in state:
+            raise ResumeRefused(f"{path}: not the aggregator's checkpoint (no round in it)")
         differ = [f"{k} {v!r} (given {self.settings.get(k)!r})" for k, v in state.get("settings", {}).items()
                   if self.settings.get(k) != v]  # fmt: skip
         if differ:
@@ -332,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
             run_dir=args.run_dir, lcm_url=args.lcm_url, prefix=args.prefix, max_model_norm=args.max_model_norm,
             task=task,
         )  # fmt: skip
-    except ResumeRefused as exc:
+    except (ResumeRefused, FileRefused) as exc:
         print(f"fgrl-aggregator: error: {exc}", file=sys.stderr)
         return 2
     try:

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from fgrl.cli import from_dict
-from fgrl.files import atomic_torch_save
+from fgrl.files import FileRefused, atomic_torch_save, load_torch_file
 from fgrl.rl.networks import Actor
 from fgrl.rl.sb3 import SB3Error, actor_from_sb3, is_sb3_model
 from fgrl.task.config import TaskConfig
@@ -96,14 +96,19 @@ def load_policy(path: str | Path) -> Policy:
             return Policy(*actor_from_sb3(path))
         except SB3Error as exc:
             raise PolicyError(str(exc)) from None
+    try:  # policy files and checkpoints travel (to robots, between people): read without running code
+        blob = load_torch_file(path, "a policy file or an agent's checkpoint")
+    except FileRefused as exc:
+        raise PolicyError(str(exc)) from None
     try:
-        # Policy files travel (to robots, between people): no pickled code in them. A
-        # checkpoint.pt is the user's own training state (numpy RNG states need pickle).
-        blob = torch.load(path, map_location="cpu", weights_only=path.name != "checkpoint.pt")
-    except FileNotFoundError:
-        raise PolicyError(f"{path}: no such file") from None
-    except Exception as exc:
-        raise PolicyError(f"{path}: not a policy file ({exc})") from None
+        return _from_blob(path, blob)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        if isinstance(exc, PolicyError):
+            raise
+        raise PolicyError(f"{path}: not a policy file of this project (its fields do not fit: {exc!r})") from None
+
+
+def _from_blob(path: Path, blob) -> Policy:
     if isinstance(blob, dict) and "td3" in blob and "config" in blob:  # an agent's training checkpoint
         return _from_checkpoint(path, blob)
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:

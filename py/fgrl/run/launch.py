@@ -29,7 +29,7 @@ from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import EventLog, Supervised, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
-from fgrl.run.resume import MAY_CHANGE, record_of, recorded_settings
+from fgrl.run.resume import MAY_CHANGE, checkpoints_problem, record_of, recorded_settings
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
 from fgrl.sim.process import start_sim
@@ -163,6 +163,14 @@ def _observers(args, run_dir: Path, bus_args: list[str]) -> list[Child]:
     if observers:
         time.sleep(0.5)  # let them subscribe before the first message
     return observers
+
+
+def _local_processes(args) -> list[str]:
+    """The names of the processes with a checkpoint that this host runs (--role, --agent-ids)."""
+    names = ["aggregator"] if args.algo != "td3" and args.role in ("all", "aggregator") else []
+    if args.role in ("all", "agent"):
+        names += [f"agent{k}" for k in range(args.agents) if k in args.here]
+    return names
 
 
 def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[Supervised]:
@@ -345,6 +353,8 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
     problem = problem or arguments_problem(args)
     if not problem and run_dir.exists() and not args.resume and any(run_dir.iterdir()):
         problem = f"{run_dir} is not empty: pass --resume or another --run-dir"
+    if not problem and recorded is not None:
+        problem = checkpoints_problem(run_dir, _local_processes(args))
     td3, task, problem = (None, None, problem) if problem else learning_of(args, run_dir)
     if not problem and args.role == "all":  # a multi-host run's roles share their prefix by design
         problem = _claim_prefix(args, run_dir, may_choose=recorded is None and not named_prefix)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from fgrl import runconfig
 from fgrl.cli import flag
+from fgrl.files import FileRefused, load_torch_file
 from fgrl.run.config import LaunchConfig
 from fgrl.scenarios import ScenarioError, expand
 
@@ -59,6 +60,23 @@ def recorded_settings(record: dict, given: dict, run_dir: Path) -> tuple[dict, d
         return settings, {}, f"{run_dir} was trained with {', '.join(differ)}: resume it with its own settings"
     changes = {"rounds": settings["rounds"]} if settings.get("rounds") != record.get("rounds") else {}
     return settings, changes, ""
+
+
+def checkpoints_problem(run_dir: Path, names: list[str]) -> str:
+    """Why a checkpoint this host would resume cannot be read (named by the processes' names:
+    agentK, aggregator), or "": checked before anything starts, read as the processes read them."""
+    for name in names:
+        path = run_dir / name / ("aggregator.pt" if name == "aggregator" else "checkpoint.pt")
+        if not path.is_file():
+            continue
+        what = "the aggregator's checkpoint" if name == "aggregator" else "an agent's checkpoint"
+        try:
+            state = load_torch_file(path, what)
+        except FileRefused as exc:
+            return str(exc)
+        if not isinstance(state, dict) or ("round" if name == "aggregator" else "config") not in state:
+            return f"{path}: not {what}"
+    return ""
 
 
 def record_of(run_dir: Path) -> dict | None:
