@@ -13,6 +13,9 @@ add_compile_options(-Wall -Wextra)
 find_library(BOX2D_LIBRARY NAMES box2d REQUIRED)
 find_path(BOX2D_INCLUDE_DIR box2d/box2d.h REQUIRED)
 
+# HMAC-SHA256 for the authentication trailer (libssl-dev).
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+
 # LCM from the PyPI wheel: lcm_DIR points into its site-packages (see Makefile).
 find_package(lcm REQUIRED)
 find_program(LCM_GEN lcm-gen REQUIRED)
@@ -53,10 +56,15 @@ target_include_directories(fgrl_physics PUBLIC sim ${BOX2D_INCLUDE_DIR})
 target_link_libraries(fgrl_physics PUBLIC ${BOX2D_LIBRARY})
 
 # The LCM node and the process.
+# The trailer's check: no LCM either.
+add_library(fgrl_auth STATIC sim/message_auth.cpp)
+target_include_directories(fgrl_auth PUBLIC sim)
+target_link_libraries(fgrl_auth PUBLIC OpenSSL::Crypto)
+
 add_executable(fgrl-sim sim/main.cpp sim/lcm_node.cpp sim/wire_guard.cpp)
 add_dependencies(fgrl-sim fgrl_lcmtypes_cpp)
 target_include_directories(fgrl-sim PRIVATE ${LCM_CPP_DIR})
-target_link_libraries(fgrl-sim PRIVATE fgrl_physics lcm)
+target_link_libraries(fgrl-sim PRIVATE fgrl_physics fgrl_auth lcm)
 set_target_properties(fgrl-sim PROPERTIES BUILD_RPATH "$<TARGET_FILE_DIR:lcm>")
 
 # A client in C (tests/test_sim_process.py drives fgrl-sim with it).
@@ -73,10 +81,10 @@ enable_testing()
 find_package(GTest REQUIRED)
 add_executable(fgrl-sim-tests
   tests/test_geometry.cpp tests/test_world.cpp tests/test_simulation.cpp tests/test_wire_guard.cpp
-  sim/wire_guard.cpp)
+  tests/test_message_auth.cpp sim/wire_guard.cpp)
 add_dependencies(fgrl-sim-tests fgrl_lcmtypes_cpp)
 target_include_directories(fgrl-sim-tests PRIVATE ${LCM_CPP_DIR} sim)
-target_link_libraries(fgrl-sim-tests PRIVATE fgrl_physics GTest::gtest_main lcm)
+target_link_libraries(fgrl-sim-tests PRIVATE fgrl_physics fgrl_auth GTest::gtest_main lcm)
 set_target_properties(fgrl-sim-tests PROPERTIES BUILD_RPATH "$<TARGET_FILE_DIR:lcm>")
 include(GoogleTest)
 gtest_discover_tests(fgrl-sim-tests)

@@ -9,6 +9,7 @@ need_cmd() { command -v "$1" >/dev/null 2>&1 || packages+=("$2"); }
 
 need_pkg libbox2d-dev      # the physics (Box2D 2.4)
 need_pkg libgtest-dev      # the C++ tests
+need_pkg libssl-dev        # HMAC-SHA256 of the authentication trailer (OpenSSL's libcrypto)
 need_pkg libglib2.0-0      # liblcm needs glib at run time
 need_cmd cmake cmake
 need_cmd g++ g++

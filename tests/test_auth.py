@@ -44,11 +44,12 @@ def test_key_files_are_checked_and_urls_classified(tmp_path):
     with pytest.raises(AuthError, match="at least 16"):
         load_key(tmp_path / "short.key")
     (tmp_path / "good.key").write_bytes(KEY + b"\n")
-    assert load_key(tmp_path / "good.key") == KEY
+    assert load_key(tmp_path / "good.key") == KEY + b"\n"  # its bytes as they are: nothing stripped
     assert host_local(None) and host_local("udpm://239.255.76.67:7667?ttl=0") and host_local("udpm://239.1.1.1:7667")
     assert not host_local("udpm://239.255.76.67:7667?ttl=1") and not host_local("tcpq://10.0.0.2:7700")
     assert auth.protected("fgrl/agent0/CMD") and auth.protected("run/FL/LOCAL") and auth.protected("x/SIM/RESET")
-    assert not auth.protected("fgrl/agent0/SCAN") and not auth.protected("fgrl/SIM/STATUS")
+    assert auth.protected("fgrl/SIM/STATUS")  # a forged status could stop a run
+    assert not auth.protected("fgrl/agent0/SCAN") and not auth.protected("fgrl/agent0/ODOM")
 
 
 class _Motors:
@@ -112,7 +113,7 @@ def test_the_bridge_refuses_a_network_url_without_a_key(tmp_path):
          "--lcm-url", "udpm://239.255.76.67:7667?ttl=1"],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
-    assert done.returncode == 2 and "reaches beyond this host" in done.stderr and "--auth-key" in done.stderr
+    assert done.returncode == 2 and "leaves this host" in done.stderr and "--auth-key" in done.stderr
     (tmp_path / "short.key").write_bytes(b"abc")
     done = subprocess.run(
         [sys.executable, "-m", "fgrl_deploy.bridge", "--robot", "r0", "--transport", "serial",
@@ -147,3 +148,52 @@ def test_a_federated_run_with_a_key_signs_everything_and_the_simulator_reads_it(
     for channel in ("fgrl/agent0/CMD", "fgrl/SIM/RESET", "fgrl/FL/LOCAL", "fgrl/FL/GLOBAL"):
         assert seen.get(channel), f"nothing on {channel}"
         assert all(checker.verify(channel, data) is not None for data in seen[channel][:50]), channel
+
+
+def _forged_heartbeat() -> bytes:
+    """A plausible heartbeat from a simulator that claims to have started long ago and to
+    serve every robot: under the conflict rule, the simulator that hears it should stop."""
+    s = msgs.sim_status_t()
+    s.utime = int(time.time() * 1e6)
+    s.kind, s.instance, s.clock = msgs.sim_status_t.HEARTBEAT, 424242, "lockstep"
+    s.started_utime = 1  # older than any simulator alive
+    return s.encode()
+
+
+def _forge(lcm_bus: str, prefix: str, seconds: float, *, key: bytes | None = None, alive=lambda: True) -> int:
+    bus, sent = lcm.LCM(lcm_bus), 0
+    signer = Signer(key) if key else None
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and alive():
+        data = _forged_heartbeat()
+        bus.publish(f"{prefix}/SIM/STATUS", signer.sign(f"{prefix}/SIM/STATUS", data) if signer else data)
+        sent += 1
+        time.sleep(0.05)
+    return sent
+
+
+def test_forged_heartbeats_cannot_stop_a_signed_simulator_and_without_a_key_the_conflict_rule_holds(
+    sim_factory, lcm_bus, tmp_path
+):
+    key = tmp_path / "run.key"
+    key.write_bytes(KEY)
+    signed_sim = sim_factory("--auth-key", str(key), prefix="keyed")
+    unsigned = _forge(lcm_bus, "keyed", 2.0)
+    wrongly_signed = _forge(lcm_bus, "keyed", 1.0, key=b"w" * 32)
+    assert signed_sim.alive(), open(signed_sim.log.name).read()
+    bus, statuses = lcm.LCM(lcm_bus), []
+    checker = Verifier(KEY)
+    bus.subscribe("keyed/SIM/STATUS", lambda ch, data: statuses.append(checker.verify(ch, data)))
+    deadline = time.monotonic() + 10
+    while not any(statuses) and time.monotonic() < deadline:
+        bus.handle_timeout(100)
+    status = msgs.sim_status_t.decode(next(s for s in statuses if s))  # its own heartbeats are signed
+    assert status.refused_unauthenticated >= unsigned * 0.9 and status.refused_bad_mac >= wrongly_signed * 0.9
+    log = open(signed_sim.log.name).read()
+    assert "refused" in log and "not signed" in log and "does not verify" in log
+
+    open_sim = sim_factory(prefix="open")  # no key: a heartbeat is taken at its word
+    _forge(lcm_bus, "open", 10.0, alive=open_sim.alive)
+    open_sim.popen.wait(timeout=10)
+    assert open_sim.popen.returncode == 3
+    assert "another simulator (instance 424242) already serves prefix 'open'" in open(open_sim.log.name).read()

@@ -9,9 +9,11 @@ private network namespace (the lcm_bus fixture), so nothing reaches a real inter
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -25,10 +27,10 @@ def ip(*args: str, netns: str | None = None) -> None:
     assert done.returncode == 0, f"{' '.join(argv)}: {done.stderr}"
 
 
-@pytest.fixture
-def three_hosts(lcm_bus):
+def _lan(count: int):
+    """count hosts as network namespaces on one bridge (10.77.0.1, .2, ...), torn down after."""
     tag = f"{os.getpid() % 100000}"
-    hosts = [f"fgrl{tag}h{i}" for i in (1, 2, 3)]
+    hosts = [f"fgrl{tag}h{i}" for i in range(1, count + 1)]
     ip("link", "add", f"br{tag}", "type", "bridge")
     ip("link", "set", f"br{tag}", "type", "bridge", "mcast_snooping", "0")  # no IGMP querier here
     ip("link", "set", f"br{tag}", "up")
@@ -48,15 +50,38 @@ def three_hosts(lcm_bus):
         subprocess.run(["ip", "link", "del", f"br{tag}"], capture_output=True)
 
 
-def test_simulator_aggregator_and_agents_on_three_hosts_finish_a_federated_run(three_hosts, tmp_path):
+@pytest.fixture
+def three_hosts(lcm_bus):
+    yield from _lan(3)
+
+
+@pytest.fixture
+def four_hosts(lcm_bus):
+    yield from _lan(4)
+
+
+@pytest.fixture
+def run_key(tmp_path):
+    """The run's key, made as docs/multi-host.md makes it (32 random bytes, taken as they are)."""
+    path = tmp_path / "run.key"
+    path.write_bytes(os.urandom(32))
+    path.chmod(0o600)
+    return path
+
+
+def launch_on(host: str, run_dir, *args: str) -> subprocess.Popen:
+    argv = ["ip", "netns", "exec", host, sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), *args]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_simulator_aggregator_and_agents_on_three_hosts_finish_a_federated_run(three_hosts, tmp_path, run_key):
     h1, h2, h3 = three_hosts
-    common = ["--lcm-url", LAN_URL, "--algo", "fgrl", "--agents", "2", "--envs", "env1,env2", "--rounds",
-              str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60", "--round-timeout", "120"]  # fmt: skip
+    common = ["--lcm-url", LAN_URL, "--auth-key", str(run_key), "--algo", "fgrl", "--agents", "2", "--envs",
+              "env1,env2", "--rounds", str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60",
+              "--round-timeout", "120"]  # fmt: skip
 
     def on(host, run_dir, *args):
-        argv = ["ip", "netns", "exec", host, sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir),
-                *common, *args]  # fmt: skip
-        return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        return launch_on(host, run_dir, *common, *args)
 
     sims = [on(h1, tmp_path / "host1", "--role", "sim", "--agent-ids", "0"),
             on(h3, tmp_path / "host3-sim", "--role", "sim", "--agent-ids", "1")]  # fmt: skip
@@ -85,3 +110,151 @@ def test_simulator_aggregator_and_agents_on_three_hosts_finish_a_federated_run(t
         assert len(episodes) == 2 * ROUNDS
         assert not (tmp_path / host / "sim.log").exists()  # no simulator on the agents' hosts
     assert (tmp_path / "host2-aggregator" / "aggregator" / "global-policy.pt").exists()
+    # each role's summary.json describes that role
+    agg = json.loads((tmp_path / "host2-aggregator" / "summary.json").read_text())
+    assert agg["role"] == "aggregator" and agg["per_agent"] == {} and agg["agents_here"] == []
+    assert agg["aggregator"]["rounds_closed"] == ROUNDS
+    assert agg["aggregator"]["rounds_arrived"] == {"agent0": ROUNDS, "agent1": ROUNDS}
+    agents = json.loads((tmp_path / "host3-agents" / "summary.json").read_text())
+    assert agents["role"] == "agent" and list(agents["per_agent"]) == ["agent1"] == agents["agents_here"]
+    sim = json.loads((tmp_path / "host1" / "summary.json").read_text())
+    assert sim["role"] == "sim" and sim["simulator"]["robot_steps"] > 0 and sim["simulator"]["refused_bad_mac"] == 0
+
+
+FORGE_MODELS = """
+import os, sys, time
+import lcm
+from fgrl.transport import msgs
+from fgrl.transport.auth import AuthLCM
+url = sys.argv[1]
+plain, wrong = lcm.LCM(url), AuthLCM(lcm.LCM(url), os.urandom(32))
+c = msgs.model_chunk_t()
+c.sender, c.round, c.kind, c.zeta, c.phi, c.transfer_id = "agent0", 1, c.LOCAL_MODEL, 1.0, 10.0, 7
+c.total_bytes, c.digest, c.num_chunks, c.num_bytes, c.data = 4, "0" * 64, 1, 4, b"\\0\\0\\0\\0"
+for _ in range(int(sys.argv[2])):
+    c.utime = int(time.time() * 1e6)
+    plain.publish("fgrl/FL/LOCAL", c.encode())
+    wrong.publish("fgrl/FL/LOCAL", c.encode())
+    time.sleep(0.2)
+"""
+
+
+def _episodes(run_dir) -> list[tuple[str, str, str]]:
+    with (run_dir / "agent0" / "episodes.csv").open() as f:
+        return [(r["outcome"], r["steps"], r["return"]) for r in csv.DictReader(f)]
+
+
+def test_hosts_without_the_runs_key_are_refused_and_every_side_says_so(four_hosts, tmp_path, run_key, lcm_bus):
+    """A wrong-key and a keyless agent host beside a keyed run: the simulator and the aggregator
+    refuse them and say so, the intruders end with the reason, and the keyed run's episodes are
+    those of the same run alone on one host."""
+    h1, h2, h3, h4 = four_hosts
+    run = ["--algo", "fgrl", "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "3",
+           "--max-steps", "60", "--round-timeout", "60", "--eval-episodes", "0"]  # fmt: skip
+    alone = subprocess.run([sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(tmp_path / "alone"),
+                            "--lcm-url", lcm_bus, *run], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert alone.returncode == 0, alone.stderr[-3000:]
+
+    keyed = ["--lcm-url", LAN_URL, "--auth-key", str(run_key), *run]
+    wrong_key = tmp_path / "wrong.key"
+    wrong_key.write_bytes(os.urandom(32))
+    sim = launch_on(h1, tmp_path / "sim", *keyed, "--role", "sim")
+    aggregator = launch_on(h2, tmp_path / "aggregator", *keyed, "--role", "aggregator")
+    agent = launch_on(h2, tmp_path / "agent", *keyed, "--role", "agent")
+    intruders = {
+        "wrong key": launch_on(h3, tmp_path / "wrong", "--lcm-url", LAN_URL, "--auth-key", str(wrong_key), *run,
+                               "--role", "agent", "--max-restarts", "0"),
+        "no key": launch_on(h4, tmp_path / "keyless", "--lcm-url", LAN_URL, "--no-auth", *run, "--role", "agent",
+                            "--max-restarts", "0"),
+    }  # fmt: skip
+    forger = subprocess.Popen(
+        ["ip", "netns", "exec", h3, sys.executable, "-c", FORGE_MODELS, LAN_URL, "1500"]
+    )  # until the run ends
+    try:
+        for name, proc in [("agent", agent), ("aggregator", aggregator)]:
+            _, err = proc.communicate(timeout=300)
+            assert proc.returncode == 0, f"{name}: {err[-3000:]}"
+        said = {}
+        for name, proc in intruders.items():
+            out, err = proc.communicate(timeout=120)
+            assert proc.returncode != 0, f"{name}: {out[-2000:]}"
+            said[name] = err
+    finally:
+        for proc in (agent, aggregator, forger, *intruders.values()):
+            if proc.poll() is None:
+                proc.kill()
+        sim.terminate()
+        _, sim_err = sim.communicate(timeout=30)
+    assert sim.returncode == 0, sim_err[-2000:]
+    assert _episodes(tmp_path / "agent") == _episodes(tmp_path / "alone")  # nothing of theirs reached the run
+
+    # The intruders end with the reason, in their launcher's words and their agent's log.
+    wrong_log = (tmp_path / "wrong" / "agent0" / "agent.log").read_text()
+    keyless_log = (tmp_path / "keyless" / "agent0" / "agent.log").read_text()
+    assert "status 6" in said["wrong key"] and "signature does not verify" in said["wrong key"], said["wrong key"]
+    assert "warning: refused" in wrong_log and "fgrl/SIM/STATUS" in wrong_log, wrong_log[-2000:]
+    assert "status 6" in said["no key"] and "this host has none" in said["no key"], said["no key"]
+    assert "fgrl/SIM/STATUS" in keyless_log, keyless_log[-2000:]
+    # The simulator refused both, said why, and counted them in its status (the sim host's summary).
+    sim_log = (tmp_path / "sim" / "sim.log").read_text()
+    assert "refused a message on fgrl/SIM/RESET: not signed" in sim_log, sim_log[-3000:]
+    assert "refused a message on fgrl/SIM/RESET: its signature does not verify" in sim_log, sim_log[-3000:]
+    counters = json.loads((tmp_path / "sim" / "summary.json").read_text())["simulator"]
+    assert counters["refused_unauthenticated"] > 0 and counters["refused_bad_mac"] > 0, counters
+    # The aggregator refused the forged models, said so, and counted them.
+    agg_log = (tmp_path / "aggregator" / "aggregator" / "aggregator.log").read_text()
+    assert "refused" in agg_log and "fgrl/FL/LOCAL" in agg_log, agg_log[-2000:]
+    refused = json.loads((tmp_path / "aggregator" / "summary.json").read_text())["aggregator"]["refused"]
+    assert refused["fgrl/FL/LOCAL"]["unauthenticated"] > 0 and refused["fgrl/FL/LOCAL"]["bad mac"] > 0, refused
+
+
+def test_a_launch_onto_a_lan_without_a_key_is_refused(tmp_path):
+    for argv in (
+        [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(tmp_path / "run"), "--lcm-url", LAN_URL],
+        [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(tmp_path / "run"), "--lcm-url", LAN_URL,
+         "--role", "sim"],
+    ):  # fmt: skip
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert "leaves this host" in done.stderr and "--no-auth" in done.stderr, done.stderr
+        assert not (tmp_path / "run").exists()
+    from fgrl.paths import sim_binary
+
+    done = subprocess.run([str(sim_binary()), "--lcm-url", LAN_URL], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 2 and "leaves this host" in done.stderr and "--no-auth" in done.stderr, done.stderr
+
+
+def test_a_second_simulator_on_a_live_prefix_refuses_to_start_and_the_run_finishes(lcm_bus, tmp_path):
+    def launch(run_dir, *args):
+        argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(tmp_path / run_dir), "--lcm-url", lcm_bus,
+                "--algo", "td3", "--agents", "1", "--envs", "env1", "--rounds", "3", "--episodes-per-round", "2",
+                "--max-steps", "60", "--eval-episodes", "0", *args]  # fmt: skip
+        return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    live_sim, live_agents = launch("live-sim", "--role", "sim"), launch("live-agents", "--role", "agent")
+    try:
+        deadline = time.monotonic() + 120
+        while "serving prefix" not in _text(tmp_path / "live-sim" / "sim.log") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        newcomer = launch("newcomer", "--role", "sim")
+        _, said = newcomer.communicate(timeout=120)
+        assert newcomer.returncode != 0, said
+        assert "already serves prefix 'fgrl'" in said and "instance" in said, said
+        assert "restart" not in said, said  # status 3 is never restarted
+        _, err = live_agents.communicate(timeout=300)
+        assert live_agents.returncode == 0, err[-3000:]
+        assert live_sim.poll() is None, "the live simulator stopped"
+    finally:
+        for proc in (live_agents, live_sim):
+            if proc.poll() is None:
+                proc.terminate()
+        live_sim.communicate(timeout=30)
+    assert live_sim.returncode == 0
+    # (the live one may never hear the newcomer: it stops at the first heartbeat it hears, before its own)
+    assert "restarted" not in _text(tmp_path / "live-sim" / "launch.log")
+    summary = json.loads((tmp_path / "live-agents" / "summary.json").read_text())
+    assert summary["per_agent"]["agent0"]["episodes"] == 6
+
+
+def _text(path) -> str:
+    return path.read_text() if path.exists() else ""

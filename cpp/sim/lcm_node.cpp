@@ -33,15 +33,32 @@ std::string robot_of(const std::string &channel, const std::string &prefix) {
   return end > start ? channel.substr(start, end - start) : std::string();
 }
 
-// Decodes exactly one message that fills the buffer; false on any mismatch.
-template <typename Msg>
-bool decode_exact(const lcm::ReceiveBuffer *rbuf, Msg *msg) {
-  if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX))
-    return false;
-  const int size = static_cast<int>(rbuf->data_size);
-  const int used = msg->decode(rbuf->data, 0, size);
+// Decodes exactly one message that fills size bytes (a trailer a keyless
+// simulator does not check may follow); false on any mismatch.
+template <typename Msg> bool decode_exact(const void *data, int size, Msg *msg) {
+  const int used = msg->decode(data, 0, size);
   return used == size ||
-         (used > 0 && used + auth_trailer_size(rbuf->data, size, used) == size);
+         (used > 0 && used + auth_trailer_size(data, size, used) == size);
+}
+
+int64_t wall_microseconds() {
+  return static_cast<int64_t>(wall_seconds() * 1e6);
+}
+
+// What a refusal says of its sender, for a person reading the warning.
+const char *refusal_meaning(Refusal why) {
+  switch (why) {
+  case Refusal::kUnauthenticated:
+    return "not signed: its sender has no key (--auth-key)";
+  case Refusal::kBadMac:
+    return "its signature does not verify: its sender's key is not this run's, "
+           "or the bytes were altered";
+  case Refusal::kStale:
+    return "signed more than 5 s away from this host's clock: a replay, or "
+           "clocks apart (NTP)";
+  default:
+    return "a replay of a message already accepted";
+  }
 }
 
 bool to_spec(const fgrl_msgs::episode_reset_t &m, WorldSpec *spec,
@@ -93,7 +110,10 @@ SimNode::SimNode(lcm::LCM *lcm, const SimConfig &sim, NodeConfig node)
     : lcm_(lcm), node_(std::move(node)),
       sim_(sim, [this](const Observation &obs) { publish(obs); }),
       reset_channel_(channels::reset(node_.prefix)),
-      status_channel_(channels::status(node_.prefix)) {
+      status_channel_(channels::status(node_.prefix)),
+      started_utime_(wall_microseconds()) {
+  if (!node_.auth_key.empty())
+    auth_ = std::make_unique<MessageAuth>(node_.auth_key);
   const LidarConfig &l = sim.lidar;
   scan_msg_.angle_min = static_cast<float>(l.angle_min());
   scan_msg_.angle_increment = static_cast<float>(l.angle_increment());
@@ -140,18 +160,42 @@ void SimNode::warn(const std::string &key, const std::string &text) {
   std::fprintf(stderr, "fgrl-sim: warning: %s\n", text.c_str());
 }
 
+bool SimNode::admit(const lcm::ReceiveBuffer *rbuf, const std::string &channel,
+                    int *size) {
+  if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX))
+    return false;
+  *size = static_cast<int>(rbuf->data_size);
+  if (!auth_)
+    return true;
+  const Refusal why =
+      auth_->verify(channel, static_cast<const uint8_t *>(rbuf->data), *size,
+                    wall_microseconds(), size);
+  if (why == Refusal::kNone)
+    return true;
+  const RefusalCounts &n = auth_->refused();
+  warn(std::string("auth:") + refusal_name(why) + ":" + channel,
+       "refused a message on " + channel + ": " + refusal_meaning(why) +
+           " (refused so far: " + std::to_string(n.unauthenticated) +
+           " unsigned, " + std::to_string(n.bad_mac) + " wrong key, " +
+           std::to_string(n.stale) + " stale, " + std::to_string(n.replayed) +
+           " replayed)");
+  return false;
+}
+
 void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
                        const std::string &channel) {
+  int size = 0;
+  if (!admit(rbuf, channel, &size))
+    return;
   fgrl_msgs::episode_reset_t msg;
-  if (!episode_reset_counts_fit(rbuf->data,
-                                static_cast<int>(rbuf->data_size)) ||
-      !decode_exact(rbuf, &msg)) {
+  if (!episode_reset_counts_fit(rbuf->data, size) ||
+      !decode_exact(rbuf->data, size, &msg)) {
     ++decode_errors_;
     warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;
   }
-  const std::string bad_string = episode_reset_string_problem(
-      rbuf->data, static_cast<int>(rbuf->data_size));
+  const std::string bad_string =
+      episode_reset_string_problem(rbuf->data, size);
   if (!bad_string.empty()) {
     // Refused, not cut: a name that lost its last byte would be another robot.
     ++node_rejected_resets_;
@@ -206,50 +250,75 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
 }
 
 void SimNode::on_status(const lcm::ReceiveBuffer *rbuf,
-                        const std::string & /*channel*/) {
+                        const std::string &channel) {
+  if (rbuf->data_size > static_cast<uint32_t>(INT32_MAX))
+    return;
+  const int whole = static_cast<int>(rbuf->data_size);
+  // Our own statuses come back on the bus: not refusals, and no conflict. They
+  // are told by their bytes before any check (the instance is inside them).
   fgrl_msgs::sim_status_t msg;
-  if (!sim_status_counts_fit(rbuf->data, static_cast<int>(rbuf->data_size)) ||
-      msg.decode(rbuf->data, 0, rbuf->data_size) < 0 ||
-      msg.instance == instance_ || msg.instance == 0 || !conflict_.empty())
-    return; // ours, undecodable, or from a simulator before instances existed
-  // Only a simulator's own heartbeats count, several of them, each newer than
-  // the last: a garbled or replayed status proves nothing.
+  if (!sim_status_counts_fit(rbuf->data, whole) ||
+      msg.decode(rbuf->data, 0, whole) < 0 || msg.instance == instance_)
+    return;
+  int size = 0; // with a key, only a signed status may stop this simulator
+  if (!admit(rbuf, channel, &size) || msg.instance == 0 || !conflict_.empty())
+    return;
+  // Only a simulator's own heartbeats count, each newer than the last and of
+  // this hour: a garbled or replayed status proves nothing.
+  const int64_t now = wall_microseconds();
   if (msg.kind != fgrl_msgs::sim_status_t::HEARTBEAT ||
-      (msg.clock != "lockstep" && msg.clock != "realtime"))
+      (msg.clock != "lockstep" && msg.clock != "realtime") ||
+      std::llabs(now - msg.utime) > MessageAuth::kWindowUs)
     return;
-  auto &seen = foreign_heartbeats_[msg.instance];
-  if (msg.utime <= seen.second)
+  int64_t &newest = foreign_heartbeats_[msg.instance];
+  if (msg.utime <= newest)
     return;
-  seen = {seen.first + 1, msg.utime};
+  newest = msg.utime;
   if (foreign_heartbeats_.size() > 256)
     foreign_heartbeats_.clear(); // a flood of made-up instances: start over
-  if (seen.first < 3)
-    return;
   // Two simulators may share a prefix only when they serve robots apart (a run
   // split over hosts, --robots); otherwise both would answer one robot.
   bool overlap = node_.robots.empty() || msg.served.empty();
   for (const auto &r : msg.served)
     overlap = overlap || node_.robots.count(r) > 0;
-  if (overlap)
-    conflict_ = "another simulator (instance " + std::to_string(msg.instance) +
-                ") serves prefix '" + node_.prefix +
-                "' on this bus: both would answer the same robots (give each "
-                "run its own --prefix, or split the robots with --robots)";
+  if (!overlap)
+    return;
+  // The one already serving keeps serving; the newcomer stops at its first
+  // heartbeat heard, before a second answer could reach a live run's client.
+  const bool they_are_older =
+      msg.started_utime < started_utime_ ||
+      (msg.started_utime == started_utime_ && msg.instance < instance_);
+  if (!they_are_older) {
+    if (yielding_.insert(msg.instance).second)
+      std::fprintf(stderr,
+                   "fgrl-sim: warning: another simulator (instance %lld) "
+                   "started on prefix '%s' after this one; it stops, this one "
+                   "keeps serving\n",
+                   static_cast<long long>(msg.instance), node_.prefix.c_str());
+    return;
+  }
+  conflict_ = "another simulator (instance " + std::to_string(msg.instance) +
+              ") already serves prefix '" + node_.prefix +
+              "' on this bus: both would answer the same robots (give each "
+              "run its own --prefix, or split the robots with --robots); "
+              "this one stops";
 }
 
 void SimNode::on_command(const lcm::ReceiveBuffer *rbuf,
                          const std::string &channel) {
+  int size = 0;
+  if (!admit(rbuf, channel, &size))
+    return;
   fgrl_msgs::velocity_command_t msg;
-  if (!velocity_command_counts_fit(rbuf->data,
-                                   static_cast<int>(rbuf->data_size)) ||
-      !decode_exact(rbuf, &msg)) {
+  if (!velocity_command_counts_fit(rbuf->data, size) ||
+      !decode_exact(rbuf->data, size, &msg)) {
     ++decode_errors_;
     warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;
   }
   const std::string robot = robot_of(channel, node_.prefix);
-  const std::string bad_string = velocity_command_string_problem(
-      rbuf->data, static_cast<int>(rbuf->data_size));
+  const std::string bad_string =
+      velocity_command_string_problem(rbuf->data, size);
   if (!bad_string.empty()) {
     ++decode_errors_;
     reject_command(robot, "malformed string in " + bad_string);
@@ -355,7 +424,25 @@ void SimNode::publish_status(int8_t kind, int64_t episode_id,
   s.instance = instance_;
   s.served.assign(node_.robots.begin(), node_.robots.end());
   s.num_served = static_cast<int32_t>(s.served.size());
-  lcm_->publish(status_channel_, &s);
+  s.started_utime = started_utime_;
+  {
+    const RefusalCounts n = auth_ ? auth_->refused() : RefusalCounts{};
+    s.refused_unauthenticated = n.unauthenticated;
+    s.refused_bad_mac = n.bad_mac;
+    s.refused_stale = n.stale;
+    s.refused_replayed = n.replayed;
+  }
+  if (!auth_) {
+    lcm_->publish(status_channel_, &s);
+    return;
+  }
+  std::vector<uint8_t> encoded(static_cast<size_t>(s.getEncodedSize()));
+  s.encode(encoded.data(), 0, static_cast<int>(encoded.size()));
+  const auto signed_bytes =
+      auth_->sign(status_channel_, encoded.data(),
+                  static_cast<int>(encoded.size()), wall_microseconds());
+  lcm_->publish(status_channel_, signed_bytes.data(),
+                static_cast<unsigned int>(signed_bytes.size()));
 }
 
 void SimNode::maybe_heartbeat() {

@@ -5,8 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <map>
-#include <string>
-
+#include <memory>
 #include <set>
 #include <string>
 
@@ -15,6 +14,7 @@
 #include "fgrl_msgs/laser_scan_t.hpp"
 #include "fgrl_msgs/odometry_t.hpp"
 #include "fgrl_msgs/velocity_command_t.hpp"
+#include "message_auth.hpp"
 #include "simulation.hpp"
 
 namespace fgrl {
@@ -28,6 +28,9 @@ struct NodeConfig {
   std::set<std::string> robots;
   // What the transport carries in one reset (reported in every status).
   int64_t max_reset_bytes = 0;
+  // The run's key (docs/multi-host.md); empty: no key. With one, resets,
+  // commands and statuses heard must be signed with it, and statuses sent are.
+  std::string auth_key;
 };
 
 class SimNode {
@@ -52,6 +55,10 @@ private:
   static std::string command_problem(const fgrl_msgs::velocity_command_t &msg);
   void reject_command(const std::string &robot, const std::string &reason);
   void maybe_heartbeat();
+  // The bytes of a message to decode: all of them without a key; with one,
+  // those a valid trailer vouches for, or false (counted, warned about).
+  bool admit(const lcm::ReceiveBuffer *rbuf, const std::string &channel,
+             int *size);
 
   lcm::LCM *lcm_;
   NodeConfig node_;
@@ -69,10 +76,13 @@ private:
   double next_heartbeat_s_ = 0.0;
   int64_t instance_ =
       0; // random, in every status: tells this simulator from another
+  int64_t started_utime_ = 0; // [us]; of two on one prefix the older serves
+  std::unique_ptr<MessageAuth> auth_; // null: no key
+  std::set<int64_t> yielding_;        // later instances told to stop
   std::string
       conflict_; // why this simulator must stop: another serves its robots
-  // Another instance's heartbeats: how many, and the newest one's utime.
-  std::map<int64_t, std::pair<int, int64_t>> foreign_heartbeats_;
+  // Another instance's heartbeats: the newest one's utime.
+  std::map<int64_t, int64_t> foreign_heartbeats_;
   double next_expiry_check_s_ = 0.0;
   std::map<std::string, double> last_command_rejection_s_;
   std::set<std::string>

@@ -68,6 +68,16 @@ lidar:
                        the nearest hit, so thin obstacles between beams are
                        seen (default: 8; 1: one ray at the beam's angle)
 
+authentication (docs/multi-host.md):
+  --auth-key FILE      the run's key file (default: $FGRL_AUTH_KEY_FILE): its
+                       bytes as they are, at least 16. Resets, commands and
+                       other simulators' statuses must then be signed with it
+                       (unsigned, wrongly signed, stale and replayed ones are
+                       dropped, warned about and counted in the status), and
+                       this simulator's statuses are signed
+  --no-auth            serve a URL that leaves this host (ttl > 0, tcpq) without
+                       a key; refused otherwise
+
 other:
   --heartbeat S        seconds between status heartbeats (default: 1)
   --world-timeout S    end a world none of whose robots was commanded for S
@@ -79,8 +89,9 @@ other:
   --help               show this text and exit
   --version            print the version and exit
 
-SIGINT and SIGTERM stop the simulator cleanly (exit status 0); another simulator
-heard serving the same prefix and robots stops it with an error (exit status 3).
+SIGINT and SIGTERM stop the simulator cleanly (exit status 0). A simulator that
+hears another serving the same prefix and robots, started before it, stops with
+an error naming it (exit status 3); the one that started first keeps serving.
 )";
 
 [[noreturn]] void usage_error(const std::string &what) {
@@ -126,6 +137,20 @@ std::string with_receive_buffer(std::string url, int64_t *max_reset_bytes) {
   return url;
 }
 
+// Whether an LCM URL keeps its traffic on this host (fgrl.transport.auth's
+// host_local): memq, or udpm and mpudpm with ttl=0 (LCM's default).
+bool host_local(const std::string &url) {
+  if (url.rfind("memq://", 0) == 0)
+    return true;
+  if (url.rfind("udpm://", 0) != 0 && url.rfind("mpudpm://", 0) != 0)
+    return false;
+  const size_t q = url.find('?');
+  for (size_t at = q; at != std::string::npos; at = url.find('&', at + 1))
+    if (url.compare(at + 1, 4, "ttl=") == 0)
+      return std::atoi(url.c_str() + at + 5) == 0;
+  return true;
+}
+
 double parse_number(const char *option, const char *text) {
   char *end = nullptr;
   const double value = std::strtod(text, &end);
@@ -141,7 +166,8 @@ int main(int argc, char **argv) {
   fgrl::SimConfig sim;
   sim.profile = *fgrl::robot_profile_by_name("paper");
   fgrl::NodeConfig node;
-  std::string url;
+  std::string url, key_file;
+  bool no_auth = false;
   double rate = 30.0;
   double radius = NAN, v_max = NAN, w_max = NAN, accel_v = NAN, accel_w = NAN;
 
@@ -168,6 +194,8 @@ int main(int argc, char **argv) {
     kWorldTimeout,
     kVerbose,
     kRobots,
+    kAuthKey,
+    kNoAuth,
     kHelp,
     kVersion
   };
@@ -194,6 +222,8 @@ int main(int argc, char **argv) {
       {"world-timeout", required_argument, nullptr, kWorldTimeout},
       {"verbose", no_argument, nullptr, kVerbose},
       {"robots", required_argument, nullptr, kRobots},
+      {"auth-key", required_argument, nullptr, kAuthKey},
+      {"no-auth", no_argument, nullptr, kNoAuth},
       {"help", no_argument, nullptr, kHelp},
       {"version", no_argument, nullptr, kVersion},
       {nullptr, 0, nullptr, 0}};
@@ -308,6 +338,12 @@ int main(int argc, char **argv) {
       }
       break;
     }
+    case kAuthKey:
+      key_file = optarg;
+      break;
+    case kNoAuth:
+      no_auth = true;
+      break;
     case kHelp:
       std::fputs(kUsage, stdout);
       return 0;
@@ -349,7 +385,20 @@ int main(int argc, char **argv) {
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
 
+  if (key_file.empty())
+    if (const char *env = std::getenv("FGRL_AUTH_KEY_FILE"); env && *env)
+      key_file = env;
+  if (!key_file.empty()) {
+    std::string why;
+    if (!fgrl::read_key_file(key_file, &node.auth_key, &why))
+      usage_error(why);
+  }
   url = with_receive_buffer(url, &node.max_reset_bytes);
+  if (node.auth_key.empty() && !no_auth && !host_local(url))
+    usage_error("'" + url +
+                "' leaves this host, and anyone on the network could drive "
+                "its robots: give the run's key (--auth-key FILE or "
+                "FGRL_AUTH_KEY_FILE), or --no-auth for an isolated network");
   lcm::LCM lcm(url);
   if (!lcm.good()) {
     std::fprintf(
@@ -361,9 +410,11 @@ int main(int argc, char **argv) {
   }
   fgrl::SimNode server(&lcm, sim, node);
   std::fprintf(stderr,
-               "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s\n",
+               "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s, %s\n",
                node.prefix.c_str(),
                sim.clock == fgrl::Clock::kLockstep ? "lockstep" : "realtime",
-               rate, sim.profile.name.c_str());
+               rate, sim.profile.name.c_str(),
+               node.auth_key.empty() ? "no key"
+                                     : ("key " + key_file).c_str());
   return server.run(g_stop);
 }

@@ -93,10 +93,11 @@ bool sim_status_counts_fit(const void *data, int size) {
   };
   int32_t robots = 0, served = 0;
   // hash, utime, kind, episode_id; robots; reason and clock; num_worlds and
-  // ten counters; instance; served
+  // ten counters; instance; served; started_utime and four refusal counters
   return c.skip(8 + 8 + 1 + 8) && c.read_i32(&robots) && robots >= 0 &&
          strings(robots) && strings(2) && c.skip(4 + 10 * 8 + 8) &&
-         c.read_i32(&served) && served >= 0 && strings(served);
+         c.read_i32(&served) && served >= 0 && strings(served) &&
+         c.skip(5 * 8);
 }
 
 std::string episode_reset_string_problem(const void *data, int size) {

@@ -35,7 +35,7 @@ std::string velocity_command_string_problem(const void *data, int size);
 // The length of the authentication trailer that py/fgrl/auth.py appends to a
 // message ("FGA1", session, time, MAC: 36 bytes) when the message of
 // decoded_size bytes is followed by exactly one; 0 otherwise. The simulator
-// moves no real robot, so it reads signed messages without checking them.
+// without a key reads signed messages without checking them.
 int auth_trailer_size(const void *data, int size, int decoded_size);
 
 } // namespace fgrl

@@ -33,7 +33,7 @@ import lcm
 
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
-from fgrl.transport.auth import AuthError, AuthLCM, host_local, key_from_environment, load_key
+from fgrl.transport.auth import AuthError, AuthLCM, key_from_environment, lan_refusal, load_key
 from fgrl.transport.bus import open_lcm
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
@@ -255,7 +255,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the run's key file: commands must carry its HMAC (default: $FGRL_AUTH_KEY_FILE; "
         "required when --lcm-url reaches beyond this host)",
     )
-    p.add_argument("--insecure", action="store_true", help="accept unauthenticated commands on a network URL")
+    p.add_argument(
+        "--no-auth",
+        "--insecure",
+        dest="no_auth",
+        action="store_true",
+        help="accept unauthenticated commands on an --lcm-url that leaves this host (an isolated network only)",
+    )
     p.add_argument(
         "--beam-model",
         choices=["nearest", "sector"],
@@ -352,19 +358,16 @@ def bus_key(args):
         key = load_key(args.auth_key) if args.auth_key else key_from_environment()
     except AuthError as exc:
         return None, str(exc)
-    if key is None and not host_local(args.lcm_url) and not args.insecure:
-        return None, (
-            f"{args.lcm_url or 'the LCM URL'} reaches beyond this host, and anyone on that "
-            "network could drive the robot: pass --auth-key FILE (the run's key; docs/multi-host.md), "
-            "or --insecure to accept unauthenticated commands"
-        )
-    return key, None
+    refused = lan_refusal(args.lcm_url, key, no_auth=args.no_auth)
+    return (None, refused) if refused else (key, None)
 
 
 def status_line(bridge: Bridge, lc) -> str:
     counts = {**bridge.counters, **bridge.transport.counters}
     if isinstance(lc, AuthLCM):
         counts.update({f"refused ({why})": n for why, n in lc.verifier.dropped.items()})
+    if not any(counts.values()):
+        return "fgrl-bridge: nothing yet (no command, scan or refusal since start)"
     return "fgrl-bridge: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
 
 

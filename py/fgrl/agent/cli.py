@@ -18,7 +18,7 @@ import torch
 
 from fgrl.agent.config import LEARNER_TASK_FIELDS, AgentConfig, AgentProcess
 from fgrl.agent.learner import Learner, ResumeMismatch
-from fgrl.agent.training import train
+from fgrl.agent.training import KeyRefused, NoGlobalModel, train
 from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated.client import FederatedClient
 from fgrl.files import CheckpointError, FileRefused, load_torch_file
@@ -150,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
             federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
             simulator_wait_s=process.simulator_wait,
         )  # fmt: skip
+    except KeyRefused as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 6
+    except NoGlobalModel as exc:
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 5
     except (SimulatorSilent, SimulatorConflict) as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 3

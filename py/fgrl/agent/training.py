@@ -15,6 +15,15 @@ from fgrl.federated.client import global_update, read_metadata
 from fgrl.files import atomic_write_text
 from fgrl.task.config import EVAL_LAYOUT_SEED
 from fgrl.task.outcomes import ABORTED
+from fgrl.transport.auth import REFUSALS
+
+
+class KeyRefused(RuntimeError):
+    """What this process hears is refused for its key (another key, or none): a restart cannot cure it."""
+
+
+class NoGlobalModel(RuntimeError):
+    """A federated training ended without any global model reaching the agent."""
 
 
 class EpisodeLog:
@@ -163,6 +172,8 @@ def train(
         if log:
             log.append(record)
         if record["outcome"] == ABORTED:
+            if REFUSALS.counts:  # silence that a key explains: no restart or wait cures it
+                raise KeyRefused(f"the simulator's answers did not reach this agent; {REFUSALS.describe()}")
             print(
                 f"fgrl-agent: episode {record['episode'] + 1} aborted after {record['steps']} steps: the simulator "
                 f"fell silent; waiting up to {simulator_wait_s:.0f} s for it",
@@ -180,7 +191,17 @@ def train(
             rounds.records.append(record)
             with learner.time.part("exchange"):
                 rounds.if_due()
-    summary = {
+    if rounds is not None and learner.rounds_done and not learner.global_round:
+        _finish(learner, _summary(learner, started), eval_episodes, quiet)  # what it trained is kept
+        raise NoGlobalModel(
+            f"{learner.rounds_done} round(s) ended without a global model reaching this agent (is the aggregator "
+            f"running, on this LCM URL and prefix?)" + (f"; {REFUSALS.describe()}" if REFUSALS.counts else "")
+        )
+    return _finish(learner, _summary(learner, started), eval_episodes, quiet)
+
+
+def _summary(learner: Learner, started: float) -> dict:
+    return {
         "episodes": learner.episode,
         "total_steps": learner.total_steps,
         "updates": learner.td3.updates,
@@ -188,5 +209,5 @@ def train(
         # This run's (a resumed one's since its start): "other" is the simulator's round trips,
         # the environment's Python and the loop around the parts.
         "time_this_run": learner.time.summary(),
+        "refused": REFUSALS.summary(),  # what this process's bus refused (fgrl.transport.auth)
     }
-    return _finish(learner, summary, eval_episodes, quiet)

@@ -31,6 +31,7 @@ from fgrl.rl.policy import save_policy
 from fgrl.runconfig import RunConfigError, read_learning
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
+from fgrl.transport.auth import REFUSALS
 
 ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
 
@@ -181,7 +182,7 @@ class Aggregator:
 
     # -- the rounds --------------------------------------------------------------------
     def run_round(self) -> RoundOutcome:
-        m, started = self.round, time.monotonic()
+        m, started, refused_before = self.round, time.monotonic(), _models_refused()
         results: dict[str, LocalResult] = {}
         rejected: dict[str, str] = {}
         deadline = started + self.round_timeout_s
@@ -224,7 +225,11 @@ class Aggregator:
         )
         self.exchange.wait(transfer, timeout_s=confirmation_wait_s(self.round_timeout_s))
         self.exchange.forget(transfer)
-        self._log(m, results, outcome, time.monotonic() - started, rejected=rejected)
+        refused = _models_refused() - refused_before
+        missing = "missing at the deadline" + (
+            f" ({refused} model message(s) refused for their key this round: {REFUSALS.describe()})" if refused else ""
+        )
+        self._log(m, results, outcome, time.monotonic() - started, missing=missing, rejected=rejected)
         self._save(m)
         self.round += 1
         return outcome
@@ -266,7 +271,14 @@ class Aggregator:
                 rounds=self.rounds,
                 algo=self.strategy.name,
             )
-            atomic_write_text(self.run_dir / "aggregator.json", json.dumps({"rounds": self.rounds}) + "\n")
+        if self.run_dir:  # what it closed, and what its bus refused (fgrl.transport.auth)
+            record = {"rounds": self.rounds, "rounds_closed": self.round - 1, "refused": REFUSALS.summary()}
+            atomic_write_text(self.run_dir / "aggregator.json", json.dumps(record) + "\n")
+
+
+def _models_refused() -> int:
+    """Messages of the model exchange this process has refused for their key since it started."""
+    return sum(n for (channel, _), n in REFUSALS.counts.items() if "/FL/" in channel)
 
 
 def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:

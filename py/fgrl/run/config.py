@@ -53,8 +53,11 @@ class LaunchConfig:
     """Channel prefix of this run (default: fgrl, or for a new run the first of fgrl-2, fgrl-3, ... that no other
     run on this machine's bus holds; recorded, and kept by a resume)."""
     auth_key: str | None = None
-    """Sign and check commands, resets and models with this key file's HMAC (fgrl.transport.auth); every process
-    of the run gets it (default: $FGRL_AUTH_KEY_FILE)."""
+    """Sign and check commands, resets, statuses and models with this key file's HMAC (its bytes as they are;
+    docs/multi-host.md); every process of the run gets it (default: $FGRL_AUTH_KEY_FILE)."""
+    no_auth: bool = False
+    """Run on an --lcm-url that leaves this host (ttl > 0, tcpq) without a key: for an isolated network only;
+    refused otherwise."""
     role: Literal["all", "sim", "aggregator", "agent"] = "all"
     """Start only this part of the run (one host of several on a LAN; docs/multi-host.md)."""
     agent_ids: str | None = None

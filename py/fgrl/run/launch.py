@@ -27,14 +27,15 @@ from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
-from fgrl.run.processes import EventLog, Supervised, supervise
+from fgrl.run.processes import EventLog, Supervised, last_error, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
 from fgrl.run.resume import MAY_CHANGE, checkpoints_problem, record_of, recorded_settings
+from fgrl.run.roles import RoleProgress, SimWatch, role_summary
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
 from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
-from fgrl.transport.auth import KEY_VARIABLE, AuthError, load_key
+from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
 from fgrl.transport.buslock import PrefixTaken, claim
 
 
@@ -71,7 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fgrl-launch", description=__doc__, formatter_class=DefaultsHelpFormatter,
                                 epilog=RESUMING)  # fmt: skip
     port = {"nargs": "?", "const": 8765, "metavar": "PORT"}
-    add_fields(p, LaunchConfig, extra={"foxglove": port, "auth_key": {"metavar": "FILE"}}, given_only=True)
+    # --no-auth is a flag of its own: argparse reads a --no- flag as the negation of another
+    extra = {"foxglove": port, "auth_key": {"metavar": "FILE"}, "no_auth": {"action": "store_const", "const": True}}
+    add_fields(p, LaunchConfig, extra=extra, given_only=True)
     learning = "every agent's learning, recorded in config.json; a resumed run keeps its own"
     add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
     add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
@@ -113,11 +116,14 @@ def arguments_problem(args) -> str | None:
         LaunchConfig(**{n: getattr(args, n) for n in LAUNCH_FIELDS})  # its own checks
     except ConfigError as exc:
         return str(exc)
+    key_file = args.auth_key or os.environ.get(KEY_VARIABLE)
     try:
-        if args.auth_key:
-            load_key(args.auth_key)
+        key = load_key(key_file) if key_file else None
     except AuthError as exc:
-        return str(exc)
+        return f"{'--auth-key' if args.auth_key else KEY_VARIABLE}: {exc}"
+    refused = lan_refusal(args.lcm_url, key, no_auth=args.no_auth)
+    if refused:
+        return refused
     if not args.here or not all(0 <= k < args.agents for k in args.here):
         return f"--agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}"
     return None
@@ -178,12 +184,12 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
     agents, procs = [f"agent{k}" for k in range(args.agents)], []
     config = ["--config", str(run_dir / runconfig.FILE)]
     if args.role in ("all", "sim"):
-        served = ["--rays-per-beam", str(record["rays_per_beam"])]
+        served = ["--rays-per-beam", str(record["rays_per_beam"])] + (["--no-auth"] if args.no_auth else [])
         if args.role == "sim" and args.agent_ids:
             served += ["--robots", ",".join(agents[k] for k in args.here)]
         sim_log = open(run_dir / "sim.log", "a")
         procs.append(Supervised("sim", lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log,
-                                                         extra_args=served)))  # fmt: skip
+                                                         extra_args=served), run_dir / "sim.log"))  # fmt: skip
     if args.algo != "td3" and args.role in ("all", "aggregator"):
         agg = [
             sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
@@ -193,7 +199,9 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
         ]  # fmt: skip
         (run_dir / "aggregator").mkdir(exist_ok=True)
         agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
-        procs.append(Supervised("aggregator", lambda: Child(agg, stderr=agg_log)))
+        procs.append(
+            Supervised("aggregator", lambda: Child(agg, stderr=agg_log), run_dir / "aggregator" / "aggregator.log")
+        )
     for k, name in enumerate(agents):
         if args.role not in ("all", "agent") or k not in args.here:
             continue
@@ -212,18 +220,24 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
             ]  # fmt: skip
         (run_dir / name).mkdir(exist_ok=True)
         agent_log = open(run_dir / name / "agent.log", "a")
-        procs.append(Supervised(name, lambda argv=argv, f=agent_log: Child(argv, stderr=f)))
+        procs.append(
+            Supervised(name, lambda argv=argv, f=agent_log: Child(argv, stderr=f), run_dir / name / "agent.log")
+        )
     return procs
 
 
 class Watch:
     """The launcher's loop over a running run: supervision, progress, the rounds' lines."""
 
-    def __init__(self, args, run_dir: Path, procs: list[Supervised], clock: RunClock) -> None:
+    def __init__(self, args, run_dir: Path, procs: list[Supervised], clock: RunClock, sim: SimWatch | None) -> None:
         self.args, self.run_dir, self.procs, self.clock = args, run_dir, procs, clock
-        agents = [f"agent{k}" for k in range(args.agents)]
         episodes = args.rounds * args.episodes_per_round
-        self.progress = TrainingProgress(run_dir, agents, episodes, args.episodes_per_round, live=sys.stdout.isatty())
+        if args.role in ("all", "agent"):  # this host's own agents
+            agents = [f"agent{k}" for k in args.here]
+            self.progress = TrainingProgress(run_dir, agents, episodes, args.episodes_per_round,
+                                             live=sys.stdout.isatty())  # fmt: skip
+        else:
+            self.progress = RoleProgress(args.role, run_dir, args.rounds, sim)
         self.events = EventLog(run_dir / "launch.log")
         self.rounds, self.pids = RoundLines(run_dir / "aggregator" / "rounds.csv"), {}
         self.agents_done_at = None
@@ -264,8 +278,8 @@ class Watch:
                 print(f"\nfgrl-launch: {problem}", file=sys.stderr)
                 return 1
             self._say_rounds()
+            self.clock.save()  # every SAVE_EVERY_S
             if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
-                self.clock.save()
                 self.progress.update()
                 last = time.monotonic()
             if self._finished():
@@ -284,16 +298,19 @@ def cpu_spent(procs: list[Supervised]) -> dict:
     return running | {"all_children": round(children.ru_utime + children.ru_stime, 1)}
 
 
-def write_summary(args, run_dir: Path, record: dict, procs: list[Supervised], clock: RunClock) -> dict:
-    """summary.json and training.png of a run that ended."""
+def write_summary(args, run_dir: Path, record: dict, procs: list[Supervised], clock: RunClock,
+                  sim: SimWatch | None) -> dict:  # fmt: skip
+    """summary.json (of this host's part: --role) and training.png of a run that ended."""
     summary = {
-        "algo": args.algo, "agents": args.agents, "episodes": record["episodes"],
+        "role": args.role, "algo": args.algo, "agents": args.agents,
+        "agents_here": [f"agent{k}" for k in args.here] if args.role in ("all", "agent") else [],
+        "episodes": record["episodes"],
         "wall_s": round(clock.total_s(), 1), "wall_s_last_run": round(clock.elapsed_s(), 1), "runs": clock.runs,
         "restarts": {p.name: p.restarts for p in procs if p.restarts}, "per_agent": {},
         "cpu_s_last_run": cpu_spent(procs),
-    }  # fmt: skip
+    } | role_summary(args.role, run_dir, sim)  # fmt: skip
     curves = {}
-    for k in range(args.agents):
+    for k in args.here if args.role in ("all", "agent") else []:
         name = f"agent{k}"
         if (run_dir / name / "summary.json").exists():
             summary["per_agent"][name] = json.loads((run_dir / name / "summary.json").read_text())
@@ -363,8 +380,8 @@ def prepare(argv: list[str] | None) -> tuple[argparse.Namespace, Path, dict]:
         raise SystemExit(2)
     if recorded is not None and args.role == "all":  # what a killed run left (this launcher holds its prefix)
         remove_temporaries(run_dir)
-    if args.auth_key:
-        os.environ[KEY_VARIABLE] = str(Path(args.auth_key).resolve())  # inherited by every child
+    if args.auth_key or os.environ.get(KEY_VARIABLE):  # inherited by every child, wherever it runs
+        os.environ[KEY_VARIABLE] = str(Path(args.auth_key or os.environ[KEY_VARIABLE]).resolve())
     record = run_record(args, td3, task)
     run_dir.mkdir(parents=True, exist_ok=True)
     if recorded is None:
@@ -386,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
 
     signal.signal(signal.SIGTERM, stop)
-    clock, code, watch = RunClock(run_dir / "wall.json"), 0, None
+    clock, code, watch, sim_watch = RunClock(run_dir / "wall.json"), 0, None, None
     procs: list[Supervised] = []
     observers: list[Child] = []
     try:
@@ -397,10 +414,14 @@ def main(argv: list[str] | None = None) -> int:
             for proc in procs:
                 proc.launch()
         except RuntimeError as exc:  # the simulator did not come up
-            print(f"fgrl-launch: error: {exc}", file=sys.stderr)
+            said = last_error(procs[0].log) if procs else ""
+            print(f"fgrl-launch: error: {exc}" + (f": {said}" if said else ""), file=sys.stderr)
             return 1
         print(f"fgrl-launch: {args.algo}, {args.agents} agents, run directory {run_dir}", flush=True)
-        watch = Watch(args, run_dir, procs, clock)
+        if args.role in ("all", "sim"):  # its counters for the progress and summary.json
+            served = [f"agent{k}" for k in args.here] if args.role == "sim" and args.agent_ids else []
+            sim_watch = SimWatch(args.lcm_url, args.prefix, served)
+        watch = Watch(args, run_dir, procs, clock, sim_watch)
         code = watch.run(lambda: stopping)
     except KeyboardInterrupt:
         stopping = True
@@ -412,14 +433,15 @@ def main(argv: list[str] | None = None) -> int:
         for c in reversed(observers):
             c.stop()
         clock.save(force=True)
+    if stopping and code == 0 and args.role == "sim":  # a simulator host's normal end
+        write_summary(args, run_dir, record, procs, clock, sim_watch)
+        print("\nfgrl-launch: simulator stopped", file=sys.stderr)
+        return 0
     if stopping and code == 0:
-        if args.role == "sim":
-            print("\nfgrl-launch: simulator stopped", file=sys.stderr)
-            return 0
         print("\nfgrl-launch: stopped; --resume continues the run", file=sys.stderr)
         return 130
     print()
-    summary = write_summary(args, run_dir, record, procs, clock)
+    summary = write_summary(args, run_dir, record, procs, clock, sim_watch)
     print(f"fgrl-launch: done in {summary['wall_s']} s; {run_dir / 'summary.json'}")
     return code
 

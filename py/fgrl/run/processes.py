@@ -10,17 +10,43 @@ from pathlib import Path
 
 from fgrl.process import Child
 
-# Exit statuses that a restart cannot cure (fgrl-agent and fgrl-aggregator use them).
-PERMANENT_EXITS = {2: "bad arguments or configuration", 4: "a checkpoint could not be written"}
+# Exit statuses that a restart cannot cure, by process (fgrl-sim is "sim"; every other is an agent
+# or the aggregator). An agent's 3 is a simulator that fell silent, which a restart may cure.
+PERMANENT_EXITS = {
+    2: "bad arguments or configuration",
+    4: "a checkpoint could not be written",
+    5: "no global model reached it",
+    6: "what it hears is refused: its key is not the run's",
+}
+PERMANENT_SIM_EXITS = {2: "bad arguments", 3: "another simulator already serves this prefix"}
 
 
-def describe_exit(code: int) -> str:
+def permanent_exit(name: str, code: int) -> str | None:
+    """Why a process's exit status is one a restart cannot cure, or None."""
+    return (PERMANENT_SIM_EXITS if name == "sim" else PERMANENT_EXITS).get(code)
+
+
+def describe_exit(name: str, code: int) -> str:
     if code < 0:
         try:
             return f"was killed by {signal.Signals(-code).name}"
         except ValueError:
             return f"was killed by signal {-code}"
-    return f"exited with status {code}" + (f" ({PERMANENT_EXITS[code]})" if code in PERMANENT_EXITS else "")
+    why = permanent_exit(name, code)
+    return f"exited with status {code}" + (f" ({why})" if why else "")
+
+
+def last_error(log: Path | None) -> str:
+    """The last error line a process wrote to its log, or "" (for the launcher to say why)."""
+    if log is None or not log.is_file():
+        return ""
+    try:
+        with log.open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 16384))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return ""
+    return next((line.strip() for line in reversed(lines) if ": error: " in line), "")
 
 
 class EventLog:
@@ -41,8 +67,8 @@ class EventLog:
 class Supervised:
     """One process of a run, started by start() and started again when it dies."""
 
-    def __init__(self, name: str, start: Callable[[], Child]) -> None:
-        self.name, self.start = name, start
+    def __init__(self, name: str, start: Callable[[], Child], log: Path | None = None) -> None:
+        self.name, self.start, self.log = name, start, log
         self.child: Child | None = None
         self.restarts = 0
         self.done = False  # finished its work (exit status 0); the simulator never is
@@ -84,9 +110,12 @@ def supervise(procs: list[Supervised], event: Callable[[str], None], *, max_rest
         if code == 0 and p.name != "sim":
             p.done = True
             continue
-        why = f"{p.name} {describe_exit(code)}"
-        if code in PERMANENT_EXITS:
-            return f"{why}; see its log"
+        why = f"{p.name} {describe_exit(p.name, code)}"
+        said = last_error(p.log)
+        if said:
+            why += f": {said}"
+        if permanent_exit(p.name, code):
+            return f"{why}; see {p.log or 'its log'}"
         if p.restarts >= max_restarts:
             return f"{why}, after {p.restarts} restarts; see its log"
         p.restarts += 1

@@ -21,7 +21,7 @@ RECENT = 20
 """The recent success rate is over this many of an agent's last episodes."""
 
 
-def _clock(seconds: float) -> str:
+def clock_text(seconds: float) -> str:
     seconds = int(round(seconds))
     h, rest = divmod(seconds, 3600)
     return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60}:{rest % 60:02d}"
@@ -80,8 +80,8 @@ class TrainingProgress:
                          f"/{rounds}), {words}")  # fmt: skip
             if left is not None:
                 lefts.append(left)
-        eta = f", about {_clock(max(lefts))} left" if lefts else ""
-        return "; ".join(parts) + f" [{_clock(time.monotonic() - self.started)} elapsed{eta}]"
+        eta = f", about {clock_text(max(lefts))} left" if lefts else ""
+        return "; ".join(parts) + f" [{clock_text(time.monotonic() - self.started)} elapsed{eta}]"
 
     def update(self) -> None:
         if self._bars is None:
@@ -105,9 +105,10 @@ class TrainingProgress:
 
 class RunClock:
     """A run's wall time over all its runs (an interrupted run resumed with --resume goes on
-    counting), kept in RUN_DIR/wall.json every progress line and at the end."""
+    counting), kept in RUN_DIR/wall.json as it passes and at the end: a SIGKILL, which no
+    handler sees, loses at most SAVE_EVERY_S of it."""
 
-    SAVE_EVERY_S = 30.0  # a terminal's progress line comes every second; the file need not
+    SAVE_EVERY_S = 2.0
 
     def __init__(self, path: Path) -> None:
         self.path, self.started, self.saved_at = path, time.monotonic(), -math.inf

@@ -1,8 +1,9 @@
-"""Authenticated messages: an HMAC trailer on what can move a robot or change a model.
+"""Authenticated messages: an HMAC trailer on what can move a robot, change a model or stop a run.
 
 With a key file shared by the run's processes (FGRL_AUTH_KEY_FILE, or --auth-key on
-fgrl-launch and fgrl-bridge), every message on a protected channel (a robot's CMD, the
-simulator's RESET, the model exchange's LOCAL, GLOBAL and REQUEST) leaves with a trailer:
+fgrl-launch, fgrl-sim and fgrl-bridge), every message on a protected channel (a robot's CMD,
+the simulator's RESET and STATUS, the model exchange's LOCAL, GLOBAL and REQUEST) leaves with
+a trailer:
 
     b"FGA1" | session (8 bytes) | time (8 bytes, microseconds since the epoch, big-endian)
             | HMAC-SHA256(key, b"FGA1" | channel | message | session | time)[:16]
@@ -10,9 +11,13 @@ simulator's RESET, the model exchange's LOCAL, GLOBAL and REQUEST) leaves with a
 A receiver with the key drops a message on a protected channel that has no trailer, whose
 MAC does not verify, whose time is more than the window (5 s) away from its own clock, or
 that is not newer than the last one it accepted from the same session: forged, altered,
-stale and replayed messages. The trailer follows the LCM encoding, so decoders that do not
-know it (lcm-spy, fgrl-log, fgrl-sim, which moves no real robot) read the message as usual.
-Hosts of one run need clocks within the window of each other (NTP does far better).
+stale and replayed messages; fgrl-sim does the same in C++ (cpp/sim/message_auth.cpp). The
+trailer follows the LCM encoding, so decoders that do not know it (lcm-spy, fgrl-log) read
+the message as usual. Hosts of one run need clocks within the window of each other (NTP does
+far better). The key is the key file's bytes exactly as they are, at least 16 of them.
+
+What a process refuses, and what it hears signed while it has no key, it says on stderr once
+every REPORT_S per channel and cause, and counts (REFUSALS, for its summary).
 
 Why by hand: LCM has no authentication of its own, and a trailer keeps the message types,
 their fingerprints and every existing tool unchanged; the cryptography is Python's hmac.
@@ -25,6 +30,8 @@ import hmac
 import os
 import re
 import struct
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,7 +41,19 @@ MAGIC = b"FGA1"
 TRAILER_BYTES = 4 + 8 + 8 + 16
 KEY_VARIABLE = "FGRL_AUTH_KEY_FILE"
 WINDOW_S = 5.0
-PROTECTED = re.compile(r".*/(CMD|SIM/RESET|FL/LOCAL|FL/GLOBAL|FL/REQUEST)$")
+PROTECTED = re.compile(r".*/(CMD|SIM/RESET|SIM/STATUS|FL/LOCAL|FL/GLOBAL|FL/REQUEST)$")
+REPORT_S = 5.0
+"""At most one line per channel and cause this often: a flood of refusals must not flood a log."""
+
+MEANING = {
+    "unauthenticated": "not signed: its sender has no key (--auth-key)",
+    "bad mac": "its signature does not verify: its sender's key is not this host's, or the bytes were altered",
+    "stale": "signed more than 5 s away from this host's clock: a replay, or clocks apart (NTP)",
+    "replayed": "a replay of a message already accepted",
+    "signed, no key here": "signed by the run's key, and this host has none (--auth-key): its own messages "
+    "will be refused",
+}
+"""Each cause of a refusal in words (the simulator says the same, cpp/sim/lcm_node.cpp)."""
 
 
 class AuthError(ValueError):
@@ -42,15 +61,90 @@ class AuthError(ValueError):
 
 
 def load_key(path: str | Path) -> bytes:
-    """The key in a file: at least 16 bytes (say `head -c 32 /dev/urandom > run.key`)."""
+    """The key in a file: its bytes exactly as they are, at least 16 (the docs make one with
+    `head -c 32 /dev/urandom > run.key`; nothing is stripped, so every implementation of the
+    trailer signs with the same bytes)."""
     path = Path(path)
     try:
         key = path.read_bytes()
     except OSError as exc:
         raise AuthError(f"cannot read the key file {path}: {exc.strerror or exc}") from None
-    if len(key.strip()) < 16:
-        raise AuthError(f"the key file {path} holds {len(key.strip())} bytes; a key needs at least 16")
-    return key.strip()
+    if len(key) < 16:
+        raise AuthError(f"the key file {path} holds {len(key)} bytes; a key needs at least 16")
+    return key
+
+
+def resolved_key_file(path: str | Path) -> Path:
+    """A key file's absolute path (children started elsewhere must find it), after load_key
+    has checked it; AuthError with the reason otherwise."""
+    load_key(path)
+    return Path(path).resolve()
+
+
+def lan_refusal(url: str | None, key: bytes | None, *, no_auth: bool) -> str:
+    """Why a process must not start on url without a key, or "": a URL that leaves this host
+    carries commands anyone on the network could send, unless told --no-auth."""
+    if key is not None or no_auth or host_local(url):
+        return ""
+    return (
+        f"{url!r} leaves this host, and anyone on the network could drive its robots or hand it a model: "
+        "give the run's key (--auth-key FILE, or FGRL_AUTH_KEY_FILE), or --no-auth for an isolated network"
+    )
+
+
+class Refusals:
+    """What this process refused on the bus, by channel and cause: counted, and said in words on
+    stderr once every REPORT_S per channel and cause."""
+
+    def __init__(self) -> None:
+        self.counts: dict[tuple[str, str], int] = {}
+        self._said: dict[tuple[str, str], tuple[float, int]] = {}  # -> (when, count then)
+        self._lock = threading.Lock()
+
+    def note(self, channel: str, why: str) -> None:
+        with self._lock:
+            n = self.counts[(channel, why)] = self.counts.get((channel, why), 0) + 1
+            when, before = self._said.get((channel, why), (-REPORT_S, 0))
+            now = time.monotonic()
+            if now - when < REPORT_S:
+                return
+            self._said[(channel, why)] = (now, n)
+        since = "start" if before == 0 else "the last report"
+        print(
+            f"{program()}: warning: refused {n - before} message(s) on {channel} since {since}: {MEANING[why]}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def summary(self) -> dict[str, dict[str, int]]:
+        """{channel: {cause: count}}, for a summary.json."""
+        out: dict[str, dict[str, int]] = {}
+        for (channel, why), n in sorted(self.counts.items()):
+            out.setdefault(channel, {})[why] = n
+        return out
+
+    def describe(self) -> str:
+        """One sentence of what was refused, or "" (for an error that may be their consequence)."""
+        if not self.counts:
+            return ""
+        by_cause: dict[str, int] = {}
+        for (_, why), n in self.counts.items():
+            by_cause[why] = by_cause.get(why, 0) + n
+        return "this process refused " + "; ".join(f"{n} message(s) {MEANING[w]}" for w, n in by_cause.items())
+
+
+REFUSALS = Refusals()
+"""This process's refusals (one bus, one key per process)."""
+
+
+def program() -> str:
+    """This process's name as a person knows it: fgrl-agent for `python -m fgrl.agent.cli`."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name.startswith("fgrl"):
+        parts = [p for p in spec.name.split(".") if p not in ("cli", "__main__")]
+        return "fgrl-" + parts[-1].removeprefix("fgrl_").removeprefix("fgrl") if parts else "fgrl"
+    return Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "fgrl"
 
 
 def key_from_environment() -> bytes | None:
@@ -89,26 +183,33 @@ class Verifier:
 
     def verify(self, channel: str, data: bytes) -> bytes | None:
         """The message without its trailer, or None (and a count) when it must be dropped."""
-        if len(data) < TRAILER_BYTES or data[-TRAILER_BYTES:][:4] != MAGIC:
-            self.dropped["unauthenticated"] += 1
-            return None
+        message, why = self._check(channel, data)
+        if why:
+            self.dropped[why] += 1
+        return message
+
+    def _check(self, channel: str, data: bytes) -> tuple[bytes | None, str]:
+        if not signed(data):
+            return None, "unauthenticated"
         message, trailer = data[:-TRAILER_BYTES], data[-TRAILER_BYTES:]
         session, utime, mac = trailer[4:12], trailer[12:20], trailer[20:]
         if not hmac.compare_digest(mac, _mac(self.key, channel, message, session, utime)):
-            self.dropped["bad mac"] += 1
-            return None
+            return None, "bad mac"
         sent = struct.unpack(">q", utime)[0]
         if abs(time.time() * 1e6 - sent) > self.window_s * 1e6:
-            self.dropped["stale"] += 1
-            return None
+            return None, "stale"
         if sent <= self._newest.get((session, channel), -1):
-            self.dropped["replayed"] += 1
-            return None
+            return None, "replayed"
         if len(self._newest) > 4096:  # entries older than the window cannot pass anyway
             horizon = time.time() * 1e6 - self.window_s * 1e6
             self._newest = {s: t for s, t in self._newest.items() if t >= horizon}
         self._newest[(session, channel)] = sent
-        return message
+        return message, ""
+
+
+def signed(data: bytes) -> bool:
+    """Whether a message ends with a trailer (verified or not)."""
+    return len(data) >= TRAILER_BYTES and data[-TRAILER_BYTES:][:4] == MAGIC
 
 
 class AuthLCM(WrappedLCM):
@@ -125,12 +226,28 @@ class AuthLCM(WrappedLCM):
     def subscribe(self, channel: str, handler):
         def checked(ch: str, data: bytes) -> None:
             if protected(ch):
+                before = dict(self.verifier.dropped)
                 data = self.verifier.verify(ch, data)
                 if data is None:
+                    REFUSALS.note(ch, next(w for w, n in self.verifier.dropped.items() if n != before[w]))
                     return
             handler(ch, data)
 
         return self.inner.subscribe(channel, checked)
+
+
+class KeylessLCM(WrappedLCM):
+    """A keyless process's bus: messages pass as they are (a keyless run is a keyless run), but
+    signed ones on protected channels are noted: this host lacks the run's key, and what it sends
+    is refused by the run's receivers; it says so rather than waiting in silence."""
+
+    def subscribe(self, channel: str, handler):
+        def watched(ch: str, data: bytes) -> None:
+            if protected(ch) and signed(data):
+                REFUSALS.note(ch, "signed, no key here")
+            handler(ch, data)
+
+        return self.inner.subscribe(channel, watched)
 
 
 def host_local(url: str | None) -> bool:

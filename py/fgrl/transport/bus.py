@@ -26,7 +26,7 @@ import time
 
 import lcm
 
-from fgrl.transport.auth import AuthLCM, key_from_environment
+from fgrl.transport.auth import AuthLCM, KeylessLCM, key_from_environment
 from fgrl.transport.lcm_wrapper import WrappedLCM
 
 FAULTS_VARIABLE = "FGRL_FAULTS"
@@ -118,4 +118,4 @@ def open_lcm(url: str | None = None, *, key: bytes | None = None):
     if spec:
         bus = FaultyLCM(bus, **parse_faults(spec))
     key = key if key is not None else key_from_environment()
-    return AuthLCM(bus, key) if key else bus
+    return AuthLCM(bus, key) if key else KeylessLCM(bus)
