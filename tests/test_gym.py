@@ -218,7 +218,7 @@ def test_without_a_namespace_the_bus_stays_on_the_host(monkeypatch):
 
     monkeypatch.setattr(hosted_module, "PrivateNetwork", refused)
     with private_network():
-        first, second = HostedSimulator(rays_per_beam=8), HostedSimulator(rays_per_beam=1)
+        first, second = HostedSimulator(TaskConfig(rays_per_beam=8)), HostedSimulator(TaskConfig(rays_per_beam=1))
         try:
             assert first.network is None and first.url.endswith("?ttl=0")
             assert (first.prefix, second.prefix) == ("fgrl-gym", "fgrl-gym-2")  # claimed, never shared

@@ -192,7 +192,10 @@ def test_bad_input_is_counted_and_answered_and_the_simulator_keeps_serving(sim, 
         ghost.robot = "other"
         raw.publish(channels.command("fgrl", "r0"), ghost.encode())
         status = latest_status(c)
-        assert status.decode_errors == 10  # 4 + 4 garbage, the forged count, the wrong robot
+        # 3 + 4 garbage and the wrong robot; the half reset and the forged count carry their episode
+        # id and are rejected, answered (docs/simulator.md)
+        assert status.decode_errors == 8
+        assert status.rejected_resets == 2
         assert status.rejected_commands == 2
         assert status.unknown_robot_messages >= 1
         # Out-of-limit commands are clamped, and the robot still answers.

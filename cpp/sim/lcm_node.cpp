@@ -35,7 +35,8 @@ std::string robot_of(const std::string &channel, const std::string &prefix) {
 
 // Decodes exactly one message that fills size bytes (a trailer a keyless
 // simulator does not check may follow); false on any mismatch.
-template <typename Msg> bool decode_exact(const void *data, int size, Msg *msg) {
+template <typename Msg>
+bool decode_exact(const void *data, int size, Msg *msg) {
   const int used = msg->decode(data, 0, size);
   return used == size ||
          (used > 0 && used + auth_trailer_size(data, size, used) == size);
@@ -188,23 +189,27 @@ void SimNode::on_reset(const lcm::ReceiveBuffer *rbuf,
   if (!admit(rbuf, channel, &size))
     return;
   fgrl_msgs::episode_reset_t msg;
-  if (!episode_reset_counts_fit(rbuf->data, size) ||
-      !decode_exact(rbuf->data, size, &msg)) {
-    ++decode_errors_;
-    warn("decode:" + channel, "undecodable message on " + channel + " dropped");
+  if (const std::string problem = episode_reset_problem(rbuf->data, size);
+      !problem.empty()) {
+    // A reset whose episode id can be read is answered, naming the field: its
+    // client waits on that id. Bytes of another type are a decode error.
+    const auto id = episode_reset_id(rbuf->data, size,
+                                     fgrl_msgs::episode_reset_t::getHash());
+    if (!id) {
+      ++decode_errors_;
+      warn("decode:" + channel,
+           "undecodable message on " + channel + " dropped");
+      return;
+    }
+    ++node_rejected_resets_;
+    warn("reset:" + problem,
+         "reset of episode " + std::to_string(*id) + " rejected: " + problem);
+    publish_status(fgrl_msgs::sim_status_t::RESET_REJECTED, *id, {}, problem);
     return;
   }
-  const std::string bad_string =
-      episode_reset_string_problem(rbuf->data, size);
-  if (!bad_string.empty()) {
-    // Refused, not cut: a name that lost its last byte would be another robot.
-    ++node_rejected_resets_;
-    const std::string reason = "malformed string in " + bad_string;
-    warn("reset:" + reason, "reset of episode " +
-                                std::to_string(msg.episode_id) +
-                                " rejected: " + reason);
-    publish_status(fgrl_msgs::sim_status_t::RESET_REJECTED, msg.episode_id, {},
-                   reason);
+  if (!decode_exact(rbuf->data, size, &msg)) {
+    ++decode_errors_;
+    warn("decode:" + channel, "undecodable message on " + channel + " dropped");
     return;
   }
   std::vector<std::string> robots;
@@ -481,7 +486,7 @@ int SimNode::run(const std::atomic<bool> &stop) {
     maybe_heartbeat();
     const double now = wall_seconds();
     if (now >= next_expiry_check_s_) {
-      next_expiry_check_s_ = now + 1.0;
+      next_expiry_check_s_ = now + 0.1; // docs/simulator.md: within 0.1 s
       if (const size_t ended = sim_.expire(now); ended > 0 && node_.verbose)
         std::fprintf(stderr, "fgrl-sim: %zu idle world(s) ended\n", ended);
     }

@@ -81,7 +81,8 @@ authentication (docs/multi-host.md):
 other:
   --heartbeat S        seconds between status heartbeats (default: 1)
   --world-timeout S    end a world none of whose robots was commanded for S
-                       seconds, counted in the status (default: 600; 0: never)
+                       seconds (checked ten times a second, so within 0.1 s
+                       after), counted in the status (default: 600; 0: never)
   --verbose            log every reset
   --robots A,B,...     simulate only these robots; resets naming none of them
                        are left to another simulator on the same bus (a run
@@ -409,12 +410,12 @@ int main(int argc, char **argv) {
     return 1;
   }
   fgrl::SimNode server(&lcm, sim, node);
-  std::fprintf(stderr,
-               "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s, %s\n",
-               node.prefix.c_str(),
-               sim.clock == fgrl::Clock::kLockstep ? "lockstep" : "realtime",
-               rate, sim.profile.name.c_str(),
-               node.auth_key.empty() ? "no key"
-                                     : ("key " + key_file).c_str());
+  std::fprintf(
+      stderr,
+      "fgrl-sim: serving prefix '%s', %s clock, %g Hz, profile %s, %s\n",
+      node.prefix.c_str(),
+      sim.clock == fgrl::Clock::kLockstep ? "lockstep" : "realtime", rate,
+      sim.profile.name.c_str(),
+      node.auth_key.empty() ? "no key" : ("key " + key_file).c_str());
   return server.run(g_stop);
 }

@@ -68,7 +68,6 @@ private:
 
 // The key in a key file: its bytes exactly as they are, at least 16 of them.
 // false and *why when the file cannot serve as one.
-bool read_key_file(const std::string &path, std::string *key,
-                   std::string *why);
+bool read_key_file(const std::string &path, std::string *key, std::string *why);
 
 } // namespace fgrl

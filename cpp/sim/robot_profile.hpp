@@ -25,7 +25,7 @@ struct RobotProfile {
 std::optional<RobotProfile> robot_profile_by_name(const std::string &name);
 std::vector<std::string> robot_profile_names();
 
-// The most rays per beam (fgrl.nav.config.MAX_RAYS_PER_BEAM says the same).
+// The most rays per beam (fgrl.task.config.MAX_RAYS_PER_BEAM says the same).
 inline constexpr int kMaxRaysPerBeam = 64;
 
 // A planar LiDAR mounted at the robot's centre.
@@ -41,7 +41,9 @@ struct LidarConfig {
   // blind to a thin obstacle (a shelf leg, the end of a partition) between two
   // beams. 8 rays over a 24-beam half circle are 1 degree apart, the sampling
   // of a TurtleBot3's LDS, whose sector minimum the bridge takes likewise
-  // (docs/simulator.md; fgrl.nav.config.TaskConfig.rays_per_beam).
+  // (docs/simulator.md). The sensor's one description is Python's
+  // fgrl.task.config.TaskConfig: tests/test_sensor_contract.py holds these
+  // defaults to it.
   int rays_per_beam = 8;
 
   // Beam 0 points to the robot's right, the last to its left (REP 103).

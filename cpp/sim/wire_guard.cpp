@@ -2,6 +2,7 @@
 
 #include <cstddef>
 #include <cstring>
+#include <optional>
 
 namespace fgrl {
 namespace {
@@ -17,6 +18,16 @@ public:
     left_ -= n;
     return true;
   }
+  int64_t left() const { return left_; }
+  bool read_i64(int64_t *out) {
+    if (left_ < 8)
+      return false;
+    uint64_t u = 0;
+    for (int k = 0; k < 8; ++k)
+      u = (u << 8) | p_[k];
+    *out = static_cast<int64_t>(u);
+    return skip(8);
+  }
   bool read_i32(int32_t *out) {
     if (left_ < 4)
       return false;
@@ -27,8 +38,11 @@ public:
   }
   // The string of len bytes at the cursor: "" when it ends in its one NUL.
   std::string string_problem(int32_t len) const {
+    if (len == 0)
+      return "its length is 0, but an LCM string's length counts its "
+             "terminating NUL (an empty name is 1)";
     if (len < 1 || len > left_)
-      return "its length does not fit the message";
+      return "its length " + std::to_string(len) + " does not fit the message";
     if (p_[len - 1] != 0)
       return "its " + std::to_string(len) +
              " bytes do not end in the terminating NUL";
@@ -44,33 +58,55 @@ private:
 
 } // namespace
 
-bool episode_reset_counts_fit(const void *data, int size) {
+std::string episode_reset_problem(const void *data, int size) {
   Cursor c(data, size);
+  const std::string cut = "malformed reset: the message is cut short";
   // hash, utime, episode_id, seed, four arena doubles
-  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8))
-    return false;
   int32_t obstacles = 0;
-  if (!c.read_i32(&obstacles) || obstacles < 0)
-    return false;
+  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8) || !c.read_i32(&obstacles))
+    return cut;
+  if (obstacles < 0 || int64_t(obstacles) * (1 + 8 + 4) > c.left())
+    return "malformed reset: num_obstacles " + std::to_string(obstacles) +
+           " does not fit the message's " + std::to_string(c.left()) +
+           " remaining bytes";
   for (int32_t i = 0; i < obstacles; ++i) {
     int32_t vertices = 0;
-    if (!c.skip(1 + 8) || !c.read_i32(&vertices) || vertices < 0)
-      return false;
-    if (!c.skip(int64_t(vertices) * 16))
-      return false;
+    if (!c.skip(1 + 8) || !c.read_i32(&vertices))
+      return cut;
+    if (vertices < 0 || !c.skip(int64_t(vertices) * 16))
+      return "malformed reset: obstacles[" + std::to_string(i) +
+             "].num_vertices " + std::to_string(vertices) +
+             " does not fit the message";
   }
   int32_t robots = 0;
-  if (!c.read_i32(&robots) || robots < 0)
-    return false;
+  if (!c.read_i32(&robots))
+    return cut;
+  if (robots < 0 || int64_t(robots) * (4 + 5 * 8) > c.left())
+    return "malformed reset: num_robots " + std::to_string(robots) +
+           " does not fit the message's " + std::to_string(c.left()) +
+           " remaining bytes";
   for (int32_t i = 0; i < robots; ++i) {
-    // A string's length counts its terminating zero: 0 would make the decoder
-    // assign (size_t)-1 bytes and throw.
-    int32_t name_len = 0;
-    if (!c.read_i32(&name_len) || name_len < 1 || !c.skip(name_len) ||
-        !c.skip(5 * 8))
-      return false;
+    int32_t len = 0;
+    if (!c.read_i32(&len))
+      return cut;
+    // Refused, not cut: a name that lost its last byte would be another robot.
+    if (auto why = c.string_problem(len); !why.empty())
+      return "malformed string in robots[" + std::to_string(i) +
+             "].robot: " + why;
+    if (!c.skip(len) || !c.skip(5 * 8))
+      return cut;
   }
-  return true;
+  return "";
+}
+
+std::optional<int64_t> episode_reset_id(const void *data, int size,
+                                        int64_t fingerprint) {
+  Cursor c(data, size);
+  int64_t hash = 0, utime = 0, id = 0;
+  if (!c.read_i64(&hash) || hash != fingerprint || !c.read_i64(&utime) ||
+      !c.read_i64(&id))
+    return std::nullopt;
+  return id;
 }
 
 bool velocity_command_counts_fit(const void *data, int size) {
@@ -96,34 +132,7 @@ bool sim_status_counts_fit(const void *data, int size) {
   // ten counters; instance; served; started_utime and four refusal counters
   return c.skip(8 + 8 + 1 + 8) && c.read_i32(&robots) && robots >= 0 &&
          strings(robots) && strings(2) && c.skip(4 + 10 * 8 + 8) &&
-         c.read_i32(&served) && served >= 0 && strings(served) &&
-         c.skip(5 * 8);
-}
-
-std::string episode_reset_string_problem(const void *data, int size) {
-  Cursor c(data, size);
-  int32_t obstacles = 0;
-  if (!c.skip(8 + 8 + 8 + 8 + 4 * 8) || !c.read_i32(&obstacles))
-    return "the message is cut short";
-  for (int32_t i = 0; i < obstacles; ++i) {
-    int32_t vertices = 0;
-    if (!c.skip(1 + 8) || !c.read_i32(&vertices) ||
-        !c.skip(int64_t(vertices) * 16))
-      return "the message is cut short";
-  }
-  int32_t robots = 0;
-  if (!c.read_i32(&robots))
-    return "the message is cut short";
-  for (int32_t i = 0; i < robots; ++i) {
-    int32_t len = 0;
-    if (!c.read_i32(&len))
-      return "the message is cut short";
-    if (auto why = c.string_problem(len); !why.empty())
-      return "robots[" + std::to_string(i) + "].robot: " + why;
-    if (!c.skip(len) || !c.skip(5 * 8))
-      return "the message is cut short";
-  }
-  return "";
+         c.read_i32(&served) && served >= 0 && strings(served) && c.skip(5 * 8);
 }
 
 std::string velocity_command_string_problem(const void *data, int size) {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <sstream>
 
@@ -47,6 +48,21 @@ private:
   const b2Fixture *ignore_;
   float fraction_ = 1.0f;
 };
+
+// A name as a log line can show it: bytes outside printable ASCII as \xNN.
+std::string printable(const std::string &name) {
+  std::string out;
+  for (unsigned char c : name) {
+    if (c >= 0x20 && c < 0x7f) {
+      out += static_cast<char>(c);
+    } else {
+      char hex[5];
+      std::snprintf(hex, sizeof hex, "\\x%02x", c);
+      out += hex;
+    }
+  }
+  return out;
+}
 
 std::string obstacle_label(size_t i) {
   std::ostringstream s;
@@ -161,7 +177,9 @@ void World::check_starts(const WorldSpec &spec) {
   if (spec.robots.empty())
     throw InvalidWorld("a world needs at least one robot");
   if (spec.robots.size() > static_cast<size_t>(kMaxRobotsPerWorld))
-    throw InvalidWorld("too many robots in one world");
+    throw InvalidWorld("too many robots in one world (" +
+                       std::to_string(spec.robots.size()) + " > " +
+                       std::to_string(kMaxRobotsPerWorld) + ")");
   const double r = profile_.radius;
   b2CircleShape disc;
   disc.m_radius = static_cast<float>(r);
@@ -171,8 +189,10 @@ void World::check_starts(const WorldSpec &spec) {
     if (s.name.empty() || s.name.size() > 64 ||
         s.name.find_first_of("/ \t\n") != std::string::npos ||
         s.name == "SIM" || s.name == "FL")
-      throw InvalidWorld("robot names must be 1-64 characters without '/' or "
-                         "spaces, not SIM or FL");
+      throw InvalidWorld("robots[" + std::to_string(i) + "].robot: '" +
+                         printable(s.name) +
+                         "' is not a robot name: 1 to 64 bytes without '/', "
+                         "space, tab or newline, not SIM or FL");
     for (size_t j = 0; j < i; ++j) {
       if (spec.robots[j].name == s.name)
         throw InvalidWorld(who + "named twice");

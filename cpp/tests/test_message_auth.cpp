@@ -10,7 +10,7 @@ namespace fgrl {
 namespace {
 
 constexpr int64_t kNow = 1'700'000'000'000'000; // [us]
-const std::string kKey = "0123456789abcdef\n"; // a key's bytes as they are
+const std::string kKey = "0123456789abcdef\n";  // a key's bytes as they are
 const std::string kChannel = "fgrl/agent0/CMD";
 
 std::vector<uint8_t> message() {
@@ -65,9 +65,9 @@ TEST(MessageAuth, RefusesAlteredOtherChannelStaleAndReplayed) {
   auto s = signer.sign(kChannel, m.data(), 10, kNow);
   int size = 0;
   // the same bytes on another channel: a command for another robot
-  EXPECT_EQ(receiver.verify("fgrl/agent1/CMD", s.data(), int(s.size()), kNow,
-                            &size),
-            Refusal::kBadMac);
+  EXPECT_EQ(
+      receiver.verify("fgrl/agent1/CMD", s.data(), int(s.size()), kNow, &size),
+      Refusal::kBadMac);
   EXPECT_EQ(receiver.verify(kChannel, s.data(), int(s.size()),
                             kNow + MessageAuth::kWindowUs + 1, &size),
             Refusal::kStale);

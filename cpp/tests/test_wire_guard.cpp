@@ -42,8 +42,8 @@ void put_i32(std::vector<uint8_t> &b, size_t at, int32_t v) {
 
 TEST(WireGuard, AcceptsAValidReset) {
   const auto b = encoded_reset();
-  EXPECT_TRUE(
-      fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+  EXPECT_EQ(fgrl::episode_reset_problem(b.data(), static_cast<int>(b.size())),
+            "");
 }
 
 TEST(WireGuard, RefusesForgedCountsAndTruncation) {
@@ -51,19 +51,19 @@ TEST(WireGuard, RefusesForgedCountsAndTruncation) {
   for (int32_t forged : {-1, 3, 1 << 28, INT32_MAX}) {
     auto b = encoded_reset();
     put_i32(b, num_obstacles_at, forged);
-    EXPECT_FALSE(
-        fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())))
+    EXPECT_NE(fgrl::episode_reset_problem(b.data(), static_cast<int>(b.size())),
+              "")
         << forged;
   }
   auto b = encoded_reset();
   put_i32(b, num_obstacles_at + 4 + 1 + 8,
           1 << 27); // the first obstacle's vertex count
-  EXPECT_FALSE(
-      fgrl::episode_reset_counts_fit(b.data(), static_cast<int>(b.size())));
+  EXPECT_NE(fgrl::episode_reset_problem(b.data(), static_cast<int>(b.size())),
+            "");
   const auto whole = encoded_reset();
   for (size_t cut = 0; cut < whole.size(); ++cut)
-    EXPECT_FALSE(
-        fgrl::episode_reset_counts_fit(whole.data(), static_cast<int>(cut)))
+    EXPECT_NE(fgrl::episode_reset_problem(whole.data(), static_cast<int>(cut)),
+              "")
         << cut;
 }
 
@@ -100,8 +100,9 @@ TEST(WireGuard, AZeroStringLengthIsRefusedNotThrown) {
   auto reset = encoded_reset();
   const size_t name_at = reset.size() - (4 + 3 + 5 * 8); // the robot's name
   put_i32(reset, name_at, 0);
-  EXPECT_FALSE(fgrl::episode_reset_counts_fit(reset.data(),
-                                              static_cast<int>(reset.size())));
+  EXPECT_NE(
+      fgrl::episode_reset_problem(reset.data(), static_cast<int>(reset.size())),
+      "");
 }
 
 TEST(WireGuard, FindsExactlyOneAuthenticationTrailer) {
@@ -124,17 +125,19 @@ TEST(WireGuard, FindsExactlyOneAuthenticationTrailer) {
 TEST(WireGuard, NamesAStringWithoutItsNulOrWithOneInside) {
   const auto reset = encoded_reset();
   const int n = static_cast<int>(reset.size());
-  EXPECT_EQ(fgrl::episode_reset_string_problem(reset.data(), n), "");
+  EXPECT_EQ(fgrl::episode_reset_problem(reset.data(), n), "");
   // The robot's name "r0": length 3 with its NUL. Its last byte forged: "r0X".
   const size_t name_at = reset.size() - (4 + 3 + 5 * 8);
   auto no_nul = reset;
   no_nul[name_at + 4 + 2] = 'X';
-  EXPECT_EQ(fgrl::episode_reset_string_problem(no_nul.data(), n),
-            "robots[0].robot: its 3 bytes do not end in the terminating NUL");
+  EXPECT_EQ(fgrl::episode_reset_problem(no_nul.data(), n),
+            "malformed string in robots[0].robot: its 3 bytes do not end in "
+            "the terminating NUL");
   auto inside = reset;
   inside[name_at + 4 + 1] = 0; // "r\0" + NUL
-  EXPECT_EQ(fgrl::episode_reset_string_problem(inside.data(), n),
-            "robots[0].robot: it holds a NUL before its end");
+  EXPECT_EQ(fgrl::episode_reset_problem(inside.data(), n),
+            "malformed string in robots[0].robot: it holds a NUL before its "
+            "end");
 
   const auto cmd = encoded_command();
   const int m = static_cast<int>(cmd.size());
@@ -143,4 +146,27 @@ TEST(WireGuard, NamesAStringWithoutItsNulOrWithOneInside) {
   bad[8 + 8 + 4 + 2] = 'X';
   EXPECT_EQ(fgrl::velocity_command_string_problem(bad.data(), m),
             "robot: its 3 bytes do not end in the terminating NUL");
+}
+
+TEST(WireGuard, NamesTheFieldOfAnImpossibleCountAndKeepsTheEpisodeId) {
+  // A rejection names the episode its client waits on (docs/simulator.md).
+  auto b = encoded_reset();
+  const int n = static_cast<int>(b.size());
+  const int64_t hash = fgrl_msgs::episode_reset_t::getHash();
+  EXPECT_EQ(fgrl::episode_reset_id(b.data(), n, hash), 0);
+  put_i32(b, 8 + 8 + 8 + 8 + 32, 1 << 28);
+  EXPECT_EQ(
+      fgrl::episode_reset_problem(b.data(), n)
+          .rfind("malformed reset: num_obstacles 268435456 does not fit", 0),
+      0u)
+      << fgrl::episode_reset_problem(b.data(), n);
+  EXPECT_EQ(fgrl::episode_reset_id(b.data(), n, hash), 0); // still readable
+  EXPECT_EQ(fgrl::episode_reset_id(b.data(), n, hash + 1), std::nullopt);
+  EXPECT_EQ(fgrl::episode_reset_id(b.data(), 23, hash), std::nullopt);
+  auto unnamed = encoded_reset();
+  put_i32(unnamed, unnamed.size() - (4 + 3 + 5 * 8), 0); // a name of length 0
+  EXPECT_EQ(
+      fgrl::episode_reset_problem(unnamed.data(), n)
+          .rfind("malformed string in robots[0].robot: its length is 0", 0),
+      0u);
 }

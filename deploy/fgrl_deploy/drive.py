@@ -30,7 +30,7 @@ from fgrl.paths import shipped_model
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient, SimulatorSilent
 from fgrl.task.episode import Episode
-from fgrl.task.observation import action_to_velocity, goal_polar
+from fgrl.task.observation import SensorMismatch, action_to_velocity, goal_polar
 from fgrl.transport import channels
 
 RESEND_S = 0.5  # lockstep: seconds before an unanswered command is sent again (UDP may lose it)
@@ -179,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
             except SimulatorSilent:
                 pass
         return 0
+    except SensorMismatch as exc:
+        print(f"fgrl-drive: error: {exc}", file=sys.stderr)
+        return 2
     except SimulatorSilent as exc:
         print(f"fgrl-drive: error: {exc}", file=sys.stderr)
         return 3

@@ -27,6 +27,7 @@ from fgrl.runconfig import read_learning
 from fgrl.sim.client import SimulatorConflict, SimulatorSilent
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
+from fgrl.task.observation import SensorMismatch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
             federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
             simulator_wait_s=process.simulator_wait,
         )  # fmt: skip
+    except SensorMismatch as exc:  # the simulator's LiDAR is not this agent's: no restart cures it
+        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
+        return 2
     except KeyRefused as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
         return 6

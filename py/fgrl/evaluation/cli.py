@@ -33,7 +33,8 @@ from fgrl.logs.render import Episode, render_png
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
-from fgrl.sim.process import start_sim
+from fgrl.sim.process import sensor_args, start_sim
+from fgrl.task.observation import SensorMismatch
 from fgrl.transport.buslock import PrefixTaken, claim
 from fgrl.transport.netns import private_network_or_default
 
@@ -113,24 +114,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     results: dict[str, dict[str, dict]] = {name: {} for name in policies}
     started = time.monotonic()
-    # One simulator per LiDAR model among the policies (each saw the scans it was trained on).
-    by_sensor: dict[int, list[str]] = {}
+    # One simulator per LiDAR among the policies: each sees the scans it was trained on.
+    by_sensor: dict[tuple[str, ...], list[str]] = {}
     for name, policy in policies.items():
-        by_sensor.setdefault(policy.task.rays_per_beam, []).append(name)
+        by_sensor.setdefault(sensor_args(policy.task), []).append(name)
     with private_network_or_default() as url:
         try:  # another fgrl-eval on this bus must not hear this one's robots
             prefix, _lock = claim(EVAL_PREFIX, url, may_choose=True, holder=f"fgrl-eval (pid {os.getpid()})")
         except PrefixTaken as exc:
             print(f"fgrl-eval: error: {exc}", file=sys.stderr)
             return 2
-        for rays, names in by_sensor.items():
-            sim = start_sim(
-                lcm_url=url, prefix=prefix, stderr=subprocess.DEVNULL, extra_args=["--rays-per-beam", str(rays)]
-            )
+        for sensor, names in by_sensor.items():
+            sim = start_sim(lcm_url=url, prefix=prefix, stderr=subprocess.DEVNULL, extra_args=list(sensor))
             evaluator = Evaluator(worlds=args.worlds, lcm_url=url, prefix=prefix)
             try:
                 for name in names:
                     results[name] = _evaluate(evaluator, name, policies[name], envs, args, render, started)
+            except SensorMismatch as exc:  # a simulator started for another sensor than the policy's
+                print(f"fgrl-eval: error: {exc}", file=sys.stderr)
+                return 2
             finally:
                 evaluator.close()
                 sim.stop()

@@ -33,7 +33,7 @@ from fgrl.run.resume import MAY_CHANGE, checkpoints_problem, record_of, recorded
 from fgrl.run.roles import RoleProgress, SimWatch, role_summary
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
-from fgrl.sim.process import start_sim
+from fgrl.sim.process import sensor_args, start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
 from fgrl.transport.buslock import PrefixTaken, claim
@@ -184,7 +184,8 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
     agents, procs = [f"agent{k}" for k in range(args.agents)], []
     config = ["--config", str(run_dir / runconfig.FILE)]
     if args.role in ("all", "sim"):
-        served = ["--rays-per-beam", str(record["rays_per_beam"])] + (["--no-auth"] if args.no_auth else [])
+        sensor = TaskConfig(rays_per_beam=record["rays_per_beam"])  # the agents' LiDAR (LEARNER_TASK_FIELDS)
+        served = [*sensor_args(sensor), *(["--no-auth"] if args.no_auth else [])]
         if args.role == "sim" and args.agent_ids:
             served += ["--robots", ",".join(agents[k] for k in args.here)]
         sim_log = open(run_dir / "sim.log", "a")

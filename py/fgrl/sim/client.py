@@ -59,6 +59,11 @@ class Observation:
 
 MAX_HOLD_STEPS = msgs.velocity_command_t.MAX_HOLD_STEPS
 
+ALWAYS_CARRIED_BYTES = 16_384
+"""A reset this small reaches any simulator: its max_reset_bytes is nine tenths of its socket
+buffer, and no kernel grants one this small. A larger reset is checked against the limit the
+simulator states in every status, waiting for the first where none has come yet."""
+
 
 @dataclass(frozen=True)
 class _Held:
@@ -225,6 +230,14 @@ class SimClient:
     def reset(self, reset: msgs.episode_reset_t) -> Observation:
         """Sends a reset and returns this robot's first observation of the episode."""
         data = reset.encode()
+        if self.max_reset_bytes is None and len(data) > ALWAYS_CARRIED_BYTES:
+            # The limit comes with the simulator's statuses: a first reset too large to be sure of
+            # waits for one, so it gets the answer every later one would.
+            deadline = time.monotonic() + self.timeout_s * self.retries
+            while self.max_reset_bytes is None and (self._pump(deadline) or time.monotonic() < deadline):
+                pass
+            if self.max_reset_bytes is None:
+                raise SimulatorSilent(self._silence("reset", self._reset_channel))
         if self.max_reset_bytes is not None and len(data) > self.max_reset_bytes:
             # Sent, it would be lost whole in the simulator's socket buffer, without an answer.
             raise ResetRejected(

@@ -1,12 +1,13 @@
 """A simulator this process starts for its own environments, on a bus that stays on this host.
 
 `gymnasium.make("fgrl/Navigation-v0")` needs a running fgrl-sim and a bus nobody else hears.
-The first environment of a process starts one (per LiDAR model) and every later one shares it;
-the last to close stops it. The bus is a private network namespace where the process may make
-one (root): the simulator is started inside it and each environment's sockets are opened
-inside it, so nothing reaches a real interface. Elsewhere it is LCM's URL with ttl=0, whose
-packets never leave the host, with a channel prefix claimed on this machine (fgrl.transport.
-buslock), so another run on the same host is never heard. Never the LAN.
+The first environment of a process starts one (per LiDAR: fgrl.sim.process.sensor_args) and
+every later one shares it; the last to close stops it. The bus is a private network namespace
+where the process may make one (root): the simulator is started inside it and each
+environment's sockets are opened inside it, so nothing reaches a real interface. Elsewhere it
+is LCM's URL with ttl=0, whose packets never leave the host, with a channel prefix claimed on
+this machine (fgrl.transport.buslock), so another run on the same host is never heard. Never
+the LAN.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from collections.abc import Iterator
 from typing import ClassVar
 
 from fgrl.process import Child
-from fgrl.sim.process import start_sim
+from fgrl.sim.process import sensor_args, start_sim
+from fgrl.task.config import TaskConfig
 from fgrl.transport.buslock import claim
 from fgrl.transport.netns import PRIVATE_LCM_URL, NamespaceUnavailable, PrivateNetwork
 
@@ -29,37 +31,37 @@ HOSTED_PREFIX = "fgrl-gym"
 
 
 class HostedSimulator:
-    """fgrl-sim for this process's environments of one LiDAR model: acquire() it, release() it."""
+    """fgrl-sim for this process's environments of one LiDAR: acquire() it, release() it."""
 
-    _running: ClassVar[dict[int, HostedSimulator]] = {}
+    _running: ClassVar[dict[tuple[str, ...], HostedSimulator]] = {}
     _guard: ClassVar[threading.Lock] = threading.Lock()
     _names: ClassVar[Iterator[int]] = itertools.count()
 
-    def __init__(self, rays_per_beam: int) -> None:
+    def __init__(self, task: TaskConfig) -> None:
         try:
             self.network: PrivateNetwork | None = PrivateNetwork()
         except NamespaceUnavailable:
             self.network = None
         self.url = self.network.url if self.network else PRIVATE_LCM_URL
-        self.rays_per_beam = rays_per_beam
+        self.sensor = sensor_args(task)
         self.users = 0
         with self.inside():
             holder = f"a Gymnasium environment's simulator (pid {os.getpid()})"
             self.prefix, self._lock = claim(HOSTED_PREFIX, self.url, may_choose=True, holder=holder)
             try:
                 self.child: Child = start_sim(lcm_url=self.url, prefix=self.prefix, stderr=subprocess.DEVNULL,
-                                              extra_args=["--rays-per-beam", str(rays_per_beam)])  # fmt: skip
+                                              extra_args=list(self.sensor))  # fmt: skip
             except BaseException:
                 os.close(self._lock)
                 raise
 
     @classmethod
-    def acquire(cls, rays_per_beam: int) -> HostedSimulator:
-        """The running simulator of this LiDAR model (started on first use), held once more."""
+    def acquire(cls, task: TaskConfig) -> HostedSimulator:
+        """The running simulator of task's LiDAR (started on first use), held once more."""
         with cls._guard:
-            sim = cls._running.get(rays_per_beam)
+            sim = cls._running.get(sensor_args(task))
             if sim is None or not sim.child.alive():
-                sim = cls._running[rays_per_beam] = cls(rays_per_beam)
+                sim = cls._running[sensor_args(task)] = cls(task)
             sim.users += 1
             return sim
 
@@ -69,8 +71,8 @@ class HostedSimulator:
             self.users -= 1
             if self.users > 0:
                 return
-            if self._running.get(self.rays_per_beam) is self:
-                del self._running[self.rays_per_beam]
+            if self._running.get(self.sensor) is self:
+                del self._running[self.sensor]
         self.child.stop()
         os.close(self._lock)
         if self.network:

@@ -21,7 +21,13 @@ rewards reach hundreds per step, and critics that must output thousands learn sl
 start. Episode returns logged and every reported number stay at the paper's scale."""
 
 MAX_RAYS_PER_BEAM = 64
-"""The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.cpp)."""
+"""The most rays per LiDAR beam fgrl-sim accepts (cpp/sim/robot_profile.hpp, kMaxRaysPerBeam)."""
+
+FIELD_OF_VIEW = math.pi
+"""The arc the policy's beams span, centred on the robot's heading, beam 0 on its right [rad].
+This module is the sensor's one description: fgrl-sim's LiDAR defaults (cpp/sim/robot_profile.hpp)
+and fgrl_deploy.conventions.policy_beams' defaults are held to TaskConfig's by
+tests/test_sensor_contract.py."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +110,16 @@ class TaskConfig:
     def __post_init__(self) -> None:
         at_least_one = ("beams", "max_steps", "decision_steps", "history", "history_stride")
         check_bounds(self, {"rays_per_beam": (1, MAX_RAYS_PER_BEAM)} | {n: (1, None) for n in at_least_one})
+
+    @property
+    def angle_min(self) -> float:
+        """The angle of beam 0 [rad]: the robot's right."""
+        return -FIELD_OF_VIEW / 2
+
+    @property
+    def angle_increment(self) -> float:
+        """The angle between neighbouring beams, counter-clockwise [rad]."""
+        return FIELD_OF_VIEW / (self.beams - 1) if self.beams > 1 else 0.0
 
     @property
     def decision_period_s(self) -> float:

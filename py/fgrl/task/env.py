@@ -96,7 +96,7 @@ class NavEnv(gym.Env):
             return None
         if lcm_url is not None or prefix is not None:
             raise ValueError("start_simulator makes the environment's own bus: give no lcm_url or prefix")
-        return HostedSimulator.acquire(self.task.rays_per_beam)
+        return HostedSimulator.acquire(self.task)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgrl.task.config import RewardConfig, TaskConfig
-from fgrl.task.observation import DecisionHistory, goal_polar, observation
+from fgrl.task.observation import DecisionHistory, check_scan, goal_polar, observation
 from fgrl.task.reward import reward
 
 
@@ -69,6 +69,7 @@ class Episode:
         """The goal's distance at the last rewarded step (eq. 7's progress counts from it) [m]."""
 
     def _frame(self, o) -> np.ndarray:
+        check_scan(o, self.task)  # every consumer of scans comes through here (SensorMismatch)
         return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.goal, self.task)
 
     def begin(self, o) -> np.ndarray:

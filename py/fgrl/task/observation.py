@@ -20,6 +20,41 @@ import numpy as np
 from fgrl.task.config import TaskConfig, wrap_angle
 
 
+class SensorMismatch(ValueError):
+    """A scan whose geometry (beam count, angles, range) is not the one the policy was trained
+    on: its readings would mean something else to it (a 5 m return scaled by a 3.5 m range_max
+    is an input above 1 that training never produced)."""
+
+
+ANGLE_TOLERANCE = 1e-4
+"""[rad]; scans carry their angles as float32."""
+
+
+def check_scan(o, task: TaskConfig) -> None:
+    """Raises SensorMismatch unless the scan o (ranges, angle_min, angle_increment, range_max)
+    has task's beams over the front FIELD_OF_VIEW and reads up to task.range_max."""
+    n = len(o.ranges)
+    same = (
+        n == task.beams
+        and abs(o.angle_min - task.angle_min) <= ANGLE_TOLERANCE
+        and (n == 1 or abs(o.angle_increment - task.angle_increment) <= ANGLE_TOLERANCE)
+        and abs(o.range_max - task.range_max) <= 1e-4 * max(1.0, task.range_max)
+    )
+    if same:
+        return
+
+    def arc(beams: int, angle_min: float, increment: float) -> str:
+        last = angle_min + (beams - 1) * increment
+        return f"{beams} beams from {math.degrees(angle_min):+.1f} to {math.degrees(last):+.1f} deg"
+
+    raise SensorMismatch(
+        f"the scan has {arc(n, o.angle_min, o.angle_increment)} reading up to {o.range_max:g} m; the policy was "
+        f"trained on {arc(task.beams, task.angle_min, task.angle_increment)} up to {task.range_max:g} m: run fgrl-sim "
+        f"with --beams {task.beams} --range-max {task.range_max:g} --fov 180 (fgrl-bridge publishes 24 beams over "
+        "180 deg up to 3.5 m), or use a policy trained for this sensor"
+    )
+
+
 def goal_polar(x: float, y: float, yaw: float, goal: tuple[float, float]) -> tuple[float, float]:
     """Distance [m] and heading offset [rad, (-pi, pi]] from the robot to the goal."""
     dx, dy = goal[0] - x, goal[1] - y
