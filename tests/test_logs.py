@@ -10,6 +10,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -390,8 +391,56 @@ def test_log_stats_give_a_channels_rate_over_the_time_it_was_active(tmp_path):
     assert rows["SLOW"]["rate_hz"] == pytest.approx(1.0) and report["span_s"] == pytest.approx(10.0)
 
 
-def test_launch_with_foxglove_wait_starts_nothing_until_a_viewer_connects(lcm_bus, tmp_path):
-    from websockets.sync.client import connect
+class _Viewer(threading.Thread):
+    """An outside foxglove.websocket.v1 client that subscribes to every channel as it is advertised
+    and counts the messages of each; it notes whether the server closed with a close frame."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port = port
+        self.counts: Counter[str] = Counter()
+        self.topics: dict[int, str] = {}  # subscription id -> topic
+        self.closed = None
+
+    def run(self) -> None:
+        from websockets.exceptions import ConnectionClosedError, ConnectionClosedOK
+        from websockets.sync.client import connect
+
+        deadline = time.monotonic() + 15
+        while True:  # the live view may still be binding its port
+            try:
+                ws = connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.websocket.v1"], open_timeout=5)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    self.closed = "never connected"
+                    return
+                time.sleep(0.2)
+        with ws:
+            try:
+                while True:
+                    frame = ws.recv(timeout=120)
+                    if isinstance(frame, str):
+                        m = json.loads(frame)
+                        if m.get("op") == "advertise":
+                            new = [
+                                {"id": len(self.topics) + 1 + k, "channelId": c["id"]}
+                                for k, c in enumerate(m["channels"])
+                            ]
+                            self.topics.update({n["id"]: c["topic"] for n, c in zip(new, m["channels"], strict=True)})
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                    elif frame[0] == 1:  # message data: opcode, subscription id, log time, payload
+                        self.counts[self.topics[struct.unpack_from("<I", frame, 1)[0]]] += 1
+            except ConnectionClosedOK:
+                self.closed = "with a close frame"
+            except ConnectionClosedError as exc:
+                self.closed = f"without a close frame ({exc})"
+            except TimeoutError:
+                self.closed = "never"
+
+
+def test_launch_with_foxglove_wait_shows_the_viewer_every_scan_of_the_run(lcm_bus, tmp_path):
+    from fgrl.logs.mcap_export import read_log
 
     with socket.socket() as s:  # a free port for the live view
         s.bind(("127.0.0.1", 0))
@@ -400,8 +449,8 @@ def test_launch_with_foxglove_wait_starts_nothing_until_a_viewer_connects(lcm_bu
     out = tmp_path / "launch.out"
     launch = Child(
         [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "td3",
-         "--agents", "1", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "1", "--max-steps", "30",
-         "--foxglove", str(port), "--foxglove-wait"],
+         "--agents", "2", "--envs", "env1", "--rounds", "1", "--episodes-per-round", "2", "--max-steps", "60",
+         "--foxglove", str(port), "--foxglove-wait", "--log"],
         stdout=out.open("w"), stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:
@@ -411,19 +460,27 @@ def test_launch_with_foxglove_wait_starts_nothing_until_a_viewer_connects(lcm_bu
         assert "waiting for a Foxglove viewer" in out.read_text(), out.read_text()
         time.sleep(1.0)
         assert not (run_dir / "sim.log").exists()  # held: nothing else started
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline:  # the live view may still be binding its port
-            try:
-                viewer = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"], open_timeout=5)
-                break
-            except OSError:
-                time.sleep(0.2)
-        with viewer:
-            deadline = time.monotonic() + 60
-            while launch.alive() and time.monotonic() < deadline:
-                time.sleep(0.2)
+        viewer = _Viewer(port)
+        viewer.start()
+        deadline = time.monotonic() + 120
+        while launch.alive() and time.monotonic() < deadline:
+            time.sleep(0.2)
         assert launch.popen.returncode == 0, out.read_text()
-        assert "a Foxglove viewer is connected; starting" in out.read_text()
-        assert (run_dir / "sim.log").exists()
+        viewer.join(30)
     finally:
         launch.stop()
+    said = out.read_text()
+    assert "the viewer subscribed to every advertised channel; the run may start: starting" in said, said
+    on_the_bus, resets_naming = Counter(), Counter()
+    for _, channel, data in read_log(run_dir / "bus.lcmlog"):
+        on_the_bus[channel] += 1
+        if channel == "fgrl/SIM/RESET":
+            resets_naming.update(r.robot for r in codec.decode(data).robots)
+    for robot in ("agent0", "agent1"):
+        scans = on_the_bus[f"fgrl/{robot}/SCAN"]
+        assert scans >= 2 * 2, on_the_bus  # two episodes of at least two scans each
+        assert viewer.counts[f"fgrl/{robot}/SCAN"] == scans  # every scan, the first ones included
+        assert viewer.counts[f"fgrl/{robot}/scene"] == resets_naming[robot]  # each episode's scene
+    assert viewer.counts["fgrl/SIM/RESET"] == on_the_bus["fgrl/SIM/RESET"]
+    assert viewer.closed == "with a close frame"
+    assert "Task was destroyed" not in (run_dir / "foxglove.log").read_text()

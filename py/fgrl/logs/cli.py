@@ -32,6 +32,7 @@ from fgrl.logs.foxglove_bus import FoxgloveBus
 from fgrl.logs.mcap_export import export_mcap, read_log
 from fgrl.logs.stats import BusStats
 from fgrl.logs.ws_subprotocol import LEGACY, SDK, SubprotocolFrontDoor
+from fgrl.transport import channels
 
 
 def lcm_tool(name: str) -> str:
@@ -62,13 +63,19 @@ def live(url: str | None, pattern: str, handler, duration_s: float | None, tick=
     end = None if duration_s is None else time.monotonic() + duration_s
     next_tick = time.monotonic() + tick_s
     fd = bus.fileno()
-    while end is None or time.monotonic() < end:
-        ready, _, _ = select.select([fd], [], [], 0.1)
-        if ready:
+    try:
+        while end is None or time.monotonic() < end:
+            ready, _, _ = select.select([fd], [], [], 0.1)
+            if ready:
+                bus.handle()
+            if tick and time.monotonic() >= next_tick:
+                tick()
+                next_tick += tick_s
+    except KeyboardInterrupt:  # SIGTERM at the end of a run: what already arrived is still handled
+        drain_until = time.monotonic() + 1.0
+        while time.monotonic() < drain_until and select.select([fd], [], [], 0.05)[0]:
             bus.handle()
-        if tick and time.monotonic() >= next_tick:
-            tick()
-            next_tick += tick_s
+        raise
 
 
 def _table(rows: list[dict], counters: dict | None) -> str:
@@ -203,15 +210,69 @@ def cmd_mcap(args) -> int:
     return 0
 
 
+class _Subscriptions:
+    """The live view's ServerListener: says when a viewer has subscribed to what it will watch
+    (fgrl-launch --foxglove-wait holds the run until then)."""
+
+    def __init__(self, advertised: int) -> None:
+        self.advertised = advertised
+        self.topics: dict[int, set[str]] = {}  # per client id
+        self.changed = 0.0  # when a subscription last came [monotonic s]
+        self.ready_said = False
+
+    def on_subscribe(self, client, channel) -> None:
+        self.topics.setdefault(client.id, set()).add(channel.topic)
+        self.changed = time.monotonic()
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self.topics.get(client.id, set()).discard(channel.topic)
+
+    def check(self, connected_at: float | None) -> None:
+        """Once: 'the run may start' when a viewer has subscribed to every advertised channel, or
+        its subscriptions have rested SETTLE_S (a viewer subscribes to what its panels show), or
+        none came within IDLE_VIEWER_S of its connection."""
+        if self.ready_said or connected_at is None:
+            return
+        most = max((len(t) for t in self.topics.values()), default=0)
+        now = time.monotonic()
+        if most and (most >= self.advertised or now - self.changed >= SETTLE_S):
+            what = (
+                "every advertised channel"
+                if most >= self.advertised
+                else f"{most} of the {self.advertised} advertised channels"
+            )
+            print(f"fgrl-log: the viewer subscribed to {what}; the run may start", file=sys.stderr, flush=True)
+        elif not most and now - connected_at >= IDLE_VIEWER_S:
+            print(f"fgrl-log: the viewer subscribed to none of the {self.advertised} advertised channels in "
+                  f"{IDLE_VIEWER_S:g} s; the run may start", file=sys.stderr, flush=True)  # fmt: skip
+        else:
+            return
+        self.ready_said = True
+
+
+SETTLE_S = 2.0
+"""Seconds without a new subscription after which a viewer has subscribed to what it watches."""
+IDLE_VIEWER_S = 10.0
+"""Seconds a connected viewer that subscribes to nothing holds the run."""
+
+
 def cmd_foxglove(args) -> int:
     import foxglove
 
     context = foxglove.Context()
+    bus = FoxgloveBus(context)
+    robots = [r for r in (args.robots or "").split(",") if r]
+    subscriptions = _Subscriptions(bus.advertise(args.prefix, robots) if robots else 0)
     # The SDK's server on a private port; the front door on the public one serves viewers of
     # either subprotocol name (fgrl.logs.ws_subprotocol says why).
-    server = foxglove.start_server(name="fgrl", host="127.0.0.1", port=0, context=context)
+    server = foxglove.start_server(
+        name="fgrl", host="127.0.0.1", port=0, context=context, server_listener=subscriptions
+    )  # fmt: skip
+    connected_at = None
 
     def viewer(subprotocol: str) -> None:
+        nonlocal connected_at
+        connected_at = connected_at or time.monotonic()
         print(f"fgrl-log: a viewer connected ({subprotocol})", file=sys.stderr, flush=True)
 
     door = SubprotocolFrontDoor(args.host, args.port, server.port, on_viewer=viewer)
@@ -221,7 +282,6 @@ def cmd_foxglove(args) -> int:
         server.stop()
         print(f"fgrl-log: error: cannot listen on {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
-    bus = FoxgloveBus(context)
     print(
         f"Foxglove: open ws://{args.host}:{port} (Open connection > Foxglove WebSocket; subprotocol {SDK} or {LEGACY})",
         file=sys.stderr,
@@ -229,12 +289,13 @@ def cmd_foxglove(args) -> int:
     )
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        live(args.lcm_url, ".*", lambda channel, data, t: bus.handle(channel, data), args.duration)
+        live(args.lcm_url, ".*", lambda channel, data, t: bus.handle(channel, data), args.duration,
+             tick=lambda: subscriptions.check(connected_at), tick_s=0.1)  # fmt: skip
     except KeyboardInterrupt:
         pass
     finally:
+        server.stop()  # first: it closes each viewer's connection with a close frame, through the door
         door.stop()
-        server.stop()
     return 0
 
 
@@ -291,6 +352,14 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("foxglove", help="serve the live bus over Foxglove's WebSocket protocol")
     q.add_argument("--port", type=int, default=8765, help="TCP port (0: any free one)")
     q.add_argument("--host", default="127.0.0.1", help="address to bind (default: this host only)")
+    q.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="the run's prefix, for --robots (default: fgrl)")
+    q.add_argument(
+        "--robots",
+        default=None,
+        metavar="A,B,...",
+        help="advertise these robots' channels and the run's own before the first message, and say on stderr "
+        "when a viewer has subscribed (fgrl-launch --foxglove-wait waits for that)",
+    )
     bus_options(q)
     q.set_defaults(run=cmd_foxglove)
     return p

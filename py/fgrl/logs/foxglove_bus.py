@@ -30,7 +30,7 @@ from foxglove import channels as fc
 from foxglove import messages as fm
 
 from fgrl.logs.codec import SELF_TEST_CHANNEL, DecodeError, decode, json_schema, to_dict, type_name
-from fgrl.transport import msgs
+from fgrl.transport import channels, msgs
 
 WORLD_FRAME = "world"
 _PATH_EVERY = 10  # publish a robot's path every this many odometry messages
@@ -81,20 +81,39 @@ class FoxgloveBus:
             channel = self._channels[topic] = kind(topic, context=self.context)
         return channel
 
-    def _json(self, topic: str, msg: Any) -> Any:
+    def _json(self, topic: str, kind: type) -> Any:
         channel = self._channels.get(topic)
         if channel is None:
-            omit = self._omit(msg)
+            omit = self._omit(kind)
             schema = foxglove.Schema(
-                name=type_name(msg), encoding="jsonschema", data=json.dumps(json_schema(type(msg), omit=omit)).encode()
+                name=type_name(kind), encoding="jsonschema", data=json.dumps(json_schema(kind, omit=omit)).encode()
             )
             channel = self._channels[topic] = foxglove.Channel(
                 topic, schema=schema, message_encoding="json", context=self.context
             )
         return channel
 
-    def _omit(self, msg: Any) -> frozenset[str]:
-        return _MODEL_BYTES if isinstance(msg, msgs.model_chunk_t) and not self.model_data else frozenset()
+    def _omit(self, kind: type) -> frozenset[str]:
+        return _MODEL_BYTES if kind is msgs.model_chunk_t and not self.model_data else frozenset()
+
+    def advertise(self, prefix: str, robots: list[str]) -> int:
+        """Makes every channel a run of these robots will use, before its first message, so a
+        viewer can subscribe to them all before the run starts (a channel made at its first
+        message reaches a viewer only after that message). Returns the number of channels."""
+        for robot in robots:
+            base = f"{prefix}/{robot}"
+            self._typed(channels.scan(prefix, robot), fc.LaserScanChannel)
+            self._typed(f"{base}/tf", fc.FrameTransformChannel)
+            self._typed(f"{base}/path", fc.PosesInFrameChannel)
+            self._typed(f"{base}/scene", fc.SceneUpdateChannel)
+            self._json(channels.odometry(prefix, robot), msgs.odometry_t)
+            self._json(channels.command(prefix, robot), msgs.velocity_command_t)
+        self._json(channels.reset(prefix), msgs.episode_reset_t)
+        self._json(channels.status(prefix), msgs.sim_status_t)
+        self._json(channels.local_models(prefix), msgs.model_chunk_t)
+        self._json(channels.global_model(prefix), msgs.model_chunk_t)
+        self._json(channels.transfer_requests(prefix), msgs.transfer_request_t)
+        return len(self._channels)
 
     def _log(self, channel: Any, topic: str, message: Any, utime: int) -> None:
         channel.log(message, log_time=max(utime, 0) * 1000)
@@ -116,11 +135,13 @@ class FoxgloveBus:
         elif isinstance(msg, msgs.odometry_t):
             self._odometry(channel, base, msg)
         elif isinstance(msg, msgs.velocity_command_t):
-            self._log(self._json(channel, msg), channel, to_dict(msg), self._robot_time.get(msg.robot, self._bus_time))
+            self._log(
+                self._json(channel, type(msg)), channel, to_dict(msg), self._robot_time.get(msg.robot, self._bus_time)
+            )
         elif isinstance(msg, msgs.episode_reset_t):
             self._reset(channel, base.rsplit("/", 1)[0], msg)
         else:
-            self._log(self._json(channel, msg), channel, to_dict(msg, omit=self._omit(msg)), self._bus_time)
+            self._log(self._json(channel, type(msg)), channel, to_dict(msg, omit=self._omit(type(msg))), self._bus_time)
 
     def _advance(self, robot: str, utime: int) -> None:
         self._robot_time[robot] = utime
@@ -143,7 +164,7 @@ class FoxgloveBus:
             translation=fm.Vector3(x=m.x, y=m.y, z=0.0), rotation=_yaw_quaternion(m.yaw),
         )  # fmt: skip
         self._log(self._typed(f"{base}/tf", fc.FrameTransformChannel), f"{base}/tf", tf, m.utime)
-        self._log(self._json(channel, m), channel, to_dict(m), m.utime)
+        self._log(self._json(channel, type(m)), channel, to_dict(m), m.utime)
         seen = self._odometry_seen[m.robot]
         self._odometry_seen[m.robot] += 1
         path = self._paths.setdefault(m.robot, [])
@@ -159,7 +180,7 @@ class FoxgloveBus:
     def _reset(self, channel: str, prefix: str, m: msgs.episode_reset_t) -> None:
         names = [r.robot for r in m.robots]
         utime = max((self._robot_time.get(n, self._bus_time) for n in names), default=self._bus_time)
-        self._log(self._json(channel, m), channel, to_dict(m), utime)
+        self._log(self._json(channel, type(m)), channel, to_dict(m), utime)
         stamp = _time(utime)
         x0, y0, x1, y1 = m.arena_min_x, m.arena_min_y, m.arena_max_x, m.arena_max_y
         walls = _loop([x0, x1, x1, x0], [y0, y0, y1, y1], _ARENA, 0.05)

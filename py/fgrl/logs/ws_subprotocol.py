@@ -61,11 +61,27 @@ class SubprotocolFrontDoor:
         assert self.port is not None
         return self.port
 
-    def stop(self) -> None:
-        if self._server is not None:
-            self._loop.call_soon_threadsafe(self._server.close)
-        self._loop.call_soon_threadsafe(self._loop.stop)
+    def stop(self, grace_s: float = 2.0) -> None:
+        """Stops listening and lets each open connection finish (stop the SDK's server first: its
+        close frames then reach the viewers through the door) for up to grace_s; what is left is
+        cancelled, never abandoned mid-task."""
+        if self._thread.is_alive():
+            try:
+                asyncio.run_coroutine_threadsafe(self._shutdown(grace_s), self._loop).result(grace_s + 3)
+            except (TimeoutError, RuntimeError):
+                pass
+            self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(5)
+
+    async def _shutdown(self, grace_s: float) -> None:
+        if self._server is not None:
+            self._server.close()
+        others = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+        if others:
+            _, pending = await asyncio.wait(others, timeout=grace_s)
+            for t in pending:
+                t.cancel()
+            await asyncio.gather(*pending, return_exceptions=True)
 
     def _run(self) -> None:
         asyncio.set_event_loop(self._loop)

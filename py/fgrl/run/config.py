@@ -72,7 +72,10 @@ class LaunchConfig:
     foxglove: int | None = None
     """Serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)."""
     foxglove_wait: bool = False
-    """With --foxglove: start nothing else until a viewer has connected (Ctrl-C gives up)."""
+    """With --foxglove: every channel of the run is advertised first, and nothing else starts until a
+    viewer has connected and subscribed to what it will watch: every channel, or all it asked for in
+    2 s without a new subscription, or none 10 s after it connected (Ctrl-C gives up). The viewer then
+    sees the run from its first message."""
 
     def __post_init__(self) -> None:
         problem = options_problem(lam=self.lam, psi=self.psi, omega=self.omega)

@@ -92,18 +92,24 @@ TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
 
 
 def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
-    """Holds the run until the live view's log says a viewer connected (after offset bytes)."""
+    """Holds the run until the live view's log (after offset bytes) says a viewer has subscribed
+    to what it will watch (fgrl.logs.cli: every channel the run will use is advertised first)."""
     print(f"fgrl-launch: waiting for a Foxglove viewer on ws://127.0.0.1:{port} (Ctrl-C gives up)", flush=True)
-    next_note = time.monotonic() + 10
+    next_note, connected = time.monotonic() + 10, False
     while True:
         with open(log, "rb") as f:
             f.seek(offset)
-            if b"a viewer connected" in f.read():
-                print("fgrl-launch: a Foxglove viewer is connected; starting", flush=True)
-                return
+            said = f.read().decode(errors="replace")
+        if not connected and "a viewer connected" in said:
+            connected = True
+            print("fgrl-launch: a Foxglove viewer connected; waiting for its subscriptions", flush=True)
+        ready = [line for line in said.splitlines() if line.endswith("the run may start")]
+        if ready:
+            print(f"fgrl-launch: {ready[0].removeprefix('fgrl-log: ')}: starting", flush=True)
+            return
         if not server.alive():
             raise SystemExit(f"fgrl-launch: error: the live view exited before a viewer connected (see {log})")
-        if time.monotonic() >= next_note:
+        if time.monotonic() >= next_note and not connected:
             next_note += 10
             print(f"fgrl-launch: still waiting for a Foxglove viewer on ws://127.0.0.1:{port}", flush=True)
         time.sleep(0.1)
@@ -157,12 +163,10 @@ def _observers(args, run_dir: Path, bus_args: list[str]) -> list[Child]:
     if args.foxglove is not None:
         foxglove_log = run_dir / "foxglove.log"
         seen = foxglove_log.stat().st_size if foxglove_log.exists() else 0
-        observers.append(
-            Child(
-                [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove), *bus_args],
-                stderr=open(foxglove_log, "a"),
-            )
-        )
+        robots = ",".join(f"agent{k}" for k in range(args.agents))  # their channels advertised before the run
+        view = [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove)]
+        view += ["--prefix", args.prefix, "--robots", robots, *bus_args]
+        observers.append(Child(view, stderr=open(foxglove_log, "a")))
         print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
         if args.foxglove_wait:
             wait_for_viewer(observers[-1], foxglove_log, seen, args.foxglove)
