@@ -286,3 +286,15 @@ def test_emergency_stop_watches_the_direction_of_travel_only():
     assert d.stale(0.0)
     d.feed(1.0)
     assert not d.stale(1.4) and d.stale(1.6)
+
+
+def test_the_bridges_status_line_is_never_empty():
+    """With every counter at zero it says so, instead of printing "fgrl-bridge: " alone."""
+    from types import SimpleNamespace
+
+    from fgrl_deploy.bridge import status_line
+
+    idle = SimpleNamespace(counters={"commands": 0}, transport=SimpleNamespace(counters={"scans": 0}))
+    assert status_line(idle, lc=None) == "fgrl-bridge: nothing yet (no command, scan or refusal since start)"
+    busy = SimpleNamespace(counters={"commands": 3}, transport=SimpleNamespace(counters={"scans": 5}))
+    assert status_line(busy, lc=None) == "fgrl-bridge: commands 3, scans 5"
