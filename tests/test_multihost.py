@@ -258,3 +258,32 @@ def test_a_second_simulator_on_a_live_prefix_refuses_to_start_and_the_run_finish
 
 def _text(path) -> str:
     return path.read_text() if path.exists() else ""
+
+
+def test_the_wall_time_of_a_killed_run_survives_its_resume(lcm_bus, tmp_path):
+    """summary.json's wall_s counts every run of a directory, one ended by SIGKILL included: the
+    time is written as it passes (RUN_DIR/wall.json), so the kill loses at most a few seconds."""
+    run_dir = tmp_path / "run"
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus, "--algo", "td3",
+            "--agents", "1", "--envs", "env1", "--episodes-per-round", "2", "--max-steps", "60",
+            "--eval-episodes", "0"]  # fmt: skip
+    first = subprocess.Popen([*argv, "--rounds", "500"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)  # fmt: skip
+    saved = 0.0
+    try:
+        deadline = time.monotonic() + 120
+        while saved < 4.0 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            try:
+                saved = json.loads((run_dir / "wall.json").read_text())["wall_s"]
+            except (OSError, ValueError):
+                pass
+        assert saved >= 4.0, "the first run never recorded 4 s"
+    finally:
+        os.killpg(first.pid, 9)  # a power cut: no handler runs
+        first.wait(30)
+    done = subprocess.run([*argv, "--rounds", "1", "--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["runs"] == 2
+    assert summary["wall_s"] >= saved + summary["wall_s_last_run"] - 0.2  # the killed run's time is kept
