@@ -12,6 +12,7 @@ import torch
 from fgrl.agent.config import AgentProcess
 from fgrl.federated import arithmetic as A
 from fgrl.federated.strategy import FGRL, FedAvg, LocalResult, make_strategy
+from fgrl.task.outcomes import outcome_rates, success_rate
 
 
 def model(value: float) -> dict:
@@ -24,10 +25,20 @@ def result(agent, round, zeta, phi, value):
 
 def test_success_rate_and_average_steps():
     outcomes = ["success", "collision", "success", "timeout"]
-    assert A.success_rate(outcomes) == 0.5
+    assert success_rate(outcomes) == 0.5
     assert A.average_success_steps(outcomes, [400, 100, 500, 1000], step_limit=1000) == 450.0
     # no successful episode: phi is the step limit, the worst case
     assert A.average_success_steps(["collision", "timeout"], [10, 1000], step_limit=1000) == 1000.0
+
+
+def test_rates_are_computed_in_one_place_with_one_rule_for_none():
+    rates = outcome_rates(["success", "collision", "success", "timeout"], [400, 100, 500, 1000])
+    assert rates == {"episodes": 4, "success_rate": 0.5, "collision_rate": 0.25, "timeout_rate": 0.25,
+                     "avg_success_steps": 450.0}  # fmt: skip
+    assert outcome_rates(["timeout"], [1000])["avg_success_steps"] is None
+    for none in ([], ["success", "aborted"]):  # no episodes have no rate; an aborted one counts nowhere
+        with pytest.raises(ValueError):
+            success_rate(none)
 
 
 def test_growth_eq_10_and_11_by_hand():
@@ -74,7 +85,7 @@ def test_weighted_average_and_soft_update_by_hand():
 def test_fgrl_first_round_is_a_plain_average():
     s = FGRL()
     out = s.aggregate(1, [result("a", 1, 0.1, 900, 0.0), result("b", 1, 0.9, 400, 4.0)])
-    assert [d.eta for d in out.decisions] == [1.0, 1.0] and out.apply == "soft" and out.lam == 0.9
+    assert [d.eta for d in out.verdicts] == [1.0, 1.0] and out.apply == "soft" and out.lam == 0.9
     assert torch.allclose(out.global_model["actor.w"], torch.full((2, 2), 2.0))
 
 
@@ -84,7 +95,7 @@ def test_fgrl_weights_by_growth_and_leaves_out_the_degraded():
     out = s.aggregate(
         2, [result("a", 2, 0.6, 450, 1.0), result("b", 2, 0.3, 600, 5.0), result("c", 2, 0.0, 1000, 100.0)]
     )
-    d = {x.agent: x for x in out.decisions}
+    d = {x.agent: x for x in out.verdicts}
     assert d["a"].eta == pytest.approx(0.553956, abs=1e-6) and d["a"].kept
     assert d["b"].eta == pytest.approx(0.377541, abs=1e-6) and d["b"].kept
     assert d["c"].eta == 0.0 and not d["c"].kept and "degraded" in d["c"].reason
@@ -97,7 +108,7 @@ def test_fgrl_no_agent_above_the_threshold_keeps_everything():
     first = s.aggregate(1, [result("a", 1, 1.0, 400, 1.0), result("b", 1, 1.0, 400, 3.0)])
     # zeta 1.0 -> 0.1: g = 0.5 (-0.9 / 0.1) = -4.5 (phi unchanged), eta = 0.010987 <= 0.1
     out = s.aggregate(2, [result("a", 2, 0.1, 400, 50.0), result("b", 2, 0.1, 400, 70.0)])
-    assert all(not x.kept and x.eta == pytest.approx(0.010987, abs=1e-6) for x in out.decisions)
+    assert all(not x.kept and x.eta == pytest.approx(0.010987, abs=1e-6) for x in out.verdicts)
     assert out.apply == "keep"
     assert out.global_model is first.global_model  # the global model stays as it was
 
@@ -107,7 +118,7 @@ def test_fgrl_an_agent_missing_a_round_keeps_its_history():
     s.aggregate(1, [result("a", 1, 0.4, 500, 0.0), result("b", 1, 0.5, 450, 0.0)])
     s.aggregate(2, [result("a", 2, 0.5, 450, 0.0)])  # b missed round 2
     out = s.aggregate(3, [result("b", 3, 0.3, 600, 1.0)])  # compared with its round 1
-    assert out.decisions[0].eta == pytest.approx(0.377541, abs=1e-6)
+    assert out.verdicts[0].eta == pytest.approx(0.377541, abs=1e-6)
 
 
 def test_fedavg_replaces_and_unknown_strategies_are_refused():
@@ -216,7 +227,7 @@ def test_a_model_from_outside_the_roster_is_ignored(lcm_bus, tmp_path):
             channels.local_models("fgrl"), payload, kind=kind, round=1, receivers={"aggregator"}, zeta=1.0, phi=10.0
         )
     outcome = agg.run_round()
-    assert [d.agent for d in outcome.decisions] == ["a0"]
+    assert [d.agent for d in outcome.verdicts] == ["a0"]
     assert torch.equal(outcome.global_model["w"], model["w"])  # the intruder's 100s are nowhere
     rows = list(csv.DictReader((tmp_path / "rounds.csv").open()))
     assert [(r["agent"], r["arrived"]) for r in rows] == [("a0", "1")]
@@ -234,6 +245,9 @@ def test_the_aggregator_cli_refuses_options_out_of_range():
         bad = run("--agents", "agent0", flag, "1.5")
         assert bad.returncode == 2 and "must lie in [0, 1]" in bad.stderr
     assert run("--agents", "", "--lam", "0.5").returncode == 2  # and still refuses an empty roster
+    for flag in ("--lam", "--psi", "--omega", "--robust"):  # FedAvg takes none of FGRL's options
+        bad = run("--agents", "agent0", "--algo", "fedavg", flag, *([] if flag == "--robust" else ["0.5"]))
+        assert bad.returncode == 2 and f"{flag}: FGRL's options; --algo fedavg takes none of them" in bad.stderr
 
 
 def test_a_restarted_aggregator_keeps_the_rounds_it_checkpointed_and_no_more(lcm_bus, tmp_path):

@@ -333,6 +333,9 @@ def test_launch_refuses_aggregation_options_out_of_range(tmp_path, capsys):
         ok, err = refused(flag, "1.5")
         assert ok and "--lam, --psi and --omega must lie in [0, 1]" in err
         assert not never.exists()  # refused before anything is written or started
+        for algo in ("fedavg", "td3"):  # options that would do nothing are refused, not ignored
+            ok, err = refused("--algo", algo, flag, "0.5")
+            assert ok and f"{flag}: FGRL's options (--algo fgrl); --algo {algo} would ignore them" in err, err
     ok, err = refused("--rays-per-beam", "0")
     assert ok and "--rays-per-beam must be in [1, 64]" in err and not never.exists()
     wrong_learning = {

@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         federated = None
         if process.federated:
             federated = FederatedClient(
-                process.robot, lcm_url=process.lcm_url, prefix=process.prefix, timeout_s=process.round_timeout
+                process.robot, lcm_url=process.lcm_url, prefix=process.prefix, timeout_s=process.global_model_wait
             )
         train(
             learner, episodes=config.episodes, eval_episodes=config.eval_episodes, quiet=process.quiet,

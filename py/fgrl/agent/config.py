@@ -69,8 +69,9 @@ class AgentProcess:
     """Exchange models with fgrl-aggregator every round."""
     episodes_per_round: int = 10
     """E: episodes between exchanges."""
-    round_timeout: float = 600.0
-    """Seconds to wait for the global model."""
+    global_model_wait: float = 600.0
+    """Seconds to wait for a round's global model after sending the local one (fgrl-launch gives it
+    more than the aggregator's --round-timeout, the round's deadline: fgrl.federated.global_model_wait_s)."""
     global_model: Path | None = None
     """The aggregator's global.safetensors: catch up from it after a restart or a missed round (default:
     none; over LCM only)."""
@@ -81,5 +82,5 @@ class AgentProcess:
 
     def __post_init__(self) -> None:
         check_bounds(
-            self, {"episodes_per_round": (1, None), "round_timeout": (0.0, None), "simulator_wait": (0.0, None)}
+            self, {"episodes_per_round": (1, None), "global_model_wait": (0.0, None), "simulator_wait": (0.0, None)}
         )

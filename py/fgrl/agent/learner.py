@@ -26,7 +26,7 @@ from fgrl.rl.td3 import TD3
 from fgrl.sim.client import SimulatorSilent
 from fgrl.task.env import NavEnv
 from fgrl.task.episode import play
-from fgrl.task.outcomes import ABORTED
+from fgrl.task.outcomes import ABORTED, outcome_rates
 
 EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
 
@@ -250,13 +250,7 @@ class Learner:
                 steps.append(last.info["steps"])
         finally:
             env.layouts, env.episode = saved
-        n = max(episodes, 1)
-        won = [s for o, s in zip(outcomes, steps, strict=True) if o == "success"]
-        return {
-            "episodes": episodes, "success_rate": outcomes.count("success") / n,
-            "collision_rate": outcomes.count("collision") / n, "timeout_rate": outcomes.count("timeout") / n,
-            "avg_success_steps": float(np.mean(won)) if won else None,
-        }  # fmt: skip
+        return outcome_rates(outcomes, steps)
 
     def save_policy(self, path: Path, **meta) -> None:
         save_policy(path, self.td3.actor, self.env.task, self.config.td3.hidden, **meta)

@@ -10,11 +10,11 @@ import time
 from pathlib import Path
 
 from fgrl.agent.learner import EPISODE_FIELDS, Learner
-from fgrl.federated.arithmetic import average_success_steps, success_rate
+from fgrl.federated.arithmetic import average_success_steps
 from fgrl.federated.client import global_update, read_metadata
 from fgrl.files import atomic_write_text
 from fgrl.task.config import EVAL_LAYOUT_SEED
-from fgrl.task.outcomes import ABORTED
+from fgrl.task.outcomes import ABORTED, success_rate
 from fgrl.transport.auth import REFUSALS
 
 

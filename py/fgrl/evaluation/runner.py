@@ -22,6 +22,7 @@ from fgrl.sim.client import Observation, SimClient
 from fgrl.task.config import TaskConfig
 from fgrl.task.episode import Episode
 from fgrl.task.observation import action_to_velocity
+from fgrl.task.outcomes import outcome_rates
 from fgrl.transport.bus import open_lcm
 
 EVAL_PREFIX = "fgrl-eval"
@@ -61,17 +62,8 @@ def summarize(results: Iterable[EpisodeResult]) -> dict:
     and `outcomes`, every episode's outcome as one letter (OUTCOME_LETTERS) in the results'
     order: episode order for Evaluator.run, so that two models' episodes pair up."""
     results = list(results)
-    n = len(results)
-    counts = {k: sum(r.outcome == k for r in results) for k in ("success", "collision", "timeout")}
-    steps = [r.steps for r in results if r.outcome == "success"]
-    return {
-        "success_rate": counts["success"] / n if n else 0.0,
-        "collision_rate": counts["collision"] / n if n else 0.0,
-        "timeout_rate": counts["timeout"] / n if n else 0.0,
-        "avg_success_steps": float(np.mean(steps)) if steps else None,
-        "episodes": n,
-        "outcomes": "".join(OUTCOME_LETTERS[r.outcome] for r in results),
-    }
+    rates = outcome_rates([r.outcome for r in results], [r.steps for r in results])
+    return rates | {"outcomes": "".join(OUTCOME_LETTERS[r.outcome] for r in results)}
 
 
 class Evaluator:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from fgrl.cli import DefaultsHelpFormatter, add_fields
+from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
 from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange, pack_model, unpack_model
@@ -161,7 +161,7 @@ class Aggregator:
             return
         path = self.run_dir / "rounds.csv"
         new = not path.exists()
-        decided = {d.agent: d for d in outcome.decisions}
+        decided = {v.agent: v for v in outcome.verdicts}
         with path.open("a", newline="") as f:
             w = csv.DictWriter(f, ROUND_FIELDS)
             if new:
@@ -256,9 +256,9 @@ class Aggregator:
             m = self.round
             outcome = self.run_round()
             if not quiet:
-                kept = [d.agent for d in outcome.decisions if d.kept]
+                kept = [v.agent for v in outcome.verdicts if v.kept]
                 print(
-                    f"round {m}/{self.rounds}: {len(outcome.decisions)} models, kept {kept}, apply {outcome.apply}",
+                    f"round {m}/{self.rounds}: {len(outcome.verdicts)} models, kept {kept}, apply {outcome.apply}",
                     flush=True,
                 )
         model = getattr(self.strategy, "global_model", None)
@@ -307,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", required=True, help="comma-separated roster of agent names")
     p.add_argument("--rounds", type=int, default=40, help="M")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
-    add_fields(p.add_argument_group("aggregation (--algo fedavg: --lam alone)"), FGRL, only=STRATEGY_FIELDS)
+    add_fields(p.add_argument_group("aggregation (--algo fgrl only)"), FGRL, only=STRATEGY_FIELDS, given_only=True)
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
     p.add_argument(
         "--config",
@@ -327,7 +327,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="no line per round on stdout")
     args = p.parse_args(argv)
     agents = [a for a in args.agents.split(",") if a]
-    problem = options_problem(lam=args.lam, psi=args.psi, omega=args.omega)
+    options = given(args, STRATEGY_FIELDS)
+    strategy = from_args(FGRL, args, STRATEGY_FIELDS)
+    problem = options_problem(lam=strategy.lam, psi=strategy.psi, omega=strategy.omega)
+    if args.algo == "fedavg" and options:  # FedAvg replaces each local model with the plain average
+        problem = f"{', '.join(flag(n) for n in options)}: FGRL's options; --algo fedavg takes none of them"
     if problem:
         print(f"fgrl-aggregator: error: {problem}", file=sys.stderr)
         return 2
@@ -339,10 +343,10 @@ def main(argv: list[str] | None = None) -> int:
     except RunConfigError as exc:
         print(f"fgrl-aggregator: error: --config: {exc}", file=sys.stderr)
         return 2
-    options = {n: getattr(args, n) for n in STRATEGY_FIELDS} if args.algo == "fgrl" else {"lam": args.lam}
     try:
         agg = Aggregator(
-            make_strategy(args.algo, **options), agents, rounds=args.rounds, round_timeout_s=args.round_timeout,
+            strategy if args.algo == "fgrl" else make_strategy(args.algo),
+            agents, rounds=args.rounds, round_timeout_s=args.round_timeout,
             run_dir=args.run_dir, lcm_url=args.lcm_url, prefix=args.prefix, max_model_norm=args.max_model_norm,
             task=task,
         )  # fmt: skip

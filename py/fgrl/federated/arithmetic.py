@@ -14,13 +14,6 @@ import torch
 Model = Mapping[str, torch.Tensor]
 
 
-def success_rate(outcomes: Sequence[str]) -> float:
-    """zeta = n_success / E."""
-    if not outcomes:
-        raise ValueError("a round needs at least one episode")
-    return sum(o == "success" for o in outcomes) / len(outcomes)
-
-
 def average_success_steps(outcomes: Sequence[str], steps: Sequence[int], *, step_limit: int) -> float:
     """phi = sum of the successful episodes' steps / n_success; the step limit when none succeeded."""
     done = [s for o, s in zip(outcomes, steps, strict=True) if o == "success"]

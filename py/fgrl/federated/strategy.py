@@ -27,7 +27,9 @@ class LocalResult:
 
 
 @dataclass(frozen=True)
-class Decision:
+class Verdict:
+    """What the strategy made of one agent's result in one round."""
+
     agent: str
     g: float | None  # growth; None on the first round or after a complete degradation
     eta: float  # weight before the threshold
@@ -39,7 +41,7 @@ class Decision:
 class RoundOutcome:
     round: int
     global_model: dict | None  # None: no global model this round
-    decisions: tuple[Decision, ...]
+    verdicts: tuple[Verdict, ...]
     apply: str  # "soft" (eq. 13), "replace" (FedAvg) or "keep" (local models stay)
     lam: float = 0.9
 
@@ -79,7 +81,7 @@ class FGRL:
     global_model: dict | None = None
 
     def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
-        decisions, kept_models, kept_weights = [], [], []
+        verdicts, kept_models, kept_weights = [], [], []
         for r in sorted(results, key=lambda r: r.agent):
             previous = self.history.get(r.agent)
             if previous is None:  # first round (for this agent): eta_1 = 1, a plain average
@@ -97,19 +99,19 @@ class FGRL:
                     else f"eta {eta:.3f} <= omega {self.omega}"
                 )
             )
-            decisions.append(Decision(r.agent, g, eta, kept, reason))
+            verdicts.append(Verdict(r.agent, g, eta, kept, reason))
             if kept:
                 kept_models.append(r.model)
                 kept_weights.append(eta)
             self.history[r.agent] = (r.zeta, r.phi)
         if not kept_models:  # nobody grew: the global model stays, agents keep theirs
-            return RoundOutcome(round, self.global_model, tuple(decisions), "keep", self.lam)
+            return RoundOutcome(round, self.global_model, tuple(verdicts), "keep", self.lam)
         if self.robust:
             average = A.robust_weighted_average(kept_models, kept_weights, trim=self.trim, clip_factor=self.clip_factor)
         else:
             average = A.weighted_average(kept_models, kept_weights)
         self.global_model = average
-        return RoundOutcome(round, self.global_model, tuple(decisions), "soft", self.lam)
+        return RoundOutcome(round, self.global_model, tuple(verdicts), "soft", self.lam)
 
 
 @dataclass
@@ -125,8 +127,8 @@ class FedAvg:
         results = sorted(results, key=lambda r: r.agent)
         model = A.weighted_average([r.model for r in results], [1.0] * len(results))
         self.global_model = model
-        decisions = tuple(Decision(r.agent, None, 1.0, True, "") for r in results)
-        return RoundOutcome(round, model, decisions, "replace" if self.replace else "soft", self.lam)
+        verdicts = tuple(Verdict(r.agent, None, 1.0, True, "") for r in results)
+        return RoundOutcome(round, model, verdicts, "replace" if self.replace else "soft", self.lam)
 
 
 def make_strategy(name: str, **options) -> Strategy:

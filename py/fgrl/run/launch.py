@@ -199,7 +199,8 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
         agg = [
             sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
             "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
-            "--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega),
+            *(["--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega)]
+              if args.algo == "fgrl" else []),
             "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args, *config,
         ]  # fmt: skip
         (run_dir / "aggregator").mkdir(exist_ok=True)
@@ -219,7 +220,7 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
         if args.algo != "td3":
             argv += [
                 "--federated", "--episodes-per-round", str(args.episodes_per_round),
-                "--round-timeout", str(global_model_wait_s(args.round_timeout)),
+                "--global-model-wait", str(global_model_wait_s(args.round_timeout)),
                 "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
                 "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
             ]  # fmt: skip
@@ -342,6 +343,9 @@ def _settings(args, run_dir: Path) -> tuple[dict | None, dict, str]:
     defaults = LaunchConfig()
     for name in LAUNCH_FIELDS:
         setattr(args, name, settings.get(name, flags.get(name, getattr(defaults, name))))
+    unused = [flag(n) for n in ("lam", "psi", "omega") if n in flags and args.algo != "fgrl"]
+    if unused and not problem:  # FedAvg replaces each local model; TD3 alone aggregates nothing
+        problem = f"{', '.join(unused)}: FGRL's options (--algo fgrl); --algo {args.algo} would ignore them"
     return record, changes, problem
 
 
