@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """The fingerprint of a finished run directory: what a change to the code must not change.
 
-Hashes each agent's episodes.csv and the aggregator's rounds.csv without their wall-clock
-columns, and each final policy's actor weights (the tensors' bytes, in name order). Two runs
+Hashes the behaviour columns of each agent's episodes.csv and the aggregator's rounds.csv (not
+their wall-clock ones, nor columns added since: a new metric is not a change of behaviour), and
+each final policy's actor weights (the tensors' bytes, in name order). Two runs
 of the same command and seeds on the same code print the same lines; a refactoring that keeps
 the behaviour prints them too. Used before and after a redesign:
 
@@ -21,7 +22,10 @@ import torch
 
 from fgrl.rl.policy import load_policy
 
-CLOCK_COLUMNS = {"wall_s"}
+BEHAVIOUR = {
+    "episodes.csv": ("episode", "layout", "outcome", "steps", "return", "total_steps", "updates"),
+    "rounds.csv": ("round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason"),
+}
 
 
 def table_hash(path: Path) -> str:
@@ -29,7 +33,7 @@ def table_hash(path: Path) -> str:
         rows = list(csv.DictReader(f))
     h = hashlib.sha256()
     for row in rows:
-        h.update(repr(sorted((k, v) for k, v in row.items() if k not in CLOCK_COLUMNS)).encode())
+        h.update(repr([(k, row[k]) for k in BEHAVIOUR[path.name]]).encode())
     return f"{len(rows)} rows {h.hexdigest()[:16]}"
 
 

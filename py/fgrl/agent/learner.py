@@ -28,7 +28,10 @@ from fgrl.task.env import NavEnv
 from fgrl.task.episode import play
 from fgrl.task.outcomes import ABORTED, outcome_rates
 
-EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
+LOSS_FIELDS = ("critic_loss", "actor_loss", "q")
+"""What TD3's updates measured during an episode, each the mean of its samples (fgrl.rl.td3.LOSS_EVERY;
+blank before the first update)."""
+EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates", *LOSS_FIELDS]
 
 
 class ResumeMismatch(ValueError):
@@ -64,6 +67,7 @@ class Learner:
         self.rounds_done = 0  # federated rounds whose exchange finished
         self.global_round = 0  # the round of the last global model mixed in
         self.time = TimeSpent()  # where this process's training time goes (summary.json)
+        self._measured: list[dict[str, float]] = []  # the losses the updates of this episode reported
         if run_dir:
             run_dir.mkdir(parents=True, exist_ok=True)
 
@@ -202,13 +206,22 @@ class Learner:
         If the simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         t0 = time.monotonic()
         record = {"episode": self.episode, "layout": self.episode, "outcome": ABORTED, "steps": 0, "return": ""}
+        self._measured.clear()
         try:
             record |= self._episode()
             self.episode += 1
         except SimulatorSilent:
             record["steps"] = self.env.steps
         return record | {"wall_s": round(time.monotonic() - t0, 3), "total_steps": self.total_steps,
-                         "updates": self.td3.updates}  # fmt: skip
+                         "updates": self.td3.updates} | self._losses()  # fmt: skip
+
+    def _losses(self) -> dict:
+        """The mean of each of LOSS_FIELDS over the episode's samples ("" where there were none)."""
+        out = {}
+        for name in LOSS_FIELDS:
+            values = [m[name] for m in self._measured if name in m]
+            out[name] = round(sum(values) / len(values), 6) if values else ""
+        return out
 
     def _learn(self) -> None:
         """The updates of one decision, once the warm-up is over (they run while the simulator steps)."""
@@ -216,7 +229,9 @@ class Learner:
         if self.total_steps >= c.warmup_steps and self.buffer.size >= c.batch_size:
             with self.time.part("updates"):  # the batch draw included
                 for _ in range(c.updates_per_step):
-                    self.td3.update(*self.sample(c.batch_size, self.td3.device))
+                    measured = self.td3.update(*self.sample(c.batch_size, self.td3.device))
+                    if measured:
+                        self._measured.append(measured)
 
     def _episode(self) -> dict:
         c = self.config.td3

@@ -13,6 +13,7 @@ from fgrl.agent.learner import EPISODE_FIELDS, Learner
 from fgrl.federated.arithmetic import average_success_steps
 from fgrl.federated.client import global_update, read_metadata
 from fgrl.files import atomic_write_text
+from fgrl.logs.tensorboard import Scalars
 from fgrl.task.config import EVAL_LAYOUT_SEED
 from fgrl.task.outcomes import ABORTED, success_rate
 from fgrl.transport.auth import REFUSALS
@@ -159,6 +160,18 @@ def train(
     global_file: the aggregator's latest global model, to catch up after a restart or a missed
     round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
     log = EpisodeLog(learner.run_dir / "episodes.csv", learner.episode) if learner.run_dir else None
+    scalars = Scalars(learner.run_dir, first_step=learner.episode) if learner.run_dir else None
+    try:
+        return _train(learner, log, scalars, episodes=episodes, eval_episodes=eval_episodes, quiet=quiet,
+                      federated=federated, episodes_per_round=episodes_per_round, global_file=global_file,
+                      simulator_wait_s=simulator_wait_s)  # fmt: skip
+    finally:
+        if scalars:
+            scalars.close()
+
+
+def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int, quiet: bool, federated,
+           episodes_per_round: int, global_file: Path | None, simulator_wait_s: float) -> dict:  # fmt: skip
     rounds = None
     if federated is not None:
         rounds = RoundExchange(
@@ -184,6 +197,8 @@ def train(
             continue
         with learner.time.part("checkpoints"):
             learner.save()
+        if scalars:
+            scalars.episode(record)
         recent = (recent + [record["outcome"]])[-20:]
         if not quiet:
             print(_episode_line(record, episodes, recent), flush=True)

@@ -26,6 +26,7 @@ from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange, pack_model, unpack_model
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
+from fgrl.logs.tensorboard import Scalars
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
 from fgrl.runconfig import RunConfigError, read_learning
@@ -91,6 +92,7 @@ class Aggregator:
         self.global_channel = channels.global_model(prefix)
         self._reference = None  # the first valid model: the tensors every later one must have
         self.round = 1
+        self.scalars: Scalars | None = None  # TensorBoard's view of rounds.csv, opened at the first round logged
         self.exchange.accept = self._accept
         self.exchange.refuse = lambda c: c.kind == msgs.model_chunk_t.LOCAL_MODEL and c.round < self.round
         if run_dir:
@@ -162,23 +164,28 @@ class Aggregator:
         path = self.run_dir / "rounds.csv"
         new = not path.exists()
         decided = {v.agent: v for v in outcome.verdicts}
+        rows = []
+        for agent in self.agents:
+            r, d = results.get(agent), decided.get(agent)
+            if rejected and agent in rejected:
+                rows.append({"round": round, "agent": agent, "arrived": 1, "kept": 0,
+                             "reason": f"rejected: {rejected[agent]}", "wall_s": round_(wall_s)})  # fmt: skip
+                continue
+            rows.append({
+                "round": round, "agent": agent, "arrived": int(r is not None),
+                "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
+                "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
+                "kept": int(bool(d and d.kept)), "reason": missing if r is None else d.reason,
+                "wall_s": round_(wall_s),
+            })  # fmt: skip
         with path.open("a", newline="") as f:
             w = csv.DictWriter(f, ROUND_FIELDS)
             if new:
                 w.writeheader()
-            for agent in self.agents:
-                r, d = results.get(agent), decided.get(agent)
-                if rejected and agent in rejected:
-                    w.writerow({"round": round, "agent": agent, "arrived": 1, "kept": 0,
-                                "reason": f"rejected: {rejected[agent]}", "wall_s": round_(wall_s)})  # fmt: skip
-                    continue
-                w.writerow({
-                    "round": round, "agent": agent, "arrived": int(r is not None),
-                    "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
-                    "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
-                    "kept": int(bool(d and d.kept)), "reason": missing if r is None else d.reason,
-                    "wall_s": round_(wall_s),
-                })  # fmt: skip
+            w.writerows(rows)
+        if self.scalars is None:
+            self.scalars = Scalars(self.run_dir, first_step=round)  # from the first round this process closes
+        self.scalars.round(rows)
 
     # -- the rounds --------------------------------------------------------------------
     def run_round(self) -> RoundOutcome:
@@ -274,6 +281,8 @@ class Aggregator:
         if self.run_dir:  # what it closed, and what its bus refused (fgrl.transport.auth)
             record = {"rounds": self.rounds, "rounds_closed": self.round - 1, "refused": REFUSALS.summary()}
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps(record) + "\n")
+        if self.scalars is not None:
+            self.scalars.close()
 
 
 def _models_refused() -> int:

@@ -18,6 +18,11 @@ def _adam(params, lr: float) -> torch.optim.Optimizer:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+LOSS_EVERY = 100
+"""update() reports its losses every this many updates: reading a loss waits for the device, and
+a few samples per episode show its course as well as all of them."""
+
+
 class TD3:
     """Networks, targets, optimisers and the update rule."""
 
@@ -53,7 +58,10 @@ class TD3:
         return self.actor(x)[0].cpu().numpy()
 
     def update(self, obs, action, reward, next_obs, discount) -> dict[str, float]:
-        """One critic update (and every policy_delay-th an actor and target update)."""
+        """One critic update (and every policy_delay-th an actor and target update). Every LOSS_EVERY-th
+        returns what it measured: critic_loss (the two critics' mean squared TD errors, summed),
+        q (the first critic's mean Q of the batch) and, when it updated the actor, actor_loss;
+        the others return {}."""
         c = self.config
         with torch.no_grad():
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
@@ -61,12 +69,14 @@ class TD3:
             next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
             y = reward + discount * self.critic_target(next_obs, next_action).amin(dim=0)
         # The two critics' losses summed: each mean over the batch of (Q_k - y)^2.
-        critic_loss = (self.critic(obs, action) - y).pow(2).mean(dim=(1, 2)).sum()
+        q = self.critic(obs, action)
+        critic_loss = (q - y).pow(2).mean(dim=(1, 2)).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
         self.updates += 1
-        out = {"critic_loss": float(critic_loss.detach())} if self.updates % 100 == 0 else {}
+        measure = self.updates % LOSS_EVERY == 0
+        out = {"critic_loss": float(critic_loss.detach()), "q": float(q[0].detach().mean())} if measure else {}
         if self.updates % c.policy_delay == 0:
             pre = self.actor.preactivation(obs)
             actor_loss = -self.critic.q1(obs, torch.tanh(pre)).mean()
@@ -77,6 +87,8 @@ class TD3:
             actor_loss.backward(inputs=self._actor_params)
             self.actor_opt.step()
             self.soft_update_targets()
+            if measure:
+                out["actor_loss"] = float(actor_loss.detach())
         return out
 
     @torch.no_grad()
