@@ -4,7 +4,9 @@ Logs every episode (return, outcome, steps, wall time) to episodes.csv in its ru
 and checkpoints after every episode, atomically: a killed agent loses at most the episode in
 flight, and --resume goes on from there. Its flags are AgentProcess's, AgentConfig's, TD3Config's
 and the task's that a learner may set (LEARNER_TASK_FIELDS); --config reads the TD3 and task
-settings of a run's config.json (what fgrl-launch gives every agent), flags beside it override.
+settings of a run's config.json, flags beside it override. `--config RUN/config.json --agent-id K`
+is agent K of that run, every setting from the run's record (fgrl.run.spec): what fgrl-launch
+starts, and how to start one agent of a run by hand.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated.client import FederatedClient
 from fgrl.files import CheckpointError, FileRefused, load_torch_file
 from fgrl.rl.config import TD3Config
-from fgrl.runconfig import read_learning
+from fgrl.run.spec import agent_of, run_dir_of
+from fgrl.runconfig import read_learning, read_run
 from fgrl.sim.client import SimulatorConflict, SimulatorSilent
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
@@ -42,13 +45,20 @@ class Fields:
 
 def build_parser() -> tuple[argparse.ArgumentParser, Fields]:
     p = argparse.ArgumentParser(prog="fgrl-agent", description=__doc__, formatter_class=DefaultsHelpFormatter)
-    process = add_fields(p, AgentProcess)
+    process = add_fields(p, AgentProcess, given_only=True)
     agent = add_fields(p.add_argument_group("training"), AgentConfig, given_only=True)
     p.add_argument(
         "--config",
         type=Path,
         default=None,
         help="a run's config.json: its td3 and task settings (default: none, the defaults below)",
+    )
+    p.add_argument(
+        "--agent-id",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with --config: be agent K of that run, every setting from its record (only --quiet beside it)",
     )
     learning = "learning (default: --config's, else these)"
     td3 = add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
@@ -80,6 +90,8 @@ def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig, dict[str
     flags given (for a resume's check); ValueError (ConfigError) names what is wrong."""
     parser, fields = build_parser()
     args = parser.parse_args(argv)
+    if args.agent_id is not None:
+        return _of_the_run(args, fields)
     td3, task = read_learning(args.config) if args.config else (TD3Config(), TaskConfig())
     config = from_args(
         AgentConfig, args, fields.agent, base=AgentConfig(task=from_args(TaskConfig, args, fields.task, base=task),
@@ -89,6 +101,22 @@ def configs(argv: list[str] | None) -> tuple[AgentProcess, AgentConfig, dict[str
         raise ValueError("--device cuda, but torch sees no CUDA device")
     flags = {"agent": given(args, fields.agent), "td3": given(args, fields.td3), "task": given(args, fields.task)}
     return from_args(AgentProcess, args, fields.process), config, flags
+
+
+def _of_the_run(args, fields: Fields) -> tuple[AgentProcess, AgentConfig, dict[str, dict]]:
+    """Agent --agent-id of the run --config records: nothing but --quiet may be given beside."""
+    if args.config is None:
+        raise ValueError("--agent-id needs --config RUN/config.json")
+    beside = [flag(n) for part in (fields.process, fields.agent, fields.td3, fields.task)
+              for n in given(args, part) if n != "quiet"]  # fmt: skip
+    if beside:
+        raise ValueError(f"{', '.join(beside)}: agent {args.agent_id}'s settings are the run's record (--config)")
+    run_dir = run_dir_of(args.config)
+    quiet = bool(given(args, ("quiet",)).get("quiet", False))
+    process, config = agent_of(read_run(run_dir), args.agent_id, run_dir, quiet=quiet)
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("the run's device is cuda, but torch sees no CUDA device")
+    return process, config, {"agent": {}, "td3": {}, "task": {}}
 
 
 def _resume(learner: Learner, flags: dict[str, dict], *, quiet: bool) -> str | None:

@@ -29,7 +29,8 @@ from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomi
 from fgrl.logs.tensorboard import Scalars
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
-from fgrl.runconfig import RunConfigError, read_learning
+from fgrl.run.spec import roster, run_dir_of, strategy_of
+from fgrl.runconfig import RunConfigError, learning, read_learning, read_run
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import REFUSALS
@@ -313,7 +314,12 @@ def round_(x: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="fgrl-aggregator", description=__doc__, formatter_class=DefaultsHelpFormatter)
     p.add_argument("--algo", choices=["fgrl", "fedavg"], default="fgrl", help="growth-weighted (fgrl) or plain average")
-    p.add_argument("--agents", required=True, help="comma-separated roster of agent names")
+    p.add_argument(
+        "--agents",
+        default=None,
+        help="comma-separated roster of agent names; without it, --config RUN/config.json makes this the "
+        "aggregator of that run, every setting from its record (only --quiet beside it)",
+    )
     p.add_argument("--rounds", type=int, default=40, help="M")
     p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
     add_fields(p.add_argument_group("aggregation (--algo fgrl only)"), FGRL, only=STRATEGY_FIELDS, given_only=True)
@@ -335,7 +341,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX, help="channel prefix of the run")
     p.add_argument("--quiet", action="store_true", help="no line per round on stdout")
     args = p.parse_args(argv)
-    agents = [a for a in args.agents.split(",") if a]
+    if args.agents is None and args.config is not None:
+        return _of_the_run(args, sys.argv[1:] if argv is None else argv)
+    agents = [a for a in (args.agents or "").split(",") if a]
     options = given(args, STRATEGY_FIELDS)
     strategy = from_args(FGRL, args, STRATEGY_FIELDS)
     problem = options_problem(lam=strategy.lam, psi=strategy.psi, omega=strategy.omega)
@@ -362,11 +370,37 @@ def main(argv: list[str] | None = None) -> int:
     except (ResumeRefused, FileRefused) as exc:
         print(f"fgrl-aggregator: error: {exc}", file=sys.stderr)
         return 2
+    return _run(agg, quiet=args.quiet)
+
+
+def _run(agg: Aggregator, *, quiet: bool) -> int:
     try:
-        agg.run(quiet=args.quiet)
+        agg.run(quiet=quiet)
     except KeyboardInterrupt:
         return 130
     return 0
+
+
+def _of_the_run(args, argv: list[str]) -> int:
+    """The aggregator of the run --config records (fgrl.run.spec): nothing but --quiet beside it."""
+    beside = [a.split("=")[0] for a in argv if a.startswith("--") and a.split("=")[0] not in ("--config", "--quiet")]
+    if beside:
+        print(f"fgrl-aggregator: error: {', '.join(beside)}: the run's aggregator takes its settings from its "
+              "record (--config)", file=sys.stderr)  # fmt: skip
+        return 2
+    run_dir = run_dir_of(args.config)
+    try:
+        record = read_run(run_dir)
+        _, task = learning(record, source=args.config)
+        agg = Aggregator(
+            strategy_of(record), roster(record), rounds=int(record["rounds"]),
+            round_timeout_s=float(record.get("round_timeout", 600.0)), run_dir=run_dir / "aggregator",
+            lcm_url=record.get("lcm_url"), prefix=record.get("prefix", channels.DEFAULT_PREFIX), task=task,
+        )  # fmt: skip
+    except (RunConfigError, KeyError, ValueError, ResumeRefused, FileRefused) as exc:
+        print(f"fgrl-aggregator: error: {exc}", file=sys.stderr)
+        return 2
+    return _run(agg, quiet=args.quiet)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ Its flags are made from it (fgrl.cli), with the learning flags of TD3Config and 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -12,6 +12,24 @@ from fgrl.cli import ConfigError, check_bounds
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.scenarios import DEFAULT_SET
 from fgrl.transport.channels import DEFAULT_PREFIX
+
+
+def resumable(default):
+    """A setting of the run that a resume may give anew: recorded in config.json, a change appended to
+    the run's history (config-history.jsonl), which every process of the run reads."""
+    return field(default=default, metadata={"record": "resumable"})
+
+
+def invocation(default):
+    """How one launch runs and is watched (where, supervised how, shown where): never recorded; each
+    launch, a resume's included, gives its own."""
+    return field(default=default, metadata={"record": "invocation"})
+
+
+def fields_of(kind: str) -> tuple[str, ...]:
+    """LaunchConfig's fields of one kind: "run" (what the run is: recorded, a resume must agree),
+    "resumable" or "invocation" (above)."""
+    return tuple(f.name for f in fields(LaunchConfig) if f.metadata.get("record", "run") == kind)
 
 
 @dataclass(frozen=True)
@@ -25,11 +43,11 @@ class LaunchConfig:
     envs: str = DEFAULT_SET
     """Scenarios, comma-separated: shipped names, files, or a set (its familiar scenarios:
     convex is env1-env4); agent k gets the k-th (cycling)."""
-    rounds: int = 40
+    rounds: int = resumable(40)
     """M: aggregation rounds (each agent trains M x E episodes)."""
     episodes_per_round: int = AgentProcess.episodes_per_round
     """E: each agent's episodes per round."""
-    round_timeout: float = 600.0
+    round_timeout: float = resumable(600.0)
     """Seconds the aggregator waits per round."""
     lam: float = FGRL.lam
     """Eq. 13's soft-update weight lambda (the local model's share)."""
@@ -39,23 +57,23 @@ class LaunchConfig:
     """--algo fgrl: threshold Omega on eta."""
     seed: int = 0
     """Run seed; agent k uses seed + 1000 k."""
-    run_dir: Path | None = None
+    run_dir: Path | None = invocation(None)
     """default: runs/<algo>-<time>."""
-    resume: bool = False
+    resume: bool = invocation(False)
     """Continue the run in --run-dir."""
-    eval_episodes: int = AgentConfig.eval_episodes
+    eval_episodes: int = resumable(AgentConfig.eval_episodes)
     """Greedy episodes per agent after training."""
-    device: str = AgentConfig.device
+    device: str = resumable(AgentConfig.device)
     """torch device of the agents."""
     lcm_url: str | None = None
     """LCM provider URL (default: LCM's, host-local)."""
     prefix: str = DEFAULT_PREFIX
     """Channel prefix of this run (default: fgrl, or for a new run the first of fgrl-2, fgrl-3, ... that no other
     run on this machine's bus holds; recorded, and kept by a resume)."""
-    auth_key: str | None = None
+    auth_key: str | None = invocation(None)
     """Sign and check commands, resets, statuses and models with this key file's HMAC (its bytes as they are;
     docs/multi-host.md); every process of the run gets it (default: $FGRL_AUTH_KEY_FILE)."""
-    no_auth: bool = False
+    no_auth: bool = invocation(False)
     """Run on an --lcm-url that leaves this host (ttl > 0, tcpq) without a key: for an isolated network only;
     refused otherwise."""
     role: Literal["all", "sim", "aggregator", "agent"] = "all"
@@ -63,15 +81,15 @@ class LaunchConfig:
     agent_ids: str | None = None
     """--role agent: which of the K agents run here (e.g. 0,1); --role sim: whose robots this simulator serves
     (default: all)."""
-    max_restarts: int = 3
+    max_restarts: int = invocation(3)
     """Restarts of each process that dies before the run stops."""
-    restart_delay: float = 2.0
+    restart_delay: float = invocation(2.0)
     """Seconds before a dead process is restarted."""
-    log: bool = False
+    log: bool = invocation(False)
     """Record the whole bus to RUN_DIR/bus.lcmlog (fgrl-log record)."""
-    foxglove: int | None = None
+    foxglove: int | None = invocation(None)
     """Serve the live bus to Foxglove on ws://127.0.0.1:PORT, 8765 if no PORT is given (default: off)."""
-    foxglove_wait: bool = False
+    foxglove_wait: bool = invocation(False)
     """With --foxglove: every channel of the run is advertised first, and nothing else starts until a
     viewer has connected and subscribed to what it will watch: every channel, or all it asked for in
     2 s without a new subscription, or none 10 s after it connected (Ctrl-C gives up). The viewer then

@@ -21,7 +21,6 @@ from pathlib import Path
 from fgrl import runconfig
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
-from fgrl.federated import GLOBAL_FILE, global_model_wait_s
 from fgrl.files import atomic_write_text, remove_temporaries
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
@@ -29,11 +28,12 @@ from fgrl.run.config import LaunchConfig
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import EventLog, Supervised, last_error, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
-from fgrl.run.resume import MAY_CHANGE, checkpoints_problem, record_of, recorded_settings
+from fgrl.run.resume import MAY_CHANGE, RECORDED, checkpoints_problem, record_of, recorded_settings, resume_changes
 from fgrl.run.roles import RoleProgress, SimWatch, role_summary
+from fgrl.run.spec import roster, sim_flags
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
-from fgrl.sim.process import sensor_args, start_sim
+from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
 from fgrl.transport.buslock import PrefixTaken, claim
@@ -143,13 +143,11 @@ def _agent_ids(text: str | None, agents: int) -> list[int]:
 
 
 def run_record(args, td3: TD3Config, task: TaskConfig) -> dict:
-    """The run's configuration as config.json records it (fgrl.runconfig reads it)."""
-    return {
-        "algo": args.algo, "agents": args.agents, "envs": [args.envs[k % len(args.envs)] for k in range(args.agents)],
-        "episodes": args.rounds * args.episodes_per_round, "rounds": args.rounds,
-        "episodes_per_round": args.episodes_per_round, "seed": args.seed, "lam": args.lam, "psi": args.psi,
-        "omega": args.omega, "prefix": args.prefix, "lcm_url": args.lcm_url, "role": args.role,
-        "agent_ids": args.agent_ids, "rays_per_beam": task.rays_per_beam,
+    """The run's configuration as config.json records it (fgrl.run.spec reads it): LaunchConfig's recorded
+    fields (fgrl.run.resume.RECORDED), each agent's scenario and episodes, and the learning."""
+    return {name: getattr(args, name) for name in RECORDED} | {
+        "envs": [args.envs[k % len(args.envs)] for k in range(args.agents)],
+        "episodes": args.rounds * args.episodes_per_round, "rays_per_beam": task.rays_per_beam,
         "td3": dataclasses.asdict(td3), "task": {k: getattr(task, k) for k in LEARNER_TASK_FIELDS},
     }  # fmt: skip
 
@@ -183,26 +181,19 @@ def _local_processes(args) -> list[str]:
     return names
 
 
-def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[Supervised]:
-    """The run's processes on this host (--role): simulator, aggregator, agents."""
-    agents, procs = [f"agent{k}" for k in range(args.agents)], []
+def _processes(args, run_dir: Path, record: dict) -> list[Supervised]:
+    """The run's processes on this host (--role): simulator, aggregator, agents. Each child gets the
+    run's record (--config) and its identity; the simulator, flags generated from the record."""
+    agents, procs = roster(record), []
     config = ["--config", str(run_dir / runconfig.FILE)]
     if args.role in ("all", "sim"):
-        sensor = TaskConfig(rays_per_beam=record["rays_per_beam"])  # the agents' LiDAR (LEARNER_TASK_FIELDS)
-        served = [*sensor_args(sensor), *(["--no-auth"] if args.no_auth else [])]
-        if args.role == "sim" and args.agent_ids:
-            served += ["--robots", ",".join(agents[k] for k in args.here)]
+        robots = [agents[k] for k in args.here] if args.role == "sim" and args.agent_ids else None
+        served = sim_flags(record, robots=robots, no_auth=args.no_auth)
         sim_log = open(run_dir / "sim.log", "a")
         procs.append(Supervised("sim", lambda: start_sim(lcm_url=args.lcm_url, prefix=args.prefix, stderr=sim_log,
                                                          extra_args=served), run_dir / "sim.log"))  # fmt: skip
     if args.algo != "td3" and args.role in ("all", "aggregator"):
-        agg = [
-            sys.executable, "-m", "fgrl.federated.aggregator", "--algo", args.algo, "--agents", ",".join(agents),
-            "--rounds", str(args.rounds), "--round-timeout", str(args.round_timeout),
-            *(["--lam", repr(args.lam), "--psi", repr(args.psi), "--omega", repr(args.omega)]
-              if args.algo == "fgrl" else []),
-            "--run-dir", str(run_dir / "aggregator"), "--prefix", args.prefix, "--quiet", *bus_args, *config,
-        ]  # fmt: skip
+        agg = [sys.executable, "-m", "fgrl.federated.aggregator", *config, "--quiet"]
         (run_dir / "aggregator").mkdir(exist_ok=True)
         agg_log = open(run_dir / "aggregator" / "aggregator.log", "a")
         procs.append(
@@ -211,19 +202,7 @@ def _processes(args, run_dir: Path, record: dict, bus_args: list[str]) -> list[S
     for k, name in enumerate(agents):
         if args.role not in ("all", "agent") or k not in args.here:
             continue
-        argv = [
-            sys.executable, "-m", "fgrl.agent.cli", "--robot", name, "--env", record["envs"][k],
-            "--episodes", str(record["episodes"]), "--seed", str(args.seed + 1000 * k),
-            "--run-dir", str(run_dir / name), "--resume", "--quiet", "--prefix", args.prefix,
-            "--device", args.device, "--eval-episodes", str(args.eval_episodes), *bus_args, *config,
-        ]  # fmt: skip
-        if args.algo != "td3":
-            argv += [
-                "--federated", "--episodes-per-round", str(args.episodes_per_round),
-                "--global-model-wait", str(global_model_wait_s(args.round_timeout)),
-                "--global-model", str(run_dir / "aggregator" / GLOBAL_FILE),
-                "--init-seed", str(args.seed),  # one initial model for all, as in federated learning
-            ]  # fmt: skip
+        argv = [sys.executable, "-m", "fgrl.agent.cli", *config, "--agent-id", str(k), "--quiet"]
         (run_dir / name).mkdir(exist_ok=True)
         agent_log = open(run_dir / name / "agent.log", "a")
         procs.append(
@@ -339,10 +318,12 @@ def _settings(args, run_dir: Path) -> tuple[dict | None, dict, str]:
         except RunConfigError as exc:
             problem = str(exc)
         if record is not None:
-            settings, changes, problem = recorded_settings(record, flags, run_dir)
+            settings, problem = recorded_settings(record, flags, run_dir)
     defaults = LaunchConfig()
     for name in LAUNCH_FIELDS:
         setattr(args, name, settings.get(name, flags.get(name, getattr(defaults, name))))
+    if record is not None:
+        changes = resume_changes(record, {n: getattr(args, n) for n in LAUNCH_FIELDS})
     unused = [flag(n) for n in ("lam", "psi", "omega") if n in flags and args.algo != "fgrl"]
     if unused and not problem:  # FedAvg replaces each local model; TD3 alone aggregates nothing
         problem = f"{', '.join(unused)}: FGRL's options (--algo fgrl); --algo {args.algo} would ignore them"
@@ -418,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
         observers = _observers(args, run_dir, bus_args)
-        procs = _processes(args, run_dir, record, bus_args)
+        procs = _processes(args, run_dir, record)
         try:
             for proc in procs:
                 proc.launch()

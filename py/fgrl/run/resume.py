@@ -2,30 +2,27 @@
 
 `fgrl-launch --run-dir D --resume` is the run D records: every setting comes from D's
 configuration (config.json and its history). A flag given beside --resume must agree with the
-record, or be one a resume may change: --rounds (a larger one trains the run on, a smaller one
-ends it sooner; the change is appended to the history), and how the run is supervised and
-watched (MAY_CHANGE).
+record, or be one a resume may change, as LaunchConfig's field metadata says: the resumable
+settings (--rounds: a larger one trains the run on, a smaller one ends it sooner; the round's
+deadline, the evaluation at the end, the device), whose changes are appended to the history that
+every process of the run reads, and how this launch is supervised and watched (invocation).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 from fgrl import runconfig
 from fgrl.cli import flag
 from fgrl.files import FileRefused, load_torch_file
-from fgrl.run.config import LaunchConfig
+from fgrl.run.config import fields_of
 from fgrl.scenarios import ScenarioError, expand
 
-RECORDED = ("algo", "agents", "envs", "rounds", "episodes_per_round", "seed", "lam", "psi", "omega", "prefix",
-            "lcm_url", "role", "agent_ids")  # fmt: skip
-"""The LaunchConfig fields config.json records: what the run is."""
+RECORDED = fields_of("run") + fields_of("resumable")
+"""The LaunchConfig fields config.json records."""
 
-MAY_CHANGE = tuple(f.name for f in dataclasses.fields(LaunchConfig) if f.name not in RECORDED)
-"""What a resume may set anew: where the run is, how long the aggregator waits, the evaluation at the
-end, the device, the key file's path, the supervision (--max-restarts, --restart-delay) and the views
-(--log, --foxglove)."""
+MAY_CHANGE = fields_of("resumable") + fields_of("invocation")
+"""What a resume may set anew."""
 
 
 def _cycled(envs: str, agents: int) -> list[str]:
@@ -36,7 +33,7 @@ def _cycled(envs: str, agents: int) -> list[str]:
     return [names[k % len(names)] for k in range(agents)]
 
 
-def recorded_settings(record: dict, given: dict, run_dir: Path) -> tuple[dict, dict, str]:
+def recorded_settings(record: dict, given: dict, run_dir: Path) -> tuple[dict, str]:
     """(the run's LaunchConfig fields, the changes to record, or what is refused) for a resume
     with the flags `given` of the run whose configuration is `record`."""
     settings, differ = {}, []
@@ -49,17 +46,22 @@ def recorded_settings(record: dict, given: dict, run_dir: Path) -> tuple[dict, d
             continue
         if name == "envs":
             same = _cycled(given[name], given.get("agents", record["agents"])) == record[name]
-        elif name == "rounds":
-            same = True  # how long the run trains is what a resume may change (recorded in the history)
+        elif name in MAY_CHANGE:
+            same = True  # recorded in the history (resume_changes)
         else:
             same = given[name] == kept
         if not same:
             differ.append(f"{flag(name)} {kept!r} (given {given[name]!r})")
         settings[name] = given[name]
     if differ:
-        return settings, {}, f"{run_dir} was trained with {', '.join(differ)}: resume it with its own settings"
-    changes = {"rounds": settings["rounds"]} if settings.get("rounds") != record.get("rounds") else {}
-    return settings, changes, ""
+        return settings, f"{run_dir} was trained with {', '.join(differ)}: resume it with its own settings"
+    return settings, ""
+
+
+def resume_changes(record: dict, settings: dict) -> dict:
+    """The resumable settings a resume gives anew (or that a record from before they were recorded
+    lacks): appended to the run's history, where every process of the run reads them."""
+    return {n: settings[n] for n in fields_of("resumable") if n in settings and record.get(n) != settings[n]}
 
 
 def checkpoints_problem(run_dir: Path, names: list[str]) -> str:
