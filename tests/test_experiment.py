@@ -142,7 +142,7 @@ def test_the_shipped_seed_is_the_one_nearest_the_mean_over_seeds():
 
 
 def test_the_report_checks_the_papers_bar_and_ordering_on_the_seed_means():
-    from fgrl.experiment.report import bar_lines, ordering
+    from fgrl.experiment.results import bar_lines, ordering
 
     def runs(*rates):  # one evaluation per seed
         return [{"success_rate": r} for r in rates]
@@ -260,7 +260,7 @@ def test_a_runs_own_record_is_not_an_uncommitted_change_of_the_code(tmp_path):
 
 
 def test_growth_summary_measures_how_far_the_weighting_is_from_a_plain_average():
-    from fgrl.experiment.report import growth_summary
+    from fgrl.experiment.comparisons import growth_summary
 
     def row(m, agent, g, eta, kept, arrived="1"):
         return {"round": str(m), "agent": agent, "arrived": arrived, "g": g, "eta": eta, "kept": kept}
@@ -282,7 +282,7 @@ def test_growth_summary_measures_how_far_the_weighting_is_from_a_plain_average()
 
 
 def test_paired_comparison_counts_the_episodes_one_model_won_and_tests_the_split(tmp_path):
-    from fgrl.experiment.report import paired_counts, paired_lines, sign_test_p
+    from fgrl.experiment.comparisons import paired_counts, paired_lines, sign_test_p
 
     # episode by episode: both, first only (s/t), second only (c/s), both, neither (t/t), first only (s/c)
     assert paired_counts("sscsts", "stsstc") == (2, 1)
@@ -306,7 +306,7 @@ def test_paired_comparison_counts_the_episodes_one_model_won_and_tests_the_split
 
 
 def test_success_by_detour_pools_the_seeds_by_each_episodes_class(tmp_path):
-    from fgrl.experiment.report import detour_lines
+    from fgrl.experiment.comparisons import detour_lines
     from fgrl.scenarios.detour import METHOD
 
     # Two seeds' evaluations and their layouts' detour ratios (kept, so nothing is computed).

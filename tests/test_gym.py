@@ -18,7 +18,7 @@ from gymnasium.utils.env_checker import check_env
 
 import fgrl
 from fgrl.sim.hosted import HostedSimulator
-from fgrl.task.config import TaskConfig
+from fgrl.task.config import TaskConfig, simulator_flags
 from fgrl.transport.netns import private_network
 
 
@@ -218,7 +218,7 @@ def test_without_a_namespace_the_bus_stays_on_the_host(monkeypatch):
 
     monkeypatch.setattr(hosted_module, "PrivateNetwork", refused)
     with private_network():
-        first, second = HostedSimulator(TaskConfig(rays_per_beam=8)), HostedSimulator(TaskConfig(rays_per_beam=1))
+        first, second = (HostedSimulator(simulator_flags(TaskConfig(rays_per_beam=r))) for r in (8, 1))
         try:
             assert first.network is None and first.url.endswith("?ttl=0")
             assert (first.prefix, second.prefix) == ("fgrl-gym", "fgrl-gym-2")  # claimed, never shared

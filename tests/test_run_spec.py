@@ -10,11 +10,12 @@ import sys
 import pytest
 
 from fgrl import runconfig
+from fgrl.agent.config import agent_of_run
 from fgrl.federated import GLOBAL_FILE, global_model_wait_s
-from fgrl.federated.strategy import FGRL, FedAvg
+from fgrl.federated.strategy import FGRL, FedAvg, strategy_of_run
 from fgrl.run.config import LaunchConfig, fields_of
 from fgrl.run.resume import RECORDED, resume_changes
-from fgrl.run.spec import agent_of, sim_flags, strategy_of
+from fgrl.run.spec import sim_flags
 
 
 def _record(**over) -> dict:
@@ -26,7 +27,7 @@ def _record(**over) -> dict:
 
 
 def test_an_agent_of_the_run_is_made_from_the_record_alone(tmp_path):
-    process, config = agent_of(_record(), 1, tmp_path)
+    process, config = agent_of_run(_record(), 1, tmp_path)
     assert (process.robot, process.env, process.run_dir, process.resume) == (
         "agent1",
         "env2",
@@ -38,16 +39,16 @@ def test_an_agent_of_the_run_is_made_from_the_record_alone(tmp_path):
     assert process.global_model == tmp_path / "aggregator" / GLOBAL_FILE
     assert (config.episodes, config.seed, config.init_seed, config.eval_episodes) == (8, 1005, 5, 3)
     assert config.td3.batch_size == 32 and config.task.max_steps == 90
-    alone, config = agent_of(_record(algo="td3"), 0, tmp_path)
+    alone, config = agent_of_run(_record(algo="td3"), 0, tmp_path)
     assert not alone.federated and alone.global_model is None and config.init_seed is None
     with pytest.raises(runconfig.RunConfigError, match="agents 0..1"):
-        agent_of(_record(), 2, tmp_path)
+        agent_of_run(_record(), 2, tmp_path)
 
 
 def test_the_strategy_and_the_simulators_flags_come_from_the_record():
-    fgrl = strategy_of(_record())
+    fgrl = strategy_of_run(_record())
     assert isinstance(fgrl, FGRL) and (fgrl.lam, fgrl.psi, fgrl.omega) == (0.5, FGRL.psi, FGRL.omega)
-    assert isinstance(strategy_of(_record(algo="fedavg")), FedAvg)
+    assert isinstance(strategy_of_run(_record(algo="fedavg")), FedAvg)
     flags = sim_flags(_record(task={"rays_per_beam": 4}), robots=["agent1"])
     assert flags[flags.index("--rays-per-beam") + 1] == "4" and flags[-2:] == ["--robots", "agent1"]
     assert flags[flags.index("--range-max") + 1] == "3.5"  # the sensor's one description: TaskConfig

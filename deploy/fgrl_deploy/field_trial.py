@@ -33,8 +33,9 @@ from fgrl.paths import shipped_model
 from fgrl.process import Child
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient
-from fgrl.sim.process import sensor_args, start_sim
+from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
+from fgrl.task.config import simulator_flags
 from fgrl.transport import channels
 from fgrl_deploy.bridge import beam_model
 
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             lcm_url=args.lcm_url,
             prefix=args.prefix,
             stderr=subprocess.DEVNULL,
-            extra_args=list(sensor_args(task)),
+            extra_args=list(simulator_flags(task)),
         )
     else:
         print(

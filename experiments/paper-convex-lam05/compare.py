@@ -7,7 +7,7 @@ episode by episode: both records evaluate each seed on the same layouts (layout 
 import json
 from pathlib import Path
 
-from fgrl.experiment.report import paired_counts, sign_test_p
+from fgrl.experiment.comparisons import paired_counts, sign_test_p
 
 HERE = Path(__file__).parent
 BASE = HERE.parent / "paper-convex"

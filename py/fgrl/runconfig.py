@@ -16,6 +16,21 @@ from fgrl.task.config import TaskConfig
 FILE = "config.json"
 
 
+def agent_name(k: int) -> str:
+    """The name of a run's agent k (its robot's, its directory's)."""
+    return f"agent{k}"
+
+
+def roster(record: dict) -> list[str]:
+    """The names of the run's agents."""
+    return [agent_name(k) for k in range(int(record["agents"]))]
+
+
+def run_dir_of(config: Path) -> Path:
+    """The run directory of a run's config.json."""
+    return Path(config).resolve().parent
+
+
 class RunConfigError(ValueError):
     """A config.json that is not a run's configuration."""
 

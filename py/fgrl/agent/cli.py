@@ -18,15 +18,14 @@ from pathlib import Path
 
 import torch
 
-from fgrl.agent.config import LEARNER_TASK_FIELDS, AgentConfig, AgentProcess
+from fgrl.agent.config import LEARNER_TASK_FIELDS, AgentConfig, AgentProcess, agent_of_run
 from fgrl.agent.learner import Learner, ResumeMismatch
 from fgrl.agent.training import KeyRefused, NoGlobalModel, train
 from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated.client import FederatedClient
 from fgrl.files import CheckpointError, FileRefused, load_torch_file
 from fgrl.rl.config import TD3Config
-from fgrl.run.spec import agent_of, run_dir_of
-from fgrl.runconfig import read_learning, read_run
+from fgrl.runconfig import read_learning, read_run, run_dir_of
 from fgrl.sim.client import SimulatorConflict, SimulatorSilent
 from fgrl.task.config import TaskConfig
 from fgrl.task.env import NavEnv
@@ -58,7 +57,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, Fields]:
         type=int,
         default=None,
         metavar="K",
-        help="with --config: be agent K of that run, every setting from its record (only --quiet beside it)",
+        help="with --config: be agent K of that run, every setting from its record, only --quiet beside it "
+        "(default: none, the flags)",
     )
     learning = "learning (default: --config's, else these)"
     td3 = add_fields(p.add_argument_group(learning), TD3Config, given_only=True)
@@ -113,7 +113,7 @@ def _of_the_run(args, fields: Fields) -> tuple[AgentProcess, AgentConfig, dict[s
         raise ValueError(f"{', '.join(beside)}: agent {args.agent_id}'s settings are the run's record (--config)")
     run_dir = run_dir_of(args.config)
     quiet = bool(given(args, ("quiet",)).get("quiet", False))
-    process, config = agent_of(read_run(run_dir), args.agent_id, run_dir, quiet=quiet)
+    process, config = agent_of_run(read_run(run_dir), args.agent_id, run_dir, quiet=quiet)
     if config.device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError("the run's device is cuda, but torch sees no CUDA device")
     return process, config, {"agent": {}, "td3": {}, "task": {}}

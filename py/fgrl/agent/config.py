@@ -6,7 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fgrl import runconfig
 from fgrl.cli import check_bounds
+from fgrl.federated import GLOBAL_FILE, ROUND_TIMEOUT_S, global_model_wait_s
 from fgrl.rl.config import TD3Config
 from fgrl.task.config import TaskConfig
 from fgrl.transport.channels import DEFAULT_PREFIX
@@ -84,3 +86,27 @@ class AgentProcess:
         check_bounds(
             self, {"episodes_per_round": (1, None), "global_model_wait": (0.0, None), "simulator_wait": (0.0, None)}
         )
+
+
+def agent_of_run(record: dict, k: int, run_dir: Path, *, quiet: bool = False) -> tuple[AgentProcess, AgentConfig]:
+    """Agent k of the run a record describes (fgrl.runconfig.read_run: config.json and its history),
+    every setting from the record: `fgrl-agent --config RUN/config.json --agent-id K`, what fgrl-launch
+    starts. A record from before a setting was recorded ran with its default."""
+    if not 0 <= k < int(record["agents"]):
+        raise runconfig.RunConfigError(f"--agent-id {k}: the run has agents 0..{int(record['agents']) - 1}")
+    td3, task = runconfig.learning(record)
+    federated, seed, name = record["algo"] != "td3", int(record["seed"]), runconfig.agent_name(k)
+    process = AgentProcess(
+        robot=name, env=record["envs"][k], run_dir=run_dir / name, resume=True, quiet=quiet,
+        lcm_url=record.get("lcm_url"), prefix=record.get("prefix", DEFAULT_PREFIX), federated=federated,
+        episodes_per_round=int(record["episodes_per_round"]),
+        global_model_wait=global_model_wait_s(float(record.get("round_timeout", ROUND_TIMEOUT_S))),
+        global_model=run_dir / "aggregator" / GLOBAL_FILE if federated else None,
+    )  # fmt: skip
+    config = AgentConfig(
+        episodes=int(record["episodes"]), seed=seed + 1000 * k,
+        init_seed=seed if federated else None,  # one initial model for all, as in federated learning
+        device=record.get("device", AgentConfig.device),
+        eval_episodes=int(record.get("eval_episodes", AgentConfig.eval_episodes)), task=task, td3=td3,
+    )  # fmt: skip
+    return process, config

@@ -33,7 +33,8 @@ from fgrl.logs.render import Episode, render_png
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
-from fgrl.sim.process import sensor_args, start_sim
+from fgrl.sim.process import start_sim
+from fgrl.task.config import simulator_flags
 from fgrl.task.observation import SensorMismatch
 from fgrl.transport.buslock import PrefixTaken, claim
 from fgrl.transport.netns import private_network_or_default
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     # One simulator per LiDAR among the policies: each sees the scans it was trained on.
     by_sensor: dict[tuple[str, ...], list[str]] = {}
     for name, policy in policies.items():
-        by_sensor.setdefault(sensor_args(policy.task), []).append(name)
+        by_sensor.setdefault(simulator_flags(policy.task), []).append(name)
     with private_network_or_default() as url:
         try:  # another fgrl-eval on this bus must not hear this one's robots
             prefix, _lock = claim(EVAL_PREFIX, url, may_choose=True, holder=f"fgrl-eval (pid {os.getpid()})")

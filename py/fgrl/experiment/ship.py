@@ -22,7 +22,7 @@ import shutil
 from pathlib import Path
 
 from fgrl.experiment.record import evaluated_model, experiment_settings, launch_argv, plan
-from fgrl.experiment.report import experiment_set, ordered
+from fgrl.experiment.results import experiment_set, ordered
 from fgrl.files import atomic_write_text
 from fgrl.rl.policy import load_policy
 from fgrl.task.config import EVAL_LAYOUT_SEED

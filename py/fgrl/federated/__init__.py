@@ -4,6 +4,9 @@
 # missed it over LCM, or restarted, catches up from this file.
 GLOBAL_FILE = "global.safetensors"
 
+ROUND_TIMEOUT_S = 600.0
+"""The round's deadline by default: seconds the aggregator waits for a round's local models."""
+
 
 def confirmation_wait_s(round_timeout_s: float) -> float:
     """How long the aggregator waits for the agents to confirm a round's global model."""

@@ -21,16 +21,15 @@ from pathlib import Path
 import torch
 
 from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
-from fgrl.federated import GLOBAL_FILE, confirmation_wait_s
+from fgrl.federated import GLOBAL_FILE, ROUND_TIMEOUT_S, confirmation_wait_s
 from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange, pack_model, unpack_model
-from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem
+from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem, strategy_of_run
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
 from fgrl.logs.tensorboard import Scalars
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
-from fgrl.run.spec import roster, run_dir_of, strategy_of
-from fgrl.runconfig import RunConfigError, learning, read_learning, read_run
+from fgrl.runconfig import RunConfigError, learning, read_learning, read_run, roster, run_dir_of
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import REFUSALS
@@ -321,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         "aggregator of that run, every setting from its record (only --quiet beside it)",
     )
     p.add_argument("--rounds", type=int, default=40, help="M")
-    p.add_argument("--round-timeout", type=float, default=600.0, help="seconds to wait for a round's models")
+    p.add_argument("--round-timeout", type=float, default=ROUND_TIMEOUT_S, help="seconds to wait for a round's models")
     add_fields(p.add_argument_group("aggregation (--algo fgrl only)"), FGRL, only=STRATEGY_FIELDS, given_only=True)
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
     p.add_argument(
@@ -393,8 +392,8 @@ def _of_the_run(args, argv: list[str]) -> int:
         record = read_run(run_dir)
         _, task = learning(record, source=args.config)
         agg = Aggregator(
-            strategy_of(record), roster(record), rounds=int(record["rounds"]),
-            round_timeout_s=float(record.get("round_timeout", 600.0)), run_dir=run_dir / "aggregator",
+            strategy_of_run(record), roster(record), rounds=int(record["rounds"]),
+            round_timeout_s=float(record.get("round_timeout", ROUND_TIMEOUT_S)), run_dir=run_dir / "aggregator",
             lcm_url=record.get("lcm_url"), prefix=record.get("prefix", channels.DEFAULT_PREFIX), task=task,
         )  # fmt: skip
     except (RunConfigError, KeyError, ValueError, ResumeRefused, FileRefused) as exc:

@@ -131,6 +131,17 @@ class FedAvg:
         return RoundOutcome(round, model, verdicts, "replace" if self.replace else "soft", self.lam)
 
 
+def strategy_of_run(record: dict) -> Strategy:
+    """The aggregation strategy of the run a record describes (fgrl.runconfig), its options from the
+    record (a record from before an option was recorded ran with the paper's default)."""
+    if record["algo"] == "fgrl":
+        return FGRL(lam=float(record.get("lam", FGRL.lam)), psi=float(record.get("psi", FGRL.psi)),
+                    omega=float(record.get("omega", FGRL.omega)))  # fmt: skip
+    if record["algo"] == "fedavg":
+        return FedAvg()
+    raise ValueError(f"--algo {record['algo']} has no aggregator")
+
+
 def make_strategy(name: str, **options) -> Strategy:
     table = {"fgrl": FGRL, "fedavg": FedAvg}
     if name not in table:

@@ -9,6 +9,7 @@ from typing import Literal
 
 from fgrl.agent.config import AgentConfig, AgentProcess
 from fgrl.cli import ConfigError, check_bounds
+from fgrl.federated import ROUND_TIMEOUT_S
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.scenarios import DEFAULT_SET
 from fgrl.transport.channels import DEFAULT_PREFIX
@@ -47,7 +48,7 @@ class LaunchConfig:
     """M: aggregation rounds (each agent trains M x E episodes)."""
     episodes_per_round: int = AgentProcess.episodes_per_round
     """E: each agent's episodes per round."""
-    round_timeout: float = resumable(600.0)
+    round_timeout: float = resumable(ROUND_TIMEOUT_S)
     """Seconds the aggregator waits per round."""
     lam: float = FGRL.lam
     """Eq. 13's soft-update weight lambda (the local model's share)."""

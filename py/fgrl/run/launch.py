@@ -30,7 +30,7 @@ from fgrl.run.processes import EventLog, Supervised, last_error, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
 from fgrl.run.resume import MAY_CHANGE, RECORDED, checkpoints_problem, record_of, recorded_settings, resume_changes
 from fgrl.run.roles import RoleProgress, SimWatch, role_summary
-from fgrl.run.spec import roster, sim_flags
+from fgrl.run.spec import sim_flags
 from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
 from fgrl.sim.process import start_sim
@@ -184,7 +184,7 @@ def _local_processes(args) -> list[str]:
 def _processes(args, run_dir: Path, record: dict) -> list[Supervised]:
     """The run's processes on this host (--role): simulator, aggregator, agents. Each child gets the
     run's record (--config) and its identity; the simulator, flags generated from the record."""
-    agents, procs = roster(record), []
+    agents, procs = runconfig.roster(record), []
     config = ["--config", str(run_dir / runconfig.FILE)]
     if args.role in ("all", "sim"):
         robots = [agents[k] for k in args.here] if args.role == "sim" and args.agent_ids else None

@@ -1,7 +1,7 @@
 """A simulator this process starts for its own environments, on a bus that stays on this host.
 
 `gymnasium.make("fgrl/Navigation-v0")` needs a running fgrl-sim and a bus nobody else hears.
-The first environment of a process starts one (per LiDAR: fgrl.sim.process.sensor_args) and
+The first environment of a process starts one (per LiDAR: its fgrl-sim flags) and
 every later one shares it; the last to close stops it. The bus is a private network namespace
 where the process may make one (root): the simulator is started inside it and each
 environment's sockets are opened inside it, so nothing reaches a real interface. Elsewhere it
@@ -21,8 +21,7 @@ from collections.abc import Iterator
 from typing import ClassVar
 
 from fgrl.process import Child
-from fgrl.sim.process import sensor_args, start_sim
-from fgrl.task.config import TaskConfig
+from fgrl.sim.process import start_sim
 from fgrl.transport.buslock import claim
 from fgrl.transport.netns import PRIVATE_LCM_URL, NamespaceUnavailable, PrivateNetwork
 
@@ -37,13 +36,14 @@ class HostedSimulator:
     _guard: ClassVar[threading.Lock] = threading.Lock()
     _names: ClassVar[Iterator[int]] = itertools.count()
 
-    def __init__(self, task: TaskConfig) -> None:
+    def __init__(self, sensor: tuple[str, ...]) -> None:
+        """sensor: fgrl-sim's LiDAR flags (fgrl.task.config.simulator_flags)."""
         try:
             self.network: PrivateNetwork | None = PrivateNetwork()
         except NamespaceUnavailable:
             self.network = None
         self.url = self.network.url if self.network else PRIVATE_LCM_URL
-        self.sensor = sensor_args(task)
+        self.sensor = tuple(sensor)
         self.users = 0
         with self.inside():
             holder = f"a Gymnasium environment's simulator (pid {os.getpid()})"
@@ -56,12 +56,13 @@ class HostedSimulator:
                 raise
 
     @classmethod
-    def acquire(cls, task: TaskConfig) -> HostedSimulator:
-        """The running simulator of task's LiDAR (started on first use), held once more."""
+    def acquire(cls, sensor: tuple[str, ...]) -> HostedSimulator:
+        """The running simulator of this LiDAR (its fgrl-sim flags; started on first use), held once more."""
+        sensor = tuple(sensor)
         with cls._guard:
-            sim = cls._running.get(sensor_args(task))
+            sim = cls._running.get(sensor)
             if sim is None or not sim.child.alive():
-                sim = cls._running[sensor_args(task)] = cls(task)
+                sim = cls._running[sensor] = cls(sensor)
             sim.users += 1
             return sim
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -11,16 +10,7 @@ from typing import IO
 from fgrl import paths
 from fgrl.process import Child
 from fgrl.sim.client import SimClient
-from fgrl.task.config import FIELD_OF_VIEW, TaskConfig
 from fgrl.transport import channels, msgs
-
-
-def sensor_args(task: TaskConfig) -> tuple[str, ...]:
-    """fgrl-sim's LiDAR flags for the sensor a policy of `task` was trained with."""
-    return (
-        "--beams", str(task.beams), "--fov", f"{math.degrees(FIELD_OF_VIEW):g}",
-        "--range-max", f"{task.range_max:g}", "--rays-per-beam", str(task.rays_per_beam),
-    )  # fmt: skip
 
 
 def start_sim(

@@ -146,3 +146,12 @@ def wrap_angle(a: float) -> float:
     """a in (-pi, pi]."""
     a = math.remainder(a, 2 * math.pi)
     return a + 2 * math.pi if a <= -math.pi else a
+
+
+def simulator_flags(task: TaskConfig) -> tuple[str, ...]:
+    """fgrl-sim's LiDAR flags for the sensor a policy of `task` was trained with (its beams, field of
+    view, range and rays per beam): every simulator this project starts for a policy gets these."""
+    return (
+        "--beams", str(task.beams), "--fov", f"{math.degrees(FIELD_OF_VIEW):g}",
+        "--range-max", f"{task.range_max:g}", "--rays-per-beam", str(task.rays_per_beam),
+    )  # fmt: skip

@@ -31,7 +31,7 @@ import numpy as np
 from fgrl.scenarios import LayoutGenerator, Scenario, resolve
 from fgrl.sim.client import SimClient
 from fgrl.sim.hosted import HostedSimulator
-from fgrl.task.config import REWARD_SCALE, RewardConfig, TaskConfig
+from fgrl.task.config import REWARD_SCALE, RewardConfig, TaskConfig, simulator_flags
 from fgrl.task.episode import Episode
 from fgrl.task.observation import action_to_velocity
 from fgrl.transport import channels
@@ -96,7 +96,7 @@ class NavEnv(gym.Env):
             return None
         if lcm_url is not None or prefix is not None:
             raise ValueError("start_simulator makes the environment's own bus: give no lcm_url or prefix")
-        return HostedSimulator.acquire(self.task)
+        return HostedSimulator.acquire(simulator_flags(self.task))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
