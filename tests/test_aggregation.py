@@ -84,15 +84,15 @@ def test_weighted_average_and_soft_update_by_hand():
 
 def test_fgrl_first_round_is_a_plain_average():
     s = FGRL()
-    out = s.aggregate(1, [result("a", 1, 0.1, 900, 0.0), result("b", 1, 0.9, 400, 4.0)])
+    out = s.aggregate_round(1, [result("a", 1, 0.1, 900, 0.0), result("b", 1, 0.9, 400, 4.0)])
     assert [d.eta for d in out.verdicts] == [1.0, 1.0] and out.apply == "soft" and out.lam == 0.9
     assert torch.allclose(out.global_model["actor.w"], torch.full((2, 2), 2.0))
 
 
 def test_fgrl_weights_by_growth_and_leaves_out_the_degraded():
     s = FGRL()
-    s.aggregate(1, [result("a", 1, 0.4, 500, 0.0), result("b", 1, 0.5, 450, 0.0), result("c", 1, 0.3, 480, 0.0)])
-    out = s.aggregate(
+    s.aggregate_round(1, [result("a", 1, 0.4, 500, 0.0), result("b", 1, 0.5, 450, 0.0), result("c", 1, 0.3, 480, 0.0)])
+    out = s.aggregate_round(
         2, [result("a", 2, 0.6, 450, 1.0), result("b", 2, 0.3, 600, 5.0), result("c", 2, 0.0, 1000, 100.0)]
     )
     d = {x.agent: x for x in out.verdicts}
@@ -105,9 +105,9 @@ def test_fgrl_weights_by_growth_and_leaves_out_the_degraded():
 
 def test_fgrl_no_agent_above_the_threshold_keeps_everything():
     s = FGRL()
-    first = s.aggregate(1, [result("a", 1, 1.0, 400, 1.0), result("b", 1, 1.0, 400, 3.0)])
+    first = s.aggregate_round(1, [result("a", 1, 1.0, 400, 1.0), result("b", 1, 1.0, 400, 3.0)])
     # zeta 1.0 -> 0.1: g = 0.5 (-0.9 / 0.1) = -4.5 (phi unchanged), eta = 0.010987 <= 0.1
-    out = s.aggregate(2, [result("a", 2, 0.1, 400, 50.0), result("b", 2, 0.1, 400, 70.0)])
+    out = s.aggregate_round(2, [result("a", 2, 0.1, 400, 50.0), result("b", 2, 0.1, 400, 70.0)])
     assert all(not x.kept and x.eta == pytest.approx(0.010987, abs=1e-6) for x in out.verdicts)
     assert out.apply == "keep"
     assert out.global_model is first.global_model  # the global model stays as it was
@@ -115,16 +115,16 @@ def test_fgrl_no_agent_above_the_threshold_keeps_everything():
 
 def test_fgrl_an_agent_missing_a_round_keeps_its_history():
     s = FGRL()
-    s.aggregate(1, [result("a", 1, 0.4, 500, 0.0), result("b", 1, 0.5, 450, 0.0)])
-    s.aggregate(2, [result("a", 2, 0.5, 450, 0.0)])  # b missed round 2
-    out = s.aggregate(3, [result("b", 3, 0.3, 600, 1.0)])  # compared with its round 1
+    s.aggregate_round(1, [result("a", 1, 0.4, 500, 0.0), result("b", 1, 0.5, 450, 0.0)])
+    s.aggregate_round(2, [result("a", 2, 0.5, 450, 0.0)])  # b missed round 2
+    out = s.aggregate_round(3, [result("b", 3, 0.3, 600, 1.0)])  # compared with its round 1
     assert out.verdicts[0].eta == pytest.approx(0.377541, abs=1e-6)
 
 
 def test_fedavg_replaces_and_unknown_strategies_are_refused():
-    out = FedAvg().aggregate(4, [result("a", 4, 0.0, 1000, 1.0), result("b", 4, 1.0, 300, 3.0)])
+    out = FedAvg().aggregate_round(4, [result("a", 4, 0.0, 1000, 1.0), result("b", 4, 1.0, 300, 3.0)])
     assert out.apply == "replace" and torch.allclose(out.global_model["actor.w"], torch.full((2, 2), 2.0))
-    assert FedAvg(replace=False).aggregate(1, [result("a", 1, 0.5, 400, 1.0)]).apply == "soft"
+    assert FedAvg(replace=False).aggregate_round(1, [result("a", 1, 0.5, 400, 1.0)]).apply == "soft"
     assert make_strategy("fgrl", psi=0.3).psi == 0.3
     with pytest.raises(ValueError, match="unknown strategy"):
         make_strategy("median")
@@ -166,7 +166,7 @@ def test_one_byzantine_agent_wrecks_the_plain_rule_and_not_the_robust_one():
     for robust in (False, True):
         s = FGRL(robust=robust)
         s.history = {f"a{k}": (0.4, 320.0) for k in range(3)} | {"byzantine": (0.4, 320.0)}
-        outcomes[robust] = s.aggregate(2, results)
+        outcomes[robust] = s.aggregate_round(2, results)
     assert distance(outcomes[False].global_model) > 100  # the garbage dominates eq. 12
     honest_mean = {k: sum(m[k] for m in honest) / 3 for k in base}
     # trimmed out, coordinate by coordinate: as close to the truth as the honest agents' own mean

@@ -65,6 +65,8 @@ class Learner:
         self.episode = 0  # episodes completed
         self.total_steps = 0
         self.rounds_done = 0  # federated rounds whose exchange finished
+        self.round_started: int | None = None  # the episode count at that exchange (None: not yet known)
+        self.round_episodes: int | None = None  # the episodes of the round in flight, as configured
         self.global_round = 0  # the round of the last global model mixed in
         self.time = TimeSpent()  # where this process's training time goes (summary.json)
         self._measured: list[dict[str, float]] = []  # the losses the updates of this episode reported
@@ -89,6 +91,8 @@ class Learner:
                 "episode": self.episode,
                 "total_steps": self.total_steps,
                 "rounds_done": self.rounds_done,
+                "round_started": self.round_started,
+                "round_episodes": self.round_episodes,
                 "global_round": self.global_round,
                 "config": dataclasses.asdict(self.config),
             },
@@ -127,6 +131,7 @@ class Learner:
         self._last_noise = np.asarray(state.get("noise", [0.0, 0.0]), dtype=np.float64)
         self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
         self.rounds_done = int(state.get("rounds_done", 0))
+        self.round_started, self.round_episodes = state.get("round_started"), state.get("round_episodes")
         self.global_round = int(state.get("global_round", self.rounds_done))
         return True
 

@@ -11,7 +11,9 @@ from pathlib import Path
 
 from fgrl.agent.learner import EPISODE_FIELDS, Learner
 from fgrl.federated.arithmetic import average_success_steps
-from fgrl.federated.client import global_update, read_metadata
+from fgrl.federated.client import global_update
+from fgrl.federated.exchange import read_metadata
+from fgrl.federated.records import RoundMetrics
 from fgrl.files import atomic_write_text
 from fgrl.logs.tensorboard import Scalars
 from fgrl.task.config import EVAL_LAYOUT_SEED
@@ -51,9 +53,10 @@ class EpisodeLog:
             f.flush()
 
 
-def catch_up(learner: Learner, global_file: Path | None) -> bool:
+def catch_up(learner: Learner, global_file: Path | None, *, episodes: int) -> bool:
     """Mixes in the aggregator's latest global model from its file when it is newer than the
-    last one this agent applied (after a restart, or a round it missed); True if it did."""
+    last one this agent applied (after a restart, or a round it missed), and takes the round
+    configuration that came with it; True if it did. episodes: the run's E (for an older file)."""
 
     if global_file is None or not global_file.exists():
         return False
@@ -61,11 +64,12 @@ def catch_up(learner: Learner, global_file: Path | None) -> bool:
         payload = global_file.read_bytes()
         if int(read_metadata(payload).get("round", "0")) <= learner.global_round:
             return False
-        update = global_update(payload)
+        update = global_update(payload, episodes=episodes)
     except Exception as exc:  # a damaged file: the LCM exchange goes on without it
         print(f"fgrl-agent: ignoring {global_file}: {exc}", file=sys.stderr)
         return False
     learner.apply_global(update)
+    learner.round_episodes = update.next.episodes
     print(f"fgrl-agent: caught up with the global model of round {update.round} ({update.apply})", file=sys.stderr)
     return True
 
@@ -79,19 +83,34 @@ def round_scalars(records: list[dict], step_limit: int) -> tuple[float, float]:
     )
 
 
+def round_metrics(records: list[dict]) -> RoundMetrics:
+    """What else the round's episodes (episodes.csv rows, as logged or as read back) measured."""
+
+    def mean(name: str) -> float | None:
+        values = [float(r[name]) for r in records if r.get(name, "") != ""]
+        return round(sum(values) / len(values), 6) if values else None
+
+    return RoundMetrics(
+        episodes=len(records), successes=sum(r["outcome"] == "success" for r in records),
+        mean_return=mean("return") or 0.0, critic_loss=mean("critic_loss"), actor_loss=mean("actor_loss"), q=mean("q"),
+    )  # fmt: skip
+
+
 class RoundExchange:
     """The federated side of a training: the episodes of the round in flight, and the exchange
-    once a round's E episodes are done (or after a restart that interrupted one)."""
+    once they are as many as the round's configuration says (or after a restart that interrupted
+    one). The agent decides nothing about rounds: round 1 trains the run's E episodes
+    (`per_round`), every later one what came with the global model before it."""
 
     def __init__(self, learner: Learner, federated, log, *, per_round: int, global_file, quiet: bool) -> None:
         self.learner, self.federated, self.per_round = learner, federated, per_round
         self.global_file, self.quiet = global_file, quiet
+        if learner.round_started is None:  # a checkpoint from before rounds were configured: E each
+            learner.round_started, learner.round_episodes = learner.rounds_done * per_round, per_round
         # The episodes since the last completed exchange: the round in flight, or one whose
         # exchange a restart interrupted.
-        self.records = (
-            [r for r in log.rows_from(learner.rounds_done * per_round) if r["outcome"] != ABORTED] if log else []
-        )
-        if catch_up(learner, global_file):
+        self.records = [r for r in log.rows_from(learner.round_started) if r["outcome"] != ABORTED] if log else []
+        if catch_up(learner, global_file, episodes=per_round):
             learner.save()
 
     def say(self, text: str) -> None:
@@ -100,19 +119,22 @@ class RoundExchange:
 
     def if_due(self) -> None:
         learner = self.learner
-        due = learner.episode // self.per_round
-        if due <= learner.rounds_done:
+        if learner.episode - learner.round_started < learner.round_episodes:
             return
-        zeta, phi = round_scalars(self.records[-self.per_round :], learner.env.task.max_steps)
-        update = self.federated.exchange_round(due, zeta, phi, learner.td3.model_tensors())
+        m, records = learner.rounds_done + 1, self.records[-learner.round_episodes :]
+        zeta, phi = round_scalars(records, learner.env.task.max_steps)
+        update = self.federated.exchange_round(
+            m, zeta, phi, learner.td3.model_tensors(), metrics=round_metrics(records), episodes=self.per_round
+        )
         if update is None:
-            if not catch_up(learner, self.global_file):
-                self.say(f"round {due}: no global model before the deadline; keeping the local model")
+            if not catch_up(learner, self.global_file, episodes=self.per_round):
+                self.say(f"round {m}: no global model before the deadline; keeping the local model")
         else:
             learner.apply_global(update)
+            learner.round_episodes = update.next.episodes  # the next round's, as the strategy configured it
             how = f"soft, lambda {update.lam:g}" if update.apply == "soft" else update.apply
-            self.say(f"round {due}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})")
-        learner.rounds_done = due
+            self.say(f"round {m}: zeta {zeta:.2f} phi {phi:.0f}; global model applied ({how})")
+        learner.rounds_done, learner.round_started = m, learner.episode
         learner.save()
         self.records.clear()
 

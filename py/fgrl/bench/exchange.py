@@ -29,7 +29,7 @@ def _agent(name: str, url, rounds: int, drop: float, go, done) -> None:
     model = TD3(28, 2, TD3Config(), seed=int(name[-1])).model_tensors()
     for m in range(1, rounds + 1):
         go.wait()
-        update = client.exchange_round(m, 0.5, 400.0, model)
+        update = client.exchange_round(m, 0.5, 400.0, model, episodes=10)
         done.put((name, m, time.perf_counter(), update is not None))
     end = time.monotonic() + 2.0  # keep answering re-requests for a moment
     while time.monotonic() < end:

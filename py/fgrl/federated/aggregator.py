@@ -23,7 +23,8 @@ import torch
 from fgrl.cli import DefaultsHelpFormatter, add_fields, flag, from_args, given
 from fgrl.federated import GLOBAL_FILE, ROUND_TIMEOUT_S, confirmation_wait_s
 from fgrl.federated import arithmetic as A
-from fgrl.federated.exchange import Exchange, pack_model, unpack_model
+from fgrl.federated.exchange import Exchange, pack_model, read_metadata, unpack_model
+from fgrl.federated.records import RoundConfig, RoundMetrics, from_metadata, to_metadata
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem, strategy_of_run
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
 from fgrl.logs.tensorboard import Scalars
@@ -34,19 +35,17 @@ from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import REFUSALS
 
-ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", "wall_s"]
+METRIC_FIELDS = ["episodes", "successes", "mean_return", "critic_loss", "actor_loss", "q"]
+"""Each agent's RoundMetrics (fgrl.federated.records), blank where it sent none."""
+ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", *METRIC_FIELDS, "wall_s"]
 
 
-def global_payload(outcome: RoundOutcome) -> bytes:
-    """The global model with what agents must do with it, as safetensors metadata."""
+def global_payload(outcome: RoundOutcome, next_round: RoundConfig) -> bytes:
+    """Round outcome.round's global model and the next round's configuration (how to apply the
+    model, the episodes to train, the deadline), as a typed record in the safetensors header."""
     tensors = outcome.global_model or {"none": torch.zeros(1)}
-    meta = {
-        "apply": outcome.apply,
-        "lambda": repr(outcome.lam),
-        "round": str(outcome.round),
-        "has_model": "1" if outcome.global_model else "0",
-    }
-    return pack_model(tensors, meta)
+    meta = {"round": str(outcome.round), "has_model": "1" if outcome.global_model else "0"}
+    return pack_model(tensors, meta | to_metadata(next_round))
 
 
 class ResumeRefused(ValueError):
@@ -55,9 +54,9 @@ class ResumeRefused(ValueError):
 
 def strategy_settings(strategy, agents: list[str]) -> dict:
     """What a checkpoint records of an aggregation, which a restart must not change: the
-    algorithm, its options and the roster (the number of rounds may grow)."""
+    algorithm, its options and the roster (the number of rounds may grow; E is the run's)."""
     options = {f.name: getattr(strategy, f.name) for f in dataclasses.fields(strategy)
-               if f.name not in ("history", "global_model")}  # fmt: skip
+               if f.name not in ("history", "global_model", "episodes")}  # fmt: skip
     return {"agents": list(agents), **options}
 
 
@@ -176,7 +175,7 @@ class Aggregator:
                 "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
                 "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
                 "kept": int(bool(d and d.kept)), "reason": missing if r is None else d.reason,
-                "wall_s": round_(wall_s),
+                "wall_s": round_(wall_s), **_metric_cells(r),
             })  # fmt: skip
         with path.open("a", newline="") as f:
             w = csv.DictWriter(f, ROUND_FIELDS)
@@ -216,11 +215,12 @@ class Aggregator:
                     else:
                         results[got.sender] = result
         outcome = (
-            self.strategy.aggregate(m, list(results.values()))
+            self.strategy.aggregate_round(m, list(results.values()))
             if results
             else RoundOutcome(m, getattr(self.strategy, "global_model", None), (), "keep")
         )
-        payload = global_payload(outcome)
+        next_round = self.strategy.configure_round(m + 1, outcome, deadline_s=self.round_timeout_s)
+        payload = global_payload(outcome, next_round)
         if self.run_dir:  # first on disk: an agent that misses it over LCM catches up from the file
             atomic_write_bytes(self.run_dir / GLOBAL_FILE, payload)
         transfer = self.exchange.start(
@@ -256,7 +256,11 @@ class Aggregator:
             return None, problem
         if self._reference is None:
             self._reference = {k: v for k, v in model.items()}
-        return LocalResult(got.sender, m, got.zeta, got.phi, model), None
+        try:
+            metrics = from_metadata(RoundMetrics, read_metadata(got.payload))
+        except ValueError as exc:
+            return None, f"its metrics are not a round's ({exc})"
+        return LocalResult(got.sender, m, got.zeta, got.phi, model, metrics), None
 
     def run(self, quiet: bool = False) -> None:
         while self.round <= self.rounds:
@@ -283,6 +287,13 @@ class Aggregator:
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps(record) + "\n")
         if self.scalars is not None:
             self.scalars.close()
+
+
+def _metric_cells(result: LocalResult | None) -> dict:
+    """rounds.csv's METRIC_FIELDS of one agent's result ("" for what it did not send)."""
+    metrics = result.metrics if result is not None else None
+    values = dataclasses.asdict(metrics) if metrics is not None else {}
+    return {name: "" if values.get(name) is None else values[name] for name in METRIC_FIELDS}
 
 
 def _models_refused() -> int:
@@ -320,6 +331,12 @@ def main(argv: list[str] | None = None) -> int:
         "aggregator of that run, every setting from its record (only --quiet beside it)",
     )
     p.add_argument("--rounds", type=int, default=40, help="M")
+    p.add_argument(
+        "--episodes-per-round",
+        type=int,
+        default=FGRL.episodes,
+        help="E: the episodes of every round's configuration, which the agents obey",
+    )
     p.add_argument("--round-timeout", type=float, default=ROUND_TIMEOUT_S, help="seconds to wait for a round's models")
     add_fields(p.add_argument_group("aggregation (--algo fgrl only)"), FGRL, only=STRATEGY_FIELDS, given_only=True)
     p.add_argument("--max-model-norm", type=float, default=1e4, help="local models with a larger norm are rejected")
@@ -351,8 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         print(f"fgrl-aggregator: error: {problem}", file=sys.stderr)
         return 2
-    if not agents or args.rounds < 1:
-        print("fgrl-aggregator: error: --agents must name at least one agent and --rounds be >= 1", file=sys.stderr)
+    if not agents or args.rounds < 1 or args.episodes_per_round < 1:
+        print("fgrl-aggregator: error: --agents must name at least one agent, --rounds and --episodes-per-round "
+              "be >= 1", file=sys.stderr)  # fmt: skip
         return 2
     try:
         task = read_learning(args.config)[1] if args.config else TaskConfig()
@@ -361,7 +379,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         agg = Aggregator(
-            strategy if args.algo == "fgrl" else make_strategy(args.algo),
+            dataclasses.replace(strategy, episodes=args.episodes_per_round)
+            if args.algo == "fgrl"
+            else make_strategy(args.algo, episodes=args.episodes_per_round),
             agents, rounds=args.rounds, round_timeout_s=args.round_timeout,
             run_dir=args.run_dir, lcm_url=args.lcm_url, prefix=args.prefix, max_model_norm=args.max_model_norm,
             task=task,

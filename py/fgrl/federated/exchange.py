@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
 import random
 import time
 from collections.abc import Callable
@@ -49,6 +50,20 @@ def pack_model(tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None
 def unpack_model(payload: bytes) -> dict[str, torch.Tensor]:
     """pack_model's tensors back."""
     return dict(load_tensors(payload))
+
+
+def read_metadata(payload: bytes) -> dict[str, str]:
+    """pack_model's metadata back (the safetensors header's __metadata__; its first 8 bytes give
+    the header's length). ValueError for bytes that are not safetensors."""
+    try:
+        n = int.from_bytes(payload[:8], "little")
+        header = json.loads(payload[8 : 8 + n])
+        meta = header.get("__metadata__", {}) if isinstance(header, dict) else None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"not a safetensors header ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError("not a safetensors header")
+    return meta
 
 
 @dataclass

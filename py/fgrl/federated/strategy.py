@@ -1,6 +1,8 @@
-"""Aggregation strategies behind one small interface, in the spirit of Flower's Strategy: a
-round's results in, the global model and what each agent does with it out. The arithmetic is
-in arithmetic.py. (TD3 alone has no strategy: fgrl-launch --algo td3 starts no aggregator.)
+"""Aggregation strategies behind one small interface, in Flower's shape: aggregate_round takes a
+round's results (parameters and metrics) and gives the global model and what each agent does with
+it; configure_round gives the next round's instructions (fgrl.federated.records.RoundConfig). The
+arithmetic is in arithmetic.py. (TD3 alone has no strategy: fgrl-launch --algo td3 starts no
+aggregator.)
 
 - FGRL: growth-weighted average of the agents that grew enough, soft-updated into each
   local model (paper 3.2);
@@ -12,18 +14,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from fgrl.federated import ROUND_TIMEOUT_S
 from fgrl.federated import arithmetic as A
+from fgrl.federated.records import RoundConfig, RoundMetrics
 
 
 @dataclass(frozen=True)
 class LocalResult:
-    """What one agent reports after a round's E episodes: parameters and two scalars only."""
+    """What one agent reports after a round's E episodes: parameters, the two scalars the aggregation
+    weighs, and what else it measured."""
 
     agent: str
     round: int
     zeta: float  # success rate of the round
     phi: float  # average steps of its successful episodes (the step limit if none)
     model: A.Model
+    metrics: RoundMetrics | None = None  # None: an agent that sent none (it weighs nothing)
 
 
 @dataclass(frozen=True)
@@ -48,9 +54,19 @@ class RoundOutcome:
 
 class Strategy(Protocol):
     name: str
+    episodes: int
 
-    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+    def aggregate_round(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         """The round's global model and what each agent does with it."""
+
+    def configure_round(self, round: int, outcome: RoundOutcome, *, deadline_s: float) -> RoundConfig:
+        """The instructions of `round`, sent with the global model of the round before (`outcome`)."""
+
+
+def configure(strategy, round: int, outcome: RoundOutcome, *, deadline_s: float) -> RoundConfig:
+    """Both strategies' configure_round: E episodes, the outcome's way of applying its model."""
+    return RoundConfig(round=round, episodes=strategy.episodes, apply=outcome.apply, lam=outcome.lam,
+                       deadline_s=deadline_s)  # fmt: skip
 
 
 def options_problem(*, lam: float, psi: float, omega: float) -> str | None:
@@ -76,11 +92,16 @@ class FGRL:
     """--robust: values dropped at each end per coordinate."""
     clip_factor: float = 3.0
     """--robust: norms clipped to this x the median."""
+    episodes: int = 10
+    """E: each agent's episodes per round, in every round's configuration."""
     name: str = "fgrl"
     history: dict[str, tuple[float, float]] = field(default_factory=dict)  # agent -> previous (zeta, phi)
     global_model: dict | None = None
 
-    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+    def configure_round(self, round: int, outcome: RoundOutcome, *, deadline_s: float = ROUND_TIMEOUT_S) -> RoundConfig:
+        return configure(self, round, outcome, deadline_s=deadline_s)
+
+    def aggregate_round(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         verdicts, kept_models, kept_weights = [], [], []
         for r in sorted(results, key=lambda r: r.agent):
             previous = self.history.get(r.agent)
@@ -120,10 +141,15 @@ class FedAvg:
 
     replace: bool = True
     lam: float = 0.9
+    episodes: int = 10
+    """E: each agent's episodes per round, in every round's configuration."""
     name: str = "fedavg"
     global_model: dict | None = None
 
-    def aggregate(self, round: int, results: list[LocalResult]) -> RoundOutcome:
+    def configure_round(self, round: int, outcome: RoundOutcome, *, deadline_s: float = ROUND_TIMEOUT_S) -> RoundConfig:
+        return configure(self, round, outcome, deadline_s=deadline_s)
+
+    def aggregate_round(self, round: int, results: list[LocalResult]) -> RoundOutcome:
         results = sorted(results, key=lambda r: r.agent)
         model = A.weighted_average([r.model for r in results], [1.0] * len(results))
         self.global_model = model
@@ -134,11 +160,12 @@ class FedAvg:
 def strategy_of_run(record: dict) -> Strategy:
     """The aggregation strategy of the run a record describes (fgrl.runconfig), its options from the
     record (a record from before an option was recorded ran with the paper's default)."""
+    episodes = int(record["episodes_per_round"])
     if record["algo"] == "fgrl":
         return FGRL(lam=float(record.get("lam", FGRL.lam)), psi=float(record.get("psi", FGRL.psi)),
-                    omega=float(record.get("omega", FGRL.omega)))  # fmt: skip
+                    omega=float(record.get("omega", FGRL.omega)), episodes=episodes)  # fmt: skip
     if record["algo"] == "fedavg":
-        return FedAvg()
+        return FedAvg(episodes=episodes)
     raise ValueError(f"--algo {record['algo']} has no aggregator")
 
 

@@ -3,7 +3,8 @@
 
 Per agent, by episode: its return (the paper's scale), success (1 or 0), steps, and the means of
 what TD3's updates measured in it (critic and actor loss, the first critic's Q). Per round, in
-aggregator/: each agent's zeta, phi, growth g, weight eta and whether it was kept.
+aggregator/: each agent's zeta, phi, growth g, weight eta, whether it was kept, and the metrics it
+sent with its model (mean return and losses over the round).
 
 The events are a view of episodes.csv and rounds.csv, which stay the record: a resumed process
 opens its writer with purge_step at the first episode (or round) it does again, so TensorBoard
@@ -42,7 +43,7 @@ class Scalars:
         """One round's rows of rounds.csv (fgrl.federated.aggregator.ROUND_FIELDS)."""
         for row in rows:
             step, agent = int(row["round"]), row["agent"]
-            for name in ("zeta", "phi", "g", "eta", "kept"):
+            for name in ("zeta", "phi", "g", "eta", "kept", "mean_return", "critic_loss", "actor_loss", "q"):
                 if row.get(name, "") != "":
                     self.writer.add_scalar(f"round/{name}/{agent}", float(row[name]), step)
 
