@@ -100,7 +100,9 @@ class GrowthStrategy(Strategy):
         record = RecordDict({GLOBAL: arrays, CONFIG: config_record(instructions)})
         return [Message(content=record, message_type=MessageType.TRAIN, dst_node_id=n) for n in grid.get_node_ids()]
 
-    def aggregate_train(self, server_round: int, replies: Iterable[Message]) -> tuple[ArrayRecord | None, MetricRecord | None]:
+    def aggregate_train(
+        self, server_round: int, replies: Iterable[Message]
+    ) -> tuple[ArrayRecord | None, MetricRecord | None]:
         """The strategy's aggregate_round over every valid agent's result of the round's replies."""
         results, rejected = [], {}
         reference = getattr(self.strategy, "global_model", None)
