@@ -255,7 +255,8 @@ def test_a_restarted_aggregator_keeps_the_rounds_it_checkpointed_and_no_more(lcm
     again: its rows go, so rounds.csv holds each (round, agent) once."""
     import csv as csv_
 
-    from fgrl.federated.aggregator import ROUND_FIELDS, Aggregator
+    from fgrl.federated.aggregator import Aggregator
+    from fgrl.federated.round_log import ROUND_FIELDS
 
     with (tmp_path / "rounds.csv").open("w", newline="") as f:
         w = csv_.DictWriter(f, ROUND_FIELDS)

@@ -9,9 +9,7 @@ growth history), atomically.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import io
 import json
 import math
 import sys
@@ -25,19 +23,15 @@ from fgrl.federated import GLOBAL_FILE, ROUND_TIMEOUT_S, confirmation_wait_s
 from fgrl.federated import arithmetic as A
 from fgrl.federated.exchange import Exchange, pack_model, read_metadata, unpack_model
 from fgrl.federated.records import RoundConfig, RoundMetrics, from_metadata, to_metadata
+from fgrl.federated.round_log import RoundLog
 from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strategy, options_problem, strategy_of_run
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
-from fgrl.logs.tensorboard import Scalars
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
 from fgrl.runconfig import RunConfigError, learning, read_learning, read_run, roster, run_dir_of
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import REFUSALS
-
-METRIC_FIELDS = ["episodes", "successes", "mean_return", "critic_loss", "actor_loss", "q"]
-"""Each agent's RoundMetrics (fgrl.federated.records), blank where it sent none."""
-ROUND_FIELDS = ["round", "agent", "arrived", "zeta", "phi", "g", "eta", "kept", "reason", *METRIC_FIELDS, "wall_s"]
 
 
 def global_payload(outcome: RoundOutcome, next_round: RoundConfig) -> bytes:
@@ -91,7 +85,7 @@ class Aggregator:
         self.global_channel = channels.global_model(prefix)
         self._reference = None  # the first valid model: the tensors every later one must have
         self.round = 1
-        self.scalars: Scalars | None = None  # TensorBoard's view of rounds.csv, opened at the first round logged
+        self.log = RoundLog(run_dir, self.agents) if run_dir else None  # rounds.csv and its TensorBoard view
         self.exchange.accept = self._accept
         self.exchange.refuse = lambda c: c.kind == msgs.model_chunk_t.LOCAL_MODEL and c.round < self.round
         if run_dir:
@@ -109,7 +103,7 @@ class Aggregator:
     def _load(self) -> None:
         path = self.run_dir / "aggregator.pt"
         if not path.exists():
-            self._keep_logged_rounds(0)
+            self.log.keep_rounds_up_to(0)
             return
         state = load_torch_file(path, "the aggregator's checkpoint")
         if not isinstance(state, dict) or "round" not in state:
@@ -119,24 +113,10 @@ class Aggregator:
         if differ:
             raise ResumeRefused(f"{path} was aggregated with {', '.join(differ)}: resume it with its own settings")
         self.round = int(state["round"]) + 1
-        self._keep_logged_rounds(int(state["round"]))
+        self.log.keep_rounds_up_to(int(state["round"]))
         if isinstance(self.strategy, FGRL):
             self.strategy.history = dict(state["history"])
             self.strategy.global_model = state["global_model"]
-
-    def _keep_logged_rounds(self, last: int) -> None:
-        """rounds.csv without the rows of rounds after the checkpoint's: a process killed between
-        logging a round and checkpointing it does that round again, and logs it once."""
-        path = self.run_dir / "rounds.csv"
-        if not path.exists():
-            return
-        with path.open() as f:
-            kept = [r for r in csv.DictReader(f) if r.get("round", "").isdigit() and int(r["round"]) <= last]
-        text = io.StringIO()
-        w = csv.DictWriter(text, ROUND_FIELDS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(kept)
-        atomic_write_text(path, text.getvalue())
 
     def _save(self, round: int) -> None:
         if not self.run_dir:
@@ -149,42 +129,9 @@ class Aggregator:
         }
         atomic_torch_save(state, self.run_dir / "aggregator.pt")
 
-    def _log(
-        self,
-        round: int,
-        results: dict[str, LocalResult],
-        outcome: RoundOutcome,
-        wall_s: float,
-        missing: str = "missing at the deadline",
-        rejected: dict[str, str] | None = None,
-    ) -> None:
-        if not self.run_dir:
-            return
-        path = self.run_dir / "rounds.csv"
-        new = not path.exists()
-        decided = {v.agent: v for v in outcome.verdicts}
-        rows = []
-        for agent in self.agents:
-            r, d = results.get(agent), decided.get(agent)
-            if rejected and agent in rejected:
-                rows.append({"round": round, "agent": agent, "arrived": 1, "kept": 0,
-                             "reason": f"rejected: {rejected[agent]}", "wall_s": round_(wall_s)})  # fmt: skip
-                continue
-            rows.append({
-                "round": round, "agent": agent, "arrived": int(r is not None),
-                "zeta": "" if r is None else r.zeta, "phi": "" if r is None else r.phi,
-                "g": "" if d is None or d.g is None else round_(d.g), "eta": "" if d is None else round_(d.eta),
-                "kept": int(bool(d and d.kept)), "reason": missing if r is None else d.reason,
-                "wall_s": round_(wall_s), **_metric_cells(r),
-            })  # fmt: skip
-        with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, ROUND_FIELDS)
-            if new:
-                w.writeheader()
-            w.writerows(rows)
-        if self.scalars is None:
-            self.scalars = Scalars(self.run_dir, first_step=round)  # from the first round this process closes
-        self.scalars.round(rows)
+    def _log_round(self, *args, **kw) -> None:
+        if self.log is not None:
+            self.log.write(*args, **kw)
 
     # -- the rounds --------------------------------------------------------------------
     def run_round(self) -> RoundOutcome:
@@ -198,7 +145,7 @@ class Aggregator:
                     # The agents are ahead: this aggregator restarted after they had the global
                     # model of round m. Go on with theirs; round m is not done twice.
                     for skipped in range(m, got.round):
-                        self._log(
+                        self._log_round(
                             skipped,
                             {},
                             RoundOutcome(skipped, None, (), "keep"),
@@ -236,7 +183,7 @@ class Aggregator:
         missing = "missing at the deadline" + (
             f" ({refused} model message(s) refused for their key this round: {REFUSALS.describe()})" if refused else ""
         )
-        self._log(m, results, outcome, time.monotonic() - started, missing=missing, rejected=rejected)
+        self._log_round(m, results, outcome, time.monotonic() - started, missing=missing, rejected=rejected)
         self._save(m)
         self.round += 1
         return outcome
@@ -285,15 +232,8 @@ class Aggregator:
         if self.run_dir:  # what it closed, and what its bus refused (fgrl.transport.auth)
             record = {"rounds": self.rounds, "rounds_closed": self.round - 1, "refused": REFUSALS.summary()}
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps(record) + "\n")
-        if self.scalars is not None:
-            self.scalars.close()
-
-
-def _metric_cells(result: LocalResult | None) -> dict:
-    """rounds.csv's METRIC_FIELDS of one agent's result ("" for what it did not send)."""
-    metrics = result.metrics if result is not None else None
-    values = dataclasses.asdict(metrics) if metrics is not None else {}
-    return {name: "" if values.get(name) is None else values[name] for name in METRIC_FIELDS}
+        if self.log is not None:
+            self.log.close()
 
 
 def _models_refused() -> int:
@@ -315,10 +255,6 @@ def save_global_policy(path: Path, model: dict, *, task=None, **meta) -> None:
 
 STRATEGY_FIELDS = ("psi", "omega", "lam", "robust", "trim", "clip_factor")
 """The FGRL options fgrl-aggregator has flags for."""
-
-
-def round_(x: float) -> float:
-    return round(float(x), 6)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -40,7 +40,7 @@ class Scalars:
                 self.writer.add_scalar(f"td3/{name}", float(record[name]), step)
 
     def round(self, rows: list[dict]) -> None:
-        """One round's rows of rounds.csv (fgrl.federated.aggregator.ROUND_FIELDS)."""
+        """One round's rows of rounds.csv (fgrl.federated.round_log.ROUND_FIELDS)."""
         for row in rows:
             step, agent = int(row["round"]), row["agent"]
             for name in ("zeta", "phi", "g", "eta", "kept", "mean_return", "critic_loss", "actor_loss", "q"):
