@@ -147,7 +147,7 @@ def _episode_line(record: dict, episodes: int, recent: list[str]) -> str:
     )
 
 
-def _finish(learner: Learner, summary: dict, eval_episodes: int, quiet: bool) -> dict:
+def finish_training(learner: Learner, summary: dict, eval_episodes: int, quiet: bool) -> dict:
     """The trained policy, the evaluation if asked, summary.json."""
     run_dir = learner.run_dir
     if run_dir:
@@ -200,9 +200,31 @@ def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int,
             learner, federated, log, per_round=episodes_per_round, global_file=global_file, quiet=quiet
         )
         rounds.if_due()  # a restart between an episode and its round's exchange
-    recent: list[str] = []
     started = time.monotonic()
-    while learner.episode < episodes:
+
+    def exchange_if_due(record: dict) -> None:
+        rounds.records.append(record)
+        with learner.time.part("exchange"):
+            rounds.if_due()
+
+    play_episodes(learner, log, scalars, until=episodes, total=episodes, quiet=quiet, simulator_wait_s=simulator_wait_s,
+                  after_each=exchange_if_due if rounds is not None else None)  # fmt: skip
+    if rounds is not None and learner.rounds_done and not learner.global_round:
+        finish_training(learner, training_summary(learner, started), eval_episodes, quiet)  # what it trained is kept
+        raise NoGlobalModel(
+            f"{learner.rounds_done} round(s) ended without a global model reaching this agent (is the aggregator "
+            f"running, on this LCM URL and prefix?)" + (f"; {REFUSALS.describe()}" if REFUSALS.counts else "")
+        )
+    return finish_training(learner, training_summary(learner, started), eval_episodes, quiet)
+
+
+def play_episodes(learner: Learner, log, scalars, *, until: int, total: int, quiet: bool, simulator_wait_s: float,
+                  after_each=None) -> list[dict]:  # fmt: skip
+    """Training episodes until the learner has `until` (of `total`): each logged, checkpointed and
+    shown; an episode the simulator's silence aborted is logged and played again once it is back.
+    after_each(record) follows every episode that counts. Returns their records."""
+    played, recent = [], []
+    while learner.episode < until:
         record = learner.run_episode()
         if log:
             log.append(record)
@@ -221,23 +243,16 @@ def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int,
             learner.save()
         if scalars:
             scalars.episode(record)
+        played.append(record)
         recent = (recent + [record["outcome"]])[-20:]
         if not quiet:
-            print(_episode_line(record, episodes, recent), flush=True)
-        if rounds is not None:
-            rounds.records.append(record)
-            with learner.time.part("exchange"):
-                rounds.if_due()
-    if rounds is not None and learner.rounds_done and not learner.global_round:
-        _finish(learner, _summary(learner, started), eval_episodes, quiet)  # what it trained is kept
-        raise NoGlobalModel(
-            f"{learner.rounds_done} round(s) ended without a global model reaching this agent (is the aggregator "
-            f"running, on this LCM URL and prefix?)" + (f"; {REFUSALS.describe()}" if REFUSALS.counts else "")
-        )
-    return _finish(learner, _summary(learner, started), eval_episodes, quiet)
+            print(_episode_line(record, total, recent), flush=True)
+        if after_each is not None:
+            after_each(record)
+    return played
 
 
-def _summary(learner: Learner, started: float) -> dict:
+def training_summary(learner: Learner, started: float) -> dict:
     return {
         "episodes": learner.episode,
         "total_steps": learner.total_steps,

@@ -12,6 +12,7 @@ one implementation of eq. 10-13, the Omega filter and the robust options, under 
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Iterable
 
 import torch
@@ -79,8 +80,20 @@ def local_results(round: int, reply: Message) -> list[LocalResult]:
 class GrowthStrategy(Strategy):
     """A project strategy (FGRL, FedAvg) on Flower's Message API; see the module."""
 
-    def __init__(self, strategy, *, deadline_s: float = ROUND_TIMEOUT_S, max_model_norm: float = 1e4) -> None:
-        self.strategy, self.deadline_s, self.max_model_norm = strategy, deadline_s, max_model_norm
+    def __init__(
+        self,
+        strategy,
+        *,
+        rounds: int,
+        deadline_s: float = ROUND_TIMEOUT_S,
+        max_model_norm: float = 1e4,
+        on_round=None,
+    ) -> None:
+        """rounds: the run's M (after the last, the final global model goes to every node in an evaluate
+        message, as the LCM aggregator's last global model does); on_round(round, outcome, results by
+        agent, rejected by agent, wall_s): after each round (the ServerApp writes rounds.csv with it)."""  # fmt: skip
+        self.strategy, self.rounds, self.deadline_s, self.max_model_norm = strategy, rounds, deadline_s, max_model_norm
+        self.on_round, self._started = on_round, time.monotonic()
         self.outcomes: list[RoundOutcome] = []
         """Each round's outcome, with every agent's verdict (rounds.csv's rows)."""
         self.results: dict[int, list[LocalResult]] = {}
@@ -97,6 +110,7 @@ class GrowthStrategy(Strategy):
         """Every node trains the round its RoundConfig says (round 1: keep the local model)."""
         last = self.outcomes[-1] if self.outcomes else RoundOutcome(0, None, (), "keep", self.strategy.lam)
         instructions = self.strategy.configure_round(server_round, last, deadline_s=self.deadline_s)
+        self._started = time.monotonic()
         record = RecordDict({GLOBAL: arrays, CONFIG: config_record(instructions)})
         return [Message(content=record, message_type=MessageType.TRAIN, dst_node_id=n) for n in grid.get_node_ids()]
 
@@ -122,14 +136,23 @@ class GrowthStrategy(Strategy):
         else:
             outcome = self.strategy.aggregate_round(server_round, results)
         self.outcomes.append(outcome)
+        if self.on_round is not None:
+            by_agent = {r.agent: r for r in results}
+            self.on_round(server_round, outcome, by_agent, rejected, time.monotonic() - self._started)
         arrays = None if outcome.global_model is None else ArrayRecord(_tensors(outcome.global_model))
         return arrays, MetricRecord({"kept": sum(v.kept for v in outcome.verdicts), "arrived": len(results)})
 
     def configure_evaluate(self, server_round: int, arrays: ArrayRecord, config: ConfigRecord, grid: Grid):
-        return []  # every agent evaluates itself at the end of its training (summary.json)
+        """After the last round only: the final global model and the configuration of the round that
+        would follow, so each agent mixes it in, then writes its policy and evaluates itself."""
+        if server_round < self.rounds or not self.outcomes:
+            return []
+        final = self.strategy.configure_round(server_round + 1, self.outcomes[-1], deadline_s=self.deadline_s)
+        record = RecordDict({GLOBAL: arrays, CONFIG: config_record(final)})
+        return [Message(content=record, message_type=MessageType.EVALUATE, dst_node_id=n) for n in grid.get_node_ids()]
 
     def aggregate_evaluate(self, server_round: int, replies: Iterable[Message]) -> MetricRecord | None:
-        return None
+        return None  # each agent's evaluation is in its summary.json
 
 
 def _tensors(model: A.Model) -> dict[str, torch.Tensor]:

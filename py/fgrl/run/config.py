@@ -37,6 +37,10 @@ def fields_of(kind: str) -> tuple[str, ...]:
 class LaunchConfig:
     """One run: which algorithm, how many agents where, for how long; and how it is watched."""
 
+    engine: Literal["lcm", "flower"] = "lcm"
+    """What carries the rounds: LCM on this host or a LAN (the aggregator and agents of docs/federated.md),
+    or Flower's deployment engine, started here on loopback (a SuperLink, a SuperNode and a simulator
+    per site; docs/multi-host.md)."""
     algo: Literal["fgrl", "fedavg", "td3"] = "fgrl"
     """Training algorithm: growth-weighted aggregation, FL-TD3's plain average, or agents alone."""
     agents: int = 4
@@ -107,3 +111,6 @@ class LaunchConfig:
             raise ConfigError("--foxglove-wait needs --foxglove [PORT]")
         if self.algo == "td3" and self.role == "aggregator":
             raise ConfigError("--algo td3 has no aggregator")
+        if self.engine == "flower" and (self.algo == "td3" or self.role != "all"):
+            raise ConfigError("--engine flower runs a federated run (--algo fgrl or fedavg) whole on this host "
+                              "(--role all)")  # fmt: skip

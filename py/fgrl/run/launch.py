@@ -25,6 +25,7 @@ from fgrl.files import atomic_write_text, remove_temporaries
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
+from fgrl.run.flower_engine import flower_processes
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import EventLog, Supervised, last_error, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
@@ -184,6 +185,8 @@ def _local_processes(args) -> list[str]:
 def _processes(args, run_dir: Path, record: dict) -> list[Supervised]:
     """The run's processes on this host (--role): simulator, aggregator, agents. Each child gets the
     run's record (--config) and its identity; the simulator, flags generated from the record."""
+    if args.engine == "flower":
+        return flower_processes(args, run_dir, record)
     agents, procs = runconfig.roster(record), []
     config = ["--config", str(run_dir / runconfig.FILE)]
     if args.role in ("all", "sim"):
@@ -241,7 +244,7 @@ class Watch:
             self.progress.say(line)
 
     def _finished(self) -> bool:
-        workers = [p for p in self.procs if p.name != "sim"]  # none: a simulator host serves until stopped
+        workers = [p for p in self.procs if not p.serves]  # none: a simulator host serves until stopped
         local_agents = [p for p in workers if p.name != "aggregator"]
         if not workers or not all(p.done for p in local_agents):
             return False

@@ -23,7 +23,7 @@ PERMANENT_SIM_EXITS = {2: "bad arguments", 3: "another simulator already serves 
 
 def permanent_exit(name: str, code: int) -> str | None:
     """Why a process's exit status is one a restart cannot cure, or None."""
-    return (PERMANENT_SIM_EXITS if name == "sim" else PERMANENT_EXITS).get(code)
+    return (PERMANENT_SIM_EXITS if name.startswith("sim") else PERMANENT_EXITS).get(code)
 
 
 def describe_exit(name: str, code: int) -> str:
@@ -67,8 +67,20 @@ class EventLog:
 class Supervised:
     """One process of a run, started by start() and started again when it dies."""
 
-    def __init__(self, name: str, start: Callable[[], Child], log: Path | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        start: Callable[[], Child],
+        log: Path | None = None,
+        *,
+        serves: bool = False,
+        restartable: bool = True,
+    ) -> None:
+        """serves: it serves the others until it is stopped (a simulator, Flower's SuperLink and
+        SuperNodes), so it is never done; restartable: False for a process whose exit ends the run
+        whatever its status (`flwr run`: starting it again would start another run)."""  # fmt: skip
         self.name, self.start, self.log = name, start, log
+        self.serves, self.restartable = serves or name == "sim", restartable
         self.child: Child | None = None
         self.restarts = 0
         self.done = False  # finished its work (exit status 0); the simulator never is
@@ -107,14 +119,14 @@ def supervise(procs: list[Supervised], event: Callable[[str], None], *, max_rest
         code = p.child.popen.poll()
         if code is None:
             continue
-        if code == 0 and p.name != "sim":
+        if code == 0 and not p.serves:
             p.done = True
             continue
         why = f"{p.name} {describe_exit(p.name, code)}"
         said = last_error(p.log)
         if said:
             why += f": {said}"
-        if permanent_exit(p.name, code):
+        if permanent_exit(p.name, code) or not p.restartable:
             return f"{why}; see {p.log or 'its log'}"
         if p.restarts >= max_restarts:
             return f"{why}, after {p.restarts} restarts; see its log"

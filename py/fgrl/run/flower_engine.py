@@ -1,0 +1,112 @@
+"""fgrl-launch --engine flower: the run's rounds over Flower's deployment engine, on this machine.
+
+It starts what a federation across sites would run, on loopback: one SuperLink (the server),
+and per site (one per agent) the site's own fgrl-sim on this host's bus, under a prefix of its
+own, and one SuperNode whose ClientApp runs the site's agent (fgrl.agent.flower_site); then
+`flwr run` submits the project's Flower App (fgrl/federated/flower_app, whose ServerApp is
+fgrl.federated.flower_server) and streams its log until the run ends. Every process is
+supervised as in an LCM run; the run directory is the same (config.json, agentK/episodes.csv,
+aggregator/rounds.csv, summaries, pictures, TensorBoard's events).
+
+Flower 1.42's SuperLink serves its Fleet, Control and Runtime APIs over HTTP on one port, and a
+SuperNode its own Runtime API on another (both chosen free here). `flwr run` finds the SuperLink
+through a connection of the Flower Configuration in $FLWR_HOME (RUN_DIR/flower/home). Without TLS
+on loopback only (`--insecure`); docs/multi-host.md has the way across sites.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import sys
+import time
+from pathlib import Path
+
+from fgrl.paths import REPO_ROOT
+from fgrl.process import Child
+from fgrl.run.processes import Supervised
+from fgrl.run.spec import sim_flags
+from fgrl.runconfig import agent_name
+from fgrl.sim.process import start_sim
+
+APP_DIR = REPO_ROOT / "py" / "fgrl" / "federated" / "flower_app"
+CONNECTION = "fgrl"
+"""The SuperLink connection's name in the run's Flower Configuration."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _tool(name: str) -> str:
+    """A Flower program of this Python's installation (flower-superlink, flower-supernode, flwr)."""
+    beside = Path(sys.executable).parent / name
+    found = str(beside) if beside.exists() else shutil.which(name)
+    if not found:
+        raise FileNotFoundError(f"{name} is not installed (flwr, from make sim)")
+    return found
+
+
+def _wait_for_port(port: int, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+                return
+        except OSError:
+            time.sleep(0.2)
+    raise RuntimeError(f"Flower's SuperLink did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
+
+
+def _toml(value: str) -> str:
+    return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
+    """The run's processes under the deployment engine (see the module), in the order they start."""
+    flower_dir = run_dir / "flower"
+    home = flower_dir / "home"
+    home.mkdir(parents=True, exist_ok=True)
+    superlink_port = free_port()
+    (home / "config.toml").write_text(
+        f'[superlink]\ndefault = "{CONNECTION}"\n\n[superlink.{CONNECTION}]\n'
+        f'address = "127.0.0.1:{superlink_port}"\ninsecure = true\n'
+    )
+    env = os.environ | {"FLWR_HOME": str(home)}
+    procs = []
+
+    def logged(name: str, argv: list[str], *, serves: bool, restartable: bool = True, before=None) -> Supervised:
+        log = flower_dir / f"{name}.log"
+
+        def start() -> Child:
+            if before is not None:
+                before()
+            return Child(argv, stderr=open(log, "a"), stdout=open(log, "a"), env=env)
+
+        return Supervised(name, start, log, serves=serves, restartable=restartable)
+
+    for k in range(int(record["agents"])):
+        sim_log = open(run_dir / f"sim-site{k}.log", "a")
+        procs.append(Supervised(f"sim-site{k}", lambda k=k, f=sim_log: start_sim(
+            lcm_url=args.lcm_url, prefix=f"{args.prefix}-site{k}", stderr=f,
+            extra_args=sim_flags(record, robots=[agent_name(k)], no_auth=args.no_auth)), run_dir / f"sim-site{k}.log",
+            serves=True))  # fmt: skip
+    superlink = [_tool("flower-superlink"), "--insecure", "--disable-runtime-dependency-installation"]
+    procs.append(logged("superlink", [*superlink, "--port", str(superlink_port)], serves=True))
+    for k in range(int(record["agents"])):
+        (run_dir / agent_name(k)).mkdir(exist_ok=True)
+        node = " ".join(f"{key}={_toml(value)}" for key, value in (
+            ("run-dir", str(run_dir.resolve())), ("agents", str(k)), ("lcm-url", args.lcm_url or ""),
+            ("prefix", f"{args.prefix}-site{k}")))  # fmt: skip
+        procs.append(logged(f"supernode{k}", [_tool("flower-supernode"), "--insecure", "--superlink",
+                                              f"127.0.0.1:{superlink_port}", "--port", str(free_port()),
+                                              "--node-config", node], serves=True))  # fmt: skip
+    (run_dir / "aggregator").mkdir(exist_ok=True)
+    run = [_tool("flwr"), "run", str(APP_DIR), CONNECTION, "--run-config", f"run-dir={_toml(str(run_dir.resolve()))}",
+           "--stream"]  # fmt: skip
+    procs.append(logged("flower-run", run, serves=False, restartable=False,
+                        before=lambda: _wait_for_port(superlink_port)))  # fmt: skip
+    return procs
