@@ -1,0 +1,55 @@
+"""fgrl-launch --engine flower: a run's rounds over Flower's deployment engine (a SuperLink, and a
+SuperNode and a simulator per site, on loopback inside the test's network namespace)."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import subprocess
+import sys
+
+from fgrl.paths import REPO_ROOT
+
+_spec = importlib.util.spec_from_file_location("run_fingerprint", REPO_ROOT / "scripts" / "run-fingerprint.py")
+fingerprint = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(fingerprint)
+
+RUN = ["--algo", "fgrl", "--agents", "2", "--envs", "env1,env2", "--rounds", "3", "--episodes-per-round", "2"]
+RUN += ["--max-steps", "150", "--seed", "0", "--warmup-steps", "100", "--batch-size", "32", "--eval-episodes", "1"]
+
+
+def _launch(lcm_bus, run_dir, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run_dir), "--lcm-url", lcm_bus,
+                           *RUN, *args], capture_output=True, text=True, timeout=900)  # fmt: skip
+
+
+def _fingerprint(run_dir) -> dict[str, str]:
+    out = {}
+    for agent in ("agent0", "agent1"):
+        out[f"{agent}/episodes.csv"] = fingerprint.table_hash(run_dir / agent / "episodes.csv")
+        out[f"{agent}/policy.pt"] = fingerprint.actor_hash(run_dir / agent / "policy.pt")
+    out["rounds.csv"] = fingerprint.table_hash(run_dir / "aggregator" / "rounds.csv")
+    out["global-policy.pt"] = fingerprint.actor_hash(run_dir / "aggregator" / "global-policy.pt")
+    return out
+
+
+def test_a_run_over_flower_writes_the_run_directory_and_equals_the_run_over_lcm(lcm_bus, tmp_path):
+    over_flower = _launch(lcm_bus, tmp_path / "flower", "--engine", "flower")
+    assert over_flower.returncode == 0, over_flower.stdout[-2000:] + over_flower.stderr[-3000:]
+    run = tmp_path / "flower"
+    assert json.loads((run / "config.json").read_text())["engine"] == "flower"
+    rounds = list(csv.DictReader((run / "aggregator" / "rounds.csv").open()))
+    assert [(r["round"], r["agent"], r["arrived"]) for r in rounds] == [
+        (str(m), a, "1") for m in (1, 2, 3) for a in ("agent0", "agent1")
+    ]
+    summary = json.loads((run / "summary.json").read_text())
+    assert all(summary["per_agent"][a]["episodes"] == 6 for a in ("agent0", "agent1"))
+    assert all(summary["per_agent"][a]["evaluation"]["episodes"] == 1 for a in ("agent0", "agent1"))
+    for part in ("training.png", "aggregator/global-policy.pt", "aggregator/global.safetensors"):
+        assert (run / part).exists(), part
+    assert list((run / "aggregator").glob("events.out.tfevents.*")) and list((run / "agent0").glob("events.out.*"))
+    over_lcm = _launch(lcm_bus, tmp_path / "lcm")
+    assert over_lcm.returncode == 0, over_lcm.stderr[-3000:]
+    # The same seeds, the same strategy: every episode, round and model the same, to the bit.
+    assert _fingerprint(run) == _fingerprint(tmp_path / "lcm")
