@@ -53,3 +53,65 @@ def test_a_run_over_flower_writes_the_run_directory_and_equals_the_run_over_lcm(
     assert over_lcm.returncode == 0, over_lcm.stderr[-3000:]
     # The same seeds, the same strategy: every episode, round and model the same, to the bit.
     assert _fingerprint(run) == _fingerprint(tmp_path / "lcm")
+
+
+def _descendants(pid: int) -> list[int]:
+    """pid and every process below it (a site's SuperNode and the ClientApps it started)."""
+    import os
+
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parents.setdefault(int(fields[1]), []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += parents.get(p, [])
+    return out
+
+
+def test_a_site_that_dies_mid_round_is_missing_from_that_round_and_the_run_finishes(lcm_bus, tmp_path):
+    import os
+    import signal
+    import time
+
+    from fgrl.process import Child
+
+    run = tmp_path / "run"
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(run), "--lcm-url", lcm_bus, "--engine", "flower"]
+    argv += ["--algo", "fgrl", "--agents", "2", "--envs", "env1", "--rounds", "3", "--episodes-per-round", "3"]
+    # A deadline four times a round (not a race on a loaded machine): the dead site's round waits it out.
+    argv += ["--max-steps", "100", "--round-timeout", "60", "--eval-episodes", "0", "--restart-delay", "1"]
+    launch = Child(argv, stdout=(tmp_path / "out").open("w"), stderr=subprocess.STDOUT)
+    try:
+        rounds_csv, killed = run / "aggregator" / "rounds.csv", False
+        deadline = time.monotonic() + 300
+        while launch.alive() and time.monotonic() < deadline:
+            rows = list(csv.DictReader(rounds_csv.open())) if rounds_csv.exists() else []
+            if not killed and rows:  # round 1 closed: site 1 dies in round 2 (its SuperNode and ClientApp)
+                episodes = run / "agent1" / "episodes.csv"
+                while len(episodes.read_text().splitlines()) < 1 + 3 + 1 and time.monotonic() < deadline:
+                    time.sleep(0.1)  # one episode of round 2 done
+                pid = json.loads((run / "processes.json").read_text())["supernode1"]
+                for p in _descendants(pid):
+                    try:
+                        os.kill(p, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                killed = True
+            time.sleep(0.2)
+        assert launch.popen.wait(60) == 0, (tmp_path / "out").read_text()[-3000:]
+    finally:
+        launch.stop()
+    assert killed
+    rows = list(csv.DictReader(rounds_csv.open()))
+    by = {(r["round"], r["agent"]): r for r in rows}
+    assert sorted(by) == [(str(m), a) for m in (1, 2, 3) for a in ("agent0", "agent1")]  # every round closed
+    assert by[("2", "agent1")]["arrived"] == "0" and by[("2", "agent0")]["arrived"] == "1"  # closed with the rest
+    assert by[("3", "agent1")]["arrived"] == "1"  # the site came back (restarted) and joined the next round
+    assert "supernode1" in (run / "launch.log").read_text()  # the restart is on record
