@@ -115,3 +115,35 @@ def test_a_site_that_dies_mid_round_is_missing_from_that_round_and_the_run_finis
     assert by[("2", "agent1")]["arrived"] == "0" and by[("2", "agent0")]["arrived"] == "1"  # closed with the rest
     assert by[("3", "agent1")]["arrived"] == "1"  # the site came back (restarted) and joined the next round
     assert "supernode1" in (run / "launch.log").read_text()  # the restart is on record
+
+
+def test_a_run_over_flower_cut_by_a_power_loss_resumes_and_repeats_nothing(lcm_bus, tmp_path):
+    """Every process of the run killed at once mid-run; `--resume` goes on from the aggregation's
+    checkpoint and the agents' (each round and agent logged once) and ends as the uncut run would."""
+    import os
+    import signal
+    import time
+
+    cut, whole = tmp_path / "cut", tmp_path / "whole"
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(cut), "--lcm-url", lcm_bus, "--engine", "flower",
+            *RUN]  # fmt: skip
+    first = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        rounds_csv, deadline = cut / "aggregator" / "rounds.csv", time.monotonic() + 300
+        while not (rounds_csv.exists() and len(rounds_csv.read_text().splitlines()) >= 3) and first.poll() is None:
+            assert time.monotonic() < deadline, "round 1 never closed"
+            time.sleep(0.2)
+        time.sleep(3.0)  # into round 2
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait(30)
+    done = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    rows = list(csv.DictReader((cut / "aggregator" / "rounds.csv").open()))
+    assert sorted((r["round"], r["agent"]) for r in rows) == [
+        (str(m), a) for m in (1, 2, 3) for a in ("agent0", "agent1")
+    ]
+    assert all(r["arrived"] == "1" for r in rows)
+    uncut = _launch(lcm_bus, whole, "--engine", "flower")
+    assert uncut.returncode == 0, uncut.stderr[-3000:]
+    assert _fingerprint(cut) == _fingerprint(whole)  # nothing repeated, nothing lost: the same run

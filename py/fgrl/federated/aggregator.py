@@ -70,7 +70,6 @@ class Aggregator:
         task=None,
     ) -> None:
         self.strategy, self.agents, self.rounds = strategy, sorted(agents), rounds
-        self.settings = strategy_settings(strategy, self.agents)
         self.task = task  # the agents' TaskConfig, recorded in global-policy.pt (None: the default)
         self.max_model_norm = max_model_norm
         self.round_timeout_s, self.run_dir = round_timeout_s, run_dir
@@ -101,33 +100,13 @@ class Aggregator:
 
     # -- state -------------------------------------------------------------------------
     def _load(self) -> None:
-        path = self.run_dir / "aggregator.pt"
-        if not path.exists():
-            self.log.keep_rounds_up_to(0)
-            return
-        state = load_torch_file(path, "the aggregator's checkpoint")
-        if not isinstance(state, dict) or "round" not in state:
-            raise ResumeRefused(f"{path}: not the aggregator's checkpoint (no round in it)")
-        differ = [f"{k} {v!r} (given {self.settings.get(k)!r})" for k, v in state.get("settings", {}).items()
-                  if self.settings.get(k) != v]  # fmt: skip
-        if differ:
-            raise ResumeRefused(f"{path} was aggregated with {', '.join(differ)}: resume it with its own settings")
-        self.round = int(state["round"]) + 1
-        self.log.keep_rounds_up_to(int(state["round"]))
-        if isinstance(self.strategy, FGRL):
-            self.strategy.history = dict(state["history"])
-            self.strategy.global_model = state["global_model"]
+        last = load_aggregation(self.run_dir, self.strategy, self.agents)
+        self.round = 1 if last is None else last.round + 1
+        self.log.keep_rounds_up_to(0 if last is None else last.round)
 
-    def _save(self, round: int) -> None:
-        if not self.run_dir:
-            return
-        state = {
-            "settings": self.settings,
-            "round": round,
-            "history": getattr(self.strategy, "history", {}),
-            "global_model": getattr(self.strategy, "global_model", None),
-        }
-        atomic_torch_save(state, self.run_dir / "aggregator.pt")
+    def _save(self, outcome: RoundOutcome) -> None:
+        if self.run_dir:
+            save_aggregation(self.run_dir, self.strategy, self.agents, outcome)
 
     def _log_round(self, *args, **kw) -> None:
         if self.log is not None:
@@ -184,7 +163,7 @@ class Aggregator:
             f" ({refused} model message(s) refused for their key this round: {REFUSALS.describe()})" if refused else ""
         )
         self._log_round(m, results, outcome, time.monotonic() - started, missing=missing, rejected=rejected)
-        self._save(m)
+        self._save(outcome)
         self.round += 1
         return outcome
 
@@ -234,6 +213,45 @@ class Aggregator:
             atomic_write_text(self.run_dir / "aggregator.json", json.dumps(record) + "\n")
         if self.log is not None:
             self.log.close()
+
+
+CHECKPOINT = "aggregator.pt"
+"""The aggregation's checkpoint in its directory, written after every round (either carrier)."""
+
+
+def save_aggregation(run_dir: Path, strategy, agents: list[str], outcome: RoundOutcome) -> None:
+    """The state a restarted aggregation goes on from: its settings, the last round closed and how
+    its global model is to be applied, the growth history and the global model."""
+    state = {
+        "settings": strategy_settings(strategy, agents), "round": outcome.round, "apply": outcome.apply,
+        "lam": outcome.lam, "history": getattr(strategy, "history", {}),
+        "global_model": getattr(strategy, "global_model", None),
+    }  # fmt: skip
+    atomic_torch_save(state, run_dir / CHECKPOINT)
+
+
+def load_aggregation(run_dir: Path, strategy, agents: list[str]) -> RoundOutcome | None:
+    """Restores `strategy` from run_dir's checkpoint and returns the last round's outcome (None: no
+    checkpoint); ResumeRefused for one of another aggregation or no checkpoint at all."""
+    path = run_dir / CHECKPOINT
+    if not path.exists():
+        return None
+    state = load_torch_file(path, "the aggregator's checkpoint")
+    if not isinstance(state, dict) or "round" not in state:
+        raise ResumeRefused(f"{path}: not the aggregator's checkpoint (no round in it)")
+    settings = strategy_settings(strategy, agents)
+    differ = [f"{k} {v!r} (given {settings.get(k)!r})" for k, v in state.get("settings", {}).items()
+              if settings.get(k) != v]  # fmt: skip
+    if differ:
+        raise ResumeRefused(f"{path} was aggregated with {', '.join(differ)}: resume it with its own settings")
+    if isinstance(strategy, FGRL):
+        strategy.history = dict(state["history"])
+    if hasattr(strategy, "global_model"):
+        strategy.global_model = state["global_model"]
+    model = state["global_model"]
+    # A checkpoint from before the outcome was kept: a global model is mixed in as the strategy does.
+    apply = state.get("apply", ("soft" if isinstance(strategy, FGRL) else "replace") if model is not None else "keep")
+    return RoundOutcome(int(state["round"]), model, (), apply, float(state.get("lam", strategy.lam)))
 
 
 def _models_refused() -> int:

@@ -88,13 +88,17 @@ class GrowthStrategy(Strategy):
         deadline_s: float = ROUND_TIMEOUT_S,
         max_model_norm: float = 1e4,
         on_round=None,
+        resumed: RoundOutcome | None = None,
     ) -> None:
         """rounds: the run's M (after the last, the final global model goes to every node in an evaluate
         message, as the LCM aggregator's last global model does); on_round(round, outcome, results by
-        agent, rejected by agent, wall_s): after each round (the ServerApp writes rounds.csv with it)."""  # fmt: skip
+        agent, rejected by agent, wall_s): after each round (the ServerApp writes rounds.csv with it);
+        resumed: the last round a restarted run had closed. Flower counts its rounds from 1 in every
+        run: its round r is the run's round r + resumed.round."""
         self.strategy, self.rounds, self.deadline_s, self.max_model_norm = strategy, rounds, deadline_s, max_model_norm
         self.on_round, self._started = on_round, time.monotonic()
-        self.outcomes: list[RoundOutcome] = []
+        self.offset = resumed.round if resumed is not None else 0
+        self.outcomes: list[RoundOutcome] = [resumed] if resumed is not None else []
         """Each round's outcome, with every agent's verdict (rounds.csv's rows)."""
         self.results: dict[int, list[LocalResult]] = {}
         """Each round's results as they arrived (their metrics for rounds.csv and TensorBoard)."""
@@ -108,6 +112,7 @@ class GrowthStrategy(Strategy):
         self, server_round: int, arrays: ArrayRecord, config: ConfigRecord, grid: Grid
     ) -> Iterable[Message]:
         """Every node trains the round its RoundConfig says (round 1: keep the local model)."""
+        server_round += self.offset
         last = self.outcomes[-1] if self.outcomes else RoundOutcome(0, None, (), "keep", self.strategy.lam)
         instructions = self.strategy.configure_round(server_round, last, deadline_s=self.deadline_s)
         self._started = time.monotonic()
@@ -118,6 +123,7 @@ class GrowthStrategy(Strategy):
         self, server_round: int, replies: Iterable[Message]
     ) -> tuple[ArrayRecord | None, MetricRecord | None]:
         """The strategy's aggregate_round over every valid agent's result of the round's replies."""
+        server_round += self.offset
         results, rejected = [], {}
         reference = getattr(self.strategy, "global_model", None)
         for reply in replies:
@@ -145,6 +151,7 @@ class GrowthStrategy(Strategy):
     def configure_evaluate(self, server_round: int, arrays: ArrayRecord, config: ConfigRecord, grid: Grid):
         """After the last round only: the final global model and the configuration of the round that
         would follow, so each agent mixes it in, then writes its policy and evaluates itself."""
+        server_round += self.offset
         if server_round < self.rounds or not self.outcomes:
             return []
         final = self.strategy.configure_round(server_round + 1, self.outcomes[-1], deadline_s=self.deadline_s)

@@ -13,7 +13,7 @@ from flwr.app import ArrayRecord, Context
 from flwr.serverapp import Grid, ServerApp
 
 from fgrl.federated import GLOBAL_FILE, ROUND_TIMEOUT_S
-from fgrl.federated.aggregator import global_payload, save_global_policy
+from fgrl.federated.aggregator import global_payload, load_aggregation, save_aggregation, save_global_policy
 from fgrl.federated.flower import GrowthStrategy
 from fgrl.federated.round_log import RoundLog
 from fgrl.federated.strategy import strategy_of_run
@@ -34,20 +34,28 @@ def main(grid: Grid, context: Context) -> None:
     deadline = float(record.get("round_timeout", ROUND_TIMEOUT_S))
     project_strategy = strategy_of_run(record)
 
+    resumed = load_aggregation(out, project_strategy, roster(record))  # a restarted run goes on from it
+    log.keep_rounds_up_to(0 if resumed is None else resumed.round)
+    done = 0 if resumed is None else resumed.round
+
     def on_round(m, outcome, results, rejected, wall_s) -> None:
         log.write(m, results, outcome, wall_s, rejected=rejected)
+        save_aggregation(out, project_strategy, roster(record), outcome)
         following = project_strategy.configure_round(m + 1, outcome, deadline_s=deadline)
         atomic_write_bytes(out / GLOBAL_FILE, global_payload(outcome, following))
         print(f"round {m}: {len(results)} model(s), kept {[v.agent for v in outcome.verdicts if v.kept]}", flush=True)
 
-    strategy = GrowthStrategy(project_strategy, rounds=int(record["rounds"]), deadline_s=deadline, on_round=on_round)
+    rounds = int(record["rounds"])
+    strategy = GrowthStrategy(project_strategy, rounds=rounds, deadline_s=deadline, on_round=on_round, resumed=resumed)
     try:
         # Round 1 has no global model (its configuration says keep): a placeholder the agents ignore.
-        strategy.start(grid=grid, initial_arrays=ArrayRecord({"none": torch.zeros(1)}),
-                       num_rounds=int(record["rounds"]), timeout=deadline)  # fmt: skip
+        model = None if resumed is None else resumed.global_model
+        initial = ArrayRecord({"none": torch.zeros(1)} if model is None else dict(model))
+        if rounds > done:
+            strategy.start(grid=grid, initial_arrays=initial, num_rounds=rounds - done, timeout=deadline)
         model = getattr(project_strategy, "global_model", None)
         if model is not None:
-            save_global_policy(out / "global-policy.pt", model, task=task, keep_earlier="rounds",
-                               rounds=int(record["rounds"]), algo=project_strategy.name)  # fmt: skip
+            save_global_policy(out / "global-policy.pt", model, task=task, keep_earlier="rounds", rounds=rounds,
+                               algo=project_strategy.name)  # fmt: skip
     finally:
         log.close()
