@@ -39,18 +39,38 @@ from fgrl.task.outcomes import ABORTED
 app = ClientApp()
 
 
-@app.train()
-def train(msg: Message, context: Context) -> Message:
+def _site(context: Context) -> tuple[Path, dict, list[int], str, str]:
+    """This SuperNode's run directory, the run's record, its agents, and its simulator's bus and prefix."""
     node = context.node_config
     run_dir = Path(str(node["run-dir"]))
-    record = read_run(run_dir)
+    agents = [int(x) for x in str(node["agents"]).split(",") if x.strip()]
+    return run_dir, read_run(run_dir), agents, str(node["lcm-url"]), str(node["prefix"])
+
+
+def _learner(record: dict, run_dir: Path, k: int, *, lcm_url: str, prefix: str):
+    """Agent k of the run on the site's simulator, resumed from its checkpoint: (its process, the learner)."""
+    process, agent_config = agent_of_run(record, k, run_dir, quiet=True)
+    process = dataclasses.replace(process, lcm_url=lcm_url, prefix=prefix)
+    env = NavEnv(process.env, robot=process.robot, lcm_url=lcm_url, prefix=prefix, layout_seed=agent_config.seed,
+                 task=agent_config.task, reward_scale=agent_config.td3.reward_scale)  # fmt: skip
+    learner = Learner(env, agent_config, process.run_dir)
+    try:
+        learner.load()
+    except BaseException:
+        env.close()
+        raise
+    return process, learner
+
+
+@app.train()
+def train(msg: Message, context: Context) -> Message:
+    run_dir, record, agents, lcm_url, prefix = _site(context)
     config = round_config(msg.content.config_records[CONFIG])
     reply = RecordDict()
-    for k in (int(x) for x in str(node["agents"]).split(",") if x.strip()):
+    for k in agents:
         name, model, zeta, phi, metrics = train_round(
-            record, run_dir, k, config, msg.content.array_records[GLOBAL],
-            lcm_url=str(node["lcm-url"]), prefix=str(node["prefix"]),
-        )  # fmt: skip
+            record, run_dir, k, config, msg.content.array_records[GLOBAL], lcm_url=lcm_url, prefix=prefix
+        )
         reply[arrays_key(name)] = ArrayRecord(model)
         reply[metrics_key(name)] = metric_record(zeta, phi, metrics)
     return Message(reply, reply_to=msg)
@@ -60,28 +80,21 @@ def train(msg: Message, context: Context) -> Message:
 def finish(msg: Message, context: Context) -> Message:
     """After the last round: each agent mixes in the final global model, writes its policy and
     summary, and evaluates itself if the run asks (as an LCM agent does after its last exchange)."""
-    node = context.node_config
-    run_dir = Path(str(node["run-dir"]))
-    record = read_run(run_dir)
+    run_dir, record, agents, lcm_url, prefix = _site(context)
     config = round_config(msg.content.config_records[CONFIG])
     model = msg.content.array_records[GLOBAL].to_torch_state_dict()
     reply = RecordDict()
-    for k in (int(x) for x in str(node["agents"]).split(",") if x.strip()):
-        process, agent_config = agent_of_run(record, k, run_dir, quiet=True)
-        env = NavEnv(process.env, robot=process.robot, lcm_url=str(node["lcm-url"]), prefix=str(node["prefix"]),
-                     layout_seed=agent_config.seed, task=agent_config.task,
-                     reward_scale=agent_config.td3.reward_scale)  # fmt: skip
+    for k in agents:
+        process, learner = _learner(record, run_dir, k, lcm_url=lcm_url, prefix=prefix)
         try:
-            learner = Learner(env, agent_config, process.run_dir)
-            learner.load()
             if learner.global_round < config.round - 1:
                 learner.apply_global(GlobalUpdate(config.round - 1, config, model))
                 learner.save()
             # Its training ran in one ClientApp per round: its wall time is the run's (summary.json above).
             done = training_summary(learner, time.monotonic()) | {"engine": "flower", "train_wall_s": None}
-            summary = finish_training(learner, done, agent_config.eval_episodes, True)
+            summary = finish_training(learner, done, learner.config.eval_episodes, True)
         finally:
-            env.close()
+            learner.env.close()
         evaluation = summary.get("evaluation", {})
         reply[metrics_key(process.robot)] = MetricRecord(
             {k: float(v) for k, v in evaluation.items() if isinstance(v, int | float)}
@@ -91,14 +104,10 @@ def finish(msg: Message, context: Context) -> Message:
 
 def train_round(record: dict, run_dir: Path, k: int, config, arrays: ArrayRecord, *, lcm_url: str, prefix: str):
     """Agent k's round `config.round`: (its name, model, zeta, phi, RoundMetrics)."""
-    process, agent_config = agent_of_run(record, k, run_dir, quiet=True)
-    process = dataclasses.replace(process, lcm_url=lcm_url, prefix=prefix)
-    env = NavEnv(process.env, robot=process.robot, lcm_url=lcm_url, prefix=prefix, layout_seed=agent_config.seed,
-                 task=agent_config.task, reward_scale=agent_config.td3.reward_scale)  # fmt: skip
-    learner = Learner(env, agent_config, process.run_dir)
+    process, learner = _learner(record, run_dir, k, lcm_url=lcm_url, prefix=prefix)
+    agent_config = learner.config
     scalars = None
     try:
-        learner.load()
         per_round = int(record["episodes_per_round"])
         if learner.round_started is None:  # a fresh agent (or one from before rounds were configured)
             learner.round_started, learner.round_episodes = learner.rounds_done * per_round, per_round
@@ -123,4 +132,4 @@ def train_round(record: dict, run_dir: Path, k: int, config, arrays: ArrayRecord
     finally:
         if scalars is not None:
             scalars.close()
-        env.close()
+        learner.env.close()
