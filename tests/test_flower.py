@@ -53,7 +53,7 @@ def test_flower_and_lcm_aggregate_the_same_rounds_to_the_same_global_model(lcm_b
     monkeypatch.setattr(TaskIdentity, "_node_id", 1)
     monkeypatch.setattr(TaskIdentity, "_task_id", 1)
     lcm = Aggregator(FGRL(), list(AGENTS), rounds=2, round_timeout_s=5.0, run_dir=None, lcm_url=lcm_bus)
-    flower = GrowthStrategy(FGRL(), deadline_s=5.0)
+    flower = GrowthStrategy(FGRL(), rounds=2, deadline_s=5.0)
     senders = {a: Exchange(a, lcm_url=lcm_bus) for a in AGENTS}
     try:
         for m in (1, 2):
@@ -79,7 +79,11 @@ def test_flower_and_lcm_aggregate_the_same_rounds_to_the_same_global_model(lcm_b
             for name, t in over_lcm.global_model.items():
                 assert torch.equal(global_model[name], t), name  # to the bit
             assert [r.metrics for r in flower.results[m]] == [recorded[a][3] for a in AGENTS]
+            # After the last round only, the final global model goes to every site (Flower's evaluate step).
+            final = flower.configure_evaluate(m, arrays, ConfigRecord(), _Grid())
+            assert len(final) == (2 if m == 2 else 0)
         assert any(not v.kept for v in over_lcm.verdicts)  # round 2 left one out: eta and Omega were compared too
+        assert round_config(final[0].content.config_records[CONFIG]).round == 3
     finally:
         for s in senders.values():
             s.close()
