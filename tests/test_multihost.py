@@ -287,3 +287,33 @@ def test_the_wall_time_of_a_killed_run_survives_its_resume(lcm_bus, tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["runs"] == 2
     assert summary["wall_s"] >= saved + summary["wall_s_last_run"] - 0.2  # the killed run's time is kept
+
+
+def test_a_flower_server_and_two_sites_on_three_hosts_finish_a_federated_run(three_hosts, tmp_path):
+    """--engine flower over hosts: the aggregator host runs Flower's SuperLink and ServerApp, each
+    agent host a site (its simulator and SuperNode); the sites reach the server over the network."""
+    h1, h2, h3 = three_hosts
+    common = ["--engine", "flower", "--superlink", "10.77.0.1:9311", "--algo", "fgrl", "--agents", "2", "--envs",
+              "env1,env2", "--rounds", str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60",
+              "--round-timeout", "120", "--eval-episodes", "0"]  # fmt: skip
+    server = launch_on(h1, tmp_path / "server", *common, "--role", "aggregator")
+    sites = [launch_on(host, tmp_path / f"site{k}", *common, "--role", "agent", "--agent-ids", str(k))
+             for k, host in ((0, h2), (1, h3))]  # fmt: skip
+    try:
+        for name, proc in [("server", server), ("site0", sites[0]), ("site1", sites[1])]:
+            out, err = proc.communicate(timeout=400)
+            assert proc.returncode == 0, f"{name}: {out[-1500:]}{err[-3000:]}"
+    finally:
+        for proc in (server, *sites):
+            if proc.poll() is None:
+                proc.kill()
+    rounds = list(csv.DictReader((tmp_path / "server" / "aggregator" / "rounds.csv").open()))
+    assert sorted((int(r["round"]), r["agent"]) for r in rounds) == [
+        (m, a) for m in range(1, ROUNDS + 1) for a in ("agent0", "agent1")
+    ]
+    assert all(r["arrived"] == "1" for r in rounds)
+    assert (tmp_path / "server" / "aggregator" / "global-policy.pt").exists()
+    for k in (0, 1):
+        episodes = list(csv.DictReader((tmp_path / f"site{k}" / f"agent{k}" / "episodes.csv").open()))
+        assert len(episodes) == 2 * ROUNDS and (tmp_path / f"site{k}" / f"agent{k}" / "policy.pt").exists()
+        assert not (tmp_path / f"site{k}" / "aggregator" / "rounds.csv").exists()  # the server's part is not here

@@ -15,6 +15,11 @@ from fgrl.scenarios import DEFAULT_SET
 from fgrl.transport.channels import DEFAULT_PREFIX
 
 
+def _host_port(address: str | None) -> bool:
+    host, _, port = (address or "").rpartition(":")
+    return bool(host) and port.isdigit() and 0 < int(port) < 65536
+
+
 def resumable(default):
     """A setting of the run that a resume may give anew: recorded in config.json, a change appended to
     the run's history (config-history.jsonl), which every process of the run reads."""
@@ -37,6 +42,9 @@ def fields_of(kind: str) -> tuple[str, ...]:
 class LaunchConfig:
     """One run: which algorithm, how many agents where, for how long; and how it is watched."""
 
+    superlink: str | None = None
+    """--engine flower over several hosts: the SuperLink's HOST:PORT, where the aggregator host's listens
+    (on every interface) and each site connects (default: --role all, a free port on loopback)."""
     engine: Literal["lcm", "flower"] = "lcm"
     """What carries the rounds: LCM on this host or a LAN (the aggregator and agents of docs/federated.md),
     or Flower's deployment engine, started here on loopback (a SuperLink, a SuperNode and a simulator
@@ -111,6 +119,8 @@ class LaunchConfig:
             raise ConfigError("--foxglove-wait needs --foxglove [PORT]")
         if self.algo == "td3" and self.role == "aggregator":
             raise ConfigError("--algo td3 has no aggregator")
-        if self.engine == "flower" and (self.algo == "td3" or self.role != "all"):
-            raise ConfigError("--engine flower runs a federated run (--algo fgrl or fedavg) whole on this host "
-                              "(--role all)")  # fmt: skip
+        if self.engine == "flower" and (self.algo == "td3" or self.role == "sim"):
+            raise ConfigError("--engine flower runs a federated run (--algo fgrl or fedavg); its roles are all, "
+                              "aggregator (Flower's server) and agent (a site, with its own simulator)")  # fmt: skip
+        if self.engine == "flower" and self.role != "all" and not _host_port(self.superlink):
+            raise ConfigError("--engine flower --role aggregator|agent needs --superlink HOST:PORT, the server's")

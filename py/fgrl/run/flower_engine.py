@@ -70,7 +70,15 @@ def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
     flower_dir = run_dir / "flower"
     home = flower_dir / "home"
     home.mkdir(parents=True, exist_ok=True)
-    superlink_port = free_port()
+    # --role all: everything here, on a free loopback port; over hosts, the run's --superlink.
+    superlink_host, superlink_port = "127.0.0.1", free_port()
+    if args.role != "all":
+        superlink_host, _, port = args.superlink.rpartition(":")
+        superlink_port = int(port)
+    serves_here = args.role in ("all", "aggregator")  # the SuperLink and the ServerApp
+    sites_here = [
+        k for k in range(int(record["agents"])) if args.role == "all" or args.role == "agent" and k in args.here
+    ]
     (home / "config.toml").write_text(
         f'[superlink]\ndefault = "{CONNECTION}"\n\n[superlink.{CONNECTION}]\n'
         f'address = "127.0.0.1:{superlink_port}"\ninsecure = true\n'
@@ -88,22 +96,26 @@ def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
 
         return Supervised(name, start, log, serves=serves, restartable=restartable)
 
-    for k in range(int(record["agents"])):
+    for k in sites_here:
         sim_log = open(run_dir / f"sim-site{k}.log", "a")
         procs.append(Supervised(f"sim-site{k}", lambda k=k, f=sim_log: start_sim(
             lcm_url=args.lcm_url, prefix=f"{args.prefix}-site{k}", stderr=f,
             extra_args=sim_flags(record, robots=[agent_name(k)], no_auth=args.no_auth)), run_dir / f"sim-site{k}.log",
             serves=True))  # fmt: skip
-    superlink = [_tool("flower-superlink"), "--insecure", "--disable-runtime-dependency-installation"]
-    procs.append(logged("superlink", [*superlink, "--port", str(superlink_port)], serves=True))
-    for k in range(int(record["agents"])):
+    if serves_here:
+        superlink = [_tool("flower-superlink"), "--insecure", "--disable-runtime-dependency-installation"]
+        listen = ["--host", "0.0.0.0"] if args.role == "aggregator" else []  # the sites reach it over the network
+        procs.append(logged("superlink", [*superlink, *listen, "--port", str(superlink_port)], serves=True))
+    for k in sites_here:
         (run_dir / agent_name(k)).mkdir(exist_ok=True)
         node = " ".join(f"{key}={_toml(value)}" for key, value in (
             ("run-dir", str(run_dir.resolve())), ("agents", str(k)), ("lcm-url", args.lcm_url or ""),
             ("prefix", f"{args.prefix}-site{k}")))  # fmt: skip
         procs.append(logged(f"supernode{k}", [_tool("flower-supernode"), "--insecure", "--superlink",
-                                              f"127.0.0.1:{superlink_port}", "--port", str(free_port()),
+                                              f"{superlink_host}:{superlink_port}", "--port", str(free_port()),
                                               "--node-config", node], serves=True))  # fmt: skip
+    if not serves_here:
+        return procs
     (run_dir / "aggregator").mkdir(exist_ok=True)
     run = [_tool("flwr"), "run", str(APP_DIR), CONNECTION, "--run-config", f"run-dir={_toml(str(run_dir.resolve()))}",
            "--stream"]  # fmt: skip

@@ -228,7 +228,7 @@ class Watch:
             self.progress = RoleProgress(args.role, run_dir, args.rounds, sim)
         self.events = EventLog(run_dir / "launch.log")
         self.rounds, self.pids = RoundLines(run_dir / "aggregator" / "rounds.csv"), {}
-        self.agents_done_at = None
+        self.agents_done_at, self.started = None, time.time()
 
     def _note_pids(self) -> None:
         pids = {p.name: p.child.pid for p in self.procs if p.child is not None and p.child.alive()}
@@ -244,6 +244,8 @@ class Watch:
             self.progress.say(line)
 
     def _finished(self) -> bool:
+        if self.args.engine == "flower" and self.args.role == "agent":  # a site: done once its agents are
+            return all(self._wrote_summary(f"agent{k}") for k in self.args.here)
         workers = [p for p in self.procs if not p.serves]  # none: a simulator host serves until stopped
         local_agents = [p for p in workers if p.name != "aggregator"]
         if not workers or not all(p.done for p in local_agents):
@@ -254,6 +256,11 @@ class Watch:
         aggregator = [p for p in workers if p.name == "aggregator"]
         late = bool(local_agents) and time.monotonic() - self.agents_done_at > 60.0
         return not aggregator or aggregator[0].done or late
+
+    def _wrote_summary(self, agent: str) -> bool:
+        """The agent wrote its summary.json in this launch (a site's agents do after the last round)."""
+        path = self.run_dir / agent / "summary.json"
+        return path.exists() and path.stat().st_mtime >= self.started
 
     def run(self, stopping: Callable[[], bool]) -> int:
         """Until the run is done (0), a process is beyond restarting (1) or stopping() says so (0)."""
