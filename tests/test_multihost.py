@@ -295,7 +295,10 @@ def test_a_flower_server_and_two_sites_on_three_hosts_finish_a_federated_run(thr
     h1, h2, h3 = three_hosts
     common = ["--engine", "flower", "--superlink", "10.77.0.1:9311", "--algo", "fgrl", "--agents", "2", "--envs",
               "env1,env2", "--rounds", str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60",
-              "--round-timeout", "120", "--eval-episodes", "0"]  # fmt: skip
+              "--round-timeout", "120", "--eval-episodes", "0", "--no-auth"]  # fmt: skip
+    refused = launch_on(h1, tmp_path / "refused", *common[:-1], "--role", "aggregator")
+    _, said = refused.communicate(timeout=60)
+    assert refused.returncode == 2 and "speaks plain HTTP" in said  # no TLS yet: only when asked for
     server = launch_on(h1, tmp_path / "server", *common, "--role", "aggregator")
     sites = [launch_on(host, tmp_path / f"site{k}", *common, "--role", "agent", "--agent-ids", str(k))
              for k, host in ((0, h2), (1, h3))]  # fmt: skip

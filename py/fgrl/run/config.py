@@ -124,3 +124,6 @@ class LaunchConfig:
                               "aggregator (Flower's server) and agent (a site, with its own simulator)")  # fmt: skip
         if self.engine == "flower" and self.role != "all" and not _host_port(self.superlink):
             raise ConfigError("--engine flower --role aggregator|agent needs --superlink HOST:PORT, the server's")
+        if self.engine == "flower" and self.role != "all" and not self.no_auth:  # the rule of a LAN URL without a key
+            raise ConfigError("--engine flower over hosts speaks plain HTTP (no TLS yet, docs/multi-host.md): give "
+                              "--no-auth to run it on a network you trust")  # fmt: skip

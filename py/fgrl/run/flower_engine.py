@@ -1,8 +1,9 @@
-"""fgrl-launch --engine flower: the run's rounds over Flower's deployment engine, on this machine.
+"""fgrl-launch --engine flower: the run's rounds over Flower's deployment engine.
 
-It starts what a federation across sites would run, on loopback: one SuperLink (the server),
-and per site (one per agent) the site's own fgrl-sim on this host's bus, under a prefix of its
-own, and one SuperNode whose ClientApp runs the site's agent (fgrl.agent.flower_site); then
+It starts what a federation across sites runs (with --role all all of it here, on loopback):
+one SuperLink (the server, --role aggregator), and per site (one per agent, --role agent) the
+site's own fgrl-sim on that host's bus, under a prefix of its own, and one SuperNode whose
+ClientApp runs the site's agent (fgrl.agent.flower_site); then
 `flwr run` submits the project's Flower App (fgrl/federated/flower_app, whose ServerApp is
 fgrl.federated.flower_server) and streams its log until the run ends. Every process is
 supervised as in an LCM run; the run directory is the same (config.json, agentK/episodes.csv,
@@ -10,8 +11,8 @@ aggregator/rounds.csv, summaries, pictures, TensorBoard's events).
 
 Flower 1.42's SuperLink serves its Fleet, Control and Runtime APIs over HTTP on one port, and a
 SuperNode its own Runtime API on another (both chosen free here). `flwr run` finds the SuperLink
-through a connection of the Flower Configuration in $FLWR_HOME (RUN_DIR/flower/home). Without TLS
-on loopback only (`--insecure`); docs/multi-host.md has the way across sites.
+through a connection of the Flower Configuration in $FLWR_HOME (RUN_DIR/flower/home). No TLS yet
+(`--insecure`): over hosts only with --no-auth, on a network the user trusts (docs/multi-host.md).
 """
 
 from __future__ import annotations
