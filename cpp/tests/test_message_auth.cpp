@@ -22,7 +22,8 @@ std::vector<uint8_t> message() {
 
 // A trailer built as the docs describe it, with a MAC computed by Python's
 // hmac (HMAC-SHA256(key, "FGA1" | channel | message | session | time)[:16]
-// with session 01..08 and time kNow): what an outside implementation sends.
+// with the trailer's 8-byte id 01..08 and time kNow): what an outside
+// implementation sends.
 std::vector<uint8_t> outside_signed() {
   std::vector<uint8_t> m = message();
   const uint8_t trailer[] = {
