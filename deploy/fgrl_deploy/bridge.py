@@ -238,6 +238,35 @@ class Bridge:
         return self.transport.shutdown()
 
 
+def _add_transport_options(p: argparse.ArgumentParser) -> None:
+    """Each transport's own flags, in a group of its own."""
+    serial_group = p.add_argument_group("serial transport (LDS LiDAR + OpenCR, no ROS on the robot)")
+    serial_group.add_argument("--lidar", choices=["lds01", "lds02"], default="lds01", help="the LiDAR model")
+    serial_group.add_argument(
+        "--lidar-checksum",
+        choices=["check", "ignore"],
+        default="check",
+        help="LDS-01: drop packets that fail the checksum (default), or take them (a firmware with another rule)",
+    )
+    serial_group.add_argument("--lidar-port", default="/dev/ttyUSB0", help="the LiDAR's port")
+    serial_group.add_argument("--opencr-port", default="/dev/ttyACM0", help="the OpenCR board's port")
+    ros_group = p.add_argument_group("ros2 transport (a stock TurtleBot3 bringup on the robot)")
+    ros_group.add_argument(
+        "--namespace",
+        default=None,
+        help="the robot's ROS namespace: topics rt/<ns>/scan, odom, cmd_vel (default: the robot's name; "
+        "'' for a bringup without one, topics rt/scan, ...)",
+    )
+    ros_group.add_argument("--domain-id", type=int, default=None, help="DDS domain (default: ROS_DOMAIN_ID or 0)")
+    ros_group.add_argument(
+        "--cmd-vel",
+        choices=["auto", "twist", "stamped"],
+        default="auto",
+        help="cmd_vel's type: auto writes what the robot subscribes (Twist on Humble, TwistStamped on Jazzy)",
+    )
+    ros_group.add_argument("--stamped", action="store_true", help="the same as --cmd-vel stamped")
+
+
 def build_parser() -> argparse.ArgumentParser:
     s = SafetyConfig()
     p = argparse.ArgumentParser(
@@ -297,31 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a port that cannot be opened at start is retried every second (default: an error, exit 2)",
     )
     p.add_argument("--status-every", type=float, default=5.0, help="seconds between counter lines on stderr (0: none)")
-    serial_group = p.add_argument_group("serial transport (LDS LiDAR + OpenCR, no ROS on the robot)")
-    serial_group.add_argument("--lidar", choices=["lds01", "lds02"], default="lds01", help="the LiDAR model")
-    serial_group.add_argument(
-        "--lidar-checksum",
-        choices=["check", "ignore"],
-        default="check",
-        help="LDS-01: drop packets that fail the checksum (default), or take them (a firmware with another rule)",
-    )
-    serial_group.add_argument("--lidar-port", default="/dev/ttyUSB0", help="the LiDAR's port")
-    serial_group.add_argument("--opencr-port", default="/dev/ttyACM0", help="the OpenCR board's port")
-    ros_group = p.add_argument_group("ros2 transport (a stock TurtleBot3 bringup on the robot)")
-    ros_group.add_argument(
-        "--namespace",
-        default=None,
-        help="the robot's ROS namespace: topics rt/<ns>/scan, odom, cmd_vel (default: the robot's name; "
-        "'' for a bringup without one, topics rt/scan, ...)",
-    )
-    ros_group.add_argument("--domain-id", type=int, default=None, help="DDS domain (default: ROS_DOMAIN_ID or 0)")
-    ros_group.add_argument(
-        "--cmd-vel",
-        choices=["auto", "twist", "stamped"],
-        default="auto",
-        help="cmd_vel's type: auto writes what the robot subscribes (Twist on Humble, TwistStamped on Jazzy)",
-    )
-    ros_group.add_argument("--stamped", action="store_true", help="the same as --cmd-vel stamped")
+    _add_transport_options(p)
     return p
 
 

@@ -159,6 +159,17 @@ def _learner(process: AgentProcess, config: AgentConfig, flags: dict[str, dict])
     return learner, 0
 
 
+TRAINING_EXITS = (
+    (SensorMismatch, 2),  # the simulator's LiDAR is not this agent's
+    (KeyRefused, 6),
+    (NoGlobalModel, 5),
+    (SimulatorSilent, 3),
+    (SimulatorConflict, 3),
+    (CheckpointError, 4),
+)
+"""The exit status of each error a training cannot go on from (fgrl.run.processes says which a restart cures)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         process, config, flags = configs(argv)
@@ -179,21 +190,9 @@ def main(argv: list[str] | None = None) -> int:
             federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
             simulator_wait_s=process.simulator_wait,
         )  # fmt: skip
-    except SensorMismatch as exc:  # the simulator's LiDAR is not this agent's: no restart cures it
+    except tuple(kind for kind, _ in TRAINING_EXITS) as exc:
         print(f"fgrl-agent: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyRefused as exc:
-        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
-        return 6
-    except NoGlobalModel as exc:
-        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
-        return 5
-    except (SimulatorSilent, SimulatorConflict) as exc:
-        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
-        return 3
-    except CheckpointError as exc:
-        print(f"fgrl-agent: error: {exc}", file=sys.stderr)
-        return 4
+        return next(code for kind, code in TRAINING_EXITS if isinstance(exc, kind))
     except KeyboardInterrupt:
         return 130
     finally:

@@ -19,6 +19,11 @@ from typing import Literal
 APPLY = ("soft", "replace", "keep")
 
 
+def _counts(*values) -> bool:
+    """Whether each value is an int (JSON's 5, not 5.0, "5" or true)."""
+    return all(isinstance(n, int) and not isinstance(n, bool) for n in values)
+
+
 @dataclass(frozen=True)
 class RoundConfig:
     """What the strategy tells every agent of a round, with the global model it sends them."""
@@ -36,7 +41,7 @@ class RoundConfig:
     """The round's deadline at the aggregator [s]: an agent waits longer than this for its answer."""
 
     def __post_init__(self) -> None:
-        if not all(isinstance(n, int) and not isinstance(n, bool) for n in (self.round, self.episodes)):
+        if not _counts(self.round, self.episodes):
             raise ValueError(f"not a round configuration: {self}")
         if self.round < 1 or self.episodes < 1 or self.apply not in APPLY:
             raise ValueError(f"not a round configuration: {self}")
@@ -63,8 +68,7 @@ class RoundMetrics:
 
     def __post_init__(self) -> None:
         numbers = [self.mean_return] + [x for x in (self.critic_loss, self.actor_loss, self.q) if x is not None]
-        counts = (self.episodes, self.successes)
-        if not all(isinstance(n, int) and not isinstance(n, bool) for n in counts):
+        if not _counts(self.episodes, self.successes):
             raise ValueError(f"not a round's metrics: {self}")
         if not (0 <= self.successes <= self.episodes) or not all(math.isfinite(x) for x in numbers):
             raise ValueError(f"not a round's metrics: {self}")
