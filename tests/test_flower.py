@@ -70,7 +70,7 @@ def test_flower_and_lcm_aggregate_the_same_rounds_to_the_same_global_model(lcm_b
             assert instructions.round == m and instructions.apply == ("keep" if m == 1 else over_lcm.apply)
             replies = [_site_reply(["agent0", "agent1"], recorded), _site_reply(["agent2"], recorded)]
             arrays, _ = flower.aggregate_train(m, replies)
-            over_flower = flower.outcomes[-1]
+            over_flower = flower.last
             assert [(v.agent, v.g, v.eta, v.kept) for v in over_flower.verdicts] == [
                 (v.agent, v.g, v.eta, v.kept) for v in over_lcm.verdicts
             ]

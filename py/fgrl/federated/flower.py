@@ -98,12 +98,12 @@ class GrowthStrategy(Strategy):
         self.strategy, self.rounds, self.deadline_s, self.max_model_norm = strategy, rounds, deadline_s, max_model_norm
         self.on_round, self._started = on_round, time.monotonic()
         self.offset = resumed.round if resumed is not None else 0
-        self.outcomes: list[RoundOutcome] = [resumed] if resumed is not None else []
-        """Each round's outcome, with every agent's verdict (rounds.csv's rows)."""
+        self.last: RoundOutcome | None = resumed
+        """The last round's outcome, with every agent's verdict (what configures the next round)."""
         self.results: dict[int, list[LocalResult]] = {}
-        """Each round's results as they arrived (their metrics for rounds.csv and TensorBoard)."""
+        """The last round's results as they arrived, by round (their metrics for rounds.csv and TensorBoard)."""
         self.rejected: dict[int, dict[str, str]] = {}
-        """Each round's refused models, by agent, with the reason."""
+        """The last round's refused models, by round and agent, with the reason."""
 
     def summary(self) -> None:
         pass  # the run's files say what it did (rounds.csv)
@@ -113,7 +113,7 @@ class GrowthStrategy(Strategy):
     ) -> Iterable[Message]:
         """Every node trains the round its RoundConfig says (round 1: keep the local model)."""
         server_round += self.offset
-        last = self.outcomes[-1] if self.outcomes else RoundOutcome(0, None, (), "keep", self.strategy.lam)
+        last = self.last or RoundOutcome(0, None, (), "keep", self.strategy.lam)
         instructions = self.strategy.configure_round(server_round, last, deadline_s=self.deadline_s)
         self._started = time.monotonic()
         record = RecordDict({GLOBAL: arrays, CONFIG: config_record(instructions)})
@@ -136,12 +136,13 @@ class GrowthStrategy(Strategy):
                     continue
                 results.append(r)
                 reference = reference or r.model
-        self.results[server_round], self.rejected[server_round] = results, rejected
+        # The last round's only: a run of M rounds would otherwise hold M x K models.
+        self.results, self.rejected = {server_round: results}, {server_round: rejected}
         if not results:
             outcome = RoundOutcome(server_round, getattr(self.strategy, "global_model", None), (), "keep")
         else:
             outcome = self.strategy.aggregate_round(server_round, results)
-        self.outcomes.append(outcome)
+        self.last = outcome
         if self.on_round is not None:
             by_agent = {r.agent: r for r in results}
             self.on_round(server_round, outcome, by_agent, rejected, time.monotonic() - self._started)
@@ -152,9 +153,9 @@ class GrowthStrategy(Strategy):
         """After the last round only: the final global model and the configuration of the round that
         would follow, so each agent mixes it in, then writes its policy and evaluates itself."""
         server_round += self.offset
-        if server_round < self.rounds or not self.outcomes:
+        if server_round < self.rounds or self.last is None:
             return []
-        final = self.strategy.configure_round(server_round + 1, self.outcomes[-1], deadline_s=self.deadline_s)
+        final = self.strategy.configure_round(server_round + 1, self.last, deadline_s=self.deadline_s)
         record = RecordDict({GLOBAL: arrays, CONFIG: config_record(final)})
         return [Message(content=record, message_type=MessageType.EVALUATE, dst_node_id=n) for n in grid.get_node_ids()]
 
