@@ -11,11 +11,15 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
+from cryptography.hazmat.primitives import serialization
 
 LAN_URL = "udpm://239.255.76.67:7667?ttl=1"
 ROUNDS = 2
@@ -289,27 +293,81 @@ def test_the_wall_time_of_a_killed_run_survives_its_resume(lcm_bus, tmp_path):
     assert summary["wall_s"] >= saved + summary["wall_s_last_run"] - 0.2  # the killed run's time is kept
 
 
+def _host_keys(keys, tmp_path, part: str):
+    """A host's copy of its own part of the keys (KEYS/server or KEYS/siteK), as it would be sent to it."""
+    mine = tmp_path / f"keys-{part}"
+    shutil.copytree(keys / part, mine / part)
+    return mine
+
+
+def _admitted(superlink_log) -> int:
+    """How many SuperNodes the SuperLink let in (its access log's accepted activations)."""
+    said = superlink_log.read_text(errors="replace") if superlink_log.exists() else ""
+    return sum('"POST /v1/fleet/activate-node HTTP/1.1" 200' in line for line in said.splitlines())
+
+
 def test_a_flower_server_and_two_sites_on_three_hosts_finish_a_federated_run(three_hosts, tmp_path):
     """--engine flower over hosts: the aggregator host runs Flower's SuperLink and ServerApp, each
-    agent host a site (its simulator and SuperNode); the sites reach the server over the network."""
+    agent host a site (its simulator and SuperNode); the sites reach the server over the network,
+    over TLS, each authenticated by its key. A SuperNode whose key the server did not register is
+    refused, and one without TLS cannot connect; the run goes on with the two it admitted."""
     h1, h2, h3 = three_hosts
+    keys = tmp_path / "keys"
+    made = subprocess.run([sys.executable, "-m", "fgrl.federated.flower_keys", "new", str(keys), "--server-address",
+                           "10.77.0.1", "--sites", "2"], capture_output=True, text=True)  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    assert (keys / "site0" / "node.key").stat().st_mode & 0o777 == 0o600
     common = ["--engine", "flower", "--superlink", "10.77.0.1:9311", "--algo", "fgrl", "--agents", "2", "--envs",
               "env1,env2", "--rounds", str(ROUNDS), "--episodes-per-round", "2", "--max-steps", "60",
-              "--round-timeout", "120", "--eval-episodes", "0", "--no-auth"]  # fmt: skip
-    refused = launch_on(h1, tmp_path / "refused", *common[:-1], "--role", "aggregator")
+              "--round-timeout", "120", "--eval-episodes", "0"]  # fmt: skip
+    refused = launch_on(h1, tmp_path / "refused", *common, "--role", "aggregator")
     _, said = refused.communicate(timeout=60)
-    assert refused.returncode == 2 and "speaks plain HTTP" in said  # no TLS yet: only when asked for
-    server = launch_on(h1, tmp_path / "server", *common, "--role", "aggregator")
-    sites = [launch_on(host, tmp_path / f"site{k}", *common, "--role", "agent", "--agent-ids", str(k))
+    assert refused.returncode == 2 and "needs --flower-keys" in said  # plain HTTP only when asked for
+    wrong = launch_on(h1, tmp_path / "wrong", *common, "--role", "aggregator", "--flower-keys", str(keys / "site0"))
+    _, said = wrong.communicate(timeout=60)
+    assert wrong.returncode == 2 and "server.key" in said  # a site's keys are not a server's
+    server = launch_on(h1, tmp_path / "server", *common, "--role", "aggregator", "--flower-keys",
+                       str(_host_keys(keys, tmp_path, "server")))  # fmt: skip
+    sites = [launch_on(host, tmp_path / f"site{k}", *common, "--role", "agent", "--agent-ids", str(k),
+                       "--flower-keys", str(_host_keys(keys, tmp_path, f"site{k}")))
              for k, host in ((0, h2), (1, h3))]  # fmt: skip
+    stranger = tmp_path / "stranger"
+    assert subprocess.run([sys.executable, "-m", "fgrl.federated.flower_keys", "site", str(stranger)]).returncode == 0
+    superlink_log = tmp_path / "server" / "flower" / "superlink.log"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and _admitted(superlink_log) < 2:  # both sites in: the run is under way
+        time.sleep(0.5)
+    supernode = [str(Path(sys.executable).parent / "flower-supernode"), "--superlink", "10.77.0.1:9311",
+                 "--max-retries", "3"]  # fmt: skip
+    intruders = {
+        "unregistered": [*supernode, "--root-certificates", str(keys / "site0" / "ca.crt"),
+                         "--auth-supernode-private-key", str(stranger / "node.key"), "--port", "9501"],
+        "no TLS": [*supernode, "--insecure", "--port", "9502"],
+    }  # fmt: skip
+    # Their output to files: a SuperNode's SuperExec child outlives it, holding a pipe open.
+    intruding = {name: subprocess.Popen(["ip", "netns", "exec", h2, *argv], stdout=open(tmp_path / f"{name}.log", "w"),
+                                        stderr=subprocess.STDOUT, start_new_session=True)
+                 for name, argv in intruders.items()}  # fmt: skip
     try:
         for name, proc in [("server", server), ("site0", sites[0]), ("site1", sites[1])]:
             out, err = proc.communicate(timeout=400)
             assert proc.returncode == 0, f"{name}: {out[-1500:]}{err[-3000:]}"
+        for name, proc in intruding.items():
+            assert proc.wait(timeout=120) != 0, (tmp_path / f"{name}.log").read_text()[-2000:]
+        assert _admitted(superlink_log) == 2  # neither was let in
+        stranger_key = serialization.load_ssh_public_key((stranger / "node.pub").read_bytes())
+        pem = stranger_key.public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo)
+        refusals = [line for line in superlink_log.read_text().splitlines() if "No SuperNode found" in line]
+        assert any(pem.decode().splitlines()[1] in line for line in refusals)  # the stranger was refused by its key
     finally:
         for proc in (server, *sites):
             if proc.poll() is None:
                 proc.kill()
+        for proc in intruding.values():  # each with what it started, by its session's group
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
     rounds = list(csv.DictReader((tmp_path / "server" / "aggregator" / "rounds.csv").open()))
     assert sorted((int(r["round"]), r["agent"]) for r in rounds) == [
         (m, a) for m in range(1, ROUNDS + 1) for a in ("agent0", "agent1")

@@ -45,6 +45,10 @@ class LaunchConfig:
     superlink: str | None = None
     """--engine flower over several hosts: the SuperLink's HOST:PORT, where the aggregator host's listens
     (on every interface) and each site connects (default: --role all, a free port on loopback)."""
+    flower_keys: Path | None = invocation(None)
+    """--engine flower: TLS and SuperNode authentication as Flower has them, with the keys fgrl-flower-keys made:
+    a directory KEYS that holds this host's part (the server's KEYS/server, site K's host KEYS/siteK; --role all
+    all of it). Over hosts it is needed unless --no-auth (docs/multi-host.md)."""
     engine: Literal["lcm", "flower"] = "lcm"
     """What carries the rounds: LCM on this host or a LAN (the aggregator and agents of docs/federated.md),
     or Flower's deployment engine, started here on loopback (a SuperLink, a SuperNode and a simulator
@@ -124,6 +128,8 @@ class LaunchConfig:
                               "aggregator (Flower's server) and agent (a site, with its own simulator)")  # fmt: skip
         if self.engine == "flower" and self.role != "all" and not _host_port(self.superlink):
             raise ConfigError("--engine flower --role aggregator|agent needs --superlink HOST:PORT, the server's")
-        if self.engine == "flower" and self.role != "all" and not self.no_auth:  # the rule of a LAN URL without a key
-            raise ConfigError("--engine flower over hosts speaks plain HTTP (no TLS yet, docs/multi-host.md): give "
-                              "--no-auth to run it on a network you trust")  # fmt: skip
+        if self.flower_keys is not None and self.engine != "flower":
+            raise ConfigError("--flower-keys is for --engine flower (an LCM run's key is --auth-key)")
+        if self.engine == "flower" and self.role != "all" and not (self.flower_keys or self.no_auth):
+            raise ConfigError("--engine flower over hosts needs --flower-keys (TLS and SuperNode authentication; "
+                              "docs/multi-host.md), or --no-auth for plain HTTP on a network you trust")  # fmt: skip

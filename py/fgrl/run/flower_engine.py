@@ -11,8 +11,13 @@ aggregator/rounds.csv, summaries, pictures, TensorBoard's events).
 
 Flower 1.42's SuperLink serves its Fleet, Control and Runtime APIs over HTTP on one port, and a
 SuperNode its own Runtime API on another (both chosen free here). `flwr run` finds the SuperLink
-through a connection of the Flower Configuration in $FLWR_HOME (RUN_DIR/flower/home). No TLS yet
-(`--insecure`): over hosts only with --no-auth, on a network the user trusts (docs/multi-host.md).
+through a connection of the Flower Configuration in $FLWR_HOME (RUN_DIR/flower/home).
+
+With --flower-keys (fgrl.federated.flower_keys's layout) the SuperLink serves every API over TLS with
+the server's certificate and admits only the SuperNodes whose public keys it registered as it started
+(Flower's SuperNode authentication); each site checks the server against the CA and signs with its
+own key. Without keys everything is plain HTTP (`--insecure`): on loopback, or over hosts with
+--no-auth on a network the user trusts (docs/multi-host.md).
 """
 
 from __future__ import annotations
@@ -20,10 +25,12 @@ from __future__ import annotations
 import os
 import shutil
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
 
+from fgrl.federated.flower_keys import node_public_keys, server_dir, site_dir
 from fgrl.paths import REPO_ROOT
 from fgrl.process import Child
 from fgrl.run.processes import Supervised
@@ -52,6 +59,7 @@ def _tool(name: str) -> str:
 
 
 def _wait_for_port(port: int, timeout_s: float = 30.0) -> None:
+    """Waits for this host's SuperLink to listen on port (its Control API: `flwr` talks to it)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:
@@ -64,6 +72,29 @@ def _wait_for_port(port: int, timeout_s: float = 30.0) -> None:
 
 def _toml(value: str) -> str:
     return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def register_sites(keys: Path, env: dict, log: Path) -> None:
+    """Registers every site the server admits (KEYS/server/nodes/*.pub) with this host's SuperLink, all
+    at once: a site that connected before its key was registered was refused, and is restarted."""
+    with open(log, "a") as out:
+        register = [_tool("flwr"), "supernode", "register"]
+        register = [_tool("flwr"), "supernode", "register"]
+        calls = [(pub, subprocess.Popen([*register, str(pub.resolve()), CONNECTION], stdout=out, stderr=out, env=env))
+                 for pub in node_public_keys(keys)]  # fmt: skip
+        failed = [pub.name for pub, call in calls if call.wait(timeout=60) != 0]
+    if failed:
+        raise RuntimeError(f"Flower's SuperLink did not register {', '.join(failed)} (see {log})")
+
+
+def _connection(superlink_port: int, keys: Path | None) -> str:
+    """The run's SuperLink connection for `flwr`, in the Flower Configuration's TOML."""
+    security = (f"root-certificates = {_toml(str((server_dir(keys) / 'ca.crt').resolve()))}" if keys
+                else "insecure = true")  # fmt: skip
+    return (
+        f'[superlink]\ndefault = "{CONNECTION}"\n\n[superlink.{CONNECTION}]\n'
+        f'address = "127.0.0.1:{superlink_port}"\n{security}\n'
+    )
 
 
 def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
@@ -80,20 +111,22 @@ def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
     sites_here = [
         k for k in range(int(record["agents"])) if args.role == "all" or args.role == "agent" and k in args.here
     ]
-    (home / "config.toml").write_text(
-        f'[superlink]\ndefault = "{CONNECTION}"\n\n[superlink.{CONNECTION}]\n'
-        f'address = "127.0.0.1:{superlink_port}"\ninsecure = true\n'
-    )
+    keys = args.flower_keys
+    (home / "config.toml").write_text(_connection(superlink_port, keys))
     env = os.environ | {"FLWR_HOME": str(home)}
     procs = []
 
-    def logged(name: str, argv: list[str], *, serves: bool, restartable: bool = True, before=None) -> Supervised:
+    def logged(name: str, argv: list[str], *, serves: bool, restartable: bool = True, before=None,
+               after=None) -> Supervised:  # fmt: skip
         log = flower_dir / f"{name}.log"
 
         def start() -> Child:
             if before is not None:
                 before()
-            return Child(argv, stderr=open(log, "a"), stdout=open(log, "a"), env=env)
+            child = Child(argv, stderr=open(log, "a"), stdout=open(log, "a"), env=env)
+            if after is not None:
+                after()
+            return child
 
         return Supervised(name, start, log, serves=serves, restartable=restartable)
 
@@ -104,15 +137,32 @@ def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
             extra_args=sim_flags(record, robots=[agent_name(k)], no_auth=args.no_auth)), run_dir / f"sim-site{k}.log",
             serves=True))  # fmt: skip
     if serves_here:
-        superlink = [_tool("flower-superlink"), "--insecure", "--disable-runtime-dependency-installation"]
+        server = server_dir(keys) if keys else None
+        security = ["--insecure"] if server is None else [
+            "--ssl-ca-certfile", str(server / "ca.crt"), "--ssl-certfile", str(server / "server.crt"),
+            "--ssl-keyfile", str(server / "server.key"), "--enable-supernode-auth"]  # fmt: skip
+        superlink = [_tool("flower-superlink"), *security, "--disable-runtime-dependency-installation"]
         listen = ["--host", "0.0.0.0"] if args.role == "aggregator" else []  # the sites reach it over the network
-        procs.append(logged("superlink", [*superlink, *listen, "--port", str(superlink_port)], serves=True))
+
+        def admit_sites() -> None:
+            _wait_for_port(superlink_port)
+            if keys:
+                register_sites(keys, env, flower_dir / "register.log")
+
+        procs.append(logged("superlink", [*superlink, *listen, "--port", str(superlink_port)], serves=True,
+                            after=admit_sites))  # fmt: skip
     for k in sites_here:
         (run_dir / agent_name(k)).mkdir(exist_ok=True)
         node = " ".join(f"{key}={_toml(value)}" for key, value in (
             ("run-dir", str(run_dir.resolve())), ("agents", str(k)), ("lcm-url", args.lcm_url or ""),
             ("prefix", f"{args.prefix}-site{k}")))  # fmt: skip
-        procs.append(logged(f"supernode{k}", [_tool("flower-supernode"), "--insecure", "--superlink",
+        site = site_dir(keys, k) if keys else None
+        security = (
+            ["--insecure"]
+            if site is None
+            else ["--root-certificates", str(site / "ca.crt"), "--auth-supernode-private-key", str(site / "node.key")]
+        )
+        procs.append(logged(f"supernode{k}", [_tool("flower-supernode"), *security, "--superlink",
                                               f"{superlink_host}:{superlink_port}", "--port", str(free_port()),
                                               "--node-config", node], serves=True))  # fmt: skip
     if not serves_here:
@@ -120,6 +170,5 @@ def flower_processes(args, run_dir: Path, record: dict) -> list[Supervised]:
     (run_dir / "aggregator").mkdir(exist_ok=True)
     run = [_tool("flwr"), "run", str(APP_DIR), CONNECTION, "--run-config", f"run-dir={_toml(str(run_dir.resolve()))}",
            "--stream"]  # fmt: skip
-    procs.append(logged("flower-run", run, serves=False, restartable=False,
-                        before=lambda: _wait_for_port(superlink_port)))  # fmt: skip
+    procs.append(logged("flower-run", run, serves=False, restartable=False))
     return procs

@@ -21,11 +21,13 @@ from pathlib import Path
 from fgrl import runconfig
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
+from fgrl.federated.flower_keys import keys_problem
 from fgrl.files import atomic_write_text, remove_temporaries
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.flower_engine import flower_processes
+from fgrl.run.observers import start_observers
 from fgrl.run.plots import training_curves
 from fgrl.run.processes import EventLog, Supervised, last_error, supervise
 from fgrl.run.progress import RoundLines, RunClock, TrainingProgress
@@ -38,16 +40,6 @@ from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
 from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
 from fgrl.transport.buslock import PrefixTaken, claim
-
-
-def _next_free(path: Path) -> Path:
-    """path, or path with .1, .2, ... before its suffix when a resumed run already logged there."""
-    k = 0
-    candidate = path
-    while candidate.exists():
-        k += 1
-        candidate = path.with_name(f"{path.stem}.{k}{path.suffix}")
-    return candidate
 
 
 def learning_of(args, run_dir: Path) -> tuple[TD3Config, TaskConfig, str]:
@@ -74,7 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog=RESUMING)  # fmt: skip
     port = {"nargs": "?", "const": 8765, "metavar": "PORT"}
     # --no-auth is a flag of its own: argparse reads a --no- flag as the negation of another
-    extra = {"foxglove": port, "auth_key": {"metavar": "FILE"}, "no_auth": {"action": "store_const", "const": True}}
+    extra = {
+        "foxglove": port,
+        "auth_key": {"metavar": "FILE"},
+        "flower_keys": {"metavar": "KEYS"},
+        "no_auth": {"action": "store_const", "const": True},
+    }
     add_fields(p, LaunchConfig, extra=extra, given_only=True)
     learning = "every agent's learning, recorded in config.json; a resumed run keeps its own"
     add_fields(p.add_argument_group(learning), TaskConfig, only=LEARNER_TASK_FIELDS, given_only=True)
@@ -90,30 +87,6 @@ RESUMING = (
     "config-history.jsonl). Any other difference is refused before anything starts."
 )
 TD3_FIELDS = tuple(f.name for f in dataclasses.fields(TD3Config))
-
-
-def wait_for_viewer(server: Child, log: Path, offset: int, port: int) -> None:
-    """Holds the run until the live view's log (after offset bytes) says a viewer has subscribed
-    to what it will watch (fgrl.logs.cli: every channel the run will use is advertised first)."""
-    print(f"fgrl-launch: waiting for a Foxglove viewer on ws://127.0.0.1:{port} (Ctrl-C gives up)", flush=True)
-    next_note, connected = time.monotonic() + 10, False
-    while True:
-        with open(log, "rb") as f:
-            f.seek(offset)
-            said = f.read().decode(errors="replace")
-        if not connected and "a viewer connected" in said:
-            connected = True
-            print("fgrl-launch: a Foxglove viewer connected; waiting for its subscriptions", flush=True)
-        ready = [line for line in said.splitlines() if line.endswith("the run may start")]
-        if ready:
-            print(f"fgrl-launch: {ready[0].removeprefix('fgrl-log: ')}: starting", flush=True)
-            return
-        if not server.alive():
-            raise SystemExit(f"fgrl-launch: error: the live view exited before a viewer connected (see {log})")
-        if time.monotonic() >= next_note and not connected:
-            next_note += 10
-            print(f"fgrl-launch: still waiting for a Foxglove viewer on ws://127.0.0.1:{port}", flush=True)
-        time.sleep(0.1)
 
 
 def arguments_problem(args) -> str | None:
@@ -133,6 +106,9 @@ def arguments_problem(args) -> str | None:
         return refused
     if not args.here or not all(0 <= k < args.agents for k in args.here):
         return f"--agent-ids must list agents 0..{args.agents - 1}, got {args.agent_ids!r}"
+    if args.flower_keys is not None:
+        sites = args.here if args.role in ("all", "agent") else []
+        return keys_problem(args.flower_keys, server=args.role in ("all", "aggregator"), sites=sites)
     return None
 
 
@@ -151,27 +127,6 @@ def run_record(args, td3: TD3Config, task: TaskConfig) -> dict:
         "episodes": args.rounds * args.episodes_per_round, "rays_per_beam": task.rays_per_beam,
         "td3": dataclasses.asdict(td3), "task": {k: getattr(task, k) for k in LEARNER_TASK_FIELDS},
     }  # fmt: skip
-
-
-def _observers(args, run_dir: Path, bus_args: list[str]) -> list[Child]:
-    """The bus recorder (--log) and the live view (--foxglove): first to start, last to stop."""
-    observers = []
-    if args.log:
-        recorder = [sys.executable, "-m", "fgrl.logs.cli", "record", str(_next_free(run_dir / "bus.lcmlog"))]
-        observers.append(Child([*recorder, *bus_args], stderr=open(run_dir / "recorder.log", "a")))
-    if args.foxglove is not None:
-        foxglove_log = run_dir / "foxglove.log"
-        seen = foxglove_log.stat().st_size if foxglove_log.exists() else 0
-        robots = ",".join(f"agent{k}" for k in range(args.agents))  # their channels advertised before the run
-        view = [sys.executable, "-m", "fgrl.logs.cli", "foxglove", "--port", str(args.foxglove)]
-        view += ["--prefix", args.prefix, "--robots", robots, *bus_args]
-        observers.append(Child(view, stderr=open(foxglove_log, "a")))
-        print(f"fgrl-launch: Foxglove live view on ws://127.0.0.1:{args.foxglove}", flush=True)
-        if args.foxglove_wait:
-            wait_for_viewer(observers[-1], foxglove_log, seen, args.foxglove)
-    if observers:
-        time.sleep(0.5)  # let them subscribe before the first message
-    return observers
 
 
 def _local_processes(args) -> list[str]:
@@ -408,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     observers: list[Child] = []
     try:
         bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
-        observers = _observers(args, run_dir, bus_args)
+        observers = start_observers(args, run_dir, bus_args)
         procs = _processes(args, run_dir, record)
         try:
             for proc in procs:
