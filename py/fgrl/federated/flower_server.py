@@ -6,6 +6,7 @@ Its run configuration names the run directory (`run-dir`), whose config.json is 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import torch
@@ -21,6 +22,16 @@ from fgrl.files import atomic_write_bytes
 from fgrl.runconfig import learning, read_run, roster
 
 app = ServerApp()
+
+
+def wait_for_sites(grid: Grid, count: int, timeout_s: float) -> int:
+    """Waits until `count` sites are connected, or timeout_s [s]; how many are. A run's first round
+    goes to every site that is in (Flower's min_available_nodes): a site that connected late, or was
+    refused once before the server registered its key, would otherwise miss it."""
+    deadline = time.monotonic() + timeout_s
+    while (connected := len(list(grid.get_node_ids()))) < count and time.monotonic() < deadline:
+        time.sleep(0.5)
+    return connected
 
 
 @app.main()
@@ -52,6 +63,8 @@ def main(grid: Grid, context: Context) -> None:
         model = None if resumed is None else resumed.global_model
         initial = ArrayRecord({"none": torch.zeros(1)} if model is None else dict(model))
         if rounds > done:
+            sites = wait_for_sites(grid, len(roster(record)), deadline)
+            print(f"{sites} of {len(roster(record))} site(s) connected; round {done + 1} begins", flush=True)
             strategy.start(grid=grid, initial_arrays=initial, num_rounds=rounds - done, timeout=deadline)
         model = getattr(project_strategy, "global_model", None)
         if model is not None:

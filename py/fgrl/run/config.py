@@ -48,7 +48,7 @@ class LaunchConfig:
     flower_keys: Path | None = invocation(None)
     """--engine flower: TLS and SuperNode authentication as Flower has them, with the keys fgrl-flower-keys made:
     a directory KEYS that holds this host's part (the server's KEYS/server, site K's host KEYS/siteK; --role all
-    all of it). Over hosts it is needed unless --no-auth (docs/multi-host.md)."""
+    all of it). Over hosts it is needed unless --no-auth (default: none; docs/multi-host.md)."""
     engine: Literal["lcm", "flower"] = "lcm"
     """What carries the rounds: LCM on this host or a LAN (the aggregator and agents of docs/federated.md),
     or Flower's deployment engine, started here on loopback (a SuperLink, a SuperNode and a simulator
