@@ -24,7 +24,6 @@ import signal
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 from fgrl.paths import shipped_model
 from fgrl.rl.policy import PolicyError, load_policy
@@ -43,15 +42,20 @@ def start_frame_goal(start: tuple[float, float, float], local: tuple[float, floa
     return x0 + c * local[0] - s * local[1], y0 + s * local[0] + c * local[1]
 
 
+def decide(policy, episode: Episode, obs, memory):
+    """The policy's action for this robot now (its memory carried from the episode's begin())."""
+    return policy.decide([episode.percept(obs)], [memory])[0]
+
+
 def drive_lockstep(client, policy, task, goal, o, args, stopping):
     """One command per observation, a decision every `decision_steps` of them (as in training)."""
     started, outcome = time.monotonic(), None
     every = args.decision_steps or task.decision_steps
     episode = Episode(goal, task)  # the policy's input (with its past decisions), and the outcome
-    obs, held = episode.begin(o), 0
+    obs, held, memory = episode.begin(o), 0, policy.begin()
     while not stopping() and outcome is None:
         if held == 0:
-            command, held = action_to_velocity(policy.act(obs), task), every
+            command, held = action_to_velocity(decide(policy, episode, obs, memory), task), every
         o = client.step(*command)  # re-sends a command the bus lost: the world waits for every robot's
         held -= 1
         step = episode.advance(o, command, stepped=1, decision_ends=held == 0)
@@ -65,7 +69,7 @@ def drive_realtime(client, policy, task, goal, o, args, stopping):
     """A decision every decision period on the newest observation; none on a stale one (zero instead)."""
     period = (args.decision_steps or task.decision_steps) * task.step_s  # the policy's decision period
     started = arrived = next_decision = time.monotonic()
-    episode, outcome = Episode(goal, task), None
+    episode, outcome, memory = Episode(goal, task), None, policy.begin()
     command = None
     while not stopping() and outcome is None:
         try:
@@ -88,7 +92,7 @@ def drive_realtime(client, policy, task, goal, o, args, stopping):
         if outcome is None and args.max_seconds and now - started > args.max_seconds:
             outcome = "timeout"
         if outcome is None:
-            command = action_to_velocity(policy.act(obs), task)
+            command = action_to_velocity(decide(policy, episode, obs, memory), task)
             client.send_command(*command)
     return o, episode.steps, outcome
 
@@ -98,9 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fgrl-drive", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--robot", required=True)
-    p.add_argument("--policy", type=Path, default=shipped_model(),
-                   help="a policy file (policy.pt, global-policy.pt; default: the shipped FGRL model, "
-                   f"{shipped_model()})")  # fmt: skip
+    p.add_argument("--policy", default=str(shipped_model()),
+                   help="a policy file (policy.pt, global-policy.pt) or a classical controller (classical:dwa, "
+                   f"classical:tangent-bug; default: the shipped FGRL model, {shipped_model()})")  # fmt: skip
     p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("FORWARD", "LEFT"), help="[m], start frame")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
     p.add_argument("--lcm-url", default=None)

@@ -70,9 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--policy",
-        type=Path,
-        default=shipped_model(),
-        help=f"the trained (global) policy file (default: the shipped FGRL model, {shipped_model()})",
+        default=str(shipped_model()),
+        help="the trained (global) policy file, or a classical controller (classical:dwa, classical:tangent-bug) "
+        f"(default: the shipped FGRL model, {shipped_model()})",
     )
     p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default: 20, as the paper)")

@@ -27,6 +27,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from fgrl.classical import is_classical
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
 from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
@@ -41,8 +42,9 @@ from fgrl.transport.netns import private_network_or_default
 
 
 def find_policy(path: Path) -> Path:
-    """A policy file, or the policy inside a run directory (global first, then an agent's)."""
-    if path.is_file():
+    """A policy file, or the policy inside a run directory (global first, then an agent's); a
+    classical controller's name as it is."""
+    if path.is_file() or is_classical(path):
         return path
     for candidate in ("global-policy.pt", "aggregator/global-policy.pt", "policy.pt", "agent0/policy.pt"):
         if (path / candidate).is_file():
@@ -51,9 +53,10 @@ def find_policy(path: Path) -> Path:
 
 
 def model_name(path: Path, taken: set[str]) -> str:
-    """The file's stem; for the generic names policy.pt and global-policy.pt, with its directory."""
+    """The file's stem; for the generic names policy.pt and global-policy.pt, with its directory;
+    a classical controller's name as it is."""
     generic = path.stem in ("policy", "global-policy") and path.parent.name
-    name = f"{path.parent.name}/{path.stem}" if generic else path.stem
+    name = str(path) if is_classical(path) else f"{path.parent.name}/{path.stem}" if generic else path.stem
     base, k = name, 1
     while name in taken:
         k += 1

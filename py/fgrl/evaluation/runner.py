@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +18,7 @@ from scipy.stats import binomtest
 
 from fgrl.rl.policy import Policy
 from fgrl.scenarios import LayoutGenerator, resolve
+from fgrl.scenarios.generator import Layout
 from fgrl.sim.client import Observation, SimClient
 from fgrl.task.config import TaskConfig
 from fgrl.task.episode import Episode
@@ -46,6 +47,7 @@ class _Active:
     last: Observation  # the robot's latest observation
     episode: Episode
     obs: np.ndarray  # the policy's input at the decision in flight
+    memory: object = None  # the policy's state in this episode (its begin())
     velocity: tuple[float, float] = (0.0, 0.0)
     held: int = 0  # scans the current action still holds for
     record: bool = False
@@ -104,19 +106,30 @@ class Evaluator:
         progress=None,
     ) -> list[EpisodeResult]:
         """Episodes 0..episodes-1 of `scenario` at layout seed `seed`, greedily; in index order."""
-        task = task or policy.task
         layouts = LayoutGenerator(resolve(scenario), seed=seed)
+        return self._run(policy, scenario, layouts.layout, episodes, task or policy.task, record, progress)
+
+    def run_layouts(
+        self, policy: Policy, layouts: Sequence[Layout], *, task: TaskConfig | None = None, record: bool = False
+    ) -> list[EpisodeResult]:
+        """These layouts, one episode each, greedily; in their order (record: every episode's poses and scans)."""
+        scenario = layouts[0].scenario if layouts else ""
+        every = set(range(len(layouts))) if record else set()
+        return self._run(policy, scenario, layouts.__getitem__, len(layouts), task or policy.task, every, None)
+
+    def _run(self, policy, scenario: str, layout_of, episodes: int, task: TaskConfig, record, progress):
         todo = deque(range(episodes))
         active: dict[int, _Active] = {}
         done: list[EpisodeResult] = []
         while todo or active:
             for k, client in enumerate(self.clients):
                 if k not in active and todo:
-                    active[k] = self._begin(client, layouts, todo.popleft(), task, record)
+                    active[k] = self._begin(client, layout_of, todo.popleft(), policy, task, record)
             keys = list(active)
             deciding = [k for k in keys if active[k].held <= 0]
             if deciding:
-                actions = np.atleast_2d(policy.act(np.stack([active[k].obs for k in deciding])))
+                percepts = [active[k].episode.percept(active[k].obs) for k in deciding]
+                actions = policy.decide(percepts, [active[k].memory for k in deciding])
                 for k, a in zip(deciding, actions, strict=True):
                     state = active[k]
                     state.held, state.velocity = task.decision_steps, action_to_velocity(a, task)
@@ -139,12 +152,12 @@ class Evaluator:
                         progress(len(done), episodes)
         return sorted(done, key=lambda r: r.index)
 
-    def _begin(self, client: SimClient, layouts: LayoutGenerator, i: int, task: TaskConfig, record) -> _Active:
-        """Episode i on client's robot: its world built, its first observation read."""
-        layout = layouts.layout(i)
+    def _begin(self, client: SimClient, layout_of, i: int, policy, task: TaskConfig, record) -> _Active:
+        """Episode i on client's robot: its world built, its first observation read, the policy's state begun."""
+        layout = layout_of(i)
         o = client.reset(layout.reset(robot=client.robot, episode_id=self._next_id()))
         episode = Episode(layout.goal, task)
-        state = _Active(i, layout, o, episode, episode.begin(o), record=i in record)
+        state = _Active(i, layout, o, episode, episode.begin(o), memory=policy.begin(), record=i in record)
         if state.record:
             self._remember(state, o)
         return state

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fgrl.classical import ClassicalError, is_classical, load_classical
 from fgrl.cli import from_dict
 from fgrl.files import FileRefused, atomic_torch_save, load_torch_file
 from fgrl.rl.networks import Actor
@@ -27,10 +28,22 @@ class PolicyError(ValueError):
 
 
 class Policy:
-    """obs (28 numbers, see fgrl.task.observation) -> action in [-1, 1]^2, greedy."""
+    """obs (28 numbers, see fgrl.task.observation) -> action in [-1, 1]^2, greedy.
+
+    Every loop that drives a robot (fgrl.evaluation.runner, fgrl-drive) decides through
+    begin() at an episode's start and decide(percepts, states) at each decision, the interface a
+    policy with a memory needs (fgrl.classical's controllers have it too); this one has none."""
 
     def __init__(self, actor: Actor, task: TaskConfig, meta: dict) -> None:
         self.actor, self.task, self.meta = actor.eval(), task, meta
+
+    def begin(self) -> None:
+        """A new episode's state: none, the actor is memoryless."""
+        return None
+
+    def decide(self, percepts, states) -> np.ndarray:
+        """One action per robot (percepts: fgrl.task.episode.Percept; states: each one's begin())."""
+        return np.atleast_2d(self.act(np.stack([p.obs for p in percepts])))
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -88,8 +101,14 @@ def task_from_dict(saved: dict) -> TaskConfig:
 
 
 def load_policy(path: str | Path) -> Policy:
-    """A policy file of ours, an agent's checkpoint.pt, or a Stable-Baselines3 TD3/DDPG/SAC
-    model file (its zip, read without SB3; the task's defaults assumed, fgrl.rl.sb3)."""
+    """A policy file of ours, an agent's checkpoint.pt, a Stable-Baselines3 TD3/DDPG/SAC
+    model file (its zip, read without SB3; the task's defaults assumed, fgrl.rl.sb3), or a
+    classical controller by name (classical:dwa, classical:tangent-bug; fgrl.classical)."""
+    if is_classical(path):
+        try:
+            return load_classical(str(path))
+        except ClassicalError as exc:
+            raise PolicyError(str(exc)) from None
     path = Path(path)
     if is_sb3_model(path):
         try:

@@ -31,6 +31,17 @@ def judge(
     return False, False, "timeout" if steps >= task.max_steps else None
 
 
+@dataclass(frozen=True)
+class Percept:
+    """What a policy decides from: the same for a learned policy (which reads obs alone) and a
+    controller with a memory carried by odometry (fgrl.classical)."""
+
+    obs: np.ndarray
+    """The policy's input (fgrl.task.observation)."""
+    pose: tuple[float, float, float]
+    """The robot's odometry at the decision: x, y [m], yaw [rad]."""
+
+
 @dataclass
 class Step:
     """What one observation of the robot meant."""
@@ -65,11 +76,14 @@ class Episode:
         self.reward_config = reward_config or RewardConfig()
         self.history = DecisionHistory(task)  # the past decisions' frames, with history > 1
         self.steps = 0
+        self.pose = (0.0, 0.0, 0.0)
+        """The latest observation's odometry pose: x, y [m], yaw [rad]."""
         self.rewarded_distance = 0.0
         """The goal's distance at the last rewarded step (eq. 7's progress counts from it) [m]."""
 
     def _frame(self, o) -> np.ndarray:
         check_scan(o, self.task)  # every consumer of scans comes through here (SensorMismatch)
+        self.pose = (o.x, o.y, o.yaw)
         return observation(o.ranges, o.x, o.y, o.yaw, o.v, o.w, self.goal, self.task)
 
     def begin(self, o) -> np.ndarray:
@@ -78,6 +92,10 @@ class Episode:
         self.rewarded_distance = goal_polar(o.x, o.y, o.yaw, self.goal)[0]
         self.history.clear()
         return self.history.push(self._frame(o))
+
+    def percept(self, obs: np.ndarray) -> Percept:
+        """What a policy decides from at this point of the episode (obs: the Step's)."""
+        return Percept(obs, self.pose)
 
     def advance(self, o, velocity: tuple[float, float], *, stepped: int, decision_ends: bool) -> Step:
         """The robot's next observation, `stepped` steps after the last (1; 2 where one was lost)

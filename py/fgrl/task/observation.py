@@ -123,6 +123,15 @@ class DecisionHistory:
         return np.concatenate([frame, *past[: self.history - 1]])
 
 
+def frame_parts(obs: np.ndarray, task: TaskConfig) -> tuple[np.ndarray, float, float, float, float]:
+    """The current decision's frame of an observation, in units: (ranges [m], the goal's distance [m]
+    and heading [rad], v [m/s], w [rad/s]); what `observation` put in, up to its clipping."""
+    b = task.beams
+    ranges = np.asarray(obs[:b], dtype=np.float64) * task.range_max
+    return (ranges, float(obs[b]) * task.distance_scale, float(obs[b + 1]) * math.pi, float(obs[b + 2]) * task.v_max,
+            float(obs[b + 3]) * task.w_max)  # fmt: skip
+
+
 def goal_distance(obs: np.ndarray, task: TaskConfig) -> float:
     """The distance to the goal [m] that an observation holds (s2's first number)."""
     return float(obs[task.beams]) * task.distance_scale
