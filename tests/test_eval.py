@@ -40,7 +40,7 @@ def test_batched_episodes_equal_one_at_a_time_episodes_of_the_gymnasium_env(lcm_
     sim = start_sim(lcm_url=lcm_bus, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
     try:
         evaluator = Evaluator(worlds=5, lcm_url=lcm_bus)
-        batched = evaluator.run(policy, "env3", episodes=12, seed=7)
+        batched = evaluator.run(policy, "env3", episodes=12, seed=7, stream="train")  # NavEnv's stream
         evaluator.close()
         env = NavEnv("env3", robot="single", lcm_url=lcm_bus, prefix=EVAL_PREFIX, layout_seed=7, task=policy.task)
         single = []

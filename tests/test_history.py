@@ -106,7 +106,7 @@ def test_the_evaluator_feeds_a_history_policy_what_the_gymnasium_env_does(lcm_bu
     sim = start_sim(lcm_url=lcm_bus, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
     try:
         evaluator = Evaluator(worlds=4, lcm_url=lcm_bus)
-        batched = evaluator.run(policy, "env3", episodes=8, seed=7)
+        batched = evaluator.run(policy, "env3", episodes=8, seed=7, stream="train")  # NavEnv's stream
         evaluator.close()
         env = NavEnv("env3", robot="single", lcm_url=lcm_bus, prefix=EVAL_PREFIX, layout_seed=7, task=task)
         single = []

@@ -35,6 +35,18 @@ class RunConfigError(ValueError):
     """A config.json that is not a run's configuration."""
 
 
+def agent_seed(record: dict, k: int) -> int:
+    """Agent k's seed, which is also its training layout stream's seed."""
+    return int(record["seed"]) + 1000 * k
+
+
+def training_layouts(record: dict) -> dict:
+    """What a run's models trained on, as their files record it (fgrl-eval refuses to evaluate a
+    model on those layouts unless told): the layout stream, its seeds and the scenarios."""
+    return {"stream": "train", "seeds": [agent_seed(record, k) for k in range(int(record["agents"]))],
+            "scenarios": sorted(set(record["envs"]))}  # fmt: skip
+
+
 def read(path: Path) -> dict:
     """The JSON object of a run's config.json."""
     try:

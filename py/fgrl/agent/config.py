@@ -104,7 +104,7 @@ def agent_of_run(record: dict, k: int, run_dir: Path, *, quiet: bool = False) ->
         global_model=run_dir / "aggregator" / GLOBAL_FILE if federated else None,
     )  # fmt: skip
     config = AgentConfig(
-        episodes=int(record["episodes"]), seed=seed + 1000 * k,
+        episodes=int(record["episodes"]), seed=runconfig.agent_seed(record, k),
         init_seed=seed if federated else None,  # one initial model for all, as in federated learning
         device=record.get("device", AgentConfig.device),
         eval_episodes=int(record.get("eval_episodes", AgentConfig.eval_episodes)), task=task, td3=td3,

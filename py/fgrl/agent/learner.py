@@ -258,10 +258,10 @@ class Learner:
         return {"outcome": d.info["outcome"], "steps": d.info["steps"], "return": round(ret, 3)}
 
     def evaluate(self, episodes: int, *, layout_seed: int) -> dict:
-        """Greedy episodes on layouts of another seed; success, collision and timeout rates."""
+        """Greedy episodes on layouts of the evaluation stream; success, collision and timeout rates."""
         env = self.env
         saved = (env.layouts, env.episode)
-        env.layouts = type(env.layouts)(env.scenario, seed=layout_seed)
+        env.layouts = type(env.layouts)(env.scenario, seed=layout_seed, stream="eval")
         outcomes, steps = [], []
         try:
             for i in range(episodes):

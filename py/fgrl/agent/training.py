@@ -157,8 +157,13 @@ def finish_training(learner: Learner, summary: dict, eval_episodes: int, quiet: 
             scenario=learner.env.scenario.name,
             seed=learner.config.seed,
             episodes=learner.episode,
+            training_layouts={
+                "stream": "train",
+                "seeds": [learner.config.seed],
+                "scenarios": [learner.env.scenario.name],
+            },  # fmt: skip
         )
-    if eval_episodes:
+    if eval_episodes:  # on the eval stream: layouts no training draws
         summary["evaluation"] = learner.evaluate(eval_episodes, layout_seed=EVAL_LAYOUT_SEED + learner.config.seed)
         if not quiet:
             print(f"evaluation: {json.dumps(summary['evaluation'])}", flush=True)

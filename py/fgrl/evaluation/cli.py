@@ -34,6 +34,7 @@ from fgrl.logs.render import Episode, render_png
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
+from fgrl.scenarios.generator import STREAMS
 from fgrl.sim.process import start_sim
 from fgrl.task.config import simulator_flags
 from fgrl.task.observation import SensorMismatch
@@ -50,6 +51,19 @@ def find_policy(path: Path) -> Path:
         if (path / candidate).is_file():
             return path / candidate
     raise PolicyError(f"{path}: no policy file there (policy.pt, global-policy.pt or aggregator/global-policy.pt)")
+
+
+def training_overlap(policies: dict, envs: list[str], stream: str, seed: int) -> list[str]:
+    """Each model whose file says it trained on the layouts this evaluation would draw: the same
+    stream and seed, in one of its scenarios. A file that does not say (a Stable-Baselines3 zip, a
+    policy from before files said) cannot be checked."""
+    found = []
+    for name, policy in policies.items():
+        trained = policy.meta.get("training_layouts") or {}
+        scenarios = [e for e in envs if e in trained.get("scenarios", [])]
+        if trained.get("stream") == stream and seed in trained.get("seeds", []) and scenarios:
+            found.append(f"{name} trained on {', '.join(scenarios)} layouts of the {stream} stream's seed {seed}")
+    return found
 
 
 def model_name(path: Path, taken: set[str]) -> str:
@@ -90,6 +104,15 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(fgrl-scenario list; default: {DEFAULT_SET}, env1-env6)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=100, help="episodes per model and environment (default: 100)")
     p.add_argument("--seed", type=int, default=0, help="layout seed; the same for every model (default: 0)")
+    p.add_argument("--stream", choices=STREAMS, default="eval",
+                   help="layout stream: eval, which no training environment draws from, or train, the training "
+                   "environments' (to score a model on a training run's own layouts, or a record drawn before "
+                   "streams existed; default: eval)")  # fmt: skip
+    p.add_argument(
+        "--on-training-layouts",
+        action="store_true",
+        help="evaluate even where a model's file says it trained on these layouts (refused otherwise)",
+    )
     p.add_argument("--worlds", type=int, default=16, help="episodes run at once (default: 16)")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the policy's, 1000)")
     p.add_argument("--json", type=Path, default=None, help="write the results here")
@@ -113,6 +136,11 @@ def main(argv: list[str] | None = None) -> int:
             taken.add(name)
             policies[name] = load_policy(path)
         render = {int(x) for x in args.render_episodes.split(",") if x.strip()} if args.render else set()
+        overlap = [] if args.on_training_layouts else training_overlap(policies, envs, args.stream, args.seed)
+        if overlap:
+            raise ValueError(f"{'; '.join(overlap)}: scores there say how well it remembers, not how well it "
+                             "navigates. Evaluate on the eval stream (the default), another --seed, or give "
+                             "--on-training-layouts")  # fmt: skip
     except (ScenarioError, PolicyError, ValueError) as exc:
         print(f"fgrl-eval: error: {exc}", file=sys.stderr)
         return 2
@@ -161,12 +189,20 @@ def _evaluate(evaluator: Evaluator, name: str, policy, envs: list[str], args, re
                 print(f"\r{name} {env}: {done}/{total}", end="", file=sys.stderr, flush=True)
 
         episodes = evaluator.run(
-            policy, env, episodes=args.episodes, seed=args.seed, task=task, record=render, progress=progress
+            policy,
+            env,
+            episodes=args.episodes,
+            seed=args.seed,
+            stream=args.stream,
+            task=task,
+            record=render,
+            progress=progress,
         )
         summary = summarize(episodes)
         low, high = wilson_interval(round(summary["success_rate"] * args.episodes), args.episodes)
         summary["success_rate_95ci"] = [round(low, 3), round(high, 3)]
         summary["layout_seed"] = args.seed  # episode i was layout i of this seed (fgrl-scenario detours)
+        summary["layout_stream"] = args.stream
         out[env] = summary
         if not args.quiet:
             print(

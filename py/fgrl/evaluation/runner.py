@@ -101,12 +101,14 @@ class Evaluator:
         *,
         episodes: int,
         seed: int,
+        stream: str = "eval",
         task: TaskConfig | None = None,
         record: set[int] = frozenset(),
         progress=None,
     ) -> list[EpisodeResult]:
-        """Episodes 0..episodes-1 of `scenario` at layout seed `seed`, greedily; in index order."""
-        layouts = LayoutGenerator(resolve(scenario), seed=seed)
+        """Episodes 0..episodes-1 of `scenario` at layout seed `seed` of `stream` (the evaluation
+        stream, which no training draws from, unless told), greedily; in index order."""
+        layouts = LayoutGenerator(resolve(scenario), seed=seed, stream=stream)
         return self._run(policy, scenario, layouts.layout, episodes, task or policy.task, record, progress)
 
     def run_layouts(

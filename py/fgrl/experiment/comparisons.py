@@ -10,6 +10,7 @@ from pathlib import Path
 
 from scipy.stats import binomtest
 
+from fgrl.classical import is_classical
 from fgrl.experiment.figures import detour_figure
 from fgrl.experiment.results import ordered
 from fgrl.files import atomic_write_text
@@ -38,16 +39,19 @@ def sign_test_p(a_only: int, b_only: int) -> float:
 
 
 def paired_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
-    """FGRL against FL-TD3 and every TD3 model, and FL-TD3 against every TD3 model, on the
-    very same episodes, pooled over the seeds whose eval.json has every episode's outcome."""
+    """FGRL against FL-TD3 and every TD3 model, FL-TD3 against every TD3 model, and every learned
+    model against each classical baseline, on the very same episodes, pooled over the seeds whose
+    eval.json has every episode's outcome."""
     seeds = []
     for path in sorted(out.glob("seed-*/eval.json")):
         try:
             seeds.append(json.loads(path.read_text()))
         except (OSError, ValueError):
             continue
-    td3 = [m for m in ordered(m for e in seeds for m in e) if m.startswith("TD3")]
+    labels = ordered(m for e in seeds for m in e)
+    td3 = [m for m in labels if m.startswith("TD3")]
     pairs = [("FGRL", "FL-TD3"), *(("FGRL", t) for t in td3), *(("FL-TD3", t) for t in td3)]
+    pairs += [(learned, c) for c in labels if is_classical(c) for learned in ("FGRL", "FL-TD3", *td3)]
     rows = []
     for env in envs:
         for a, b in pairs:

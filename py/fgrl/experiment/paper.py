@@ -30,6 +30,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from fgrl.agent.config import LEARNER_TASK_FIELDS
+from fgrl.classical import CONTROLLERS, PREFIX
 from fgrl.cli import add_fields, given, to_argv
 from fgrl.experiment.record import (
     TRAINING_SETTINGS,
@@ -156,15 +157,22 @@ def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> 
     return failures
 
 
+CLASSICAL_BASELINES = tuple(PREFIX + name for name in CONTROLLERS)
+"""Evaluated beside each seed's models on its episodes: what a classical planner does on the same sensor."""
+
+
 def evaluate(trainings: list[Training], out: Path, args) -> None:
-    """fgrl-eval of every model of a seed on that seed's episodes (layout seed EVAL_LAYOUT_SEED + seed)."""
+    """fgrl-eval of every model of a seed, and of the classical baselines, on that seed's episodes
+    (layout seed EVAL_LAYOUT_SEED + seed). A record evaluated before the baselines existed gets
+    them added by running the experiment again: nothing is trained anew."""
     for seed in sorted({t.seed for t in trainings}):
         target = out / f"seed-{seed}" / "eval.json"
         done = read_json(target)
         models = [t for t in trainings if t.seed == seed and t.label not in done]
-        if not models:
+        classical = [name for name in CLASSICAL_BASELINES if name not in done]  # rows beside the learned
+        if not models and not classical:
             continue
-        paths = []
+        paths = [*classical]
         for t in models:  # fgrl-eval names a model after its file: copy each to its label
             p = evaluated_model(out, t.seed, t.label)
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -172,7 +180,7 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
             paths.append(str(p))
         fresh = out / f"seed-{seed}" / "eval-new.json"
         argv = [sys.executable, "-m", "fgrl.evaluation.cli", *paths, "--episodes", str(args.eval_episodes),
-                "--seed", str(EVAL_LAYOUT_SEED + seed), "--json", str(fresh), "--quiet",
+                "--seed", str(EVAL_LAYOUT_SEED + seed), "--stream", "train", "--json", str(fresh), "--quiet",
                 "--envs", args.scenarios]  # fmt: skip
         if args.max_steps:
             argv += ["--max-steps", str(args.max_steps)]

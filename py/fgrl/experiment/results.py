@@ -27,7 +27,7 @@ def family(label: str) -> str:
 
 def ordered(labels) -> list[str]:
     """The models as the tables list them: the TD3 ones in the order given (the set's), then
-    FL-TD3, then FGRL."""
+    FL-TD3, then FGRL, then the classical baselines (and anything else)."""
     rank = {"TD3": 0, "FL-TD3": 1, "FGRL": 2}
     return sorted(dict.fromkeys(labels), key=lambda m: rank.get(family(m), 3))
 
@@ -76,7 +76,7 @@ def table(evals, envs: tuple[str, ...], paper_key: str | None) -> str:
         for e in envs:
             rs = evals[label].get(e, [])
             cells += [_fmt(mean_sd(rs, "success_rate", 100), True), _fmt(mean_sd(rs, "avg_success_steps"), False)]
-        figure = f" {PAPER[family(label)][paper_key]} |" if paper_key else ""
+        figure = f" {PAPER.get(family(label), {}).get(paper_key, '-')} |" if paper_key else ""
         lines.append(f"| {label} | " + " | ".join(cells) + " |" + figure)
     return "\n".join(lines)
 

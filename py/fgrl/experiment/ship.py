@@ -102,6 +102,7 @@ def card_entry(record: Path, label: str, evals: dict[int, dict], relative_record
             "env": CHECK_ENV,
             "episodes": len(outcomes),
             "layout_seed": chosen[CHECK_ENV].get("layout_seed", EVAL_LAYOUT_SEED + seed),
+            "layout_stream": chosen[CHECK_ENV].get("layout_stream", "train"),  # before streams: train
             "record_success_rate": figure,
             "floor": round(figure - CHECK_SLACK, 4),
         },

@@ -28,7 +28,7 @@ from fgrl.federated.strategy import FGRL, LocalResult, RoundOutcome, make_strate
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, atomic_write_text, load_torch_file
 from fgrl.rl.networks import Actor
 from fgrl.rl.policy import save_policy
-from fgrl.runconfig import RunConfigError, learning, read_learning, read_run, roster, run_dir_of
+from fgrl.runconfig import RunConfigError, learning, read_learning, read_run, roster, run_dir_of, training_layouts
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
 from fgrl.transport.auth import REFUSALS
@@ -200,6 +200,10 @@ class Aggregator:
                 )
         model = getattr(self.strategy, "global_model", None)
         if self.run_dir and model is not None:
+            try:  # the run's record, when there is one (a launched run): which layouts its agents trained on
+                layouts = {"training_layouts": training_layouts(read_run(self.run_dir.parent))}
+            except (RunConfigError, OSError, KeyError, ValueError):
+                layouts = {}
             save_global_policy(
                 self.run_dir / "global-policy.pt",
                 model,
@@ -207,6 +211,7 @@ class Aggregator:
                 keep_earlier="rounds",
                 rounds=self.rounds,
                 algo=self.strategy.name,
+                **layouts,
             )
         if self.run_dir:  # what it closed, and what its bus refused (fgrl.transport.auth)
             record = {"rounds": self.rounds, "rounds_closed": self.round - 1, "refused": REFUSALS.summary()}

@@ -19,7 +19,7 @@ from fgrl.federated.flower import GrowthStrategy
 from fgrl.federated.round_log import RoundLog
 from fgrl.federated.strategy import strategy_of_run
 from fgrl.files import atomic_write_bytes
-from fgrl.runconfig import learning, read_run, roster
+from fgrl.runconfig import learning, read_run, roster, training_layouts
 
 app = ServerApp()
 
@@ -69,6 +69,6 @@ def main(grid: Grid, context: Context) -> None:
         model = getattr(project_strategy, "global_model", None)
         if model is not None:
             save_global_policy(out / "global-policy.pt", model, task=task, keep_earlier="rounds", rounds=rounds,
-                               algo=project_strategy.name)  # fmt: skip
+                               algo=project_strategy.name, training_layouts=training_layouts(record))  # fmt: skip
     finally:
         log.close()

@@ -20,6 +20,7 @@ from fgrl.scenarios.detour import (
     success_by_class,
     way_with_refinement,
 )
+from fgrl.scenarios.generator import STREAMS
 from fgrl.scenarios.render import gallery, render
 
 
@@ -51,7 +52,7 @@ def _in_set_order() -> list[str]:
 def _render(args) -> int:
 
     s = resolve(args.scenario)
-    layout = LayoutGenerator(s, seed=args.seed).layout(args.index)
+    layout = LayoutGenerator(s, seed=args.seed, stream=args.stream).layout(args.index)
     way, detour = None, ""
     if args.way:
         length, way = way_with_refinement(layout, s.path_clearance)
@@ -94,12 +95,14 @@ def _detours(args) -> int:
         print("fgrl-scenario: error: --layouts must be >= 1 and --cell > 0", file=sys.stderr)
         return 2
     clearance = s.path_clearance if args.clearance is None else args.clearance
+    if args.stream is None:
+        args.stream = _stream_of(args.eval or [], s.name)
     models = _outcomes(args, s.name) if args.eval else {}
     if models is None:
         return 2
     if len(models) > 1:
         models[ANY_MODEL] = any_success([letters[: args.layouts] for letters in models.values()])
-    gen = LayoutGenerator(s, seed=args.seed)
+    gen = LayoutGenerator(s, seed=args.seed, stream=args.stream)
     ratios = []
     for i in range(args.layouts):
         ratios.append(detour_ratio(gen.layout(i), clearance, cell=args.cell))
@@ -109,7 +112,8 @@ def _detours(args) -> int:
         print(file=sys.stderr)
     bins = [detour_bin(r) for r in ratios]
     names = list(models)
-    print(f"{s.name}, seed {args.seed}, {args.layouts} layouts: shortest way to the goal keeping {clearance:g} m "
+    print(f"{s.name}, {args.stream} stream seed {args.seed}, {args.layouts} layouts: shortest way to the goal "
+          f"keeping {clearance:g} m "
           "over the straight distance (detour)" + (", and each model's success there" if names else ""))  # fmt: skip
     header = ["detour", "layouts", *names]
     tallies = {name: success_by_class(bins, models[name]) for name in names}
@@ -131,7 +135,8 @@ def _detours(args) -> int:
     for line in (header, *rows):
         print("  ".join(str(c).rjust(w) for c, w in zip(line, widths, strict=True)))
     if args.json:
-        report = {"scenario": s.name, "seed": args.seed, "clearance": clearance, "cell": args.cell,
+        report = {"scenario": s.name, "seed": args.seed, "stream": args.stream, "clearance": clearance,
+                  "cell": args.cell,
                   "bins": list(DETOUR_BINS), "detour_ratio": [r if r != float("inf") else None for r in ratios],
                   "success_by_bin": {n: [r[2 + j] for r in rows[: len(DETOUR_BINS)]] for j, n in enumerate(names)},
                   "success": {n: rows[-1][2 + j] for j, n in enumerate(names)}}  # fmt: skip
@@ -141,6 +146,19 @@ def _detours(args) -> int:
 
 ANY_MODEL = "any model"
 """The column, with two or more models, of the episodes some model won (detour.any_success)."""
+
+
+def _stream_of(paths: list[str], scenario: str) -> str:
+    """The layout stream the fgrl-eval JSONs drew the scenario's episodes from (train when they do
+    not say, as before streams; several: the first, and _outcomes_of refuses the others)."""
+    for path in paths:
+        try:
+            for per_env in json.loads(Path(path).read_text()).values():
+                if scenario in per_env:
+                    return per_env[scenario].get("layout_stream", "train")
+        except (OSError, ValueError, AttributeError, TypeError):
+            continue  # said by _outcomes_of
+    return "train"
 
 
 def _outcomes(args, scenario: str) -> dict[str, str] | None:
@@ -176,10 +194,17 @@ def _outcomes_of(path: str, scenario: str, args) -> dict[str, str] | None:
             print(f"fgrl-scenario: error: {path} evaluated {m} on layout seed {r['layout_seed']}, not --seed "
                   f"{args.seed}: its episodes are other layouts", file=sys.stderr)  # fmt: skip
             return None
+        if r.get("layout_stream", "train") != args.stream:  # an fgrl-eval from before streams drew from train
+            print(f"fgrl-scenario: error: {path} evaluated {m} on the {r.get('layout_stream', 'train')} layout stream, "
+                  f"not --stream {args.stream}: its episodes are other layouts", file=sys.stderr)  # fmt: skip
+            return None
     if any("layout_seed" not in r for r in found.values()):
         print(f"fgrl-scenario: note: {path} does not say its layout seed (an fgrl-eval from before it did): "
               f"its episodes are taken to be those of --seed {args.seed}", file=sys.stderr)  # fmt: skip
     return letters
+
+
+STREAM_HELP = "layout stream: train (what training environments draw) or eval (fgrl-eval's default; default: train)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("scenario", help="a shipped scenario (fgrl-scenario list) or a scenario file")
     p.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
     p.add_argument("--index", type=int, default=0, help="which layout of that seed (default 0)")
+    p.add_argument("--stream", choices=STREAMS, default="train", help=STREAM_HELP)
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
     p.add_argument(
         "--way", action="store_true", help="draw the shortest way to the goal at the robot's clearance (see detours)"
@@ -215,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("scenario", help="a shipped scenario (fgrl-scenario list) or a scenario file")
     p.add_argument("--seed", type=int, default=0, help="layout seed (fgrl-eval --seed; default 0)")
+    p.add_argument("--stream", choices=STREAMS, default=None,
+                   help="layout stream (fgrl-eval --stream; default: the --eval files', else train)")  # fmt: skip
     p.add_argument("--layouts", type=int, default=100, help="layouts 0..N-1 (default 100)")
     p.add_argument("--clearance", type=float, default=None,
                    help="what the centre keeps from obstacles [m] (default: the scenario's robot radius + "

@@ -87,6 +87,7 @@ class Layout:
     obstacles: tuple[PlacedObstacle, ...]
     arena: Arena
     draws: int  # draws it took (1 = the first was feasible)
+    stream: str = "train"  # the layout stream it was drawn from (STREAMS)
 
     def world_spec(self, robot: str = "r0") -> WorldSpec:
         x, y, yaw = self.start
@@ -187,12 +188,22 @@ class _Candidate:
         return shapely.distance(self.geom(), other.geom()) < clearance
 
 
-class LayoutGenerator:
-    """Draws layouts of one scenario for one seed."""
+STREAMS = ("train", "eval")
+"""The layout streams, by purpose. A training environment draws from "train" only and the
+evaluator from "eval" by default, so no seed of one can give a layout of the other: the eval
+stream's generator keys carry a tag the train stream's never do."""
+_EVAL_TAG = zlib.crc32(b"fgrl evaluation layouts")
 
-    def __init__(self, scenario: Scenario, *, seed: int = 0) -> None:
+
+class LayoutGenerator:
+    """Draws layouts of one scenario for one seed of one stream (STREAMS)."""
+
+    def __init__(self, scenario: Scenario, *, seed: int = 0, stream: str = "train") -> None:
+        if stream not in STREAMS:
+            raise ValueError(f"layout stream must be one of {', '.join(STREAMS)}, got {stream!r}")
         self.scenario = scenario
         self.seed = int(seed)
+        self.stream = stream
         self._next = 0
         s = scenario
         c = s.path_clearance
@@ -212,8 +223,10 @@ class LayoutGenerator:
 
     def layout(self, index: int) -> Layout:
         s = self.scenario
-        # The scenario's name is part of the stream: env1 and env2 of one seed differ.
-        rng = np.random.default_rng([self.seed, int(index), zlib.crc32(s.name.encode())])
+        # The scenario's name is part of the stream: env1 and env2 of one seed differ. The train
+        # stream's key is what every layout was drawn with before streams existed.
+        key = [self.seed, int(index), zlib.crc32(s.name.encode())]
+        rng = np.random.default_rng(key if self.stream == "train" else [*key, _EVAL_TAG])
         goal = s.goal_points[int(rng.integers(len(s.goal_points)))]
         yaw = s.robot.start_yaw if s.robot.start_yaw is not None else float(rng.uniform(-math.pi, math.pi))
         sim_seed = int(rng.integers(0, 2**62))
@@ -235,6 +248,7 @@ class LayoutGenerator:
                 tuple(placed),
                 Arena(0.0, 0.0, s.arena.width, s.arena.height),
                 draw,
+                self.stream,
             )
         rule, times = failures.most_common(1)[0]
         where = s.path or s.name

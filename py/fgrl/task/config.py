@@ -12,8 +12,10 @@ from dataclasses import dataclass
 from fgrl.cli import check_bounds
 
 EVAL_LAYOUT_SEED = 10_000
-"""Models trained with seed S are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S: layouts no
-training ever plays (training layouts are drawn from seed S's own stream)."""
+"""Models trained with seed S are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S: the
+experiments on the train stream (their records were drawn before the streams existed, and the
+experiments' training seeds are multiples of 1000), an agent's own evaluation on the eval stream
+(fgrl.scenarios.generator.STREAMS), which no training draws from."""
 
 REWARD_SCALE = 0.01
 """What the environment multiplies eq. 4-9's reward by before a learner sees it: the paper's
