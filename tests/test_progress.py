@@ -39,3 +39,18 @@ def test_a_run_too_short_to_plot_gives_a_picture_that_says_so(tmp_path):
     out = tmp_path / "training.png"
     training_curves({"a": tmp_path / "a" / "episodes.csv", "b": tmp_path / "b" / "episodes.csv"}, out)
     assert out.stat().st_size > 1000
+
+
+def test_without_a_terminal_a_line_is_printed_per_round_and_at_the_end_not_per_call(tmp_path, capsys):
+    """Redirected to a log file, the progress says what happened: a line when a round's episodes
+    are in, and the last episodes at the end, however often the launcher asks."""
+    progress = TrainingProgress(tmp_path, ["agent0"], 30, 10, live=False)
+    progress.update()  # the start
+    for done in (3, 7, 10, 12, 20, 25):
+        write_episodes(tmp_path / "agent0" / "episodes.csv", ["success"] * done)
+        for _ in range(5):  # asked every second
+            progress.update()
+    progress.stop()
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(" episodes")[0] for line in lines] == ["agent0 0/30", "agent0 10/30", "agent0 20/30",
+                                                                "agent0 25/30"]  # fmt: skip

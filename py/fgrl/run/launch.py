@@ -229,7 +229,7 @@ class Watch:
                 return 1
             self._say_rounds()
             self.clock.save()  # every SAVE_EVERY_S
-            if time.monotonic() - last > (1.0 if sys.stdout.isatty() else 30.0):
+            if time.monotonic() - last > 1.0:  # the plain lines of a log file say when they are due
                 self.progress.update()
                 last = time.monotonic()
             if self._finished():

@@ -35,6 +35,7 @@ class TrainingProgress:
         self.started = time.monotonic()
         self.at_start = {name: len(self._rows(name)) for name in agents}  # a resumed run's earlier episodes
         self.live = live
+        self._printed: tuple | None = None  # plain lines: (episodes, rounds, when) at the last one
         self._bars = None
         if live:
             self._bars = Progress(
@@ -83,9 +84,20 @@ class TrainingProgress:
         eta = f", about {clock_text(max(lefts))} left" if lefts else ""
         return "; ".join(parts) + f" [{clock_text(time.monotonic() - self.started)} elapsed{eta}]"
 
+    PLAIN_EVERY_S = 60.0
+    """Without a terminal: a line per round any agent finished, else one at most this often while
+    episodes come in (a log file gets what happened, not a line per second)."""
+
     def update(self) -> None:
         if self._bars is None:
-            print(self.line(), flush=True)
+            done = [self._state(name)[0] for name in self.agents]
+            rounds = [d // self.per_round for d in done]
+            printed = self._printed
+            due = printed is None or rounds != printed[1]
+            due = due or (done != printed[0] and time.monotonic() - printed[2] >= self.PLAIN_EVERY_S)
+            if due:
+                print(self.line(), flush=True)
+                self._printed = (done, rounds, time.monotonic())
             return
         for name in self.agents:
             done, words, _ = self._state(name)
@@ -101,6 +113,8 @@ class TrainingProgress:
     def stop(self) -> None:
         if self._bars is not None:
             self._bars.stop()
+        elif self._printed is None or [self._state(name)[0] for name in self.agents] != self._printed[0]:
+            print(self.line(), flush=True)  # the last episodes, which no line said yet
 
 
 class RunClock:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from pathlib import Path
 
@@ -73,6 +74,10 @@ class RoleProgress:
     def __init__(self, role: str, run_dir: Path, rounds: int, sim: SimWatch | None) -> None:
         self.role, self.run_dir, self.rounds, self.sim = role, run_dir, rounds, sim
         self.started = time.monotonic()
+        self.printed_at = -math.inf
+
+    PRINT_EVERY_S = 30.0
+    """A line this often (the launcher calls update every second)."""
 
     def line(self) -> str:
         if self.role == "sim":
@@ -86,7 +91,9 @@ class RoleProgress:
     def update(self) -> None:
         if self.sim:
             self.sim.poll()
-        print(self.line(), flush=True)
+        if time.monotonic() - self.printed_at >= self.PRINT_EVERY_S:
+            print(self.line(), flush=True)
+            self.printed_at = time.monotonic()
 
     def say(self, text: str) -> None:
         print(text, flush=True)
