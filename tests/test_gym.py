@@ -181,6 +181,33 @@ def test_stable_baselines3_trains_on_it_and_fgrl_eval_runs_its_model(tmp_path):
     assert result["episodes"] == 3 and len(result["outcomes"]) == 3
 
 
+@pytest.mark.parametrize("vec_env", ["DummyVecEnv", "SubprocVecEnv"])
+def test_stable_baselines3s_own_vector_envs_train_on_it(vec_env):
+    """SB3 refuses gymnasium.make_vec's vector env (it expects its own VecEnv); its make_vec_env
+    works: DummyVecEnv's robots share one simulator in this process, SubprocVecEnv's workers
+    each start their own."""
+    _sb3()
+    from stable_baselines3 import TD3
+    from stable_baselines3.common import vec_env as sb3_vec
+    from stable_baselines3.common.env_util import make_vec_env
+
+    envs = make_vec_env(fgrl.ENV_ID, n_envs=2, seed=0, vec_env_cls=getattr(sb3_vec, vec_env),
+                        env_kwargs={"scenario": "env1", "task": TaskConfig(max_steps=30)})  # fmt: skip
+    try:
+        assert envs.num_envs == 2
+        model = TD3("MlpPolicy", envs, learning_starts=20, batch_size=16, policy_kwargs={"net_arch": [16]}, seed=0)
+        model.learn(60)
+        assert model.num_timesteps == 60
+    finally:
+        envs.close()
+    gymnasiums = gym.make_vec(fgrl.ENV_ID, num_envs=2, scenario="env1")
+    try:
+        with pytest.raises((TypeError, ValueError, AssertionError, AttributeError)):
+            TD3("MlpPolicy", gymnasiums)
+    finally:
+        gymnasiums.close()
+
+
 def test_a_file_that_is_not_a_usable_sb3_model_is_refused_with_the_reason(tmp_path):
     import zipfile
 
@@ -233,6 +260,7 @@ def test_without_a_namespace_the_bus_stays_on_the_host(monkeypatch):
     [
         ("cleanrl_style.py", ["--robots", "2", "--decisions", "60"], "my-policy.pt"),
         ("sb3_td3.py", ["--steps", "120"], "sb3-td3.zip"),
+        ("sb3_td3.py", ["--steps", "120", "--n-envs", "2"], "sb3-td3.zip"),
     ],
 )
 def test_the_documented_examples_train_and_write_a_model_fgrl_eval_reads(tmp_path, script, args, output):

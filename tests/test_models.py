@@ -35,8 +35,13 @@ def test_a_shipped_model_drives_at_or_above_its_floor(lcm_bus, entry):
     sim = start_sim(lcm_url=lcm_bus, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL, extra_args=rays)
     try:
         evaluator = Evaluator(worlds=10, lcm_url=lcm_bus)
-        episodes = evaluator.run(policy, check["env"], episodes=check["episodes"], seed=check["layout_seed"],
-                                 stream=check.get("layout_stream", "train"))  # a card from before streams: train
+        episodes = evaluator.run(
+            policy,
+            check["env"],
+            episodes=check["episodes"],
+            seed=check["layout_seed"],
+            stream=check.get("layout_stream", "train"),
+        )  # a card from before streams: train
         evaluator.close()
     finally:
         sim.stop()

@@ -42,7 +42,8 @@ class TD3Config:
     constant about 0.7 s; 0: independent). At 30 steps per second independent noise
     averages out within centimetres; the first probe trainings learned nothing with it."""
     warmup_steps: int = 2000
-    """Uniform random actions for this many steps before the policy acts."""
+    """Scans of warm-up before the policy acts and the first update: actions a correlated random walk
+    (std 0.6) around the middle of the range (with noise_correlation 0, uniform random ones)."""
     buffer_size: int = 500_000
     """Replay buffer capacity [transitions]."""
     n_step: int = 5
