@@ -7,7 +7,8 @@ import csv
 from fgrl.run.plots import training_curves
 from fgrl.run.progress import TrainingProgress
 
-FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates"]
+FIELDS = ["episode", "layout", "outcome", "steps", "decisions", "return", "wall_s", "total_steps", "total_decisions",
+          "updates"]  # fmt: skip
 
 
 def write_episodes(path, outcomes):
@@ -16,21 +17,29 @@ def write_episodes(path, outcomes):
         w = csv.DictWriter(f, FIELDS)
         w.writeheader()
         for i, o in enumerate(outcomes):
-            w.writerow({"episode": i, "layout": i, "outcome": o, "steps": 100, "return": 1.0, "wall_s": 1,
-                        "total_steps": 100 * i, "updates": 0})  # fmt: skip
+            w.writerow({"episode": i, "layout": i, "outcome": o, "steps": 99, "decisions": 33, "return": 1.0, "wall_s": 1,
+                        "total_steps": 99 * (i + 1), "total_decisions": 33 * (i + 1), "updates": 0})  # fmt: skip
 
 
 def test_the_progress_line_says_episodes_of_all_the_round_and_what_the_rate_is(tmp_path):
     write_episodes(tmp_path / "agent0" / "episodes.csv", ["success"] * 3 + ["collision"] * 9)
     progress = TrainingProgress(tmp_path, ["agent0", "agent1"], 400, 10, live=False)
     line = progress.line()
-    assert "agent0 12/400 episodes (round 2/40), success 25% of the last 12" in line
-    assert "agent1 0/400 episodes (round 1/40), no episode yet" in line
+    assert "agent0 12/400 episodes (round 2/40, 396 decisions), success 25% of the last 12" in line
+    assert "agent1 0/400 episodes (round 1/40, 0 decisions), no episode yet" in line
     assert "elapsed" in line and "left" not in line  # no pace yet in this run: no estimate
     # Ten more episodes in this run: a pace, so an estimate of the time left.
     write_episodes(tmp_path / "agent0" / "episodes.csv", ["success"] * 22 + ["aborted"])
     line = progress.line()
-    assert "agent0 22/400 episodes (round 3/40), success 100% of the last 20" in line and "left" in line
+    assert "agent0 22/400 episodes (round 3/40, 726 decisions), success 100% of the last 20" in line and "left" in line
+
+
+def test_a_budget_in_decisions_is_what_the_progress_counts(tmp_path):
+    write_episodes(tmp_path / "agent0" / "episodes.csv", ["success"] * 2)
+    progress = TrainingProgress(tmp_path, ["agent0"], 1000, 10, live=False, decisions=1000)
+    assert progress.line().startswith("agent0 66/1000 decisions (2 episodes), success 100% of the last 2")
+    write_episodes(tmp_path / "agent0" / "episodes.csv", ["success"] * 12)  # 330 more this launch: a pace
+    assert "agent0 396/1000 decisions (12 episodes)" in progress.line() and "left" in progress.line()
 
 
 def test_a_run_too_short_to_plot_gives_a_picture_that_says_so(tmp_path):

@@ -96,3 +96,25 @@ def test_a_resume_records_a_changed_setting_where_the_runs_processes_read_it(lcm
     assert (record["rounds"], record["episodes"], record["eval_episodes"]) == (2, 2, 1)
     summary = json.loads((run_dir / "agent0" / "summary.json").read_text())
     assert summary["episodes"] == 2 and summary["evaluation"]["episodes"] == 1  # the agent read the change
+
+
+def test_a_budget_in_decisions_trains_to_it_and_the_records_count_decisions(lcm_bus, tmp_path):
+    """--total-decisions N: the agent trains until it has made N decisions (SB3's total_timesteps),
+    finishing the episode it is in; episodes.csv, the summaries and the progress count decisions."""
+    run = tmp_path / "run"
+    argv = [sys.executable, "-m", "fgrl.run.launch", "--algo", "td3", "--agents", "1", "--total-decisions", "150",
+            "--max-steps", "60", "--eval-episodes", "0", "--run-dir", str(run), "--lcm-url", lcm_bus]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads((run / "config.json").read_text())["total_decisions"] == 150
+    rows = list(__import__("csv").DictReader((run / "agent0" / "episodes.csv").open()))
+    made = sum(int(r["decisions"]) for r in rows)
+    assert made == int(rows[-1]["total_decisions"])
+    assert 150 <= made < 150 + 60 // 3  # the episode that reached the budget was played to its end
+    assert sum(int(r["decisions"]) for r in rows[:-1]) < 150
+    summary = json.loads((run / "summary.json").read_text())["per_agent"]["agent0"]
+    assert summary["total_decisions"] == made and summary["total_steps"] >= 3 * (made - len(rows))
+    assert f"agent0 {made}/150 decisions ({len(rows)} episodes)" in done.stdout  # the last progress line
+    refused = subprocess.run([*argv[:4], "fgrl", *argv[5:-4], "--run-dir", str(tmp_path / "x")],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert refused.returncode == 2 and "--total-decisions is a budget of an --algo td3 run" in refused.stderr

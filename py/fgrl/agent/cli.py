@@ -187,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         train(
             learner, episodes=config.episodes, eval_episodes=config.eval_episodes, quiet=process.quiet,
+            total_decisions=config.total_decisions,
             federated=federated, episodes_per_round=process.episodes_per_round, global_file=process.global_model,
             simulator_wait_s=process.simulator_wait,
         )  # fmt: skip

@@ -31,7 +31,10 @@ class AgentConfig:
     """One agent: how long it trains, with which seeds, task and TD3."""
 
     episodes: int = 400
-    """Training episodes (paper: 400 per agent)."""
+    """Training episodes (paper: 400 per agent); with total_decisions, at most this many."""
+    total_decisions: int | None = None
+    """Train until this many decisions (the environment's steps, as other libraries budget) are
+    made; the episode that reaches it is played to its end (default: none, episodes decide)."""
     seed: int = 0
     """Seeds torch, the exploration noise and the scenario's layouts."""
     init_seed: int | None = None
@@ -48,7 +51,8 @@ class AgentConfig:
     td3: TD3Config = field(default_factory=TD3Config)
 
     def __post_init__(self) -> None:
-        check_bounds(self, {"episodes": (0, None), "eval_episodes": (0, None), "threads": (1, None)})
+        check_bounds(self, {"episodes": (0, None), "eval_episodes": (0, None), "threads": (1, None),
+                            "total_decisions": (1, None)})  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -104,7 +108,8 @@ def agent_of_run(record: dict, k: int, run_dir: Path, *, quiet: bool = False) ->
         global_model=run_dir / "aggregator" / GLOBAL_FILE if federated else None,
     )  # fmt: skip
     config = AgentConfig(
-        episodes=int(record["episodes"]), seed=runconfig.agent_seed(record, k),
+        episodes=int(record["episodes"]), total_decisions=record.get("total_decisions"),
+        seed=runconfig.agent_seed(record, k),
         init_seed=seed if federated else None,  # one initial model for all, as in federated learning
         device=record.get("device", AgentConfig.device),
         eval_episodes=int(record.get("eval_episodes", AgentConfig.eval_episodes)), task=task, td3=td3,

@@ -31,7 +31,9 @@ from fgrl.task.outcomes import ABORTED, outcome_rates
 LOSS_FIELDS = ("critic_loss", "actor_loss", "q")
 """What TD3's updates measured during an episode, each the mean of its samples (fgrl.rl.td3.LOSS_EVERY;
 blank before the first update)."""
-EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "return", "wall_s", "total_steps", "updates", *LOSS_FIELDS]
+EPISODE_FIELDS = ["episode", "layout", "outcome", "steps", "decisions", "return", "wall_s", "total_steps",
+                  "total_decisions", "updates", *LOSS_FIELDS]  # fmt: skip
+"""episodes.csv's columns: steps count scans (three per decision), decisions the policy's steps."""
 
 
 class ResumeMismatch(ValueError):
@@ -63,7 +65,8 @@ class Learner:
         self.rng = np.random.default_rng(config.seed + 2)
         self._last_noise = np.zeros(2)
         self.episode = 0  # episodes completed
-        self.total_steps = 0
+        self.total_steps = 0  # scans
+        self.total_decisions = 0  # the environment's steps, as other libraries budget
         self.rounds_done = 0  # federated rounds whose exchange finished
         self.round_started: int | None = None  # the episode count at that exchange (None: not yet known)
         self.round_episodes: int | None = None  # the episodes of the round in flight, as configured
@@ -90,6 +93,7 @@ class Learner:
                 "noise": self._last_noise.tolist(),  # the AR(1) exploration noise goes on across episodes
                 "episode": self.episode,
                 "total_steps": self.total_steps,
+                "total_decisions": self.total_decisions,
                 "rounds_done": self.rounds_done,
                 "round_started": self.round_started,
                 "round_episodes": self.round_episodes,
@@ -130,6 +134,9 @@ class Learner:
         self.rng.bit_generator.state = state["rng"]
         self._last_noise = np.asarray(state.get("noise", [0.0, 0.0]), dtype=np.float64)
         self.episode, self.total_steps = int(state["episode"]), int(state["total_steps"])
+        # A checkpoint from before decisions were counted: as many as its scans held.
+        decisions = state.get("total_decisions", self.total_steps // self.env.task.decision_steps)
+        self.total_decisions = int(decisions)
         self.rounds_done = int(state.get("rounds_done", 0))
         self.round_started, self.round_episodes = state.get("round_started"), state.get("round_episodes")
         self.global_round = int(state.get("global_round", self.rounds_done))
@@ -210,7 +217,8 @@ class Learner:
         """One training episode on layout self.episode of the scenario's stream; returns its record.
         If the simulator falls silent the record's outcome is ABORTED and self.episode stays."""
         t0 = time.monotonic()
-        record = {"episode": self.episode, "layout": self.episode, "outcome": ABORTED, "steps": 0, "return": ""}
+        record = {"episode": self.episode, "layout": self.episode, "outcome": ABORTED, "steps": 0, "decisions": 0,
+                  "return": ""}  # fmt: skip
         self._measured.clear()
         try:
             record |= self._episode()
@@ -218,7 +226,7 @@ class Learner:
         except SimulatorSilent:
             record["steps"] = self.env.steps
         return record | {"wall_s": round(time.monotonic() - t0, 3), "total_steps": self.total_steps,
-                         "updates": self.td3.updates} | self._losses()  # fmt: skip
+                         "total_decisions": self.total_decisions, "updates": self.td3.updates} | self._losses()  # fmt: skip
 
     def _losses(self) -> dict:
         """The mean of each of LOSS_FIELDS over the episode's samples ("" where there were none)."""
@@ -240,7 +248,7 @@ class Learner:
 
     def _episode(self) -> dict:
         c = self.config.td3
-        ret, pending = 0.0, []  # pending: the decisions not yet in the buffer (see _store)
+        ret, pending, decisions = 0.0, [], 0  # pending: the decisions not yet in the buffer (see _store)
         for d in play(self.env, lambda obs: self.action(obs, explore=True), layout=self.episode, meanwhile=self._learn):
             if c.discount_per_decision:  # the environment's reward, discounted once per decision
                 reward, g = d.reward, c.gamma
@@ -252,10 +260,12 @@ class Learner:
             for r, stepped in d.scans:
                 ret += r
                 self.total_steps += stepped
+            decisions += 1
+            self.total_decisions += 1
             pending.append((d.obs, d.action, reward, g))
             with self.time.part("storage"):
                 self._store(pending, d.next_obs, terminal=d.terminated, flush=d.terminated or d.truncated)
-        return {"outcome": d.info["outcome"], "steps": d.info["steps"], "return": round(ret, 3)}
+        return {"outcome": d.info["outcome"], "steps": d.info["steps"], "decisions": decisions, "return": round(ret, 3)}
 
     def evaluate(self, episodes: int, *, layout_seed: int) -> dict:
         """Greedy episodes on layouts of the evaluation stream; success, collision and timeout rates."""

@@ -182,8 +182,10 @@ def train(
     episodes_per_round: int = 10,
     global_file: Path | None = None,
     simulator_wait_s: float = 120.0,
+    total_decisions: int | None = None,
 ) -> dict:
-    """Trains to `episodes` episodes; with a FederatedClient, exchanges models every E episodes.
+    """Trains to `episodes` episodes (or, with total_decisions, until that many decisions are made,
+    ending the episode it is in); with a FederatedClient, exchanges models every E episodes.
     global_file: the aggregator's latest global model, to catch up after a restart or a missed
     round; simulator_wait_s: how long to wait for a simulator that fell silent to come back."""
     log = EpisodeLog(learner.run_dir / "episodes.csv", learner.episode) if learner.run_dir else None
@@ -191,14 +193,15 @@ def train(
     try:
         return _train(learner, log, scalars, episodes=episodes, eval_episodes=eval_episodes, quiet=quiet,
                       federated=federated, episodes_per_round=episodes_per_round, global_file=global_file,
-                      simulator_wait_s=simulator_wait_s)  # fmt: skip
+                      simulator_wait_s=simulator_wait_s, total_decisions=total_decisions)  # fmt: skip
     finally:
         if scalars:
             scalars.close()
 
 
 def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int, quiet: bool, federated,
-           episodes_per_round: int, global_file: Path | None, simulator_wait_s: float) -> dict:  # fmt: skip
+           episodes_per_round: int, global_file: Path | None, simulator_wait_s: float,
+           total_decisions: int | None) -> dict:  # fmt: skip
     rounds = None
     if federated is not None:
         rounds = RoundExchange(
@@ -213,7 +216,8 @@ def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int,
             rounds.if_due()
 
     play_episodes(learner, log, scalars, until=episodes, total=episodes, quiet=quiet, simulator_wait_s=simulator_wait_s,
-                  after_each=exchange_if_due if rounds is not None else None)  # fmt: skip
+                  after_each=exchange_if_due if rounds is not None else None,
+                  total_decisions=total_decisions)  # fmt: skip
     if rounds is not None and learner.rounds_done and not learner.global_round:
         finish_training(learner, training_summary(learner, started), eval_episodes, quiet)  # what it trained is kept
         raise NoGlobalModel(
@@ -224,12 +228,13 @@ def _train(learner: Learner, log, scalars, *, episodes: int, eval_episodes: int,
 
 
 def play_episodes(learner: Learner, log, scalars, *, until: int, total: int, quiet: bool, simulator_wait_s: float,
-                  after_each=None) -> list[dict]:  # fmt: skip
-    """Training episodes until the learner has `until` (of `total`): each logged, checkpointed and
-    shown; an episode the simulator's silence aborted is logged and played again once it is back.
-    after_each(record) follows every episode that counts. Returns their records."""
+                  after_each=None, total_decisions: int | None = None) -> list[dict]:  # fmt: skip
+    """Training episodes until the learner has `until` (of `total`), or has made total_decisions
+    decisions: each logged, checkpointed and shown; an episode the simulator's silence aborted is
+    logged and played again once it is back. after_each(record) follows every episode that counts.
+    Returns their records."""
     played, recent = [], []
-    while learner.episode < until:
+    while learner.episode < until and (total_decisions is None or learner.total_decisions < total_decisions):
         record = learner.run_episode()
         if log:
             log.append(record)
@@ -261,6 +266,7 @@ def training_summary(learner: Learner, started: float) -> dict:
     return {
         "episodes": learner.episode,
         "total_steps": learner.total_steps,
+        "total_decisions": learner.total_decisions,
         "updates": learner.td3.updates,
         "train_wall_s": round(time.monotonic() - started, 1),
         # This run's (a resumed one's since its start): "other" is the simulator's round trips,

@@ -64,6 +64,10 @@ class LaunchConfig:
     """M: aggregation rounds (each agent trains M x E episodes)."""
     episodes_per_round: int = AgentProcess.episodes_per_round
     """E: each agent's episodes per round."""
+    total_decisions: int | None = None
+    """--algo td3: train each agent until it has made this many decisions (the environment's steps, as
+    Stable-Baselines3's total_timesteps counts them), finishing the episode it is in, instead of
+    --rounds x --episodes-per-round episodes (default: episodes decide)."""
     round_timeout: float = resumable(ROUND_TIMEOUT_S)
     """Seconds the aggregator waits per round."""
     lam: float = FGRL.lam
@@ -121,6 +125,9 @@ class LaunchConfig:
         check_bounds(self, {n: (1, None) for n in at_least_one} | {n: (0, None) for n in at_least_zero})
         if self.foxglove_wait and self.foxglove is None:
             raise ConfigError("--foxglove-wait needs --foxglove [PORT]")
+        if self.total_decisions is not None and (self.algo != "td3" or self.total_decisions < 1):
+            raise ConfigError("--total-decisions is a budget of an --algo td3 run (a federated run's is its rounds), "
+                              "at least 1")  # fmt: skip
         if self.algo == "td3" and self.role == "aggregator":
             raise ConfigError("--algo td3 has no aggregator")
         if self.engine == "flower" and (self.algo == "td3" or self.role == "sim"):

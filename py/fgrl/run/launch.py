@@ -124,7 +124,8 @@ def run_record(args, td3: TD3Config, task: TaskConfig) -> dict:
     fields (fgrl.run.resume.RECORDED), each agent's scenario and episodes, and the learning."""
     return {name: getattr(args, name) for name in RECORDED} | {
         "envs": [args.envs[k % len(args.envs)] for k in range(args.agents)],
-        "episodes": args.rounds * args.episodes_per_round, "rays_per_beam": task.rays_per_beam,
+        # With a decision budget the episodes never bind: each takes at least one decision.
+        "episodes": args.total_decisions or args.rounds * args.episodes_per_round, "rays_per_beam": task.rays_per_beam,
         "td3": dataclasses.asdict(td3), "task": {k: getattr(task, k) for k in LEARNER_TASK_FIELDS},
     }  # fmt: skip
 
@@ -178,7 +179,7 @@ class Watch:
         if args.role in ("all", "agent"):  # this host's own agents
             agents = [f"agent{k}" for k in args.here]
             self.progress = TrainingProgress(run_dir, agents, episodes, args.episodes_per_round,
-                                             live=sys.stdout.isatty())  # fmt: skip
+                                             live=sys.stdout.isatty(), decisions=args.total_decisions)  # fmt: skip
         else:
             self.progress = RoleProgress(args.role, run_dir, args.rounds, sim)
         self.events = EventLog(run_dir / "launch.log")

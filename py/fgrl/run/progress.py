@@ -30,10 +30,15 @@ def clock_text(seconds: float) -> str:
 class TrainingProgress:
     """Reads each agent's episodes.csv and shows where the run stands."""
 
-    def __init__(self, run_dir: Path, agents: list[str], episodes: int, per_round: int, *, live: bool) -> None:
+    def __init__(self, run_dir: Path, agents: list[str], episodes: int, per_round: int, *, live: bool,
+                 decisions: int | None = None) -> None:  # fmt: skip
+        """decisions: the run's budget in decisions (fgrl-launch --total-decisions), which its
+        progress then counts; otherwise it counts episodes of `episodes`, in rounds of per_round."""
         self.run_dir, self.agents, self.episodes, self.per_round = run_dir, agents, episodes, per_round
+        self.decisions = decisions
         self.started = time.monotonic()
         self.at_start = {name: len(self._rows(name)) for name in agents}  # a resumed run's earlier episodes
+        self.decisions_at_start = {name: self._decisions(self._rows(name)) for name in agents}
         self.live = live
         self._printed: tuple | None = None  # plain lines: (episodes, rounds, when) at the last one
         self._bars = None
@@ -42,7 +47,7 @@ class TrainingProgress:
                 TextColumn("{task.description}"),
                 BarColumn(),
                 MofNCompleteColumn(),
-                TextColumn("episodes"),
+                TextColumn("decisions" if decisions else "episodes"),
                 TimeElapsedColumn(),
                 TextColumn("elapsed"),
                 TimeRemainingColumn(),
@@ -51,7 +56,7 @@ class TrainingProgress:
                 console=Console(file=sys.stdout),
             )
             self._tasks = {
-                name: self._bars.add_task(name, total=episodes, completed=self.at_start[name], recent="")
+                name: self._bars.add_task(name, total=decisions or episodes, completed=self._done(name), recent="")
                 for name in agents
             }
             self._bars.start()
@@ -60,25 +65,42 @@ class TrainingProgress:
         path = self.run_dir / name / "episodes.csv"
         return read_episodes(path) if path.exists() else []  # aborted episodes left out: they are played again
 
-    def _state(self, name: str) -> tuple[int, str, float | None]:
-        """(episodes done, the recent success in words, seconds left by this run's own pace)."""
+    @staticmethod
+    def _decisions(rows: list[dict]) -> int:
+        """Decisions made by the last of these episodes (0 for none, or rows from before they were counted)."""
+        last = rows[-1].get("total_decisions") if rows else None
+        return int(last) if last else 0
+
+    def _done(self, name: str) -> int:
+        rows = self._rows(name)
+        return self._decisions(rows) if self.decisions else len(rows)
+
+    def _state(self, name: str) -> tuple[int, int, str, float | None]:
+        """(episodes done, decisions made, the recent success in words, seconds left by this run's pace)."""
         rows = self._rows(name)
         recent = rows[-RECENT:]
         rate = sum(r["outcome"] == "success" for r in recent) / len(recent) if recent else None
         words = f"success {rate:.0%} of the last {len(recent)}" if recent else "no episode yet"
-        new = len(rows) - self.at_start[name]
+        decisions = self._decisions(rows)
         elapsed = time.monotonic() - self.started
-        left = elapsed / new * (self.episodes - len(rows)) if new > 0 else None
-        return len(rows), words, left
+        if self.decisions:  # the pace in decisions since this launch began
+            new, todo = decisions - self.decisions_at_start[name], self.decisions - decisions
+        else:
+            new, todo = len(rows) - self.at_start[name], self.episodes - len(rows)
+        left = elapsed / new * max(todo, 0) if new > 0 else None
+        return len(rows), decisions, words, left
 
     def line(self) -> str:
         """One plain line: every agent's episodes, round and recent success; elapsed and time left."""
         parts, lefts = [], []
         for name in self.agents:
-            done, words, left = self._state(name)
-            rounds = -(-self.episodes // self.per_round)
-            parts.append(f"{name} {done}/{self.episodes} episodes (round {min(done // self.per_round + 1, rounds)}"
-                         f"/{rounds}), {words}")  # fmt: skip
+            done, decisions, words, left = self._state(name)
+            if self.decisions:
+                parts.append(f"{name} {decisions}/{self.decisions} decisions ({done} episodes), {words}")
+            else:
+                rounds = -(-self.episodes // self.per_round)
+                parts.append(f"{name} {done}/{self.episodes} episodes (round {min(done // self.per_round + 1, rounds)}"
+                             f"/{rounds}, {decisions} decisions), {words}")  # fmt: skip
             if left is not None:
                 lefts.append(left)
         eta = f", about {clock_text(max(lefts))} left" if lefts else ""
@@ -91,7 +113,10 @@ class TrainingProgress:
     def update(self) -> None:
         if self._bars is None:
             done = [self._state(name)[0] for name in self.agents]
-            rounds = [d // self.per_round for d in done]
+            if self.decisions:  # a line per tenth of the budget
+                rounds = [10 * self._state(name)[1] // self.decisions for name in self.agents]
+            else:
+                rounds = [d // self.per_round for d in done]
             printed = self._printed
             due = printed is None or rounds != printed[1]
             due = due or (done != printed[0] and time.monotonic() - printed[2] >= self.PLAIN_EVERY_S)
@@ -100,8 +125,8 @@ class TrainingProgress:
                 self._printed = (done, rounds, time.monotonic())
             return
         for name in self.agents:
-            done, words, _ = self._state(name)
-            self._bars.update(self._tasks[name], completed=done, recent=words)
+            done, decisions, words, _ = self._state(name)
+            self._bars.update(self._tasks[name], completed=decisions if self.decisions else done, recent=words)
 
     def say(self, text: str) -> None:
         """A line of its own (a finished round) above the bars."""
