@@ -27,7 +27,8 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     assert json.loads((out / "seed-0" / "fedavg" / "config.json").read_text())["algo"] == "fedavg"
     assert "seed 0 evaluated" in done.stdout  # as soon as its trainings were done
     evaluation = json.loads((out / "seed-0" / "eval.json").read_text())
-    assert set(evaluation) == {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
+    learned = {"TD3-env1", "TD3-env2", "TD3-env3", "TD3-env4", "FL-TD3", "FGRL"}
+    assert set(evaluation) == learned | {"classical:dwa", "classical:tangent-bug"}  # the baselines beside them
     assert all(set(per_env) == {f"env{k}" for k in range(1, 7)} for per_env in evaluation.values())
     report = (out / "report.md").read_text()
     headings = (
@@ -43,6 +44,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     )
     for heading in headings:
         assert heading in report
+    assert "| classical:dwa |" in report and "| env5 | FGRL vs classical:tangent-bug |" in report
     assert all(len(r["outcomes"]) == 2 for per_env in evaluation.values() for r in per_env.values())
     for k in ("6", "7", "8", "9", "-detours"):
         assert (out / f"figure{k}.png").read_bytes()[:4] == b"\x89PNG"
@@ -71,7 +73,7 @@ def test_paper_experiment_runs_evaluates_reports_and_resumes(tmp_path):
     kept = git("ls-files").split()
     assert "seed-0/eval.json" in kept and "seed-0/fgrl/agent0/episodes.csv" in kept and "seed-0/detours.json" in kept
     # of the heavy state only the evaluated models, one file per model: no checkpoint, buffer or log
-    assert sorted(f for f in kept if f.endswith(".pt")) == sorted(f"seed-0/models/{label}.pt" for label in evaluation)
+    assert sorted(f for f in kept if f.endswith(".pt")) == sorted(f"seed-0/models/{label}.pt" for label in learned)
     assert not [f for f in kept if f.endswith(".log") or "/replay/" in f], kept
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(out), str(clone)], check=True)

@@ -21,6 +21,7 @@ import math
 import shutil
 from pathlib import Path
 
+from fgrl.classical import is_classical
 from fgrl.experiment.record import evaluated_model, experiment_settings, launch_argv, plan
 from fgrl.experiment.results import experiment_set, ordered
 from fgrl.files import atomic_write_text
@@ -114,7 +115,8 @@ def ship(record: Path, to: Path, relative_record: str | None = None) -> dict:
     evals = seed_evaluations(record)
     if not evals:
         raise ShipError(f"{record}: no evaluated seed (seed-*/eval.json)")
-    labels = ordered(label for ev in evals.values() for label in ev)
+    # The trained models; the classical baselines beside them in the record have no file to ship.
+    labels = ordered(label for ev in evals.values() for label in ev if not is_classical(label))
     relative_record = relative_record or str(record)
     entries = [card_entry(record, label, evals, relative_record) for label in labels]
     to.mkdir(parents=True, exist_ok=True)
