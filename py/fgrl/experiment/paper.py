@@ -190,7 +190,19 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
         # the models evaluated before (or taken with --reuse-from) stay as they were
         atomic_write_text(target, json.dumps(done | json.loads(fresh.read_text()), indent=2) + "\n")
         fresh.unlink()
-        atomic_write_text(out / f"seed-{seed}" / "provenance.json", json.dumps(provenance(out), indent=2) + "\n")
+        record_evaluation(out / f"seed-{seed}" / "provenance.json", provenance(out),
+                          [t.label for t in models] + classical)  # fmt: skip
+
+
+def record_evaluation(path: Path, made: dict, labels: list[str]) -> None:
+    """provenance.json: which code on which machine evaluated a seed's models. The first evaluation
+    is the file itself; models evaluated later (the baselines added to a finished record) are
+    appended under "later" with their own provenance, so no earlier one is lost."""
+    earlier = read_json(path)
+    if "commit" in earlier:
+        earlier["later"] = [*earlier.get("later", []), made | {"models": labels}]
+        made = earlier
+    atomic_write_text(path, json.dumps(made, indent=2) + "\n")
 
 
 LEARNING_TASK_FIELDS = tuple(f for f in LEARNER_TASK_FIELDS if f != "max_steps")  # --max-steps is the experiment's

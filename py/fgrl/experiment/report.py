@@ -84,6 +84,10 @@ def write_report(out: Path, trainings) -> None:
         dirty = " (with uncommitted changes)" if p.get("uncommitted_changes") else ""
         parts.append(f"- {path.parent.name}: evaluated {p.get('date')} on {p.get('host')} ({p.get('cpus')} CPUs), "
                      f"code {str(p.get('commit'))[:12]}{dirty}")  # fmt: skip
+        for later in p.get("later", []):
+            dirty = " (with uncommitted changes)" if later.get("uncommitted_changes") else ""
+            parts.append(f"  - {', '.join(later.get('models', []))} added {later.get('date')} on {later.get('host')} "
+                         f"({later.get('cpus')} CPUs), code {str(later.get('commit'))[:12]}{dirty}")  # fmt: skip
     rays = _lidar_models(out)
     if rays:
         parts.append(f"- LiDAR: {' and '.join(map(str, rays))} ray(s) per beam (`fgrl-sim --rays-per-beam`, "
