@@ -29,7 +29,8 @@ from fgrl.task.config import TaskConfig
 
 @dataclass(frozen=True)
 class DWAConfig:
-    """The controller's settings (defaults tuned on env1-env4's layouts of seed 0, never on evaluation seeds)."""
+    """The controller's settings (defaults tuned by hand on 32 train-stream layouts of seed 0 in env1-env3 and
+    concave-bays, never on evaluation episodes)."""
 
     heading_weight: float = 1.0
     """alpha: weight of facing the goal at the arc's end."""

@@ -31,7 +31,8 @@ from fgrl.task.config import TaskConfig, wrap_angle
 
 @dataclass(frozen=True)
 class TangentBugConfig:
-    """The controller's settings (defaults tuned on env1-env4's and the concave scenarios' layouts of seed 0)."""
+    """The controller's settings (defaults tuned by hand on the U-trap and long wall of tests/test_classical.py
+    and 32 train-stream layouts of seed 0 in env1 and concave-bays, never on evaluation episodes)."""
 
     margin: float = 0.12
     """Distance kept beyond the task's collision distance where the way ahead counts as free [m]."""

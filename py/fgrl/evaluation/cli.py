@@ -224,7 +224,7 @@ def _render(directory: Path, model: str, env: str, episodes) -> None:
     for e in episodes:
         reset = e.layout.reset(robot="eval", episode_id=e.index)
         ep = Episode("eval", reset, e.layout.goal, poses=e.poses, scans=e.scans)
-        out = directory / f"{model.replace('/', '_')}-{env}-ep{e.index}.png"
+        out = directory / f"{model.replace('/', '_').replace(':', '-')}-{env}-ep{e.index}.png"
         length, way = way_with_refinement(e.layout, clearance)
         detour = f"detour {ratio_of(e.layout, length):.2f}" if way is not None else f"no way at {clearance:g} m"
         title = f"{model}, {env} episode {e.index}: {e.outcome} in {e.steps} steps\n({detour}: shortest way dashed)"
