@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import struct
 
@@ -298,3 +299,20 @@ def test_the_bridges_status_line_is_never_empty():
     assert status_line(idle, lc=None) == "fgrl-bridge: nothing yet (no command, scan or refusal since start)"
     busy = SimpleNamespace(counters={"commands": 3}, transport=SimpleNamespace(counters={"scans": 5}))
     assert status_line(busy, lc=None) == "fgrl-bridge: commands 3, scans 5"
+
+
+def test_the_trial_layout_prints_as_a_table_to_tape_out_and_as_json(capsys):
+    from fgrl_deploy.field_trial import main
+    from fgrl_deploy.trial_layout import LAYOUTS
+
+    assert main(["--print-layout"]) == 0
+    table = capsys.readouterr().out
+    assert "a walled area 10 m x 10 m" in table
+    assert "tb3_0          1.50         5.00              0        8.50        8.50               7.83" in table
+    assert table.count("disc") == 4
+    assert main(["--print-layout", "--json", "--robots", "a", "b"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == LAYOUTS["wide"].to_json()
+    assert printed["robots"][1] == {"start": [8.5, 5.0, 180.0], "goal": [1.5, 1.5]}
+    assert [o["size"] for o in printed["obstacles"]] == [[0.5], [0.5], [0.4], [0.4]]
+    assert main(["--trials", "1"]) == 2  # no --out: nowhere to record a trial

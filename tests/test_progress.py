@@ -17,8 +17,9 @@ def write_episodes(path, outcomes):
         w = csv.DictWriter(f, FIELDS)
         w.writeheader()
         for i, o in enumerate(outcomes):
-            w.writerow({"episode": i, "layout": i, "outcome": o, "steps": 99, "decisions": 33, "return": 1.0, "wall_s": 1,
-                        "total_steps": 99 * (i + 1), "total_decisions": 33 * (i + 1), "updates": 0})  # fmt: skip
+            w.writerow({"episode": i, "layout": i, "outcome": o, "steps": 99, "decisions": 33, "return": 1.0,
+                        "wall_s": 1, "total_steps": 99 * (i + 1), "total_decisions": 33 * (i + 1),
+                        "updates": 0})  # fmt: skip
 
 
 def test_the_progress_line_says_episodes_of_all_the_round_and_what_the_rate_is(tmp_path):

@@ -1,8 +1,9 @@
 """fgrl-field-trial: the paper's two-robot trial (section 4.5), on real TurtleBot3s or in the simulator.
 
 Two robots start facing each other at opposite ends of the arena; robot A's goal is the
-upper-right corner, robot B's the lower-left one, so their paths cross; four obstacles
-stand between them. One fgrl-drive process per robot runs the trained policy; the goals
+upper-right corner, robot B's the lower-left one; four obstacles stand between them
+(`--print-layout`: every position, to tape out on the floor; every record keeps it). One
+fgrl-drive process per robot runs the trained policy; the goals
 are handed to it in each robot's start frame (odometry frame of the trial's start).
 Each trial writes OUT/trial-NN.json (per robot: outcome, steps, time to goal) and
 OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success, collision, timeout
@@ -34,27 +35,15 @@ from fgrl.process import Child
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.sim.client import SimClient
 from fgrl.sim.process import start_sim
-from fgrl.sim.world import Arena, Circle, RobotStart, WorldSpec, reset_message
+from fgrl.sim.world import Arena, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import simulator_flags
 from fgrl.transport import channels
 from fgrl_deploy.bridge import beam_model
+from fgrl_deploy.trial_layout import LAYOUTS, TrialLayout
 
 # Seconds a simulated drive waits for its next observation before it gives up (fgrl-drive's default
 # of 2 s is for a real robot, whose scans stop only when something is wrong).
 SIM_OBSERVATION_TIMEOUT_S = 60.0
-
-
-def layout(
-    size: float, margin: float
-) -> tuple[list[tuple[float, float, float]], list[tuple[float, float]], list[Circle]]:
-    """Starts (x, y, yaw), goals and the four obstacles of the trial, in an arena [0, size]^2."""
-    mid = size / 2
-    starts = [(margin, mid, 0.0), (size - margin, mid, math.pi)]  # facing each other
-    goals = [(size - margin, size - margin), (margin, margin)]  # upper-right, lower-left
-    q = size / 4
-    obstacles = [Circle((mid - q * 0.6, mid + q * 0.9), 0.25), Circle((mid + q * 0.6, mid - q * 0.9), 0.25),
-                 Circle((mid, mid + q * 1.6), 0.2), Circle((mid, mid - q * 1.6), 0.2)]  # fmt: skip
-    return starts, goals, obstacles
 
 
 def in_start_frame(start: tuple[float, float, float], goal: tuple[float, float]) -> tuple[float, float]:
@@ -76,10 +65,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default: 20, as the paper)")
-    p.add_argument("--out", type=Path, required=True, help="directory for the trial records and bus logs")
+    p.add_argument("--out", type=Path, default=None, help="directory for the trial records and bus logs (required "
+                   "unless --print-layout)")  # fmt: skip
     p.add_argument("--sim", action="store_true", help="run the trial in fgrl-sim instead of on robots")
-    p.add_argument("--arena", type=float, default=10.0, help="arena side [m] (default 10, the training arena)")
-    p.add_argument("--margin", type=float, default=1.5, help="starts and goals this far from the walls [m]")
+    p.add_argument("--layout", choices=sorted(LAYOUTS), default="wide",
+                   help="the arena, starts, goals and obstacles (fgrl_deploy.trial_layout; --print-layout shows them; "
+                   "default: wide, the 10 m training arena)")  # fmt: skip
+    p.add_argument(
+        "--print-layout",
+        action="store_true",
+        help="print the layout as a table to tape out on the floor (with --json, as JSON) and exit",
+    )
+    p.add_argument("--json", action="store_true", help="with --print-layout: JSON instead of the table")
     p.add_argument("--max-steps", type=int, default=None, help="sim: steps before a timeout (default: the policy's)")
     p.add_argument("--max-seconds", type=float, default=120.0, help="robots: seconds before a timeout (default: 120)")
     p.add_argument("--yes", action="store_true", help="robots: do not wait for Enter between trials")
@@ -88,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
+def run_trial(args, k: int, layout: TrialLayout, bus_args) -> dict:
+    """One trial on the layout: both drives, the bus log, OUT/trial-NN.json."""
+    starts, goals = layout.starts(), layout.goals()
     log_path = args.out / f"trial-{k:02d}.lcmlog"
     recorder = Child([sys.executable, "-m", "fgrl.logs.cli", "record", "--quiet", "--force", str(log_path), *bus_args])
     drivers = []
@@ -114,8 +113,8 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
         if args.sim:
             spec = WorldSpec(
                 robots=[RobotStart(n, *s, goal=g) for n, s, g in zip(args.robots, starts, goals, strict=True)],
-                obstacles=obstacles,
-                arena=Arena(0.0, 0.0, args.arena, args.arena),
+                obstacles=layout.sim_obstacles(),
+                arena=Arena(0.0, 0.0, *layout.arena),
             )
             with SimClient(args.robots[0], lcm_url=args.lcm_url, prefix=args.prefix) as c:
                 c.reset(reset_message(spec, episode_id=(int.from_bytes(os.urandom(3), "big") << 16) + k, seed=k))
@@ -144,7 +143,7 @@ def run_trial(args, k: int, starts, goals, obstacles, bus_args) -> dict:
     for r in results.values():
         if r.get("outcome") == "success":
             r["time_to_goal_s"] = r["robot_time_s"] if args.sim else r["wall_s"]
-    record = {"trial": k, "robots": results, "log": log_path.name}
+    record = {"trial": k, "robots": results, "log": log_path.name, "layout": layout.to_json()}
     atomic_write_text(args.out / f"trial-{k:02d}.json", json.dumps(record, indent=2) + "\n")
     return record
 
@@ -156,11 +155,14 @@ def main(argv: list[str] | None = None) -> int:
     except PolicyError as exc:
         print(f"fgrl-field-trial: error: {exc}", file=sys.stderr)
         return 2
-    if args.trials < 1 or args.arena <= 2 * args.margin:
-        print("fgrl-field-trial: error: --trials must be >= 1 and --arena larger than twice --margin", file=sys.stderr)
+    layout = LAYOUTS[args.layout]
+    if args.print_layout:
+        print(json.dumps(layout.to_json(), indent=2) if args.json else layout.table(args.robots))
+        return 0
+    if args.trials < 1 or args.out is None:
+        print("fgrl-field-trial: error: --trials must be >= 1, and --out names where the records go", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    starts, goals, obstacles = layout(args.arena, args.margin)
     bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
     sim = None
     if args.sim:
@@ -181,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(args.trials):
             if not args.sim and not args.yes:
                 input(f"trial {k + 1}/{args.trials}: put the robots at their starts, then press Enter ")
-            record = run_trial(args, k, starts, goals, obstacles, bus_args)
+            record = run_trial(args, k, layout, bus_args)
             records.append(record)
             outcomes = ", ".join(f"{n} {r['outcome']}" for n, r in record["robots"].items())
             print(f"trial {k + 1}/{args.trials}: {outcomes}", flush=True)
@@ -201,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         "error_rate": sum(r["outcome"] == "error" for r in runs) / len(runs) if runs else 0.0,
         "mean_time_to_goal_s": sum(times) / len(times) if times else None,
         "policy": str(args.policy),
+        "layout": layout.to_json(),
     }  # fmt: skip
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
     mean = f"{summary['mean_time_to_goal_s']:.2f} s" if times else "-"
