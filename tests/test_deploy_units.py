@@ -316,3 +316,32 @@ def test_the_trial_layout_prints_as_a_table_to_tape_out_and_as_json(capsys):
     assert printed["robots"][1] == {"start": [8.5, 5.0, 180.0], "goal": [1.5, 1.5]}
     assert [o["size"] for o in printed["obstacles"]] == [[0.5], [0.5], [0.4], [0.4]]
     assert main(["--trials", "1"]) == 2  # no --out: nowhere to record a trial
+
+
+def test_the_trial_reports_both_clocks_and_derives_its_time_limit_from_the_policys():
+    from fgrl.task.config import TaskConfig
+    from fgrl_deploy.field_trial import clocks, default_max_seconds
+
+    k = time_scale(PAPER, BURGER)
+    assert k == pytest.approx(0.22)
+    # In the simulator the run's seconds are the policy's; on a Burger the same path takes 1/k as long.
+    assert clocks({"robot_time_s": 9.47}, sim=True, k=k) == {"time_to_goal_policy_s": 9.47,
+                                                             "time_to_goal_robot_s": 43.045}  # fmt: skip
+    # On robots the wall clock is the robot's; the policy's is k times it.
+    assert clocks({"wall_s": 43.045}, sim=False, k=k) == {"time_to_goal_robot_s": 43.045,
+                                                          "time_to_goal_policy_s": 9.47}  # fmt: skip
+    assert default_max_seconds(TaskConfig(), k) == pytest.approx(1000 / 30 / 0.22, abs=0.05)  # 151.5 s
+
+
+def test_unattended_trials_still_wait_for_the_robots_to_be_put_back():
+    from fgrl_deploy.field_trial import confirmed, wait_for_reset
+
+    said, slept = [], []
+    wait_for_reset(2, 20, 12.0, say=said.append, sleep=slept.append)
+    assert sum(slept) == 12.0 and "they move in 12 s" in said[0] and said[1:] == ["  7 s", "  2 s"]
+    record = {"robots": {"tb3_0": {"outcome": "success", "final_distance": 0.46},
+                         "tb3_1": {"outcome": "error"}}}  # fmt: skip
+    answers = iter(["maybe", "N"])
+    confirmed(record, ask=lambda question: next(answers))
+    assert record["robots"]["tb3_0"]["confirmed_at_goal"] is False  # asked again until y or n
+    assert "confirmed_at_goal" not in record["robots"]["tb3_1"]  # a drive that failed has nothing to judge

@@ -5,10 +5,17 @@ upper-right corner, robot B's the lower-left one; four obstacles stand between t
 (`--print-layout`: every position, to tape out on the floor; every record keeps it). One
 fgrl-drive process per robot runs the trained policy; the goals
 are handed to it in each robot's start frame (odometry frame of the trial's start).
-Each trial writes OUT/trial-NN.json (per robot: outcome, steps, time to goal) and
-OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json holds the success, collision, timeout
-and error rates (an error: a drive that ended without an outcome, its reason in the trial's
-record) and the mean time to goal over all robot runs.
+Each trial writes OUT/trial-NN.json (per robot: outcome, steps, the final odometry distance to
+the goal, time to goal on both clocks) and OUT/trial-NN.lcmlog (the whole bus); OUT/summary.json
+holds the success, collision, timeout and error rates (an error: a drive that ended without an
+outcome, its reason in the trial's record), the mean time to goal on both clocks, the speed
+scale k, how success was judged and, with --confirm, the verdicts a person gave.
+
+Two clocks: the robot's seconds (on robots the wall clock, at the bridge's speed scale k: a
+Burger runs the policy's paths k = 0.22 times as fast) and the policy's (the simulator's
+seconds at the speed it trained at; on robots wall seconds x k). The paper's 11.89 s is the
+robot's clock on real robots. Between trials the robots are put back at their starts: a person
+presses Enter, or with --yes the next trial waits --reset-wait seconds, counted down.
 
   fgrl-field-trial --sim --trials 3 --out trial-sim/
       (both robots in one simulated world, each a moving obstacle for the other; the shipped
@@ -39,6 +46,7 @@ from fgrl.sim.world import Arena, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import simulator_flags
 from fgrl.transport import channels
 from fgrl_deploy.bridge import beam_model
+from fgrl_deploy.conventions import PAPER, PROFILES, time_scale
 from fgrl_deploy.trial_layout import LAYOUTS, TrialLayout
 
 # Seconds a simulated drive waits for its next observation before it gives up (fgrl-drive's default
@@ -78,8 +86,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="with --print-layout: JSON instead of the table")
     p.add_argument("--max-steps", type=int, default=None, help="sim: steps before a timeout (default: the policy's)")
-    p.add_argument("--max-seconds", type=float, default=120.0, help="robots: seconds before a timeout (default: 120)")
-    p.add_argument("--yes", action="store_true", help="robots: do not wait for Enter between trials")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="robots: seconds before a timeout (default: the policy's step limit on the robot's clock, "
+                   "max_steps x step_s / k: 152 s for the shipped model on a Burger)")  # fmt: skip
+    p.add_argument(
+        "--model",
+        choices=sorted(PROFILES),
+        default="burger",
+        help="the robots' TurtleBot3 model, as their fgrl-bridge --model (its speed scale k; default: burger)",
+    )
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help="robots: do not wait for Enter between trials; the reset is --reset-wait seconds instead",
+    )
+    p.add_argument("--reset-wait", type=float, default=20.0,
+                   help="robots, with --yes: seconds counted down before each trial after the first, to put the "
+                   "robots back at their starts (default: 20)")  # fmt: skip
+    p.add_argument("--confirm", action="store_true",
+                   help="robots: after each trial, ask whether each robot stands within its marked goal (the "
+                   "verdict a paper would report, beside odometry's)")  # fmt: skip
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
     p.add_argument("--lcm-url", default=None)
     return p
@@ -142,10 +168,54 @@ def run_trial(args, k: int, layout: TrialLayout, bus_args) -> dict:
         errors.close()
     for r in results.values():
         if r.get("outcome") == "success":
-            r["time_to_goal_s"] = r["robot_time_s"] if args.sim else r["wall_s"]
+            r |= clocks(r, sim=args.sim, k=args.k)
     record = {"trial": k, "robots": results, "log": log_path.name, "layout": layout.to_json()}
     atomic_write_text(args.out / f"trial-{k:02d}.json", json.dumps(record, indent=2) + "\n")
     return record
+
+
+def clocks(result: dict, *, sim: bool, k: float) -> dict:
+    """A successful run's time to goal on both clocks [s]: the robot's and the policy's (module doc)."""
+    if sim:  # the simulator runs at the policy's speed
+        policy_s = result["robot_time_s"]
+        return {"time_to_goal_policy_s": round(policy_s, 3), "time_to_goal_robot_s": round(policy_s / k, 3)}
+    return {"time_to_goal_robot_s": round(result["wall_s"], 3), "time_to_goal_policy_s": round(result["wall_s"] * k, 3)}
+
+
+def default_max_seconds(task, k: float) -> float:
+    """The policy's step limit as robot seconds: as long as an episode it trained on could last."""
+    return round(task.max_steps * task.step_s / k, 1)
+
+
+def wait_for_reset(k: int, trials: int, seconds: float, *, say=print, sleep=time.sleep) -> None:
+    """--yes: the countdown before trial k (from 1) in which the robots are put back at their starts."""
+    say(f"trial {k}/{trials}: put the robots at their starts; they move in {seconds:g} s (Ctrl-C stops)")
+    left = seconds
+    while left > 0:
+        step = min(left, 5.0)
+        sleep(step)
+        left -= step
+        if left > 0:
+            say(f"  {left:g} s")
+
+
+def confirmed(record: dict, ask=input) -> None:
+    """--confirm: a person's verdict on each robot of a trial, beside odometry's."""
+    for name, r in record["robots"].items():
+        if r.get("outcome") == "error":
+            continue
+        answer = ""
+        while answer not in ("y", "n"):
+            answer = ask(f"{name} ({r['outcome']} by odometry, {r.get('final_distance', '?')} m): does it stand "
+                         "within its marked goal? [y/n] ").strip().lower()[:1]  # fmt: skip
+        r["confirmed_at_goal"] = answer == "y"
+
+
+VERDICT = ("odometry: a run succeeds when the robot's odometry puts it within the policy's arrival distance ({d:g} m) "
+           "of its goal, given in its start frame; so the start pose must be right: place each robot within "
+           "2 cm and 0.5 deg of its marks (a heading off by 1 deg moves the goal {shift:.2f} m on a {way:.2f} m "
+           "way). final_distance in each trial record is that odometry distance; with --confirm a person's verdict "
+           "is recorded beside it")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -159,9 +229,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.print_layout:
         print(json.dumps(layout.to_json(), indent=2) if args.json else layout.table(args.robots))
         return 0
-    if args.trials < 1 or args.out is None:
-        print("fgrl-field-trial: error: --trials must be >= 1, and --out names where the records go", file=sys.stderr)
+    if args.trials < 1 or args.out is None or args.reset_wait < 0:
+        print("fgrl-field-trial: error: --trials must be >= 1, --reset-wait >= 0, and --out names where the records "
+              "go", file=sys.stderr)  # fmt: skip
         return 2
+    if args.confirm and args.sim:
+        print("fgrl-field-trial: error: --confirm asks a person about real robots; in --sim odometry is the truth",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    args.k = time_scale(PAPER, PROFILES[args.model])
+    if args.max_seconds is None:
+        args.max_seconds = default_max_seconds(task, args.k)
     args.out.mkdir(parents=True, exist_ok=True)
     bus_args = ["--lcm-url", args.lcm_url] if args.lcm_url else []
     sim = None
@@ -183,7 +261,12 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(args.trials):
             if not args.sim and not args.yes:
                 input(f"trial {k + 1}/{args.trials}: put the robots at their starts, then press Enter ")
+            elif not args.sim and k > 0:  # unattended, the robots are still where the last trial ended
+                wait_for_reset(k + 1, args.trials, args.reset_wait)
             record = run_trial(args, k, layout, bus_args)
+            if args.confirm:
+                confirmed(record)
+                atomic_write_text(args.out / f"trial-{k:02d}.json", json.dumps(record, indent=2) + "\n")
             records.append(record)
             outcomes = ", ".join(f"{n} {r['outcome']}" for n, r in record["robots"].items())
             print(f"trial {k + 1}/{args.trials}: {outcomes}", flush=True)
@@ -193,7 +276,13 @@ def main(argv: list[str] | None = None) -> int:
         if sim:
             sim.stop()
     runs = [r for rec in records for r in rec["robots"].values()]
-    times = [r["time_to_goal_s"] for r in runs if "time_to_goal_s" in r]
+
+    def mean(key: str) -> float | None:
+        values = [r[key] for r in runs if key in r]
+        return round(sum(values) / len(values), 3) if values else None
+
+    verdicts = [r["confirmed_at_goal"] for r in runs if "confirmed_at_goal" in r]
+    way = max(math.dist(r.start[:2], r.goal) for r in layout.robots)
     summary = {
         "trials": len(records), "robot_runs": len(runs), "mode": "sim" if args.sim else "robots",
         "success_rate": sum(r["outcome"] == "success" for r in runs) / len(runs) if runs else 0.0,
@@ -201,16 +290,26 @@ def main(argv: list[str] | None = None) -> int:
         "timeout_rate": sum(r["outcome"] == "timeout" for r in runs) / len(runs) if runs else 0.0,
         # A drive that ended without an outcome (no observation, a crash): counted, never hidden.
         "error_rate": sum(r["outcome"] == "error" for r in runs) / len(runs) if runs else 0.0,
-        "mean_time_to_goal_s": sum(times) / len(times) if times else None,
+        "mean_time_to_goal_robot_s": mean("time_to_goal_robot_s"),
+        "mean_time_to_goal_policy_s": mean("time_to_goal_policy_s"),
+        "speed_scale_k": round(args.k, 4), "robot_model": args.model,
+        "max_seconds": None if args.sim else args.max_seconds,
+        "success_judged_by": VERDICT.format(d=task.arrival_distance, shift=way * math.pi / 180, way=way),
+        "confirmed_success_rate": sum(verdicts) / len(verdicts) if verdicts else None,
         "policy": str(args.policy),
         "layout": layout.to_json(),
     }  # fmt: skip
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    mean = f"{summary['mean_time_to_goal_s']:.2f} s" if times else "-"
-    print(f"success {summary['success_rate']:.0%} of {len(runs)} robot runs, mean time to goal {mean}")
+    robot_s, policy_s = summary["mean_time_to_goal_robot_s"], summary["mean_time_to_goal_policy_s"]
+    times = (
+        f"{robot_s:.2f} s on the robot's clock ({policy_s:.2f} s on the policy's, k {args.k:.2f})" if robot_s else "-"
+    )
+    print(f"success {summary['success_rate']:.0%} of {len(runs)} robot runs, mean time to goal {times}")
     if summary["error_rate"]:
         print(f"fgrl-field-trial: {summary['error_rate']:.0%} of the robot runs ended in an error; see the "
               f"trial records in {args.out}", file=sys.stderr)  # fmt: skip
+    if runs and summary["error_rate"] == 1.0:
+        return 1  # nothing was measured
     return 0 if len(records) == args.trials else 130
 
 
