@@ -116,7 +116,7 @@ def test_fgrl_eval_and_the_field_trial_take_classical_controllers_as_models(lcm_
     assert trial.returncode == 0, trial.stderr  # two fgrl-drive processes, one per robot
     summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
     assert summary["policy"] == "classical:tangent-bug" and summary["robot_runs"] == 2
-    assert summary["layout"]["name"] == "wide"  # the trial's record keeps the layout it ran on
+    assert summary["layout"]["name"] == "paper"  # the trial's record keeps the layout it ran on
 
 
 def test_a_controller_reads_only_the_policys_observation():

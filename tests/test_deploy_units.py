@@ -305,16 +305,20 @@ def test_the_trial_layout_prints_as_a_table_to_tape_out_and_as_json(capsys):
     from fgrl_deploy.field_trial import main
     from fgrl_deploy.trial_layout import LAYOUTS
 
-    assert main(["--print-layout"]) == 0
+    assert main(["--print-layout"]) == 0  # the default: the paper's
     table = capsys.readouterr().out
-    assert "a walled area 10 m x 10 m" in table
-    assert "tb3_0          1.50         5.00              0        8.50        8.50               7.83" in table
-    assert table.count("disc") == 4
+    assert "layout paper: a walled area 6 m x 6 m" in table
+    assert "tb3_0          1.00         3.00              0        5.00        5.00               4.47" in table
+    assert [line.split()[1] for line in table.splitlines()[-4:]] == ["disc", "box", "box", "triangle"]
+    assert "(2.28, 2.19) (2.10, 1.89) (2.46, 1.89)" in table  # the wedge's corners, to mark on the floor
     assert main(["--print-layout", "--json", "--robots", "a", "b"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert printed == LAYOUTS["wide"].to_json()
-    assert printed["robots"][1] == {"start": [8.5, 5.0, 180.0], "goal": [1.5, 1.5]}
-    assert [o["size"] for o in printed["obstacles"]] == [[0.5], [0.5], [0.4], [0.4]]
+    assert printed == LAYOUTS["paper"].to_json()
+    assert printed["robots"][1] == {"start": [5.0, 3.0, 180.0], "goal": [1.0, 1.0]}
+    assert [o["shape"] for o in printed["obstacles"]] == ["disc", "box", "box", "triangle"]
+    assert main(["--print-layout", "--layout", "wide"]) == 0  # the trial's earlier layout, by name
+    wide = capsys.readouterr().out
+    assert "a walled area 10 m x 10 m" in wide and wide.count("disc") == 4
     assert main(["--trials", "1"]) == 2  # no --out: nowhere to record a trial
 
 

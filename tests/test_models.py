@@ -60,8 +60,8 @@ def test_the_field_trial_in_the_simulator_takes_the_shipped_fgrl_model_by_defaul
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policy"] == str(shipped_model()) and summary["robot_runs"] == 4
-    assert summary["success_rate"] >= 0.5  # it drives: goals 7 m away, paths crossing, four obstacles between
+    assert summary["success_rate"] >= 0.5  # it drives: ways of 4.5 m side by side, four obstacles on them
     # both clocks: the simulator's seconds are the policy's, a Burger's 1/k times them
     assert summary["speed_scale_k"] == 0.22 and summary["mean_time_to_goal_policy_s"] > 0
     assert summary["mean_time_to_goal_robot_s"] == pytest.approx(summary["mean_time_to_goal_policy_s"] / 0.22, rel=1e-3)
-    assert "odometry" in summary["success_judged_by"] and summary["layout"]["name"] == "wide"
+    assert "odometry" in summary["success_judged_by"] and summary["layout"]["name"] == "paper"

@@ -76,9 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="directory for the trial records and bus logs (required "
                    "unless --print-layout)")  # fmt: skip
     p.add_argument("--sim", action="store_true", help="run the trial in fgrl-sim instead of on robots")
-    p.add_argument("--layout", choices=sorted(LAYOUTS), default="wide",
-                   help="the arena, starts, goals and obstacles (fgrl_deploy.trial_layout; --print-layout shows them; "
-                   "default: wide, the 10 m training arena)")  # fmt: skip
+    p.add_argument("--layout", choices=sorted(LAYOUTS), default="paper",
+                   help="the arena, starts, goals and obstacles (fgrl_deploy.trial_layout; --print-layout shows them): "
+                   "paper, a 6 m square with four obstacles on the ways, or wide, the 10 m arena the trial had before "
+                   "(default: paper)")  # fmt: skip
     p.add_argument(
         "--print-layout",
         action="store_true",

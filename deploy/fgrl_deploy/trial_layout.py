@@ -1,12 +1,15 @@
 """The field trial's layouts: the arena, each robot's start pose and goal, and every obstacle, as
 data a person tapes out on a floor (`fgrl-field-trial --print-layout`) and every record keeps.
 
-- "wide" (today's only one): the 10 m training arena, robots at opposite ends facing each other,
-  goals 7.8 m away at the lower-left and upper-right corners, four discs that no straight way
-  passes within 0.76 m of (only the other robot is ever near). A layout like the paper's (a few
-  metres, four obstacles of different shapes on the ways) is still to be found: tried in fgrl-sim
-  with models/fgrl.pt, a 3.6 m and a 5 m square with the obstacles on the ways gave no success
-  in 6 robot runs each (collisions: the task's collision distance is 0.5 m), a 6 m one 2 of 4.
+- "paper" (the default): the paper's trial (its section 4.5) as far as its text gives it: two
+  robots at opposite ends of a walled map, facing each other; goals at its lower-left and
+  upper-right corners, so each robot's way runs beside the other's (each a moving obstacle for
+  the other); four obstacles of different shapes on those ways. A 6 m square with ways of
+  4.47 m (the paper's 11.89 s at a Burger's 0.22 m/s is about 2.6 m): smaller ones were tried in
+  fgrl-sim with models/fgrl.pt and failed (a 3.6 m square and a 5 m one with the obstacles on
+  the straight ways: collisions of every robot run; the task's collision distance is 0.5 m).
+- "wide": the trial before it, in the 10 m training arena: goals 7.8 m away, four discs that no
+  straight way passes within 0.76 m of (only the other robot is ever near).
 
 All positions in metres in the arena's frame (x right, y up, origin at the lower-left corner);
 yaw in degrees, counter-clockwise from +x.
@@ -124,4 +127,17 @@ def _wide() -> TrialLayout:
     return TrialLayout("wide", (size, size), robots, obstacles)
 
 
-LAYOUTS = {"wide": _wide()}
+def _paper() -> TrialLayout:
+    robots = (Robot((1.0, 3.0, 0.0), (5.0, 5.0)), Robot((5.0, 3.0, 180.0), (1.0, 1.0)))
+    # A third and two thirds along each straight way, 0.35 m off it towards the other way:
+    # driven straight, each robot would come within the collision distance of every one.
+    obstacles = (
+        Obstacle("disc", (0.2,), 2.4, 3.35),  # a bin on robot A's way
+        Obstacle("box", (0.3, 0.3), 3.72, 4.01, 20.0),  # a carton further on it
+        Obstacle("box", (0.5, 0.12), 3.6, 2.65, 60.0),  # a board on robot B's way
+        Obstacle("triangle", (0.35,), 2.28, 1.99),  # a wedge further on it
+    )
+    return TrialLayout("paper", (6.0, 6.0), robots, obstacles)
+
+
+LAYOUTS = {"paper": _paper(), "wide": _wide()}
