@@ -349,3 +349,27 @@ def test_unattended_trials_still_wait_for_the_robots_to_be_put_back():
     confirmed(record, ask=lambda question: next(answers))
     assert record["robots"]["tb3_0"]["confirmed_at_goal"] is False  # asked again until y or n
     assert "confirmed_at_goal" not in record["robots"]["tb3_1"]  # a drive that failed has nothing to judge
+
+
+def test_the_trial_and_the_drive_refuse_a_key_they_cannot_use_and_a_lan_without_one(tmp_path):
+    """Before anything starts: a key file that cannot be read (a relative path from another
+    directory, say) is refused with its reason, and so is a URL that leaves the host with no key."""
+    import os
+    import subprocess
+    import sys
+
+    def run(module, *args, **env):
+        return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=60,
+                              env={**os.environ, **env}, cwd=tmp_path, stdin=subprocess.DEVNULL)  # fmt: skip
+
+    trial = run("fgrl_deploy.field_trial", "--sim", "--out", "t", FGRL_AUTH_KEY_FILE="run.key")
+    assert trial.returncode == 2 and "FGRL_AUTH_KEY_FILE: cannot read the key file run.key" in trial.stderr
+    assert "Traceback" not in trial.stderr
+    lan = run("fgrl_deploy.field_trial", "--out", "t", "--lcm-url", "udpm://239.255.76.67:7667?ttl=1")
+    assert lan.returncode == 2 and "--no-auth for an isolated network" in lan.stderr
+    drive = run("fgrl_deploy.drive", "--robot", "r", "--goal", "1", "0", FGRL_AUTH_KEY_FILE="run.key")
+    assert drive.returncode == 2 and "cannot read the key file" in drive.stderr and "Traceback" not in drive.stderr
+    (tmp_path / "run.key").write_bytes(b"x" * 32)  # a usable key: the trial goes on (here: no one to press Enter)
+    waits = run("fgrl_deploy.field_trial", "--out", "t", "--trials", "1", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0",
+                FGRL_AUTH_KEY_FILE="run.key")  # fmt: skip
+    assert waits.returncode == 130 and "give --yes" in waits.stderr and "Traceback" not in waits.stderr

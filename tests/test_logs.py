@@ -484,3 +484,10 @@ def test_launch_with_foxglove_wait_shows_the_viewer_every_scan_of_the_run(lcm_bu
     assert viewer.counts["fgrl/SIM/RESET"] == on_the_bus["fgrl/SIM/RESET"]
     assert viewer.closed == "with a close frame"
     assert "Task was destroyed" not in (run_dir / "foxglove.log").read_text()
+
+
+def test_fgrl_spy_help_tells_and_exits_zero():
+    """Its own words, then lcm-spy's options (lcm-spy's --help exits 1: asking for help is no error)."""
+    done = subprocess.run([sys.executable, "-m", "fgrl.logs.spy", "--help"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "lcm-spy's own options follow" in done.stdout

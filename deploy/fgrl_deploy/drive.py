@@ -31,6 +31,7 @@ from fgrl.sim.client import SimClient, SimulatorSilent
 from fgrl.task.episode import Episode
 from fgrl.task.observation import SensorMismatch, action_to_velocity, goal_polar
 from fgrl.transport import channels
+from fgrl.transport.auth import KEY_VARIABLE, AuthError, key_from_environment
 
 RESEND_S = 0.5  # lockstep: seconds before an unanswered command is sent again (UDP may lose it)
 
@@ -153,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         nonlocal stopping
         stopping = True
 
+    try:  # a key file that cannot be used is said in words, before anything listens
+        key_from_environment()
+    except AuthError as exc:
+        print(f"fgrl-drive: error: {KEY_VARIABLE}: {exc}", file=sys.stderr)
+        return 2
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, stop)  # ends the loop; the finally below sends zero
     # Lockstep: a command the bus lost is sent again every RESEND_S until --observation-timeout.

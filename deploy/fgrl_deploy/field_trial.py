@@ -45,6 +45,7 @@ from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import simulator_flags
 from fgrl.transport import channels
+from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
 from fgrl_deploy.bridge import beam_model
 from fgrl_deploy.conventions import PAPER, PROFILES, time_scale
 from fgrl_deploy.trial_layout import LAYOUTS, TrialLayout
@@ -109,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "verdict a paper would report, beside odometry's)")  # fmt: skip
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
     p.add_argument("--lcm-url", default=None)
+    p.add_argument("--no-auth", action="store_const", const=True, default=False,
+                   help="run on an --lcm-url that leaves this host (ttl > 0) without the run's key "
+                   f"(${KEY_VARIABLE}): for an isolated network only; refused otherwise")  # fmt: skip
     return p
 
 
@@ -219,6 +223,20 @@ VERDICT = ("odometry: a run succeeds when the robot's odometry puts it within th
            "is recorded beside it")  # fmt: skip
 
 
+def key_problem(args) -> str | None:
+    """The run's key checked before anything starts: a key file that cannot be used, or a URL that
+    leaves this host without one, is refused with its reason. A usable one is handed to the drives
+    as an absolute path, so they find it from any directory."""
+    path = os.environ.get(KEY_VARIABLE)
+    try:
+        key = load_key(path) if path else None
+    except AuthError as exc:
+        return f"{KEY_VARIABLE}: {exc}"
+    if path:
+        os.environ[KEY_VARIABLE] = str(Path(path).resolve())
+    return lan_refusal(args.lcm_url, key, no_auth=args.no_auth) or None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -233,6 +251,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.trials < 1 or args.out is None or args.reset_wait < 0:
         print("fgrl-field-trial: error: --trials must be >= 1, --reset-wait >= 0, and --out names where the records "
               "go", file=sys.stderr)  # fmt: skip
+        return 2
+    problem = key_problem(args)
+    if problem:
+        print(f"fgrl-field-trial: error: {problem}", file=sys.stderr)
         return 2
     if args.confirm and args.sim:
         print("fgrl-field-trial: error: --confirm asks a person about real robots; in --sim odometry is the truth",
@@ -261,7 +283,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for k in range(args.trials):
             if not args.sim and not args.yes:
-                input(f"trial {k + 1}/{args.trials}: put the robots at their starts, then press Enter ")
+                try:
+                    input(f"trial {k + 1}/{args.trials}: put the robots at their starts, then press Enter ")
+                except EOFError:  # no terminal to press Enter on (a pipe, a unit without stdin)
+                    print("\nfgrl-field-trial: error: no one can press Enter here: give --yes (and --reset-wait)",
+                          file=sys.stderr)  # fmt: skip
+                    break
             elif not args.sim and k > 0:  # unattended, the robots are still where the last trial ended
                 wait_for_reset(k + 1, args.trials, args.reset_wait)
             record = run_trial(args, k, layout, bus_args)

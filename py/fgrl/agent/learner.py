@@ -225,8 +225,8 @@ class Learner:
             self.episode += 1
         except SimulatorSilent:
             record["steps"] = self.env.steps
-        return record | {"wall_s": round(time.monotonic() - t0, 3), "total_steps": self.total_steps,
-                         "total_decisions": self.total_decisions, "updates": self.td3.updates} | self._losses()  # fmt: skip
+        counts = {"total_steps": self.total_steps, "total_decisions": self.total_decisions, "updates": self.td3.updates}
+        return record | {"wall_s": round(time.monotonic() - t0, 3)} | counts | self._losses()
 
     def _losses(self) -> dict:
         """The mean of each of LOSS_FIELDS over the episode's samples ("" where there were none)."""

@@ -74,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
             "fgrl-spy: error: no DISPLAY: lcm-spy is a window (on a headless machine: fgrl-log stats)", file=sys.stderr
         )
         return 2
+    if argv[:1] in (["-h"], ["--help"]):  # lcm-spy's help exits 1; asking for help is no error
+        subprocess.run(command, env=env)
+        return 0
     if relay is None:
         os.execve(command[0], command, env)
     relaying = Child(relay)
