@@ -447,3 +447,16 @@ def test_an_observation_lost_inside_a_hold_is_skipped_not_waited_for():
         assert [c.step_wait().seq, c.step_wait().seq] == [12, 13]
         with pytest.raises(RuntimeError, match="no command in flight"):
             c.step_wait()
+
+
+def test_fgrl_sim_on_path_runs_the_built_simulator_or_says_how_to_build_it(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    wrapper = [sys.executable, "-c", "import sys; from fgrl.sim.process import main; sys.exit(main())"]
+    shown = subprocess.run([*wrapper, "--help"], capture_output=True, text=True, timeout=30)
+    assert shown.returncode == 0 and shown.stdout.startswith("usage: fgrl-sim")
+    missing = subprocess.run([*wrapper, "--help"], capture_output=True, text=True, timeout=30,
+                             env={**os.environ, "FGRL_SIM": str(tmp_path / "none")})  # fmt: skip
+    assert missing.returncode == 2 and "is not built: run `make sim`" in missing.stderr

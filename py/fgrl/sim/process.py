@@ -1,7 +1,9 @@
-"""Starting fgrl-sim, the C++ simulator, as a child of this program."""
+"""Starting fgrl-sim, the C++ simulator, as a child of this program; and `fgrl-sim` on PATH."""
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -39,3 +41,15 @@ def start_sim(
         raise RuntimeError(f"fgrl-sim sent no heartbeat within {ready_timeout_s} s: {argv}")
     finally:
         probe.close()
+
+
+def main() -> int:
+    """fgrl-sim on PATH: the simulator `make sim` built (cpp/build/fgrl-sim, or $FGRL_SIM), run with
+    the arguments given, so the docs can call it by name. It never looks on PATH itself, where it
+    would find this very command."""
+    built = Path(os.environ.get("FGRL_SIM") or paths.REPO_ROOT / "cpp" / "build" / "fgrl-sim")
+    if not built.is_file():
+        print(f"fgrl-sim: error: {built} is not built: run `make sim` in {paths.REPO_ROOT}", file=sys.stderr)
+        return 2
+    os.execv(built, [str(built), *sys.argv[1:]])
+    return 0  # not reached: the simulator took this process over
