@@ -6,6 +6,7 @@ and LCM stay inside it.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import subprocess
@@ -157,3 +158,29 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
             assert r["outcome"] in ("success", "collision", "timeout") and 0 < r["steps"] <= 150
         channels = {c for _, c, _ in read_log(out / record["log"])}
         assert {"fgrl/tb3_0/CMD", "fgrl/tb3_1/SCAN", "fgrl/SIM/RESET"} <= channels  # the trial's whole bus
+
+
+def test_the_readmes_first_command_turns_the_wheels_of_an_emulated_burger(lcm_bus, tmp_path):
+    """deploy/README.md step 4's first command, wheels lifted: `fgrl-drive --clock realtime --goal 1 0
+    --max-seconds 5` with the shipped model through a serial bridge on emulated boards. The wheels
+    are commanded forward, the drive ends by its time limit with one JSON line, and the wheels stop."""
+    lidar_pty, opencr_pty = Pty(tmp_path / "lidar"), Pty(tmp_path / "opencr")
+    lidar, opencr = Lds01Emulator(lidar_pty, lambda a: 3000), OpenCrEmulator(opencr_pty)  # an empty floor
+    lidar.start()
+    opencr.start()
+    bridge = Child([*BRIDGE, "--robot", "tb3_0", "--transport", "serial", "--lidar-port", str(lidar_pty.link),
+                    "--opencr-port", str(opencr_pty.link), "--lcm-url", lcm_bus],
+                   stderr=(tmp_path / "bridge.log").open("w"))  # fmt: skip
+    try:
+        drive = subprocess.run([sys.executable, "-m", "fgrl_deploy.drive", "--robot", "tb3_0", "--clock", "realtime",
+                                "--goal", "1", "0", "--max-seconds", "5", "--lcm-url", lcm_bus],
+                               capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert drive.returncode == 0, drive.stderr + (tmp_path / "bridge.log").read_text()
+        result = json.loads(drive.stdout.splitlines()[-1])
+        assert result["outcome"] == "timeout" and result["wall_s"] >= 5.0  # lifted wheels: odometry stands still
+        forward = [(left, right) for left, right in opencr.velocity_writes() if left > 0 and right > 0]
+        assert forward, opencr.velocity_writes()[-10:]
+        assert wait_for(lambda: opencr.velocity_writes()[-1] == (0, 0), 5)  # stopped when the drive ended
+    finally:
+        assert bridge.stop() == 0
+        lidar.running = opencr.running = False
