@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None, help="sim: steps before a timeout (default: the policy's)")
     p.add_argument("--max-seconds", type=float, default=None,
                    help="robots: seconds before a timeout (default: the policy's step limit on the robot's clock, "
-                   "max_steps x step_s / k: 152 s for the shipped model on a Burger)")  # fmt: skip
+                   "max_steps x step_s / k: 151.5 s for the shipped model on a Burger)")  # fmt: skip
     p.add_argument(
         "--model",
         choices=sorted(PROFILES),
