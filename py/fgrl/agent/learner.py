@@ -207,8 +207,9 @@ class Learner:
             rows = torch.from_numpy(self.rng.choice(batch, size=n, replace=False))
             # In place, through a view of one row per frame: obs is this batch's own contiguous tensor
             # (a fresh gather from the buffer, or mirror_some's).
-            per_frame = obs.view(batch, frames, self.env.task.frame_size)
-            per_frame[rows, :, beams + 2 : beams + 3] = torch.from_numpy(
+            frame = self.env.task.frame
+            per_frame = obs.view(batch, frames, frame.size)
+            per_frame[rows, :, frame.v : frame.v + 1] = torch.from_numpy(
                 draw.astype(np.float32).reshape(n, frames, 1)
             ).to(obs.device)
         return obs, action, reward, next_obs, discount

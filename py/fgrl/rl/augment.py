@@ -17,14 +17,15 @@ import functools
 
 import torch
 
+from fgrl.task.frame import FrameLayout
+
 
 def mirror_permutation(beams: int, frames: int = 1) -> tuple[list[int], list[float]]:
-    """Index and sign vectors that mirror an observation of fgrl.task.observation's layout:
-    [beams ranges, distance, heading offset, v, w], once per frame of a history."""
-    size = beams + 4
-    index = [*range(beams - 1, -1, -1), beams, beams + 1, beams + 2, beams + 3]
-    sign = [1.0] * beams + [1.0, -1.0, 1.0, -1.0]
-    return [f * size + i for f in range(frames) for i in index], sign * frames
+    """Index and sign vectors that mirror an observation (fgrl.task.frame's layout), once per
+    frame of a history."""
+    frame = FrameLayout(beams)
+    index, sign = frame.mirror()
+    return [f * frame.size + i for f in range(frames) for i in index], sign * frames
 
 
 @functools.lru_cache(maxsize=8)
@@ -41,8 +42,8 @@ def _action_sign(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
 
 
 def mirror_observations(obs: torch.Tensor, beams: int) -> torch.Tensor:
-    """The mirror image of a batch of observations, shape (n, frames * (beams + 4))."""
-    index, sign = _mirror_tensors(beams, obs.shape[1] // (beams + 4), obs.dtype, obs.device)
+    """The mirror image of a batch of observations, shape (n, frames * frame size)."""
+    index, sign = _mirror_tensors(beams, obs.shape[1] // FrameLayout(beams).size, obs.dtype, obs.device)
     return obs.index_select(1, index) * sign
 
 

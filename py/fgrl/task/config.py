@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 
 from fgrl.cli import check_bounds
+from fgrl.task.frame import FrameLayout
 
 EVAL_LAYOUT_SEED = 10_000
 """Models trained with seed S are evaluated on the layouts of seed EVAL_LAYOUT_SEED + S: the
@@ -129,9 +130,14 @@ class TaskConfig:
         return self.decision_steps * self.step_s
 
     @property
+    def frame(self) -> FrameLayout:
+        """Where each number of one decision's observation sits (fgrl.task.frame)."""
+        return FrameLayout(self.beams)
+
+    @property
     def frame_size(self) -> int:
         """Numbers in one decision's observation (fgrl.task.observation: ranges, goal, velocity)."""
-        return self.beams + 4
+        return self.frame.size
 
     @property
     def observation_size(self) -> int:
@@ -141,7 +147,7 @@ class TaskConfig:
     @property
     def heading_index(self) -> int:
         """Where the observation holds the goal's heading offset / pi."""
-        return self.beams + 1
+        return self.frame.heading
 
 
 def wrap_angle(a: float) -> float:

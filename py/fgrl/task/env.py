@@ -180,11 +180,11 @@ class NavEnv(gym.Env):
 def task_spaces(task: TaskConfig) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     """(observation space, action space) of the task: beams in [0, 1], the goal's distance over
     distance_scale in [0, 100], its bearing and the velocities in [-1, 1], history frames."""
-    n = task.frame_size
-    low = np.full(n, -1.0, dtype=np.float32)
-    high = np.full(n, 1.0, dtype=np.float32)
-    low[: task.beams] = 0.0
-    low[task.beams] = 0.0
-    high[task.beams] = 100.0  # distance / scale: up to a kilometre with the default scale
+    f = task.frame
+    low = np.full(f.size, -1.0, dtype=np.float32)
+    high = np.full(f.size, 1.0, dtype=np.float32)
+    low[f.ranges] = 0.0
+    low[f.distance] = 0.0
+    high[f.distance] = 100.0  # distance / scale: up to a kilometre with the default scale
     observation = gym.spaces.Box(np.tile(low, task.history), np.tile(high, task.history), dtype=np.float32)
     return observation, gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -74,12 +74,13 @@ def observation(
     if len(ranges) != task.beams:
         raise ValueError(f"the scan has {len(ranges)} beams; the policy expects {task.beams}")
     distance, heading = goal_polar(x, y, yaw, goal)
-    out = np.empty(task.frame_size, dtype=np.float32)
-    out[: task.beams] = np.clip(np.asarray(ranges, dtype=np.float32) / task.range_max, 0.0, 1.0)
-    out[task.beams] = distance / task.distance_scale
-    out[task.beams + 1] = heading / math.pi
-    out[task.beams + 2] = v / task.v_max
-    out[task.beams + 3] = w / task.w_max
+    f = task.frame
+    out = np.empty(f.size, dtype=np.float32)
+    out[f.ranges] = np.clip(np.asarray(ranges, dtype=np.float32) / task.range_max, 0.0, 1.0)
+    out[f.distance] = distance / task.distance_scale
+    out[f.heading] = heading / math.pi
+    out[f.v] = v / task.v_max
+    out[f.w] = w / task.w_max
     return out
 
 
@@ -126,15 +127,15 @@ class DecisionHistory:
 def frame_parts(obs: np.ndarray, task: TaskConfig) -> tuple[np.ndarray, float, float, float, float]:
     """The current decision's frame of an observation, in units: (ranges [m], the goal's distance [m]
     and heading [rad], v [m/s], w [rad/s]); what `observation` put in, up to its clipping."""
-    b = task.beams
-    ranges = np.asarray(obs[:b], dtype=np.float64) * task.range_max
-    return (ranges, float(obs[b]) * task.distance_scale, float(obs[b + 1]) * math.pi, float(obs[b + 2]) * task.v_max,
-            float(obs[b + 3]) * task.w_max)  # fmt: skip
+    f = task.frame
+    ranges = np.asarray(obs[f.ranges], dtype=np.float64) * task.range_max
+    return (ranges, float(obs[f.distance]) * task.distance_scale, float(obs[f.heading]) * math.pi,
+            float(obs[f.v]) * task.v_max, float(obs[f.w]) * task.w_max)  # fmt: skip
 
 
 def goal_distance(obs: np.ndarray, task: TaskConfig) -> float:
     """The distance to the goal [m] that an observation holds (s2's first number)."""
-    return float(obs[task.beams]) * task.distance_scale
+    return float(obs[task.frame.distance]) * task.distance_scale
 
 
 def action_to_velocity(action: np.ndarray, task: TaskConfig) -> tuple[float, float]:
