@@ -1,5 +1,11 @@
 """A CleanRL-style single-file training loop on fgrl/Navigation-v0's vector environment, with the
-project's TD3 and replay buffer: what a script of one's own looks like.
+project's TD3 update and replay buffer: what a script of one's own looks like.
+
+It is plain one-step TD3 with independent Gaussian exploration. What the project's agents add
+lives in their Learner (fgrl.agent.learner), not in fgrl.rl, and this loop does not have it:
+n-step returns (TD3Config.n_step), the mirror and velocity augmentations of the replay, the
+correlated exploration noise and its warm-up walk. So it learns less on the same budget than
+fgrl-launch --algo td3 (docs/agents.md).
 
     python examples/cleanrl_style.py --robots 4 --decisions 20000 --out my-policy.pt
     fgrl-eval my-policy.pt --envs convex
