@@ -46,7 +46,8 @@ def run(args) -> dict:
         try:
             t0 = time.perf_counter()
             for env in envs:
-                results = evaluator.run(policy, env, episodes=args.episodes, seed=0)
+                # the train stream's layouts of seed 0: the episodes every earlier figure was measured on
+                results = evaluator.run(policy, env, episodes=args.episodes, seed=0, stream="train")
                 episodes += len(results)
                 steps += sum(r.steps for r in results)
             wall = time.perf_counter() - t0
