@@ -373,3 +373,22 @@ def test_the_trial_and_the_drive_refuse_a_key_they_cannot_use_and_a_lan_without_
     waits = run("fgrl_deploy.field_trial", "--out", "t", "--trials", "1", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0",
                 FGRL_AUTH_KEY_FILE="run.key")  # fmt: skip
     assert waits.returncode == 130 and "give --yes" in waits.stderr and "Traceback" not in waits.stderr
+
+
+def test_the_bridge_runs_without_cyclonedds_until_the_ros2_transport_is_asked_for():
+    """cyclonedds is the ROS 2 transport's alone: --help and the serial transport need no DDS
+    (a Pi whose Python has no cyclonedds wheel); --transport ros2 without it says what to install."""
+    import subprocess
+    import sys
+
+    without = ("import runpy, sys; sys.modules['cyclonedds'] = None; sys.argv = ['fgrl-bridge', *sys.argv[1:]]; "
+               "runpy.run_module('fgrl_deploy.bridge', run_name='__main__')")  # fmt: skip
+    shown = subprocess.run([sys.executable, "-c", without, "--help"], capture_output=True, text=True, timeout=60)
+    assert shown.returncode == 0 and "--transport" in shown.stdout
+    serial = subprocess.run([sys.executable, "-c", without, "--robot", "tb3_0", "--transport", "serial",
+                             "--lidar-port", "/nonexistent/lidar", "--opencr-port", "/nonexistent/opencr"],
+                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert serial.returncode == 2 and "cyclonedds" not in serial.stderr  # got as far as the ports
+    ros2 = subprocess.run([sys.executable, "-c", without, "--robot", "tb3_0", "--transport", "ros2"],
+                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert ros2.returncode == 2 and "needs cyclonedds" in ros2.stderr and "Traceback" not in ros2.stderr

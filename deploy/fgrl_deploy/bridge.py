@@ -38,7 +38,6 @@ from fgrl.transport.bus import open_lcm
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
 from fgrl_deploy.opencr import PortUnavailable
-from fgrl_deploy.ros2_transport import Ros2Transport
 from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
 from fgrl_deploy.transports import SerialTransport, _stderr
 
@@ -330,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class MissingDependency(RuntimeError):
+    """A transport whose library is not installed on this computer."""
+
+
 def make_transport(args):
     if args.transport == "serial":
         wheels = BURGER_WHEELS if args.model == "burger" else WAFFLE_WHEELS
@@ -342,6 +345,13 @@ def make_transport(args):
         )
     domain = args.domain_id if args.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
     namespace = args.robot if args.namespace is None else args.namespace
+    # Imported here, not at the top: cyclonedds is the ROS 2 transport's alone (a robot on the
+    # serial transport, or a Pi with no cyclonedds wheel for its Python, runs without it).
+    try:
+        from fgrl_deploy.ros2_transport import Ros2Transport
+    except ImportError as exc:
+        said = f"the ROS 2 transport needs cyclonedds, which is not installed here ({exc}): "
+        raise MissingDependency(said + "pip install cyclonedds, or use --transport serial") from None
     return Ros2Transport(namespace, domain_id=domain, cmd_vel="stamped" if args.stamped else args.cmd_vel)
 
 
@@ -410,6 +420,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         transport = make_transport(args)
         transport.start(wait_for_ports=args.wait_for_ports)
+    except MissingDependency as exc:
+        print(f"fgrl-bridge: error: {exc}", file=sys.stderr)
+        return 2
     except (PortUnavailable, ValueError, OSError) as exc:
         hint = "" if args.wait_for_ports else " (--wait-for-ports keeps trying)"
         print(f"fgrl-bridge: error: {exc}{hint}", file=sys.stderr)
