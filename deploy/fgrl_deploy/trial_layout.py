@@ -52,8 +52,8 @@ class Obstacle:
     def outline(self) -> list[tuple[float, float]]:
         """Its corners in the arena [m] (a disc has none)."""
         if self.shape == "box":
-            half = [(self.size[0] / 2, self.size[1] / 2)]
-            local = [(sx * half[0][0], sy * half[0][1]) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            hx, hy = self.size[0] / 2, self.size[1] / 2
+            local = [(sx * hx, sy * hy) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
         elif self.shape == "triangle":
             r = self.size[0] / math.sqrt(3)  # centre to corner
             local = [(r * math.cos(math.radians(90 + 120 * i)), r * math.sin(math.radians(90 + 120 * i)))

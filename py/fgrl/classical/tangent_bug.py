@@ -121,7 +121,7 @@ class TangentBug:
         stalled = heuristic > memory.best_heuristic + self.config.stall or memory.since_best > self.config.patience
         near = float(scan.ranges.min()) < self.config.wall_distance + self.config.lost_after
         if stalled and near:  # a local minimum: follow the outline, kept on the side away from the open one
-            self._start_following(scan, memory, -towards, pose)
+            self._start_following(memory, -towards, pose)
             return self._follow(scan, memory)
         self._progress(memory, heuristic)
         return self._towards(scan, direction)
@@ -142,7 +142,8 @@ class TangentBug:
             if math.dist(here, memory.hit) < self.config.back_at_hit:  # circled it: the other way round
                 memory.side, memory.hit, memory.driven, memory.d_followed = -memory.side, here, 0.0, math.inf
 
-    def _start_following(self, scan: Scan, memory: BugMemory, side: int, pose) -> None:
+    @staticmethod
+    def _start_following(memory: BugMemory, side: int, pose) -> None:
         memory.following, memory.side = True, side
         memory.hit, memory.driven, memory.d_followed = (pose[0], pose[1]), 0.0, math.inf
 
