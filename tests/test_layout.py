@@ -21,6 +21,11 @@ def _modules() -> dict[str, Path]:
     return out
 
 
+OPTIONAL = {"fgrl_deploy.ros2_transport"}
+"""Modules that need an optional library (cyclonedds, which not every robot's Python has a wheel
+for): imported inside the function that uses them, and still part of the cycle check below."""
+
+
 def _project(name: str | None) -> bool:
     return bool(name) and name.split(".")[0] in ("fgrl", "fgrl_deploy")
 
@@ -41,7 +46,7 @@ def test_no_import_cycles_and_no_project_import_inside_a_function():
         for f in ast.walk(tree):
             if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 for node in ast.walk(f):
-                    if isinstance(node, ast.ImportFrom) and _project(node.module):
+                    if isinstance(node, ast.ImportFrom) and _project(node.module) and node.module not in OPTIONAL:
                         inside.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}")
     assert inside == []
     # Depth-first search for a back edge: a cycle.
