@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import re
 import select
 import signal
@@ -36,10 +35,10 @@ from fgrl.transport import channels, msgs
 from fgrl.transport.auth import AuthError, AuthLCM, key_from_environment, lan_refusal, load_key
 from fgrl.transport.bus import open_lcm
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
-from fgrl_deploy.odometry import BURGER_WHEELS, WAFFLE_WHEELS
 from fgrl_deploy.opencr import PortUnavailable
 from fgrl_deploy.safety import Deadman, SafetyConfig, blocked
-from fgrl_deploy.transports import SerialTransport, _stderr
+from fgrl_deploy.transport_choice import MissingDependency, make_transport
+from fgrl_deploy.transports import _stderr
 
 
 def beam_model(rays_per_beam: int) -> str:
@@ -327,32 +326,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--status-every", type=float, default=5.0, help="seconds between counter lines on stderr (0: none)")
     _add_transport_options(p)
     return p
-
-
-class MissingDependency(RuntimeError):
-    """A transport whose library is not installed on this computer."""
-
-
-def make_transport(args):
-    if args.transport == "serial":
-        wheels = BURGER_WHEELS if args.model == "burger" else WAFFLE_WHEELS
-        return SerialTransport(
-            args.lidar_port,
-            args.opencr_port,
-            lidar=args.lidar,
-            lidar_checksum=args.lidar_checksum == "check",
-            wheels=wheels,
-        )
-    domain = args.domain_id if args.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    namespace = args.robot if args.namespace is None else args.namespace
-    # Imported here, not at the top: cyclonedds is the ROS 2 transport's alone (a robot on the
-    # serial transport, or a Pi with no cyclonedds wheel for its Python, runs without it).
-    try:
-        from fgrl_deploy.ros2_transport import Ros2Transport
-    except ImportError as exc:
-        said = f"the ROS 2 transport needs cyclonedds, which is not installed here ({exc}): "
-        raise MissingDependency(said + "pip install cyclonedds, or use --transport serial") from None
-    return Ros2Transport(namespace, domain_id=domain, cmd_vel="stamped" if args.stamped else args.cmd_vel)
 
 
 def flag_problem(args) -> str | None:

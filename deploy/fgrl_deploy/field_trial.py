@@ -237,6 +237,34 @@ def key_problem(args) -> str | None:
     return lan_refusal(args.lcm_url, key, no_auth=args.no_auth) or None
 
 
+def trial_summary(args, records: list[dict], runs: list[dict], layout: TrialLayout, task) -> dict:
+    """summary.json: the rates over every robot run, both clocks, and how success was judged."""
+
+    def mean(key: str) -> float | None:
+        values = [r[key] for r in runs if key in r]
+        return round(sum(values) / len(values), 3) if values else None
+
+    verdicts = [r["confirmed_at_goal"] for r in runs if "confirmed_at_goal" in r]
+    way = max(math.dist(r.start[:2], r.goal) for r in layout.robots)
+    summary = {
+        "trials": len(records), "robot_runs": len(runs), "mode": "sim" if args.sim else "robots",
+        "success_rate": sum(r["outcome"] == "success" for r in runs) / len(runs) if runs else 0.0,
+        "collision_rate": sum(r["outcome"] == "collision" for r in runs) / len(runs) if runs else 0.0,
+        "timeout_rate": sum(r["outcome"] == "timeout" for r in runs) / len(runs) if runs else 0.0,
+        # A drive that ended without an outcome (no observation, a crash): counted, never hidden.
+        "error_rate": sum(r["outcome"] == "error" for r in runs) / len(runs) if runs else 0.0,
+        "mean_time_to_goal_robot_s": mean("time_to_goal_robot_s"),
+        "mean_time_to_goal_policy_s": mean("time_to_goal_policy_s"),
+        "speed_scale_k": round(args.k, 4), "robot_model": args.model,
+        "max_seconds": None if args.sim else args.max_seconds,
+        "success_judged_by": VERDICT.format(d=task.arrival_distance, shift=way * math.pi / 180, way=way),
+        "confirmed_success_rate": sum(verdicts) / len(verdicts) if verdicts else None,
+        "policy": str(args.policy),
+        "layout": layout.to_json(),
+    }  # fmt: skip
+    return summary
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -304,29 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         if sim:
             sim.stop()
     runs = [r for rec in records for r in rec["robots"].values()]
-
-    def mean(key: str) -> float | None:
-        values = [r[key] for r in runs if key in r]
-        return round(sum(values) / len(values), 3) if values else None
-
-    verdicts = [r["confirmed_at_goal"] for r in runs if "confirmed_at_goal" in r]
-    way = max(math.dist(r.start[:2], r.goal) for r in layout.robots)
-    summary = {
-        "trials": len(records), "robot_runs": len(runs), "mode": "sim" if args.sim else "robots",
-        "success_rate": sum(r["outcome"] == "success" for r in runs) / len(runs) if runs else 0.0,
-        "collision_rate": sum(r["outcome"] == "collision" for r in runs) / len(runs) if runs else 0.0,
-        "timeout_rate": sum(r["outcome"] == "timeout" for r in runs) / len(runs) if runs else 0.0,
-        # A drive that ended without an outcome (no observation, a crash): counted, never hidden.
-        "error_rate": sum(r["outcome"] == "error" for r in runs) / len(runs) if runs else 0.0,
-        "mean_time_to_goal_robot_s": mean("time_to_goal_robot_s"),
-        "mean_time_to_goal_policy_s": mean("time_to_goal_policy_s"),
-        "speed_scale_k": round(args.k, 4), "robot_model": args.model,
-        "max_seconds": None if args.sim else args.max_seconds,
-        "success_judged_by": VERDICT.format(d=task.arrival_distance, shift=way * math.pi / 180, way=way),
-        "confirmed_success_rate": sum(verdicts) / len(verdicts) if verdicts else None,
-        "policy": str(args.policy),
-        "layout": layout.to_json(),
-    }  # fmt: skip
+    summary = trial_summary(args, records, runs, layout, task)
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
     robot_s, policy_s = summary["mean_time_to_goal_robot_s"], summary["mean_time_to_goal_policy_s"]
     times = (
