@@ -32,7 +32,7 @@ import lcm
 
 from fgrl.task.config import TaskConfig
 from fgrl.transport import channels, msgs
-from fgrl.transport.auth import AuthError, AuthLCM, key_from_environment, lan_refusal, load_key
+from fgrl.transport.auth import AuthLCM, run_key
 from fgrl.transport.bus import open_lcm
 from fgrl_deploy.conventions import PAPER, PROFILES, SpeedLimits, policy_beams, to_policy, to_robot
 from fgrl_deploy.opencr import PortUnavailable
@@ -342,11 +342,7 @@ def flag_problem(args) -> str | None:
 
 def bus_key(args):
     """The auth key, or an error sentence (an LCM URL beyond this host needs one)."""
-    try:
-        key = load_key(args.auth_key) if args.auth_key else key_from_environment()
-    except AuthError as exc:
-        return None, str(exc)
-    refused = lan_refusal(args.lcm_url, key, no_auth=args.no_auth)
+    key, refused = run_key(args.auth_key, args.lcm_url, no_auth=args.no_auth)
     return (None, refused) if refused else (key, None)
 
 

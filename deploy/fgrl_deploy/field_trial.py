@@ -45,7 +45,7 @@ from fgrl.sim.process import start_sim
 from fgrl.sim.world import Arena, RobotStart, WorldSpec, reset_message
 from fgrl.task.config import simulator_flags
 from fgrl.transport import channels
-from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
+from fgrl.transport.auth import KEY_VARIABLE, run_key
 from fgrl_deploy.bridge import beam_model
 from fgrl_deploy.conventions import PAPER, PROFILES, time_scale
 from fgrl_deploy.trial_layout import LAYOUTS, TrialLayout
@@ -227,14 +227,10 @@ def key_problem(args) -> str | None:
     """The run's key checked before anything starts: a key file that cannot be used, or a URL that
     leaves this host without one, is refused with its reason. A usable one is handed to the drives
     as an absolute path, so they find it from any directory."""
-    path = os.environ.get(KEY_VARIABLE)
-    try:
-        key = load_key(path) if path else None
-    except AuthError as exc:
-        return f"{KEY_VARIABLE}: {exc}"
-    if path:
-        os.environ[KEY_VARIABLE] = str(Path(path).resolve())
-    return lan_refusal(args.lcm_url, key, no_auth=args.no_auth) or None
+    _, refused = run_key(None, args.lcm_url, no_auth=args.no_auth)
+    if not refused and os.environ.get(KEY_VARIABLE):
+        os.environ[KEY_VARIABLE] = str(Path(os.environ[KEY_VARIABLE]).resolve())
+    return refused or None
 
 
 def trial_summary(args, records: list[dict], runs: list[dict], layout: TrialLayout, task) -> dict:

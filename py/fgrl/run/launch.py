@@ -38,7 +38,7 @@ from fgrl.runconfig import RunConfigError
 from fgrl.scenarios import ScenarioError, expand
 from fgrl.sim.process import start_sim
 from fgrl.task.config import TaskConfig
-from fgrl.transport.auth import KEY_VARIABLE, AuthError, lan_refusal, load_key
+from fgrl.transport.auth import KEY_VARIABLE, run_key
 from fgrl.transport.buslock import PrefixTaken, claim
 
 
@@ -96,12 +96,7 @@ def arguments_problem(args) -> str | None:
         LaunchConfig(**{n: getattr(args, n) for n in LAUNCH_FIELDS})  # its own checks
     except ConfigError as exc:
         return str(exc)
-    key_file = args.auth_key or os.environ.get(KEY_VARIABLE)
-    try:
-        key = load_key(key_file) if key_file else None
-    except AuthError as exc:
-        return f"{'--auth-key' if args.auth_key else KEY_VARIABLE}: {exc}"
-    refused = lan_refusal(args.lcm_url, key, no_auth=args.no_auth)
+    _, refused = run_key(args.auth_key, args.lcm_url, no_auth=args.no_auth)
     if refused:
         return refused
     if not args.here or not all(0 <= k < args.agents for k in args.here):

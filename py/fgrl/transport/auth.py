@@ -147,6 +147,17 @@ def program() -> str:
     return Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "fgrl"
 
 
+def run_key(path: str | None, url: str | None, *, no_auth: bool) -> tuple[bytes | None, str]:
+    """The run's key from path (--auth-key) or $FGRL_AUTH_KEY_FILE, and why a process must not
+    start (""): a key file it cannot use, or a URL beyond this host without a key."""
+    given = path or os.environ.get(KEY_VARIABLE)
+    try:
+        key = load_key(given) if given else None
+    except AuthError as exc:
+        return None, f"{'--auth-key' if path else KEY_VARIABLE}: {exc}"
+    return key, lan_refusal(url, key, no_auth=no_auth)
+
+
 def key_from_environment() -> bytes | None:
     path = os.environ.get(KEY_VARIABLE)
     return load_key(path) if path else None
