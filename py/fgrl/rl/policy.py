@@ -12,6 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from fgrl.classical import ClassicalError, is_classical, load_classical
+from fgrl.navigator import PLANNER_KEY, Navigator, is_navigator
+from fgrl.navigator import PREFIX as NAVIGATOR_PREFIX
+from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.onnx_policy import is_onnx_file, load_onnx_policy
 from fgrl.rl.policy_format import FORMAT, PolicyError, task_from_dict
 
@@ -22,7 +25,26 @@ def load_policy(path: str | Path):
     """A policy file of ours (.pt or its .onnx export), an agent's checkpoint.pt, a
     Stable-Baselines3 TD3/DDPG/SAC model file (its zip, read without SB3; the task's defaults
     assumed, fgrl.rl.sb3), or a classical controller by name (classical:dwa,
-    classical:tangent-bug; fgrl.classical). PolicyError, naming the file, for anything else."""
+    classical:tangent-bug; fgrl.classical); navigator:ONE_OF_THOSE, or a file whose metadata holds
+    planner settings, is that policy sent along the navigator's way (fgrl.navigator). PolicyError,
+    naming the file, for anything else."""
+    if is_navigator(path):
+        inner = str(path).removeprefix(NAVIGATOR_PREFIX)
+        policy = load_policy(inner)
+        if isinstance(policy, Navigator):
+            raise PolicyError(f"{path}: {inner} is a navigator already")
+        return Navigator(policy)
+    policy = _load_one(path)
+    planner = getattr(policy, "meta", {}).get(PLANNER_KEY)
+    if planner is None:
+        return policy
+    try:
+        return Navigator(policy, PlannerConfig.from_dict(planner))
+    except (TypeError, ValueError) as exc:
+        raise PolicyError(f"{path}: its planner settings are not this version's: {exc}") from None
+
+
+def _load_one(path: str | Path):
     if is_classical(path):
         try:
             return load_classical(str(path))

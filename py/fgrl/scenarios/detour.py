@@ -12,7 +12,7 @@ in any direction (exact at 0, 26.6, 45 degrees and their mirror images; the corn
 the shipped scenarios lie at 45 degrees from the start). Why a grid and not a visibility
 graph over the grown obstacles: the grown shapes of env6's shelves and racks are unions of
 rounded pieces with hundreds of vertices, where a grid's cost does not depend on the shapes
-(about 0.1 s per layout at 5 cm, scipy's Dijkstra).
+(about 0.1 s per layout at 5 cm, scipy's Dijkstra over fgrl.gridgraph's graph).
 """
 
 from __future__ import annotations
@@ -25,20 +25,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from fgrl.gridgraph import grid_graph
 from fgrl.scenarios.generator import Layout
-
-# (di, dj) and the cells a move crosses besides its ends, for half of the 16 neighbours
-# (the other half are the same moves backwards: the graph is undirected).
-_MOVES = (
-    ((1, 0), ()),
-    ((0, 1), ()),
-    ((1, 1), ()),
-    ((1, -1), ()),
-    ((2, 1), ((1, 0), (1, 1))),
-    ((1, 2), ((0, 1), (1, 1))),
-    ((2, -1), ((1, 0), (1, -1))),
-    ((1, -2), ((0, -1), (1, -1))),
-)
 
 
 def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -62,33 +50,6 @@ def free_cells(layout: Layout, clearance: float, cell: float) -> tuple[np.ndarra
     return x, y, np.minimum(to_obstacle, to_wall) > clearance
 
 
-def _grid_graph(free: np.ndarray, cell: float):
-    """The 16-neighbour graph over the free cells (coo, edge lengths [m]) and each cell's node
-    number (-1: not free)."""
-    nx, ny = free.shape
-    index = np.full(free.shape, -1)
-    index[free] = np.arange(int(free.sum()))
-
-    def at(i0, i1, j0, j1, di, dj):
-        return (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
-
-    rows, cols, lengths = [], [], []
-    for (di, dj), via in _MOVES:
-        i0, i1 = 0, nx - di
-        j0, j1 = max(0, -dj), ny - max(0, dj)
-        here = at(i0, i1, j0, j1, 0, 0)
-        there = at(i0, i1, j0, j1, di, dj)
-        ok = free[here] & free[there]
-        for vi, vj in via:
-            ok &= free[at(i0, i1, j0, j1, vi, vj)]
-        rows.append(index[here][ok])
-        cols.append(index[there][ok])
-        lengths.append(np.full(int(ok.sum()), cell * math.hypot(di, dj)))
-    n = int(free.sum())
-    graph = coo_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    return graph, index
-
-
 def _cell_of(layout: Layout, shape: tuple[int, int], cell: float, px: float, py: float) -> tuple[int, int]:
     """The grid cell holding a point (the nearest edge cell for one outside the arena)."""
     i = min(max(int((px - layout.arena.min_x) / cell), 0), shape[0] - 1)
@@ -102,7 +63,7 @@ def shortest_way(layout: Layout, clearance: float, *, cell: float = 0.05) -> tup
     start's to the goal's ((n, 2) [m]); (inf, None) when there is none at that clearance (or the
     start or the goal is closer than it to something)."""
     x, y, free = free_cells(layout, clearance, cell)
-    graph, index = _grid_graph(free, cell)
+    graph, index = grid_graph(free, cell)
     start = int(index[_cell_of(layout, free.shape, cell, *layout.start[:2])])
     goal = int(index[_cell_of(layout, free.shape, cell, *layout.goal)])
     if start < 0 or goal < 0:
@@ -129,7 +90,7 @@ class DistanceField:
 
     def __init__(self, layout: Layout, clearance: float, *, cell: float = 0.05) -> None:
         x, y, free = free_cells(layout, clearance, cell)
-        graph, index = _grid_graph(free, cell)
+        graph, index = grid_graph(free, cell)
         self._origin = (float(x[0, 0]), float(y[0, 0]))
         self._cell = cell
         # The way starts at the goal itself, not at its cell's centre: a node of its own, joined

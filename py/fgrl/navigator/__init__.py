@@ -1,0 +1,123 @@
+"""The navigator: a learned policy sent along the way a planner finds over what the robot has seen.
+Beyond the paper, for the concave traps its memoryless policy cannot leave.
+
+A hybrid, as GDAE (Cimurs et al., RA-L 2022) is: the planner (fgrl.navigator.planner, hand-designed,
+no learning) keeps a grid of the LiDAR returns seen so far in the odometry frame and plans the
+shortest way to the goal over it at every decision; the learned policy (any policy file: FGRL's,
+FL-TD3's, a TD3 agent's) drives, from its own scan, towards a waypoint on that way instead of
+towards the goal. Only the goal part of the policy's observation changes: its heading is the
+waypoint's, its distance the way's length. The inputs are the robot's own (scans, odometry, the
+goal relative to the start): mapless as the robot is, no prior map.
+
+`navigator:MODEL` names the combination wherever a policy file is taken (fgrl.rl.policy.load_policy:
+fgrl-eval, fgrl-drive, fgrl-field-trial), so the learned policy alone (MODEL) and the combination are
+always measured apart; a policy file whose metadata holds `planner` settings (models/navigator.pt)
+is the combination too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fgrl.navigator.config import PlannerConfig
+from fgrl.navigator.grid import SeenGrid
+from fgrl.navigator.planner import Plan, plan
+from fgrl.task.config import wrap_angle
+from fgrl.task.episode import Percept
+from fgrl.task.observation import frame_parts
+
+PREFIX = "navigator:"
+PLANNER_KEY = "planner"
+"""The policy file's metadata entry holding PlannerConfig's settings."""
+NEARLY_BEHIND = 150.0
+"""[deg] (Navigator._turn)"""
+REACH_BEYOND_GOAL = 6.0
+"""How far beyond the goal's distance the grid reaches from the start [m]."""
+
+
+@dataclass
+class NavigatorState:
+    """What the navigator carries through one episode."""
+
+    inner: object = None
+    """The learned policy's own state (its begin())."""
+    grid: SeenGrid | None = None
+    """What has been seen; made at the first decision, around where the robot is then."""
+    goal: tuple[float, float] | None = None
+    """The goal in the odometry frame [m], from the first decision's pose and goal observation."""
+    plan: Plan | None = None
+    """The last decision's plan (None: none found, the policy was sent to the goal)."""
+    turning: int = 0
+    """+1 turning left on the spot, -1 right, 0 the policy drives."""
+    planned: int = 0
+    """Decisions that found a way."""
+    decisions: int = 0
+    ways: list = field(default_factory=list)
+    """Each decision's waypoint [m] (for pictures of an episode)."""
+
+
+class Navigator:
+    """A policy (fgrl.rl.policy's interface: begin, decide) that sends `policy` along the planner's way."""
+
+    def __init__(self, policy, config: PlannerConfig | None = None) -> None:
+        self.policy, self.task = policy, policy.task
+        self.config = config or PlannerConfig()
+        self.meta = {**getattr(policy, "meta", {}), PLANNER_KEY: self.config.to_dict()}
+        self._angles = self.task.angle_min + self.task.angle_increment * np.arange(self.task.beams)
+
+    def begin(self) -> NavigatorState:
+        return NavigatorState(inner=self.policy.begin())
+
+    def decide(self, percepts, states) -> np.ndarray:
+        steered = [Percept(self.steer(p, s), p.pose) for p, s in zip(percepts, states, strict=True)]
+        actions = np.array(self.policy.decide(steered, [s.inner for s in states]), dtype=np.float32)
+        for k, state in enumerate(states):
+            if state.turning:  # on the spot: no speed, the full turn rate
+                actions[k] = (-1.0, float(state.turning))
+        return actions
+
+    def _turn(self, state: NavigatorState, heading: float) -> None:
+        """Whether to turn on the spot towards a waypoint `heading` [rad] off the robot's heading: on
+        its side, but for one nearly straight behind, where the side chosen is kept (a waypoint
+        wavering about the line behind would turn the robot back and forth)."""
+        off = math.degrees(abs(heading))
+        side = 1 if heading >= 0 else -1
+        if state.turning:
+            if off <= self.config.turn_until:
+                state.turning = 0
+            elif off < NEARLY_BEHIND:
+                state.turning = side
+        elif off > self.config.turn_from:
+            state.turning = side
+
+    def steer(self, percept: Percept, state: NavigatorState) -> np.ndarray:
+        """The policy's observation with the waypoint for the goal; records the scan and plans."""
+        task, f = self.task, self.task.frame
+        ranges, distance, heading, _, _ = frame_parts(percept.obs, task)
+        x, y, yaw = percept.pose
+        if state.grid is None:
+            a = yaw + heading
+            state.goal = (x + distance * math.cos(a), y + distance * math.sin(a))
+            state.grid = SeenGrid((x, y), distance + REACH_BEYOND_GOAL, self.config.cell)
+        state.grid.record(ranges, self._angles, percept.pose, task.range_max * self.config.range_factor)
+        state.decisions += 1
+        state.plan = plan(state.grid, (x, y), state.goal, self.config) if self.config.planning else None
+        if state.plan is None:
+            self._turn(state, heading)
+            return percept.obs
+        state.planned += 1
+        wx, wy = state.plan.waypoint
+        state.ways.append(state.plan.waypoint)
+        obs = np.array(percept.obs, dtype=np.float32, copy=True)
+        obs[f.distance] = state.plan.length / task.distance_scale
+        towards = wrap_angle(math.atan2(wy - y, wx - x) - yaw)
+        obs[f.heading] = towards / math.pi
+        self._turn(state, towards)
+        return obs
+
+
+def is_navigator(name) -> bool:
+    return str(name).startswith(PREFIX)

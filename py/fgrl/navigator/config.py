@@ -1,0 +1,71 @@
+"""The navigator's planner settings: one dataclass, every default in one place."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from fgrl.cli import ConfigError, check_bounds
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """How the planner (fgrl.navigator.planner) turns what the robot has seen into a waypoint.
+    Defaults chosen on train-stream layouts of concave-walls and concave-bays, seed 0 (never on
+    evaluation episodes)."""
+
+    cell: float = 0.1
+    """The grid's cell [m]."""
+    margin: float = 1.5
+    """How far the grid reaches beyond the robot, the goal and every point seen [m]: room to plan
+    round the end of a wall seen from one side."""
+    wall: float = 0.25
+    """Cells nearer than this to a seen point are never crossed [m]: the scan's points lie up to
+    0.46 m apart on a wall 3.5 m away (24 beams over 180 degrees), so a gap narrower than twice
+    this between two of them is taken for a wall."""
+    keep_clear: float = 0.6
+    """Cells nearer than this to a seen point cost `near_cost` times their length [m]: the policy's
+    collision distance is 0.5 m."""
+    comfort: float = 1.1
+    """From keep_clear out to this distance the cost falls linearly from `edge_cost` to 1 [m]: the
+    way keeps to the middle of a passage, but not at the price of a long way round."""
+    near_cost: float = 10.0
+    """The cost factor of a cell nearer than keep_clear."""
+    edge_cost: float = 2.0
+    """The cost factor of a cell at keep_clear."""
+    lookahead: float = 1.0
+    """The waypoint lies this far along the planned way [m]."""
+    turn_from: float = 120.0
+    """A waypoint further off the heading than this turns the robot on the spot towards it, on the
+    side it lies on, until it is within turn_until [deg]; 180: never (the learned policy always
+    drives). The paper's policy, trained with goals all round, dithers with one behind it: with a
+    wall ahead it takes up to 20 s to turn round (train-stream layouts of concave-bays, seed 0)."""
+    turn_until: float = 45.0
+    """[deg]"""
+    planning: bool = True
+    """Plan the way; off, the waypoint is the goal itself (to measure what the turn alone does)."""
+    range_factor: float = 0.999
+    """A reading at or above this fraction of the LiDAR's range saw nothing."""
+
+    def __post_init__(self) -> None:
+        check_bounds(
+            self,
+            {"cell": (0.02, 0.5), "margin": (0.0, 10.0), "wall": (0.0, 2.0), "keep_clear": (0.0, 3.0),
+             "comfort": (0.0, 5.0), "near_cost": (1.0, 1e6), "edge_cost": (1.0, 1e6), "lookahead": (0.05, 10.0),
+             "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0)},
+        )  # fmt: skip
+        if not self.wall <= self.keep_clear <= self.comfort:
+            raise ConfigError(f"need wall <= keep_clear <= comfort, not {self.wall}, {self.keep_clear}, {self.comfort}")
+        if self.turn_until > self.turn_from:
+            raise ConfigError(f"need turn_until <= turn_from, not {self.turn_until} > {self.turn_from}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> PlannerConfig:
+        """The settings a policy file recorded; ConfigError for a name this version does not know."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"unknown planner settings {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        return cls(**values)
