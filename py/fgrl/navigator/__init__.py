@@ -24,7 +24,7 @@ import numpy as np
 
 from fgrl.navigator.config import PlannerConfig
 from fgrl.navigator.grid import SeenGrid
-from fgrl.navigator.planner import Plan, plan
+from fgrl.navigator.planner import Plan, WayPlanner
 from fgrl.task.config import wrap_angle
 from fgrl.task.episode import Percept
 from fgrl.task.observation import frame_parts
@@ -46,6 +46,7 @@ class NavigatorState:
     """The learned policy's own state (its begin())."""
     grid: SeenGrid | None = None
     """What has been seen; made at the first decision, around where the robot is then."""
+    planner: WayPlanner | None = None
     goal: tuple[float, float] | None = None
     """The goal in the odometry frame [m], from the first decision's pose and goal observation."""
     plan: Plan | None = None
@@ -102,9 +103,10 @@ class Navigator:
             a = yaw + heading
             state.goal = (x + distance * math.cos(a), y + distance * math.sin(a))
             state.grid = SeenGrid((x, y), distance + REACH_BEYOND_GOAL, self.config.cell)
+            state.planner = WayPlanner(state.grid, state.goal, self.config)
         state.grid.record(ranges, self._angles, percept.pose, task.range_max * self.config.range_factor)
         state.decisions += 1
-        state.plan = plan(state.grid, (x, y), state.goal, self.config) if self.config.planning else None
+        state.plan = state.planner.plan((x, y)) if self.config.planning else None
         if state.plan is None:
             self._turn(state, heading)
             return percept.obs

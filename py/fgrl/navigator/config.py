@@ -13,7 +13,7 @@ class PlannerConfig:
     Defaults chosen on train-stream layouts of concave-walls and concave-bays, seed 0 (never on
     evaluation episodes)."""
 
-    cell: float = 0.1
+    cell: float = 0.15
     """The grid's cell [m]."""
     margin: float = 1.5
     """How far the grid reaches beyond the robot, the goal and every point seen [m]: room to plan
@@ -32,8 +32,9 @@ class PlannerConfig:
     """The cost factor of a cell nearer than keep_clear."""
     edge_cost: float = 2.0
     """The cost factor of a cell at keep_clear."""
-    lookahead: float = 1.0
-    """The waypoint lies this far along the planned way [m]."""
+    lookahead: float = 1.5
+    """The waypoint lies up to this far along the planned way, as far as the straight line to it
+    keeps clear [m] (fgrl.navigator.planner)."""
     turn_from: float = 120.0
     """A waypoint further off the heading than this turns the robot on the spot towards it, on the
     side it lies on, until it is within turn_until [deg]; 180: never (the learned policy always

@@ -21,6 +21,8 @@ class SeenGrid:
         self.lo = np.array([self.size, self.size])
         self.hi = np.array([-1, -1])
         """The bounds of the occupied cells' indices (lo > hi: none yet)."""
+        self.version = 0
+        """Counts the records that marked a cell not marked before."""
 
     def index(self, points: np.ndarray) -> np.ndarray:
         """(n, 2) integer cells of (n, 2) odometry points [m] (outside the grid: out of [0, size))."""
@@ -40,7 +42,8 @@ class SeenGrid:
         cells = self.index(points)
         inside = ((cells >= 0) & (cells < self.size)).all(axis=1)
         cells = cells[inside]
-        if len(cells):
+        if len(cells) and not self.occupied[cells[:, 0], cells[:, 1]].all():
+            self.version += 1
             self.occupied[cells[:, 0], cells[:, 1]] = True
             self.lo = np.minimum(self.lo, cells.min(axis=0))
             self.hi = np.maximum(self.hi, cells.max(axis=0))

@@ -47,32 +47,88 @@ def cell_cost(clearance: np.ndarray, config: PlannerConfig) -> np.ndarray:
     return np.where(clearance < c.wall, np.inf, cost)
 
 
-def plan(grid: SeenGrid, robot: tuple[float, float], goal: tuple[float, float], config: PlannerConfig) -> Plan | None:
-    """The way from `robot` to `goal` [m] over `grid`; None where there is none (the goal or the
-    robot inside what was seen, or walled off from each other): then the goal itself is the waypoint."""
-    rows, cols = grid.window(robot, goal, margin=config.margin)
-    occupied = grid.occupied[rows, cols]
-    clearance = ndimage.distance_transform_edt(~occupied) * grid.cell
-    cost = cell_cost(clearance, config)
-    free = np.isfinite(cost)
-    offset = np.array([rows.start, cols.start])
-    r = tuple(grid.index(np.array([robot]))[0] - offset)
-    g = tuple(grid.index(np.array([goal]))[0] - offset)
-    if not (free[r] and free[g]):
-        return None
-    graph, index = grid_graph(free, grid.cell, np.where(free, cost, 1.0))
-    _, previous = dijkstra(graph.tocsr(), directed=False, indices=int(index[g]), return_predecessors=True)
-    node, goal_node = int(index[r]), int(index[g])
-    if node != goal_node and previous[node] < 0:
-        return None
-    chain = [node]
-    while chain[-1] != goal_node:
-        chain.append(int(previous[chain[-1]]))
-    cells = np.argwhere(free)[chain]  # node numbers run over the free cells in row-major order
-    way = grid.centre(cells + offset)
-    way[0], way[-1] = robot, goal
-    steps = np.linalg.norm(np.diff(way, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
-    k = int(np.searchsorted(along, config.lookahead))
-    waypoint = tuple(way[min(k, len(way) - 1)])
-    return Plan((float(waypoint[0]), float(waypoint[1])), float(along[-1]), way)
+@dataclass(frozen=True)
+class _Tree:
+    """The shortest ways to the goal from every cell of one window, while nothing new is seen."""
+
+    key: tuple
+    offset: np.ndarray
+    clearance: np.ndarray
+    free: np.ndarray
+    index: np.ndarray
+    previous: np.ndarray | None
+    """Each node's next node towards the goal (None: the goal's cell is not free)."""
+    goal_node: int
+
+
+class WayPlanner:
+    """One episode's planner: the way from the robot to `goal` [m] over `grid`. The shortest-way
+    tree from the goal is kept while the grid's window and its seen cells stay the same (once a
+    place has been looked at, most decisions see nothing new), so such a decision only follows it."""
+
+    def __init__(self, grid: SeenGrid, goal: tuple[float, float], config: PlannerConfig) -> None:
+        self.grid, self.goal, self.config = grid, goal, config
+        self._tree: _Tree | None = None
+
+    def plan(self, robot: tuple[float, float]) -> Plan | None:
+        """The way from `robot`; None where there is none (the goal or the robot inside what was seen,
+        or walled off from each other): then the goal itself is the waypoint."""
+        grid = self.grid
+        tree = self._grow(robot)
+        r = tuple(grid.index(np.array([robot]))[0] - tree.offset)
+        if tree.previous is None or not tree.free[r]:
+            return None
+        node = int(tree.index[r])
+        if node != tree.goal_node and tree.previous[node] < 0:
+            return None
+        chain = [node]
+        while chain[-1] != tree.goal_node:
+            chain.append(int(tree.previous[chain[-1]]))
+        cells = np.argwhere(tree.free)[chain]  # node numbers run over the free cells in row-major order
+        way = grid.centre(cells + tree.offset)
+        way[0], way[-1] = robot, self.goal
+        steps = np.linalg.norm(np.diff(way, axis=0), axis=1)
+        along = np.concatenate([[0.0], np.cumsum(steps)])
+        corner = grid.centre(tree.offset) - grid.cell / 2
+        waypoint = way[_in_sight(way, along, tree.clearance, corner, grid.cell, self.config)]
+        return Plan((float(waypoint[0]), float(waypoint[1])), float(along[-1]), way)
+
+    def _grow(self, robot: tuple[float, float]) -> _Tree:
+        grid = self.grid
+        rows, cols = grid.window(robot, self.goal, margin=self.config.margin)
+        key = (grid.version, rows.start, rows.stop, cols.start, cols.stop)
+        if self._tree is not None and self._tree.key == key:
+            return self._tree
+        occupied = grid.occupied[rows, cols]
+        clearance = ndimage.distance_transform_edt(~occupied) * grid.cell
+        cost = cell_cost(clearance, self.config)
+        free = np.isfinite(cost)
+        offset = np.array([rows.start, cols.start])
+        g = tuple(grid.index(np.array([self.goal]))[0] - offset)
+        graph, index = grid_graph(free, grid.cell, np.where(free, cost, 1.0))
+        previous, goal_node = None, int(index[g])
+        if goal_node >= 0:
+            _, previous = dijkstra(graph.tocsr(), directed=False, indices=goal_node, return_predecessors=True)
+        self._tree = _Tree(key, offset, clearance, free, index, previous, goal_node)
+        return self._tree
+
+
+def _in_sight(way: np.ndarray, along: np.ndarray, clearance: np.ndarray, corner, cell: float, config) -> int:
+    """The index of the waypoint on `way`: the furthest point within `lookahead` metres along it
+    that the straight line from the robot reaches keeping as clear as the way does (at least
+    keep_clear, or the robot's own clearance where it is nearer than that), so that the policy,
+    sent straight at it, does not cut the corners the way goes round; the next point at least."""
+    last = max(1, int(np.searchsorted(along, config.lookahead, side="right")) - 1)
+    last = min(last, len(way) - 1)
+
+    def clear_at(points: np.ndarray) -> np.ndarray:
+        ij = np.clip(np.floor((points - corner) / cell).astype(np.int64), 0, np.array(clearance.shape) - 1)
+        return clearance[ij[:, 0], ij[:, 1]]
+
+    need = min(config.keep_clear, float(clear_at(way[:1])[0]))
+    for k in range(last, 1, -1):
+        n = max(2, int(np.ceil(np.linalg.norm(way[k] - way[0]) / (cell / 2))))
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        if clear_at(way[0] + t * (way[k] - way[0])).min() >= need - 1e-9:
+            return k
+    return 1
