@@ -38,10 +38,10 @@ def sign_test_p(a_only: int, b_only: int) -> float:
     return 1.0 if n == 0 else float(binomtest(a_only, n, 0.5).pvalue)
 
 
-def paired_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
+def paired_lines(out: Path, envs: tuple[str, ...], pairs: list[tuple[str, str]] | None = None) -> list[str]:
     """FGRL against FL-TD3 and every TD3 model, FL-TD3 against every TD3 model, and every learned
-    model against each classical baseline, on the very same episodes, pooled over the seeds whose
-    eval.json has every episode's outcome."""
+    model against each classical baseline (or the `pairs` given), on the very same episodes, pooled
+    over the seeds whose eval.json has every episode's outcome."""
     seeds = []
     for path in sorted(out.glob("seed-*/eval.json")):
         try:
@@ -50,8 +50,9 @@ def paired_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
             continue
     labels = ordered(m for e in seeds for m in e)
     td3 = [m for m in labels if m.startswith("TD3")]
-    pairs = [("FGRL", "FL-TD3"), *(("FGRL", t) for t in td3), *(("FL-TD3", t) for t in td3)]
-    pairs += [(learned, c) for c in labels if is_classical(c) for learned in ("FGRL", "FL-TD3", *td3)]
+    if pairs is None:
+        pairs = [("FGRL", "FL-TD3"), *(("FGRL", t) for t in td3), *(("FL-TD3", t) for t in td3)]
+        pairs += [(learned, c) for c in labels if is_classical(c) for learned in ("FGRL", "FL-TD3", *td3)]
     rows = []
     for env in envs:
         for a, b in pairs:

@@ -32,7 +32,7 @@ from types import SimpleNamespace
 from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.classical import CONTROLLERS, PREFIX
 from fgrl.cli import add_fields, given, to_argv
-from fgrl.experiment import realism
+from fgrl.experiment import navigator, realism
 from fgrl.experiment.record import (
     TRAINING_SETTINGS,
     Training,
@@ -49,7 +49,7 @@ from fgrl.experiment.report import write_report
 from fgrl.experiment.ship import ShipError, ship
 from fgrl.federated.strategy import FGRL, options_problem
 from fgrl.files import atomic_write_text
-from fgrl.paths import SHIPPED_MODELS, in_repository
+from fgrl.paths import REPO_ROOT, SHIPPED_MODELS, in_repository
 from fgrl.process import Child
 from fgrl.rl.config import TD3Config
 from fgrl.rl.policy import PolicyError
@@ -295,6 +295,20 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--envs", default=DEFAULT_SET, help=f"scenarios (fgrl-eval --envs; default: {DEFAULT_SET})")
     t.add_argument("--trials", type=int, default=20, help="field trials per model and realism (default: 20)")
     t.add_argument("--report-only", action="store_true", help="only write the report from what is there")
+    n = sub.add_parser(
+        "navigator",
+        help="the paper's federated models alone and with the navigator (fgrl.navigator) on both scenario sets",
+        description=sys.modules[navigator.__name__].__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    n.add_argument("--out", type=Path, default=Path("runs/navigator"), help="the record (default: runs/navigator)")
+    n.add_argument("--models-from", type=Path, default=REPO_ROOT / "experiments" / "paper-convex", metavar="DIR",
+                   help="the paper experiment whose seeds' FGRL and FL-TD3 models are taken (default: "
+                   "experiments/paper-convex)")  # fmt: skip
+    n.add_argument("--seeds", type=int, default=3, help="its seeds 0..N-1 (default: 3)")
+    n.add_argument("--episodes", type=int, default=100, help="episodes per model, scenario and seed (default: 100)")
+    n.add_argument("--trials", type=int, default=10, help="field trials per realism (default: 10)")
+    n.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
         "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from; DIR/experiment.json): leave them "
@@ -316,6 +330,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.experiment == "ship":
         return ship_main(args)
+    if args.experiment == "navigator":
+        if args.episodes < 1 or args.trials < 1 or args.seeds < 1:
+            print("fgrl-experiment: error: --seeds, --episodes and --trials must be >= 1", file=sys.stderr)
+            return 2
+        stamp = lambda argv: {"command": " ".join(argv[1:]), **provenance(args.out)}  # noqa: E731
+        return navigator.run(args.out, source=args.models_from, seeds=args.seeds, episodes=args.episodes,
+                             trials=args.trials, report_only=args.report_only, stamp=stamp)  # fmt: skip
     if args.experiment == "realism":
         if args.episodes < 1 or args.trials < 1:
             print("fgrl-experiment: error: --episodes and --trials must be >= 1", file=sys.stderr)

@@ -51,6 +51,11 @@ class Policy:
         return (out[0] if single else out).numpy()
 
 
+def hidden_sizes(actor: Actor) -> tuple[int, ...]:
+    """The sizes of the actor's hidden layers (what save_policy records)."""
+    return tuple(m.out_features for m in actor.net if isinstance(m, torch.nn.Linear))[:-1]
+
+
 def save_policy(
     path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, ...], *, keep_earlier: str = "", **meta
 ) -> None:
@@ -172,7 +177,7 @@ def export_onnx(policy: Policy, out: Path) -> float:
         )  # fmt: skip
     quiet.setLevel(level)
     model = program.model_proto
-    hidden = tuple(m.out_features for m in actor.net if isinstance(m, torch.nn.Linear))[:-1]
+    hidden = hidden_sizes(actor)
     entry = model.metadata_props.add()
     entry.key = METADATA_KEY
     entry.value = json.dumps(header(policy.task, hidden, policy.meta), sort_keys=True, default=str)

@@ -1,0 +1,280 @@
+"""fgrl-experiment navigator: the paper's federated models alone and sent along the navigator's way
+(fgrl.navigator), on the convex and the concave sets, on the same episodes, as one resumable command.
+
+The models are those of a paper experiment's record (--models-from, default experiments/paper-convex:
+FGRL and FL-TD3 of each of its seeds, trained as the paper trains them); the navigator adds no
+training, so each seed's navigator is that seed's model with the planner. Per seed S, one fgrl-eval
+of X and navigator:X for both models in all nine scenarios, on the layouts of seed EVAL_LAYOUT_SEED + S
+(the paper experiment's own evaluation episodes, which no training and no tuning of the planner
+drew from); at seed 0 also:
+  - the turn alone (the planner's turn on the spot without its way: PlannerConfig.planning off), to
+    tell what the way does from what the turn does;
+  - X and navigator:X on a simulated TurtleBot3 (--realism lds01);
+  - the two-robot field trial of navigator:FGRL in the simulator, ideal and lds01;
+  - pictures of failed navigator episodes (fgrl-eval --render).
+Each step writes its own file and is skipped when that file is there; report.md is written from
+what is there, and provenance.json keeps each step's command, code and date.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from fgrl.experiment.comparisons import detour_lines, paired_lines
+from fgrl.experiment.figures import bars
+from fgrl.experiment.results import failures_table, load_evaluations, mean_success, table
+from fgrl.files import atomic_write_text
+from fgrl.navigator import PREFIX
+from fgrl.navigator.config import PlannerConfig
+from fgrl.scenarios import scenario_sets
+from fgrl.scenarios.detour import DETOUR_BINS, detour_bin
+from fgrl.task.config import EVAL_LAYOUT_SEED
+
+MODELS = ("FGRL", "FL-TD3")
+CONVEX = tuple(scenario_sets()["convex"].scenarios)
+CONCAVE = tuple(s for s in scenario_sets()["concave"].scenarios if s not in CONVEX)
+ENVS = CONVEX + CONCAVE
+TURN_ONLY = "+turn"
+"""The suffix of the turn-alone variant's label."""
+GOALS = {"concave": 95, "detour-1.5": 80, "detour-1.2": 90, "convex": 95, "env6": 90}
+"""The issue's goals [% success]: each concave scenario; the concave layouts with a detour of 1.5 or
+more, and of 1.2-1.5; each of env1-env5; env6."""
+RENDERED = 2
+"""Failed episodes pictured per concave scenario and navigator."""
+
+
+def _step(argv: list[str], log: Path, key: str, what: str, provenance: dict, stamp) -> list[str]:
+    print(f"fgrl-experiment navigator: {what}", flush=True)
+    with log.open("w") as out:
+        if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
+            return [f"{what} (see {log})"]
+    provenance[key] = stamp(argv)
+    return []
+
+
+def _eval_argv(models: list[str], seed: int, episodes: int, target: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "fgrl.evaluation.cli", *models, "--envs", ",".join(ENVS), "--episodes",
+            str(episodes), "--seed", str(EVAL_LAYOUT_SEED + seed), "--stream", "train", "--json", str(target),
+            "--quiet", *extra]  # fmt: skip
+
+
+def model_paths(source: Path, seed: int) -> list[str]:
+    return [str(source / f"seed-{seed}" / "models" / f"{m}.pt") for m in MODELS]
+
+
+def turn_only_models(out: Path, source: Path) -> list[str]:
+    """Seed 0's models with the planner's turn and without its way, as policy files whose metadata
+    holds those settings (fgrl-eval names them FGRL+turn, FL-TD3+turn)."""
+    from fgrl.rl.torch_policy import hidden_sizes, load_torch_policy, save_policy
+
+    paths = []
+    for m, path in zip(MODELS, model_paths(source, 0), strict=True):
+        target = out / "seed-0" / "turn-only" / f"{m}{TURN_ONLY}.pt"
+        if not target.is_file():
+            policy = load_torch_policy(Path(path))
+            meta = {**policy.meta, "planner": PlannerConfig(planning=False).to_dict()}
+            target.parent.mkdir(parents=True, exist_ok=True)
+            save_policy(target, policy.actor, policy.task, hidden_sizes(policy.actor), **meta)
+        paths.append(str(target))
+    return paths
+
+
+def evaluate(out: Path, source: Path, seeds: int, episodes: int, trials: int, provenance: dict, stamp) -> list[str]:
+    failed = []
+    for seed in range(seeds):
+        target = out / f"seed-{seed}" / "eval.json"
+        if not target.is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            paths = model_paths(source, seed)
+            argv = _eval_argv([*paths, *(PREFIX + p for p in paths)], seed, episodes, target)
+            failed += _step(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models alone "
+                            "and with the navigator", provenance, stamp)  # fmt: skip
+    first = out / "seed-0"
+    steps = [
+        ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn alone"),
+        ("eval-lds01.json", lambda: [*(p := model_paths(source, 0)), *(PREFIX + q for q in p)],
+         ("--realism", "lds01"), "seed 0: on a simulated TurtleBot3 (lds01)"),
+    ]  # fmt: skip
+    for name, models, extra, what in steps:
+        target = first / name
+        if not target.is_file():
+            argv = _eval_argv(models(), 0, episodes, target, *extra)
+            failed += _step(argv, target.with_suffix(".txt"), f"seed-0/{target.stem}", what, provenance, stamp)
+    for realism in ("ideal", "lds01"):
+        target = out / f"trial-navigator-FGRL-{realism}"
+        if not (target / "summary.json").is_file():
+            argv = [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--realism", realism, "--trials",
+                    str(trials), "--policy", PREFIX + model_paths(source, 0)[0], "--out", str(target)]  # fmt: skip
+            failed += _step(argv, out / f"{target.name}.txt", target.name, f"the field trial, {realism}", provenance,
+                            stamp)  # fmt: skip
+    return failed + render_failures(out, source, provenance, stamp)
+
+
+def render_failures(out: Path, source: Path, provenance: dict, stamp) -> list[str]:
+    """PNGs of the first RENDERED failed episodes of each navigator in each concave scenario, seed 0."""
+    path = out / "seed-0" / "eval.json"
+    if not path.is_file():
+        return []
+    evaluation = json.loads(path.read_text())
+    failed = []
+    for model, inner in zip(MODELS, model_paths(source, 0), strict=True):
+        for env in CONCAVE:
+            outcomes = evaluation.get(PREFIX + model, {}).get(env, {}).get("outcomes", "")
+            chosen = [i for i, o in enumerate(outcomes) if o != "s"][:RENDERED]
+            done = out / "failures" / f"{model}-{env}.done"
+            if not chosen or done.is_file():
+                continue
+            argv = [sys.executable, "-m", "fgrl.evaluation.cli", PREFIX + inner, "--envs", env, "--episodes",
+                    str(max(chosen) + 1), "--seed", str(EVAL_LAYOUT_SEED), "--stream", "train", "--render",
+                    str(out / "failures"), "--render-episodes", ",".join(map(str, chosen)), "--quiet"]  # fmt: skip
+            failed += _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
+                            f"pictures of navigator:{model}'s failures in {env}", provenance, stamp)  # fmt: skip
+            if not failed:
+                atomic_write_text(done, "\n")
+    return failed
+
+
+def detour_success(out: Path, model: str) -> dict[int, tuple[int, int]]:
+    """(successes, episodes) of `model` in each detour class over the concave scenarios and seeds."""
+    from fgrl.experiment.comparisons import seed_detours
+
+    counts: dict[int, list[int]] = {}
+    for path in sorted(out.glob("seed-*/eval.json")):
+        evaluation = json.loads(path.read_text())
+        if model not in evaluation:
+            continue
+        n = len(next(iter(evaluation[model].values()))["outcomes"])
+        ratios = seed_detours(path.parent, CONCAVE, n)
+        for env in CONCAVE:
+            for ratio, outcome in zip(ratios[env], evaluation[model][env]["outcomes"], strict=True):
+                c = counts.setdefault(detour_bin(ratio), [0, 0])
+                c[0] += outcome == "s"
+                c[1] += 1
+    return {k: (c[0], c[1]) for k, c in counts.items()}
+
+
+def goal_lines(out: Path, evals: dict) -> list[str]:
+    """Each model's standing against the issue's goals (means over the seeds; detours pooled)."""
+    lines = ["| model | " + " | ".join(CONCAVE) + " | detour 1.2-1.5 | detour >= 1.5 | "
+             + " | ".join(CONVEX) + " | every goal |", "|---" * (len(ENVS) + 4) + "|"]  # fmt: skip
+    for model in evals:
+        ok, cells = True, []
+        for env in CONCAVE:
+            m = mean_success(evals, model, env)
+            ok &= m >= GOALS["concave"]
+            cells.append(f"{m:.0f}%")
+        by_class = detour_success(out, model)
+        for lo, goal in ((DETOUR_BINS.index(1.2), GOALS["detour-1.2"]), (DETOUR_BINS.index(1.5), None)):
+            classes = [lo] if goal is not None else list(range(lo, len(DETOUR_BINS)))
+            won = sum(by_class.get(k, (0, 0))[0] for k in classes)
+            n = sum(by_class.get(k, (0, 0))[1] for k in classes)
+            share = 100 * won / n if n else float("nan")
+            ok &= share >= (goal if goal is not None else GOALS["detour-1.5"])
+            cells.append(f"{share:.0f}% of {n}")
+        for env in CONVEX:
+            m = mean_success(evals, model, env)
+            ok &= m >= (GOALS["env6"] if env == "env6" else GOALS["convex"])
+            cells.append(f"{m:.0f}%")
+        lines.append(f"| {model} | " + " | ".join(cells) + f" | {'yes' if ok else 'no'} |")
+    return lines
+
+
+def _table_of(path: Path) -> list[str]:
+    """A seed-0 side evaluation as a table: success % (collision %) per model and scenario."""
+    if not path.is_file():
+        return []
+    result = json.loads(path.read_text())
+    lines = ["| model | " + " | ".join(ENVS) + " |", "|---" * (len(ENVS) + 1) + "|"]
+    for model, per_env in result.items():
+        cells = [f"{per_env[e]['success_rate'] * 100:.0f}% ({per_env[e]['collision_rate'] * 100:.0f}% c)"
+                 if e in per_env else "-" for e in ENVS]  # fmt: skip
+        lines.append(f"| {model} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
+    evals = load_evaluations(out)
+    seeds = len(list(out.glob("seed-*/eval.json")))
+    lines = ["# The navigator: the paper's federated models sent along a planner's way", "",
+             "Written by `fgrl-experiment navigator` (fgrl/experiment/navigator.py says what it runs; each step's "
+             f"command, code and date are in provenance.json). Models: FGRL and FL-TD3 of {_shown(source)}, seeds "
+             f"0-{seeds - 1}, alone and as `navigator:MODEL` (fgrl.navigator: a hand-designed planner over the "
+             "LiDAR returns seen so far, no learning; the learned policy drives towards its waypoint). Greedy "
+             f"episodes, {episodes} per model, scenario and seed, seed S on the layouts of seed {EVAL_LAYOUT_SEED} "
+             "+ S (the paper experiment's evaluation episodes; the planner's settings were chosen on other "
+             "layouts, docs/navigator.md). Means ± std over the seeds.", ""]  # fmt: skip
+    if not evals:
+        atomic_write_text(out / "report.md", "\n".join(lines))
+        return
+    lines += ["## Against the issue's goals", "",
+              f"Each concave scenario >= {GOALS['concave']}%; the concave layouts with detour 1.2-1.5 >= "
+              f"{GOALS['detour-1.2']}% and >= 1.5 >= {GOALS['detour-1.5']}% (pooled over the seeds); env1-env5 >= "
+              f"{GOALS['convex']}%, env6 >= {GOALS['env6']}%.", "", *goal_lines(out, evals), ""]  # fmt: skip
+    for name, envs in (("concave", CONCAVE), ("convex", CONVEX)):
+        bars(evals, envs, out / f"figure-{name}.png", f"{name}: success and steps, mean ± std over {seeds} seeds")
+        lines += [f"## The {name} set", "", table(evals, envs, None), "", f"![{name}](figure-{name}.png)", "",
+                  "Collision % / timeout %:", "", failures_table(evals, envs), ""]  # fmt: skip
+    pairs = [(PREFIX + m, m) for m in MODELS] + [(PREFIX + MODELS[0], PREFIX + MODELS[1])]
+    lines += paired_lines(out, ENVS, pairs)
+    lines += detour_lines(out, CONCAVE)
+    lines += ["## What the turn alone does (seed 0)", "",
+              "The planner's turn on the spot without its way (`PlannerConfig(planning=False)`: the waypoint is the "
+              "goal itself), beside the models alone and with the whole navigator, same episodes:", "",
+              *_table_of(out / "seed-0" / "eval-turn-only.json")]  # fmt: skip
+    lines += ["## On a simulated TurtleBot3 (seed 0, --realism lds01)", "",
+              "The LDS-01's turning scan and range error, the bridge's delay and the wheels' limits "
+              "(docs/simulator.md): the navigator's grid is built from that noisy, turning scan.", "",
+              *_table_of(out / "seed-0" / "eval-lds01.json")]  # fmt: skip
+    trial_rows = []
+    for realism in ("ideal", "lds01"):
+        path = out / f"trial-navigator-FGRL-{realism}" / "summary.json"
+        if path.is_file():
+            s = json.loads(path.read_text())
+            robot = s["mean_time_to_goal_robot_s"]
+            robot = "-" if robot is None else f"{robot} s"
+            trial_rows.append(f"| {realism} | {s['robot_runs']} | {s['success_rate'] * 100:.0f}% | "
+                              f"{s['collision_rate'] * 100:.0f}% | {robot} |")  # fmt: skip
+    if trial_rows:
+        lines += ["## The two-robot field trial in the simulator (navigator:FGRL, seed 0)", "",
+                  f"`fgrl-field-trial --sim --trials {trials} --policy navigator:...`: two fgrl-drive processes, "
+                  "each with its own navigator.", "", "| realism | robot runs | success | collision | time to goal |",
+                  "|---|---|---|---|---|", *trial_rows, ""]  # fmt: skip
+    pictures = sorted((out / "failures").glob("*.png"))
+    if pictures:
+        lines += ["## Failed navigator episodes (seed 0)", "",
+                  *(f"![{p.stem}](failures/{p.name})" for p in pictures), ""]  # fmt: skip
+    atomic_write_text(out / "report.md", "\n".join(lines))
+
+
+def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, report_only: bool, stamp) -> int:
+    missing = [p for s in range(seeds) for p in model_paths(source, s) if not Path(p).is_file()]
+    if missing:
+        print(f"fgrl-experiment navigator: error: no model at {', '.join(missing)} (--models-from: a paper "
+              "experiment's record)", file=sys.stderr)  # fmt: skip
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / ".gitignore", "*.lcmlog\n")
+    record = out / "provenance.json"
+    provenance = json.loads(record.read_text()) if record.is_file() else {}
+    failed = []
+    if not report_only:
+        failed = evaluate(out, source, seeds, episodes, trials, provenance, stamp)
+        atomic_write_text(record, json.dumps(provenance, indent=2) + "\n")
+    write_report(out, source, episodes, trials)
+    print(f"fgrl-experiment navigator: {out / 'report.md'}")
+    for f in failed:
+        print(f"fgrl-experiment navigator: failed: {f}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _shown(path: Path) -> str:
+    """A path as the report names it: from the repository's root where it lies inside it."""
+    from fgrl.paths import REPO_ROOT
+
+    try:
+        return str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)

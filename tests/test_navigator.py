@@ -1,0 +1,232 @@
+"""The navigator (fgrl.navigator): its grid of what was seen, its planner's ways (straight in the
+open, out of a U it has looked into, none to a walled-off goal), the observation it hands the
+learned policy, its turn on the spot, its settings and files, and in fgrl-sim the U-trap that the
+shipped FGRL policy alone does not leave."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from fgrl.cli import ConfigError
+from fgrl.evaluation.runner import Evaluator
+from fgrl.navigator import Navigator
+from fgrl.navigator.config import PlannerConfig
+from fgrl.navigator.grid import SeenGrid
+from fgrl.navigator.planner import WayPlanner
+from fgrl.paths import REPO_ROOT
+from fgrl.rl.policy import PolicyError, load_policy
+from fgrl.task.config import TaskConfig
+from fgrl.task.episode import Percept
+from fgrl.task.observation import frame_parts, observation
+
+TASK = TaskConfig()
+CONFIG = PlannerConfig()
+FGRL = REPO_ROOT / "models" / "fgrl.pt"
+
+
+def segment_points(x0: float, y0: float, x1: float, y1: float, spacing: float = 0.05) -> np.ndarray:
+    n = max(2, int(math.hypot(x1 - x0, y1 - y0) / spacing) + 1)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return np.array([x0, y0]) + t * np.array([x1 - x0, y1 - y0])
+
+
+def seen(grid: SeenGrid, points: np.ndarray) -> None:
+    """Marks points [m] as seen, each a return 0.1 m ahead of a pose just behind it."""
+    for x, y in points:
+        grid.record(np.array([0.1]), np.array([0.0]), (x - 0.1, y, 0.0), TASK.range_max)
+
+
+def clearance_of(way: np.ndarray, points: np.ndarray) -> float:
+    return float(np.min(np.linalg.norm(way[:, None, :] - points[None, :, :], axis=2)))
+
+
+# A U seen from inside, its mouth facing away from the goal (tests/test_classical.py's U-trap).
+U_WALLS = np.concatenate([segment_points(3.0, 3.75, 5.25, 3.75), segment_points(3.0, 6.25, 5.25, 6.25),
+                          segment_points(5.25, 3.75, 5.25, 6.25)])  # fmt: skip
+
+
+def test_the_grid_marks_each_return_where_it_was_seen_and_counts_what_is_new():
+    grid = SeenGrid((1.0, 2.0), reach=5.0, cell=0.1)
+    # Facing +y from (1, 2): a return 2 m ahead is at (1, 4); one to the left (+90 deg) at (0, 2).
+    grid.record(np.array([2.0, 1.0, TASK.range_max]), np.array([0.0, math.pi / 2, -math.pi / 2]),
+                (1.0, 2.0, math.pi / 2), TASK.range_max)  # fmt: skip
+    marked = grid.centre(np.argwhere(grid.occupied))
+    assert len(marked) == 2  # the reading at range_max saw nothing
+    assert np.allclose(sorted(map(tuple, marked)), [(0.05, 2.05), (1.05, 4.05)], atol=0.051)
+    assert grid.version == 1
+    grid.record(np.array([2.0]), np.array([0.0]), (1.0, 2.0, math.pi / 2), TASK.range_max)
+    assert grid.version == 1  # nothing new
+    grid.record(np.array([10.0]), np.array([0.0]), (1.0, 2.0, 0.0), 20.0)  # beyond the grid's reach: ignored
+    assert grid.version == 1 and grid.occupied.sum() == 2
+
+
+def test_in_the_open_the_way_is_the_straight_line_and_the_waypoint_on_it():
+    grid = SeenGrid((0.0, 0.0), reach=8.0, cell=CONFIG.cell)
+    plan = WayPlanner(grid, (5.0, 0.0), CONFIG).plan((0.0, 0.0))
+    assert plan is not None
+    assert plan.length == pytest.approx(5.0, rel=0.03)
+    assert np.abs(plan.way[:, 1]).max() < CONFIG.cell
+    assert plan.waypoint[0] == pytest.approx(CONFIG.lookahead, abs=CONFIG.cell) and abs(plan.waypoint[1]) < CONFIG.cell
+
+
+def test_from_inside_a_seen_u_the_way_leaves_by_its_mouth_and_keeps_clear():
+    grid = SeenGrid((4.3, 5.0), reach=9.0, cell=CONFIG.cell)
+    seen(grid, U_WALLS)
+    plan = WayPlanner(grid, (8.5, 5.0), CONFIG).plan((4.3, 5.0))
+    assert plan is not None
+    # Out of the mouth (x < 3), round an arm, on to the goal: at least 1.3 + 2.5 + 2 m more than the
+    # straight 4.2 m that the closed end blocks.
+    assert plan.way[:, 0].min() < 3.0 and plan.length > 8.0
+    assert plan.waypoint[0] < 4.3  # the policy is sent away from the goal, towards the mouth
+    assert clearance_of(plan.way[1:-1], U_WALLS) >= CONFIG.keep_clear - CONFIG.cell
+
+
+def test_no_way_to_a_walled_off_goal_or_one_inside_what_was_seen():
+    ring = np.concatenate([segment_points(7.0, 4.0, 9.0, 4.0), segment_points(9.0, 4.0, 9.0, 6.0),
+                           segment_points(9.0, 6.0, 7.0, 6.0), segment_points(7.0, 6.0, 7.0, 4.0)])  # fmt: skip
+    grid = SeenGrid((2.0, 5.0), reach=9.0, cell=CONFIG.cell)
+    seen(grid, ring)
+    assert WayPlanner(grid, (8.0, 5.0), CONFIG).plan((2.0, 5.0)) is None  # inside the ring
+    assert WayPlanner(grid, (7.0, 5.0), CONFIG).plan((2.0, 5.0)) is None  # on its wall
+
+
+def test_the_shortest_way_tree_is_kept_until_something_new_is_seen():
+    grid = SeenGrid((4.3, 5.0), reach=9.0, cell=CONFIG.cell)
+    seen(grid, U_WALLS)
+    planner = WayPlanner(grid, (8.5, 5.0), CONFIG)
+    first = planner.plan((4.3, 5.0))
+    tree = planner._tree
+    again = planner.plan((4.2, 5.0))
+    assert planner._tree is tree and again.length < first.length  # 0.1 m nearer the mouth
+    seen(grid, segment_points(3.0, 3.75, 3.0, 6.25))  # the mouth closed: no way out any more
+    assert planner.plan((4.2, 5.0)) is None and planner._tree is not tree
+
+
+class Stub:
+    """A policy that remembers the observations it was handed and always drives straight on."""
+
+    def __init__(self) -> None:
+        self.task, self.meta, self.seen = TASK, {}, []
+
+    def begin(self):
+        return "inner state"
+
+    def decide(self, percepts, states):
+        assert all(s == "inner state" for s in states)  # the learned policy's own state is carried
+        self.seen += [p.obs for p in percepts]
+        return np.ones((len(percepts), 2), dtype=np.float32)
+
+
+def percept(pose, goal, ranges=None) -> Percept:
+    ranges = np.full(TASK.beams, TASK.range_max) if ranges is None else ranges
+    return Percept(observation(ranges, *pose, 0.0, 0.0, goal, TASK), pose)
+
+
+def test_in_the_open_the_policy_sees_the_goal_where_it_is():
+    stub = Stub()
+    navigator = Navigator(stub)
+    state = navigator.begin()
+    pose, goal = (1.0, 1.0, 0.3), (1.0 + 4 * math.cos(0.8), 1.0 + 4 * math.sin(0.8))
+    action = navigator.decide([percept(pose, goal)], [state])
+    assert np.allclose(action, 1.0)  # the policy drives
+    _, distance, heading, _, _ = frame_parts(stub.seen[0], TASK)
+    assert distance == pytest.approx(4.0, rel=0.03) and heading == pytest.approx(0.5, abs=math.radians(3))
+
+
+def test_a_waypoint_behind_turns_the_robot_on_the_spot_on_its_side_until_it_is_ahead():
+    navigator = Navigator(Stub())
+    state = navigator.begin()
+    goal = (-4.0, 0.5)  # behind and a little to the left of a robot at the origin facing +x
+    assert np.allclose(navigator.decide([percept((0.0, 0.0, 0.0), goal)], [state]), [[-1.0, 1.0]])
+    # The waypoint now a little right of straight behind (the robot's heading off by 0.2 rad): the
+    # turn goes on the same way (nearly behind, the side chosen is kept) rather than back.
+    assert np.allclose(navigator.decide([percept((0.0, 0.0, -0.2), goal)], [state]), [[-1.0, 1.0]])
+    right = navigator.begin()
+    assert np.allclose(navigator.decide([percept((0.0, 0.0, 0.0), (-4.0, -2.5))], [right]), [[-1.0, -1.0]])
+    # Within turn_until of the heading: the policy drives again.
+    assert np.allclose(navigator.decide([percept((0.0, 0.0, math.pi - 0.4), goal)], [state]), 1.0)
+    never = Navigator(Stub(), PlannerConfig(turn_from=180.0, turn_until=45.0))
+    assert np.allclose(never.decide([percept((0.0, 0.0, 0.0), goal)], [never.begin()]), 1.0)
+
+
+def test_bad_settings_are_refused_by_name():
+    with pytest.raises(ConfigError, match="cell"):
+        PlannerConfig(cell=0.0)
+    with pytest.raises(ConfigError, match="keep_clear"):
+        PlannerConfig(wall=0.8, keep_clear=0.6)
+    with pytest.raises(ConfigError, match="turn_until"):
+        PlannerConfig(turn_from=30.0, turn_until=45.0)
+    with pytest.raises(ConfigError, match="lookahaed"):
+        PlannerConfig.from_dict({"lookahaed": 1.0})
+    assert PlannerConfig.from_dict(CONFIG.to_dict()) == CONFIG
+
+
+def test_navigator_models_and_files_with_planner_settings_load_as_navigators(tmp_path):
+    import torch
+
+    from fgrl.rl.torch_policy import export_onnx, hidden_sizes, load_torch_policy, save_policy
+
+    combined = load_policy(f"navigator:{FGRL}")
+    assert isinstance(combined, Navigator) and combined.meta["planner"] == CONFIG.to_dict()
+    with pytest.raises(PolicyError, match="navigator already"):
+        load_policy(f"navigator:navigator:{FGRL}")
+    with pytest.raises(PolicyError, match="no-such"):
+        load_policy("navigator:no-such.pt")
+    inner = load_torch_policy(FGRL)
+    settings = PlannerConfig(lookahead=1.0).to_dict()
+    save_policy(tmp_path / "nav.pt", inner.actor, inner.task, hidden_sizes(inner.actor), planner=settings)
+    loaded = load_policy(tmp_path / "nav.pt")
+    assert isinstance(loaded, Navigator) and loaded.config.lookahead == 1.0
+    assert export_onnx(loaded.policy, tmp_path / "nav.onnx") <= 1e-5
+    exported = load_policy(tmp_path / "nav.onnx")  # the robot's navigator, without torch
+    assert isinstance(exported, Navigator) and exported.config == loaded.config
+    obs = np.random.default_rng(0).uniform(0, 1, (1, TASK.observation_size)).astype(np.float32)
+    assert np.allclose(exported.policy.decide([SimpleNamespace(obs=obs[0])], [None]),
+                       loaded.policy.decide([SimpleNamespace(obs=obs[0])], [None]), atol=1e-5)  # fmt: skip
+    save_policy(tmp_path / "bad.pt", inner.actor, inner.task, hidden_sizes(inner.actor), planner={"lookahead": -1.0})
+    with pytest.raises(PolicyError, match="bad.pt.*planner"):
+        load_policy(tmp_path / "bad.pt")
+    assert torch.equal(next(loaded.policy.actor.parameters()), next(inner.actor.parameters()))
+
+
+@pytest.fixture
+def evaluator(sim, lcm_bus):
+    e = Evaluator(worlds=2, lcm_url=lcm_bus, prefix="fgrl")
+    yield e
+    e.close()
+
+
+def test_the_navigator_takes_the_shipped_policy_out_of_the_u_trap_it_cannot_leave_alone(evaluator):
+    from tests.test_classical import LONG_WALL, U_TRAP
+
+    alone = evaluator.run_layouts(load_policy(FGRL), [U_TRAP])
+    assert alone[0].outcome != "success"
+    trapped, walled = evaluator.run_layouts(load_policy(f"navigator:{FGRL}"), [U_TRAP, LONG_WALL], record=True)
+    assert trapped.outcome == "success" and walled.outcome == "success", (trapped.steps, walled.steps)
+    xs = np.array([p[0] for p in trapped.poses])
+    assert xs.min() < 3.0  # out by the mouth
+
+
+def test_fgrl_eval_and_the_field_trial_take_a_navigator(lcm_bus, tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "fgrl.evaluation.cli", f"navigator:{FGRL}", "--envs", "concave-bays", "--episodes", "2",
+         "--worlds", "2", "--quiet", "--json", str(tmp_path / "eval.json")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert list(json.loads((tmp_path / "eval.json").read_text())) == ["navigator:fgrl"]
+    trial = subprocess.run(
+        [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--policy", f"navigator:{FGRL}",
+         "--out", str(tmp_path / "trial"), "--lcm-url", lcm_bus],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert trial.returncode == 0, trial.stderr
+    summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
+    assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary
