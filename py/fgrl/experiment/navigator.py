@@ -82,9 +82,10 @@ def turn_only_models(out: Path, source: Path) -> list[str]:
     return paths
 
 
-def evaluate(out: Path, source: Path, seeds: int, episodes: int, trials: int, provenance: dict, stamp) -> list[str]:
+def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, provenance: dict,
+             stamp) -> list[str]:  # fmt: skip
     failed = []
-    for seed in range(seeds):
+    for seed in seeds:
         target = out / f"seed-{seed}" / "eval.json"
         if not target.is_file():
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +94,8 @@ def evaluate(out: Path, source: Path, seeds: int, episodes: int, trials: int, pr
             failed += _step(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models alone "
                             "and with the navigator", provenance, stamp)  # fmt: skip
     first = out / "seed-0"
+    if 0 not in seeds:
+        return failed
     steps = [
         ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn alone"),
         ("eval-lds01.json", lambda: [*(p := model_paths(source, 0)), *(PREFIX + q for q in p)],
@@ -250,24 +253,23 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
 
 
 def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, report_only: bool, stamp) -> int:
-    missing = [p for s in range(seeds) for p in model_paths(source, s) if not Path(p).is_file()]
-    if missing:
-        print(f"fgrl-experiment navigator: error: no model at {', '.join(missing)} (--models-from: a paper "
-              "experiment's record)", file=sys.stderr)  # fmt: skip
-        return 2
+    ready = [s for s in range(seeds) if all(Path(p).is_file() for p in model_paths(source, s))]
+    for s in sorted(set(range(seeds)) - set(ready)):
+        print(f"fgrl-experiment navigator: seed {s}: no models at {source / f'seed-{s}' / 'models'} (FGRL.pt, "
+              "FL-TD3.pt); left out, run again once they are there", file=sys.stderr)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / ".gitignore", "*.lcmlog\n")
     record = out / "provenance.json"
     provenance = json.loads(record.read_text()) if record.is_file() else {}
     failed = []
     if not report_only:
-        failed = evaluate(out, source, seeds, episodes, trials, provenance, stamp)
+        failed = evaluate(out, source, ready, episodes, trials, provenance, stamp)
         atomic_write_text(record, json.dumps(provenance, indent=2) + "\n")
     write_report(out, source, episodes, trials)
     print(f"fgrl-experiment navigator: {out / 'report.md'}")
     for f in failed:
         print(f"fgrl-experiment navigator: failed: {f}", file=sys.stderr)
-    return 1 if failed else 0
+    return 1 if failed or len(ready) < seeds else 0
 
 
 def _shown(path: Path) -> str:
