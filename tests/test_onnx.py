@@ -130,6 +130,16 @@ def test_a_robot_environment_without_torch_drives_with_the_onnx_model(lcm_bus, t
     assert summary["policy"] == str(SHIPPED_MODELS / "fgrl.onnx")
     assert summary["robot_runs"] == 2 and summary["success_rate"] == 1.0, summary  # as fgrl.pt: 40/40 in the record
 
+    # The navigator on the robot: its planner needs numpy and scipy alone (the base install's).
+    navigated = subprocess.run(
+        [python, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--out", str(tmp_path / "navigated"),
+         "--lcm-url", lcm_bus, "--policy", f"navigator:{SHIPPED_MODELS / 'fgrl.onnx'}"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path, env=robot_env_vars(),
+    )  # fmt: skip
+    assert navigated.returncode == 0, navigated.stderr
+    summary = json.loads((tmp_path / "navigated" / "summary.json").read_text())
+    assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary
+
     for command in ("bridge", "drive", "policy"):
         helped = _entry(python, command, "--help")
         assert helped.returncode == 0 and "usage:" in helped.stdout, helped.stderr

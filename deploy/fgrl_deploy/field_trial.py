@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         default=str(shipped_model()),
-        help="the trained (global) policy file, or a classical controller (classical:dwa, classical:tangent-bug) "
+        help="the trained (global) policy file, a classical controller (classical:dwa, classical:tangent-bug), "
+        "or navigator:POLICY (the policy sent along the navigator's planned way; docs/navigator.md) "
         f"(default: the shipped FGRL model, {shipped_model()})",
     )
     p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")

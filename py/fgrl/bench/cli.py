@@ -10,7 +10,7 @@ import platform
 import sys
 import time
 
-from fgrl.bench import Unavailable, bridge, exchange, mcap, peer, policy, scale, scenarios, sim, train
+from fgrl.bench import Unavailable, bridge, exchange, mcap, navigator, peer, policy, scale, scenarios, sim, train
 from fgrl.bench import eval as eval_bench
 
 BENCHMARKS = {
@@ -22,6 +22,7 @@ BENCHMARKS = {
     "eval": eval_bench,
     "bridge": bridge,
     "policy": policy,
+    "navigator": navigator,
     "peer": peer,
     "scale": scale,
 }
