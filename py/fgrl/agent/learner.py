@@ -161,6 +161,10 @@ class Learner:
             module.load_state_dict(new)
 
     # -- acting and learning ---------------------------------------------------------------
+    def acting(self, *, explore: bool) -> _Acting:
+        """The learner's actor as a policy of the decision loop (fgrl.task.episode.play)."""
+        return _Acting(self, explore)
+
     def action(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         if explore and self.exploration.warming_up(self.total_steps):
             return self.exploration.warmup_action()
@@ -209,7 +213,7 @@ class Learner:
         c = self.config.td3
         ret, decisions = 0.0, 0
         returns = NStepReturns(c.n_step)  # the decisions not yet in the buffer
-        for d in play(self.env, lambda obs: self.action(obs, explore=True), layout=self.episode, meanwhile=self._learn):
+        for d in play(self.env, self.acting(explore=True), layout=self.episode, meanwhile=self._learn):
             if c.discount_per_decision:  # the environment's reward, discounted once per decision
                 reward, g = d.reward, c.gamma
             else:  # gamma per scan: within the decision too
@@ -235,7 +239,7 @@ class Learner:
         outcomes, steps = [], []
         try:
             for i in range(episodes):
-                *_, last = play(env, lambda obs: self.action(obs, explore=False), layout=i)
+                *_, last = play(env, self.acting(explore=False), layout=i)
                 outcomes.append(last.info["outcome"])
                 steps.append(last.info["steps"])
         finally:
@@ -244,3 +248,17 @@ class Learner:
 
     def save_policy(self, path: Path, **meta) -> None:
         save_policy(path, self.td3.actor, self.env.task, self.config.td3.hidden, **meta)
+
+
+class _Acting:
+    """A learner's actor with the interface of a policy (begin, decide), exploring or greedy: the
+    TD3 actor is memoryless, so its state is None."""
+
+    def __init__(self, learner: Learner, explore: bool) -> None:
+        self.learner, self.explore = learner, explore
+
+    def begin(self) -> None:
+        return None
+
+    def decide(self, percepts, states) -> np.ndarray:
+        return np.stack([self.learner.action(p.obs, self.explore) for p in percepts])

@@ -23,12 +23,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from fgrl.experiment.comparisons import detour_lines, paired_lines
+from fgrl.experiment.comparisons import detour_lines, paired_lines, seed_detours
 from fgrl.experiment.figures import bars
 from fgrl.experiment.results import failures_table, load_evaluations, mean_success, table
 from fgrl.files import atomic_write_text
 from fgrl.navigator import PREFIX
 from fgrl.navigator.config import PlannerConfig
+from fgrl.paths import REPO_ROOT
+from fgrl.rl.torch_policy import hidden_sizes, load_torch_policy, save_policy
 from fgrl.scenarios import scenario_sets
 from fgrl.scenarios.detour import DETOUR_BINS, detour_bin
 from fgrl.task.config import EVAL_LAYOUT_SEED
@@ -68,8 +70,6 @@ def model_paths(source: Path, seed: int) -> list[str]:
 def turn_only_models(out: Path, source: Path) -> list[str]:
     """Seed 0's models with the planner's turn and without its way, as policy files whose metadata
     holds those settings (fgrl-eval names them FGRL+turn, FL-TD3+turn)."""
-    from fgrl.rl.torch_policy import hidden_sizes, load_torch_policy, save_policy
-
     paths = []
     for m, path in zip(MODELS, model_paths(source, 0), strict=True):
         target = out / "seed-0" / "turn-only" / f"{m}{TURN_ONLY}.pt"
@@ -142,8 +142,6 @@ def render_failures(out: Path, source: Path, provenance: dict, stamp) -> list[st
 
 def detour_success(out: Path, model: str) -> dict[int, tuple[int, int]]:
     """(successes, episodes) of `model` in each detour class over the concave scenarios and seeds."""
-    from fgrl.experiment.comparisons import seed_detours
-
     counts: dict[int, list[int]] = {}
     for path in sorted(out.glob("seed-*/eval.json")):
         evaluation = json.loads(path.read_text())
@@ -274,8 +272,6 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
 
 def _shown(path: Path) -> str:
     """A path as the report names it: from the repository's root where it lies inside it."""
-    from fgrl.paths import REPO_ROOT
-
     try:
         return str(path.resolve().relative_to(REPO_ROOT))
     except ValueError:

@@ -3,7 +3,8 @@ the reward it earned and whether the episode is over.
 
 The Gymnasium environment (fgrl.task.env), the evaluator (fgrl.evaluation.runner) and
 fgrl-drive each feed an Episode their robot's observations; `play` is the decide-and-step
-loop over the environment that the learner trains and evaluates with.
+loop over the environment that the learner trains and evaluates with, on the same begin/decide
+interface as theirs.
 """
 
 from __future__ import annotations
@@ -156,14 +157,15 @@ class Decision:
         return self.info["scans"]
 
 
-def play(
-    env, decide: Callable[[np.ndarray], np.ndarray], *, layout: int, meanwhile: Callable[[], None] | None = None
-) -> Iterator[Decision]:
-    """One episode of env (fgrl.task.env.NavEnv) on `layout`: each decision of `decide`.
+def play(env, policy, *, layout: int, meanwhile: Callable[[], None] | None = None) -> Iterator[Decision]:
+    """One episode of env (fgrl.task.env.NavEnv) on `layout`: each decision of `policy`, through the
+    interface every loop that drives a robot decides with (begin() at the start, decide(percepts,
+    states) at each decision: fgrl.rl.policy), so a policy with a state trains as it is evaluated.
     meanwhile() runs while the simulator steps (the learner's updates)."""
     obs, _ = env.reset(options={"layout": layout})
+    state = policy.begin()
     while True:
-        action = decide(obs)
+        action = policy.decide([env.current.percept(obs)], [state])[0]
         env.step_async(action)
         if meanwhile is not None:
             meanwhile()
