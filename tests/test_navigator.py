@@ -230,3 +230,15 @@ def test_fgrl_eval_and_the_field_trial_take_a_navigator(lcm_bus, tmp_path):
     assert trial.returncode == 0, trial.stderr
     summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
     assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary
+
+
+def test_fgrl_policy_writes_a_navigator_file_and_exports_it(tmp_path):
+    from fgrl.rl.policy_cli import main
+
+    assert main(["navigator", str(FGRL), "--out", str(tmp_path / "navigator.pt")]) == 0
+    written = load_policy(tmp_path / "navigator.pt")
+    assert isinstance(written, Navigator) and written.config == CONFIG
+    assert main(["export", str(tmp_path / "navigator.pt"), "--out", str(tmp_path / "navigator.onnx")]) == 0
+    assert isinstance(load_policy(tmp_path / "navigator.onnx"), Navigator)
+    assert main(["navigator", str(tmp_path / "navigator.pt"), "--out", str(tmp_path / "again.pt")]) == 2
+    assert main(["navigator", str(FGRL), "--out", str(tmp_path / "navigator.onnx")]) == 2

@@ -4,6 +4,9 @@ fgrl-policy show models/fgrl.onnx            (the task it was trained for, its l
 fgrl-policy export models/fgrl.pt --out models/fgrl.onnx
     (the actor's graph with the header as ONNX metadata; fgrl-drive and fgrl-eval run it with
     onnxruntime; the export is checked against the torch policy before it is kept)
+fgrl-policy navigator models/fgrl.pt --out models/navigator.pt
+    (the policy with the navigator's planner settings in its metadata: it loads as
+    navigator:models/fgrl.pt does; export it to ONNX as any policy file)
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from fgrl.navigator import PLANNER_KEY, Navigator
+from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.onnx_policy import is_onnx_file
 from fgrl.rl.policy import PolicyError, load_policy
 
@@ -28,7 +33,30 @@ def parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export", help="write a torch policy as an ONNX file (needs torch and onnxscript)")
     export.add_argument("model", help="a policy file (.pt), an agent's checkpoint or an SB3 model file")
     export.add_argument("--out", type=Path, required=True, help="the .onnx file to write (replaced if it exists)")
+    navigate = sub.add_parser("navigator", help="write a policy file that loads as the navigator over it")
+    navigate.add_argument("model", help="a policy file (.pt)")
+    navigate.add_argument("--out", type=Path, required=True, help="the .pt file to write (replaced if it exists)")
     return p
+
+
+def navigator(model: str, out: Path) -> int:
+    try:
+        from fgrl.rl.torch_policy import hidden_sizes, save_policy
+    except ImportError as exc:
+        print(f"fgrl-policy: error: navigator needs the training install's torch ({exc})", file=sys.stderr)
+        return 2
+    if out.suffix != ".pt":
+        print(f"fgrl-policy: error: --out {out} must end in .pt (export it to .onnx after)", file=sys.stderr)
+        return 2
+    policy = load_policy(model)
+    if isinstance(policy, Navigator) or not hasattr(policy, "actor"):
+        print(f"fgrl-policy: error: {model} is not a learned policy file without a planner", file=sys.stderr)
+        return 2
+    config = PlannerConfig()
+    save_policy(out, policy.actor, policy.task, hidden_sizes(policy.actor),
+                **{**policy.meta, PLANNER_KEY: config.to_dict(), "navigator_of": str(model)})  # fmt: skip
+    print(f"wrote {out}: navigator:{model} with the planner's defaults (fgrl.navigator.config.PlannerConfig)")
+    return 0
 
 
 def export(model: str, out: Path) -> int:
@@ -42,6 +70,8 @@ def export(model: str, out: Path) -> int:
               file=sys.stderr)  # fmt: skip
         return 2
     policy = load_policy(model)
+    if isinstance(policy, Navigator):  # its learned policy, whose metadata carries the planner's settings
+        policy = policy.policy
     if not hasattr(policy, "actor"):
         print(f"fgrl-policy: error: {model} is not a learned policy with weights to export", file=sys.stderr)
         return 2
@@ -75,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "export":
             return export(args.model, args.out)
+        if args.command == "navigator":
+            return navigator(args.model, args.out)
         return show(args.model, args.json)
     except PolicyError as exc:
         print(f"fgrl-policy: error: {exc}", file=sys.stderr)
