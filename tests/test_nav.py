@@ -26,6 +26,7 @@ from fgrl.rl.td3 import TD3
 from fgrl.sim.client import SimulatorSilent
 from fgrl.task.config import RewardConfig, TaskConfig
 from fgrl.task.env import NavEnv, task_spaces
+from fgrl.task.episode import Episode
 from fgrl.task.observation import action_to_velocity, goal_polar, observation
 from fgrl.task.reward import reward
 
@@ -667,6 +668,7 @@ class _ScriptedEnv(NavEnv):
         self.observation_space, self.action_space = task_spaces(self.task)
         self._steps = 0
         self.holds: list[int] = []  # the hold_steps of every command
+        self.current = Episode((0.0, 0.0), self.task)  # what play() asks a percept of (its pose: the origin)
 
     def reset(self, *, seed=None, options=None):
         self._steps = 0
