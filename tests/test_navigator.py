@@ -242,3 +242,20 @@ def test_fgrl_policy_writes_a_navigator_file_and_exports_it(tmp_path):
     assert isinstance(load_policy(tmp_path / "navigator.onnx"), Navigator)
     assert main(["navigator", str(tmp_path / "navigator.pt"), "--out", str(tmp_path / "again.pt")]) == 2
     assert main(["navigator", str(FGRL), "--out", str(tmp_path / "navigator.onnx")]) == 2
+
+
+def test_the_shipped_navigator_is_fl_td3_with_the_planners_defaults_and_its_export_decides_the_same():
+    import torch
+
+    from fgrl.paths import SHIPPED_MODELS
+    from fgrl.rl.torch_policy import load_torch_policy, probe_observations
+
+    shipped = load_policy(SHIPPED_MODELS / "navigator.pt")
+    inner = load_torch_policy(SHIPPED_MODELS / "fl-td3.pt")
+    assert isinstance(shipped, Navigator) and shipped.config == CONFIG
+    for mine, theirs in zip(shipped.policy.actor.parameters(), inner.actor.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
+    exported = load_policy(SHIPPED_MODELS / "navigator.onnx")
+    assert isinstance(exported, Navigator) and exported.config == CONFIG
+    obs = probe_observations(inner.task, n=200)
+    assert np.abs(exported.policy.act(obs) - shipped.policy.act(obs)).max() <= 1e-5
