@@ -48,12 +48,27 @@ RENDERED = 2
 """Failed episodes pictured per concave scenario and navigator."""
 
 
-def _step(argv: list[str], log: Path, key: str, what: str, provenance: dict, stamp) -> list[str]:
+class Provenance:
+    """provenance.json: each step's command, code and date, written as each step ends."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.steps = json.loads(path.read_text()) if path.is_file() else {}
+
+    def record(self, key: str, entry: dict) -> None:
+        self.steps[key] = entry
+        atomic_write_text(self.path, json.dumps(self.steps, indent=2) + "\n")
+
+
+def _step(argv: list[str], log: Path, key: str, what: str, provenance: Provenance, stamp) -> list[str]:
+    """Runs one step (its output to `log`); its provenance is written at once, so that a crash
+    later loses none of it. [] or what failed."""
     print(f"fgrl-experiment navigator: {what}", flush=True)
+    log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as out:
         if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
             return [f"{what} (see {log})"]
-    provenance[key] = stamp(argv)
+    provenance.record(key, stamp(argv))
     return []
 
 
@@ -82,7 +97,7 @@ def turn_only_models(out: Path, source: Path) -> list[str]:
     return paths
 
 
-def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, provenance: dict,
+def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, provenance: Provenance,
              stamp) -> list[str]:  # fmt: skip
     failed = []
     for seed in seeds:
@@ -116,7 +131,7 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
     return failed + render_failures(out, source, provenance, stamp)
 
 
-def render_failures(out: Path, source: Path, provenance: dict, stamp) -> list[str]:
+def render_failures(out: Path, source: Path, provenance: Provenance, stamp) -> list[str]:
     """PNGs of the first RENDERED failed episodes of each navigator in each concave scenario, seed 0."""
     path = out / "seed-0" / "eval.json"
     if not path.is_file():
@@ -257,12 +272,10 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
               "FL-TD3.pt); left out, run again once they are there", file=sys.stderr)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / ".gitignore", "*.lcmlog\n")
-    record = out / "provenance.json"
-    provenance = json.loads(record.read_text()) if record.is_file() else {}
+    provenance = Provenance(out / "provenance.json")
     failed = []
     if not report_only:
         failed = evaluate(out, source, ready, episodes, trials, provenance, stamp)
-        atomic_write_text(record, json.dumps(provenance, indent=2) + "\n")
     write_report(out, source, episodes, trials)
     print(f"fgrl-experiment navigator: {out / 'report.md'}")
     for f in failed:
