@@ -18,7 +18,7 @@ is the combination too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -53,11 +53,6 @@ class NavigatorState:
     """The last decision's plan (None: none found, the policy was sent to the goal)."""
     turning: int = 0
     """+1 turning left on the spot, -1 right, 0 the policy drives."""
-    planned: int = 0
-    """Decisions that found a way."""
-    decisions: int = 0
-    ways: list = field(default_factory=list)
-    """Each decision's waypoint [m] (for pictures of an episode)."""
 
 
 class Navigator:
@@ -105,14 +100,11 @@ class Navigator:
             state.grid = SeenGrid((x, y), distance + REACH_BEYOND_GOAL, self.config.cell)
             state.planner = WayPlanner(state.grid, state.goal, self.config)
         state.grid.record(ranges, self._angles, percept.pose, task.range_max * self.config.range_factor)
-        state.decisions += 1
         state.plan = state.planner.plan((x, y)) if self.config.planning else None
         if state.plan is None:
             self._turn(state, heading)
             return percept.obs
-        state.planned += 1
         wx, wy = state.plan.waypoint
-        state.ways.append(state.plan.waypoint)
         obs = np.array(percept.obs, dtype=np.float32, copy=True)
         obs[f.distance] = state.plan.length / task.distance_scale
         towards = wrap_angle(math.atan2(wy - y, wx - x) - yaw)
