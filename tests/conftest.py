@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pytest
 
+from fgrl.evaluation.runner import Evaluator
 from fgrl.sim.process import start_sim
 from fgrl.transport.netns import private_network
 
@@ -55,6 +56,14 @@ def sim_factory(lcm_bus, tmp_path):
 def sim(sim_factory):
     """One lockstep fgrl-sim with the default profile and LiDAR."""
     return sim_factory()
+
+
+@pytest.fixture
+def evaluator(sim, lcm_bus):
+    """fgrl-eval's batched runner (three worlds) on the private bus's fgrl-sim."""
+    e = Evaluator(worlds=3, lcm_url=lcm_bus, prefix="fgrl")
+    yield e
+    e.close()
 
 
 def pytest_collection_modifyitems(config, items):

@@ -15,7 +15,6 @@ import pytest
 from fgrl.classical import ClassicalError, load_classical
 from fgrl.classical.dwa import arcs
 from fgrl.classical.scan import read_scan
-from fgrl.evaluation.runner import Evaluator
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios.generator import Layout, PlacedObstacle
 from fgrl.sim.world import Arena
@@ -61,13 +60,6 @@ class Recording:
         for state in states:
             self._of[id(state)].append((state.following, state.side))
         return self.model.decide(percepts, states)
-
-
-@pytest.fixture
-def evaluator(sim, lcm_bus):
-    e = Evaluator(worlds=3, lcm_url=lcm_bus, prefix="fgrl")
-    yield e
-    e.close()
 
 
 def test_tangent_bug_follows_a_u_trap_out_and_rounds_a_long_wall(evaluator):

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from fgrl.cli import ConfigError
-from fgrl.evaluation.runner import Evaluator
 from fgrl.navigator import Navigator
 from fgrl.navigator.config import PlannerConfig
 from fgrl.navigator.grid import SeenGrid
@@ -194,13 +193,6 @@ def test_navigator_models_and_files_with_planner_settings_load_as_navigators(tmp
     with pytest.raises(PolicyError, match="bad.pt.*planner"):
         load_policy(tmp_path / "bad.pt")
     assert torch.equal(next(loaded.policy.actor.parameters()), next(inner.actor.parameters()))
-
-
-@pytest.fixture
-def evaluator(sim, lcm_bus):
-    e = Evaluator(worlds=2, lcm_url=lcm_bus, prefix="fgrl")
-    yield e
-    e.close()
 
 
 def test_the_navigator_takes_the_shipped_policy_out_of_the_u_trap_it_cannot_leave_alone(evaluator):

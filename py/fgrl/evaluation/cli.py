@@ -35,7 +35,7 @@ from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_int
 from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
 from fgrl.navigator import PREFIX as NAVIGATOR_PREFIX
-from fgrl.navigator import is_navigator
+from fgrl.navigator import inner_name, is_navigator
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
@@ -51,7 +51,7 @@ def find_policy(path: Path) -> Path:
     """A policy file, or the policy inside a run directory (global first, then an agent's); a
     classical controller's name as it is; navigator:MODEL the navigator over MODEL's."""
     if is_navigator(path):
-        return Path(NAVIGATOR_PREFIX + str(find_policy(Path(str(path).removeprefix(NAVIGATOR_PREFIX)))))
+        return Path(NAVIGATOR_PREFIX + str(find_policy(Path(inner_name(path)))))
     if path.is_file() or is_classical(path):
         return path
     for candidate in ("global-policy.pt", "aggregator/global-policy.pt", "policy.pt", "agent0/policy.pt"):
@@ -77,7 +77,7 @@ def model_name(path: Path, taken: set[str]) -> str:
     """The file's stem; for the generic names policy.pt and global-policy.pt, with its directory;
     a classical controller's name as it is; navigator:MODEL's, navigator: and MODEL's name."""
     if is_navigator(path):
-        inner = model_name(Path(str(path).removeprefix(NAVIGATOR_PREFIX)), set())
+        inner = model_name(Path(inner_name(path)), set())
         return _unique(NAVIGATOR_PREFIX + inner, taken)
     generic = path.stem in ("policy", "global-policy") and path.parent.name
     name = str(path) if is_classical(path) else f"{path.parent.name}/{path.stem}" if generic else path.stem

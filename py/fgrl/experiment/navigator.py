@@ -29,10 +29,10 @@ from fgrl.experiment.results import failures_table, load_evaluations, mean_succe
 from fgrl.files import atomic_write_text
 from fgrl.navigator import PREFIX
 from fgrl.navigator.config import PlannerConfig
-from fgrl.paths import REPO_ROOT
-from fgrl.rl.torch_policy import hidden_sizes, load_torch_policy, save_policy
+from fgrl.paths import in_repository
+from fgrl.rl.torch_policy import load_torch_policy, save_navigator
 from fgrl.scenarios import scenario_sets
-from fgrl.scenarios.detour import DETOUR_BINS, detour_bin
+from fgrl.scenarios.detour import DETOUR_BINS, detour_bin, success_by_class
 from fgrl.task.config import EVAL_LAYOUT_SEED
 
 MODELS = ("FGRL", "FL-TD3")
@@ -82,6 +82,11 @@ def model_paths(source: Path, seed: int) -> list[str]:
     return [str(source / f"seed-{seed}" / "models" / f"{m}.pt") for m in MODELS]
 
 
+def alone_and_navigated(paths: list[str]) -> list[str]:
+    """The models, then each as navigator:MODEL."""
+    return [*paths, *(PREFIX + p for p in paths)]
+
+
 def turn_only_models(out: Path, source: Path) -> list[str]:
     """Seed 0's models with the planner's turn and without its way, as policy files whose metadata
     holds those settings (fgrl-eval names them FGRL+turn, FL-TD3+turn)."""
@@ -89,10 +94,8 @@ def turn_only_models(out: Path, source: Path) -> list[str]:
     for m, path in zip(MODELS, model_paths(source, 0), strict=True):
         target = out / "seed-0" / "turn-only" / f"{m}{TURN_ONLY}.pt"
         if not target.is_file():
-            policy = load_torch_policy(Path(path))
-            meta = {**policy.meta, "planner": PlannerConfig(planning=False).to_dict()}
             target.parent.mkdir(parents=True, exist_ok=True)
-            save_policy(target, policy.actor, policy.task, hidden_sizes(policy.actor), **meta)
+            save_navigator(target, load_torch_policy(Path(path)), PlannerConfig(planning=False))
         paths.append(str(target))
     return paths
 
@@ -103,9 +106,7 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
     for seed in seeds:
         target = out / f"seed-{seed}" / "eval.json"
         if not target.is_file():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            paths = model_paths(source, seed)
-            argv = _eval_argv([*paths, *(PREFIX + p for p in paths)], seed, episodes, target)
+            argv = _eval_argv(alone_and_navigated(model_paths(source, seed)), seed, episodes, target)
             failed += _step(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models alone "
                             "and with the navigator", provenance, stamp)  # fmt: skip
     first = out / "seed-0"
@@ -113,8 +114,8 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
         return failed
     steps = [
         ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn alone"),
-        ("eval-lds01.json", lambda: [*(p := model_paths(source, 0)), *(PREFIX + q for q in p)],
-         ("--realism", "lds01"), "seed 0: on a simulated TurtleBot3 (lds01)"),
+        ("eval-lds01.json", lambda: alone_and_navigated(model_paths(source, 0)), ("--realism", "lds01"),
+         "seed 0: on a simulated TurtleBot3 (lds01)"),
     ]  # fmt: skip
     for name, models, extra, what in steps:
         target = first / name
@@ -148,10 +149,11 @@ def render_failures(out: Path, source: Path, provenance: Provenance, stamp) -> l
             argv = [sys.executable, "-m", "fgrl.evaluation.cli", PREFIX + inner, "--envs", env, "--episodes",
                     str(max(chosen) + 1), "--seed", str(EVAL_LAYOUT_SEED), "--stream", "train", "--render",
                     str(out / "failures"), "--render-episodes", ",".join(map(str, chosen)), "--quiet"]  # fmt: skip
-            failed += _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
+            problem = _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
                             f"pictures of navigator:{model}'s failures in {env}", provenance, stamp)  # fmt: skip
-            if not failed:
+            if not problem:
                 atomic_write_text(done, "\n")
+            failed += problem
     return failed
 
 
@@ -165,10 +167,11 @@ def detour_success(out: Path, model: str) -> dict[int, tuple[int, int]]:
         n = len(next(iter(evaluation[model].values()))["outcomes"])
         ratios = seed_detours(path.parent, CONCAVE, n)
         for env in CONCAVE:
-            for ratio, outcome in zip(ratios[env], evaluation[model][env]["outcomes"], strict=True):
-                c = counts.setdefault(detour_bin(ratio), [0, 0])
-                c[0] += outcome == "s"
-                c[1] += 1
+            bins = [detour_bin(r) for r in ratios[env]]
+            for k, (won, episodes) in enumerate(success_by_class(bins, evaluation[model][env]["outcomes"])):
+                c = counts.setdefault(k, [0, 0])
+                c[0] += won
+                c[1] += episodes
     return {k: (c[0], c[1]) for k, c in counts.items()}
 
 
@@ -216,7 +219,8 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
     seeds = len(list(out.glob("seed-*/eval.json")))
     lines = ["# The navigator: the paper's federated models sent along a planner's way", "",
              "Written by `fgrl-experiment navigator` (fgrl/experiment/navigator.py says what it runs; each step's "
-             f"command, code and date are in provenance.json). Models: FGRL and FL-TD3 of {_shown(source)}, seeds "
+             f"command, code and date are in provenance.json). Models: FGRL and FL-TD3 of {in_repository(source)}, "
+             f"seeds "
              f"0-{seeds - 1}, alone and as `navigator:MODEL` (fgrl.navigator: a hand-designed planner over the "
              "LiDAR returns seen so far, no learning; the learned policy drives towards its waypoint). Greedy "
              f"episodes, {episodes} per model, scenario and seed, seed S on the layouts of seed {EVAL_LAYOUT_SEED} "
@@ -281,11 +285,3 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
     for f in failed:
         print(f"fgrl-experiment navigator: failed: {f}", file=sys.stderr)
     return 1 if failed or len(ready) < seeds else 0
-
-
-def _shown(path: Path) -> str:
-    """A path as the report names it: from the repository's root where it lies inside it."""
-    try:
-        return str(path.resolve().relative_to(REPO_ROOT))
-    except ValueError:
-        return str(path)

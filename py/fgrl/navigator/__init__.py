@@ -115,3 +115,8 @@ class Navigator:
 
 def is_navigator(name) -> bool:
     return str(name).startswith(PREFIX)
+
+
+def inner_name(name) -> str:
+    """What navigator:MODEL sends along the way: MODEL."""
+    return str(name).removeprefix(PREFIX)

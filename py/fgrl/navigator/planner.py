@@ -56,6 +56,8 @@ class _Tree:
     clearance: np.ndarray
     free: np.ndarray
     index: np.ndarray
+    cells: np.ndarray
+    """Each node's cell (node numbers run over the free cells in row-major order)."""
     previous: np.ndarray | None
     """Each node's next node towards the goal (None: the goal's cell is not free)."""
     goal_node: int
@@ -84,8 +86,7 @@ class WayPlanner:
         chain = [node]
         while chain[-1] != tree.goal_node:
             chain.append(int(tree.previous[chain[-1]]))
-        cells = np.argwhere(tree.free)[chain]  # node numbers run over the free cells in row-major order
-        way = grid.centre(cells + tree.offset)
+        way = grid.centre(tree.cells[chain] + tree.offset)
         way[0], way[-1] = robot, self.goal
         steps = np.linalg.norm(np.diff(way, axis=0), axis=1)
         along = np.concatenate([[0.0], np.cumsum(steps)])
@@ -109,7 +110,7 @@ class WayPlanner:
         previous, goal_node = None, int(index[g])
         if goal_node >= 0:
             _, previous = dijkstra(graph.tocsr(), directed=False, indices=goal_node, return_predecessors=True)
-        self._tree = _Tree(key, offset, clearance, free, index, previous, goal_node)
+        self._tree = _Tree(key, offset, clearance, free, index, np.argwhere(free), previous, goal_node)
         return self._tree
 
 

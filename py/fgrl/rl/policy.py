@@ -12,8 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fgrl.classical import ClassicalError, is_classical, load_classical
-from fgrl.navigator import PLANNER_KEY, Navigator, is_navigator
-from fgrl.navigator import PREFIX as NAVIGATOR_PREFIX
+from fgrl.navigator import PLANNER_KEY, Navigator, inner_name, is_navigator
 from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.onnx_policy import is_onnx_file, load_onnx_policy
 from fgrl.rl.policy_format import FORMAT, PolicyError, task_from_dict
@@ -29,7 +28,7 @@ def load_policy(path: str | Path):
     planner settings, is that policy sent along the navigator's way (fgrl.navigator). PolicyError,
     naming the file, for anything else."""
     if is_navigator(path):
-        inner = str(path).removeprefix(NAVIGATOR_PREFIX)
+        inner = inner_name(path)
         policy = load_policy(inner)
         if isinstance(policy, Navigator):
             raise PolicyError(f"{path}: {inner} is a navigator already")

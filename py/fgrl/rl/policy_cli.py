@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from fgrl.navigator import PLANNER_KEY, Navigator
+from fgrl.navigator import Navigator
 from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.onnx_policy import is_onnx_file
 from fgrl.rl.policy import PolicyError, load_policy
@@ -41,7 +41,7 @@ def parser() -> argparse.ArgumentParser:
 
 def navigator(model: str, out: Path) -> int:
     try:
-        from fgrl.rl.torch_policy import hidden_sizes, save_policy
+        from fgrl.rl.torch_policy import save_navigator
     except ImportError as exc:
         print(f"fgrl-policy: error: navigator needs the training install's torch ({exc})", file=sys.stderr)
         return 2
@@ -52,9 +52,7 @@ def navigator(model: str, out: Path) -> int:
     if isinstance(policy, Navigator) or not hasattr(policy, "actor"):
         print(f"fgrl-policy: error: {model} is not a learned policy file without a planner", file=sys.stderr)
         return 2
-    config = PlannerConfig()
-    save_policy(out, policy.actor, policy.task, hidden_sizes(policy.actor),
-                **{**policy.meta, PLANNER_KEY: config.to_dict(), "navigator_of": str(model)})  # fmt: skip
+    save_navigator(out, policy, PlannerConfig(), navigator_of=str(model))
     print(f"wrote {out}: navigator:{model} with the planner's defaults (fgrl.navigator.config.PlannerConfig)")
     return 0
 

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, load_torch_file
+from fgrl.navigator import PLANNER_KEY
 from fgrl.rl.networks import Actor
 from fgrl.rl.onnx_policy import INPUT, METADATA_KEY, OUTPUT, header, load_onnx_policy
 from fgrl.rl.policy_format import FORMAT, PolicyError, task_from_dict
@@ -67,6 +68,13 @@ def save_policy(
     described = header(task, hidden, meta)
     weights = {k: v.detach().cpu() for k, v in actor.state_dict().items()}
     atomic_torch_save({"format": described.pop("format"), "actor": weights, **described}, Path(path))
+
+
+def save_navigator(path: Path, policy: Policy, config, **meta) -> None:
+    """Writes `policy` with the navigator's planner settings (fgrl.navigator.config.PlannerConfig)
+    in its metadata: a file that loads as the navigator over it (fgrl.rl.policy.load_policy)."""
+    save_policy(path, policy.actor, policy.task, hidden_sizes(policy.actor),
+                **{**policy.meta, PLANNER_KEY: config.to_dict(), **meta})  # fmt: skip
 
 
 def _set_aside(path: Path, key: str, value) -> None:
