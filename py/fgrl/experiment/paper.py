@@ -284,36 +284,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("record", type=Path, metavar="DIR", help="the experiment's directory (fgrl-experiment paper --out)")
     r.add_argument("--to", type=Path, default=SHIPPED_MODELS, help=f"where the models go (default: {SHIPPED_MODELS})")
-    t = sub.add_parser(
-        "realism",
-        help="the shipped models on a simulated TurtleBot3 (fgrl-sim --realism lds01) beside the ideal simulator",
-        description=sys.modules[realism.__name__].__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    t.add_argument("--out", type=Path, default=Path("runs/realism"), help="the record (default: runs/realism)")
-    t.add_argument("--episodes", type=int, default=100, help="episodes per model and scenario (default: 100)")
+    t = _record_parser(sub, "realism", realism, "the shipped models on a simulated TurtleBot3 (fgrl-sim --realism "
+                       "lds01) beside the ideal simulator", episodes="episodes per model and scenario")  # fmt: skip
     t.add_argument("--envs", default=DEFAULT_SET, help=f"scenarios (fgrl-eval --envs; default: {DEFAULT_SET})")
     t.add_argument("--trials", type=int, default=20, help="field trials per model and realism (default: 20)")
-    t.add_argument("--report-only", action="store_true", help="only write the report from what is there")
-    n = sub.add_parser(
-        "navigator",
-        help="the paper's federated models alone and with the navigator (fgrl.navigator) on both scenario sets",
-        description=sys.modules[navigator.__name__].__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    n.add_argument("--out", type=Path, default=Path("runs/navigator"), help="the record (default: runs/navigator)")
+    n = _record_parser(sub, "navigator", navigator, "the paper's federated models alone and with the navigator "
+                       "(fgrl.navigator) on both scenario sets",
+                       episodes="episodes per model, scenario and seed")  # fmt: skip
     n.add_argument("--models-from", type=Path, default=REPO_ROOT / "experiments" / "paper-convex", metavar="DIR",
                    help="the paper experiment whose seeds' FGRL and FL-TD3 models are taken (default: "
                    "experiments/paper-convex)")  # fmt: skip
     n.add_argument("--seeds", type=int, default=3, help="its seeds 0..N-1 (default: 3)")
-    n.add_argument("--episodes", type=int, default=100, help="episodes per model, scenario and seed (default: 100)")
     n.add_argument("--trials", type=int, default=10, help="field trials per realism (default: 10)")
-    n.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
         "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from; DIR/experiment.json): leave them "
         "out to go on, one given that differs is refused."
     )
+    return p
+
+
+def _record_parser(sub, name: str, module, summary: str, *, episodes: str) -> argparse.ArgumentParser:
+    """A record's subcommand (realism, navigator): its module's docstring for a description, and
+    the flags every such record has (--out, --episodes, --report-only)."""
+    p = sub.add_parser(name, help=summary, description=sys.modules[module.__name__].__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path(f"runs/{name}"), help=f"the record (default: runs/{name})")
+    p.add_argument("--episodes", type=int, default=100, help=f"{episodes} (default: 100)")
+    p.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     return p
 
 
