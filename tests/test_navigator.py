@@ -139,6 +139,30 @@ def test_in_the_open_the_policy_sees_the_goal_where_it_is():
     assert distance == pytest.approx(4.0, rel=0.03) and heading == pytest.approx(0.5, abs=math.radians(3))
 
 
+def test_the_policy_is_never_told_of_a_goal_further_than_it_trained_with():
+    # In the open, 8 m away: the heading is the goal's, the distance the longest the policy knows.
+    stub = Stub()
+    navigator = Navigator(stub)
+    navigator.decide([percept((0.0, 0.0, 0.0), (8.0, 0.0))], [navigator.begin()])
+    _, distance, heading, _, _ = frame_parts(stub.seen[0], TASK)
+    assert distance == pytest.approx(CONFIG.longest_goal) and heading == pytest.approx(0.0, abs=math.radians(3))
+    # Round a wall seen across the straight way: the way is longer than the cap, and so is what the
+    # policy would be told without it; a wider cap passes the way's length on.
+    wall = segment_points(2.0, -3.0, 2.0, 3.0)
+    told = {}
+    for cap in (CONFIG.longest_goal, 20.0):
+        stub = Stub()
+        navigator = Navigator(stub, PlannerConfig(longest_goal=cap))
+        state = navigator.begin()
+        navigator.decide([percept((0.0, 0.0, 0.0), (4.0, 0.0))], [state])
+        seen(state.grid, wall)
+        navigator.decide([percept((0.0, 0.0, 0.0), (4.0, 0.0))], [state])
+        told[cap] = frame_parts(stub.seen[-1], TASK)[1]
+        way = state.plan.length
+    assert way > 7.0 and told[CONFIG.longest_goal] == pytest.approx(CONFIG.longest_goal)
+    assert told[20.0] == pytest.approx(way, rel=1e-5)
+
+
 def test_a_waypoint_behind_turns_the_robot_on_the_spot_on_its_side_until_it_is_ahead():
     navigator = Navigator(Stub())
     state = navigator.begin()

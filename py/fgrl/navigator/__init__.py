@@ -4,10 +4,11 @@ Beyond the paper, for the concave traps its memoryless policy cannot leave.
 A hybrid, as GDAE (Cimurs et al., RA-L 2022) is: the planner (fgrl.navigator.planner, hand-designed,
 no learning) keeps a grid of the LiDAR returns seen so far in the odometry frame and plans the
 shortest way to the goal over it at every decision; the learned policy (any policy file: FGRL's,
-FL-TD3's, a TD3 agent's) drives, from its own scan, towards a waypoint on that way instead of
-towards the goal. Only the goal part of the policy's observation changes: its heading is the
-waypoint's, its distance the way's length. The inputs are the robot's own (scans, odometry, the
-goal relative to the start): mapless as the robot is, no prior map.
+FL-TD3's, a TD3 agent's) drives, from its own scan, towards a waypoint on that way instead of towards
+the goal. Only the goal part of the policy's observation changes: its heading is the waypoint's, its
+distance the way's length (capped at the longest the policy trained with). The inputs are the
+robot's own (scans, odometry, the goal relative to the start): mapless as the robot is, no prior
+map.
 
 `navigator:MODEL` names the combination wherever a policy file is taken (fgrl.rl.policy.load_policy:
 fgrl-eval, fgrl-drive, fgrl-field-trial), so the learned policy alone (MODEL) and the combination are
@@ -101,14 +102,14 @@ class Navigator:
             state.planner = WayPlanner(state.grid, state.goal, self.config)
         state.grid.record(ranges, self._angles, percept.pose, task.range_max * self.config.range_factor)
         state.plan = state.planner.plan((x, y)) if self.config.planning else None
-        if state.plan is None:
-            self._turn(state, heading)
-            return percept.obs
-        wx, wy = state.plan.waypoint
         obs = np.array(percept.obs, dtype=np.float32, copy=True)
-        obs[f.distance] = state.plan.length / task.distance_scale
-        towards = wrap_angle(math.atan2(wy - y, wx - x) - yaw)
-        obs[f.heading] = towards / math.pi
+        if state.plan is None:
+            towards, length = heading, distance
+        else:
+            wx, wy = state.plan.waypoint
+            towards, length = wrap_angle(math.atan2(wy - y, wx - x) - yaw), state.plan.length
+            obs[f.heading] = towards / math.pi
+        obs[f.distance] = min(length, self.config.longest_goal) / task.distance_scale
         self._turn(state, towards)
         return obs
 

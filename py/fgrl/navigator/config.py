@@ -35,6 +35,13 @@ class PlannerConfig:
     lookahead: float = 1.5
     """The waypoint lies up to this far along the planned way, as far as the straight line to it
     keeps clear [m] (fgrl.navigator.planner)."""
+    longest_goal: float = 5.0
+    """The goal distance in the policy's observation is at most this [m]. The way's length (and, in
+    the field, the straight distance) can be far longer than any the policy trained with: the
+    paper's robots start in the middle of a 10 m arena with the goal in a corner, 4.95 m away.
+    Sent 12 m along a way round a U, FL-TD3 stalls in the open until the episode times out; capped,
+    it drives on (train-stream layouts of seed 0, navigator:FL-TD3: concave-walls 94 -> 97%,
+    concave-crosses 97 -> 99%, the layouts with detour >= 1.5 10 -> 15 of 16)."""
     turn_from: float = 120.0
     """A waypoint further off the heading than this turns the robot on the spot towards it, on the
     side it lies on, until it is within turn_until [deg]; 180: never (the learned policy always
@@ -52,7 +59,7 @@ class PlannerConfig:
             self,
             {"cell": (0.02, 0.5), "margin": (0.0, 10.0), "wall": (0.0, 2.0), "keep_clear": (0.0, 3.0),
              "comfort": (0.0, 5.0), "near_cost": (1.0, 1e6), "edge_cost": (1.0, 1e6), "lookahead": (0.05, 10.0),
-             "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0)},
+             "longest_goal": (0.1, 100.0), "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0)},
         )  # fmt: skip
         if not self.wall <= self.keep_clear <= self.comfort:
             raise ConfigError(f"need wall <= keep_clear <= comfort, not {self.wall}, {self.keep_clear}, {self.comfort}")
