@@ -13,11 +13,13 @@ drew from); at seed 0 also:
   - the two-robot field trial of navigator:FGRL in the simulator, ideal and lds01;
   - pictures of failed navigator episodes (fgrl-eval --render).
 Each step writes its own file and is skipped when that file is there; report.md is written from
-what is there, and provenance.json keeps each step's command, code and date.
+what is there, and provenance.json keeps each step's command, code and date. A second process on the
+same record takes the steps the first has not claimed (two cores: run it twice).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import subprocess
 import sys
@@ -49,27 +51,50 @@ RENDERED = 2
 
 
 class Provenance:
-    """provenance.json: each step's command, code and date, written as each step ends."""
+    """provenance.json: each step's command, code and date, written as each step ends. Two
+    processes may fill one record (each step is claimed, `_step`), so each entry is merged into
+    what the file holds then, under a lock, rather than written from this process's copy."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.steps = json.loads(path.read_text()) if path.is_file() else {}
+
+    @property
+    def steps(self) -> dict:
+        return json.loads(self.path.read_text()) if self.path.is_file() else {}
 
     def record(self, key: str, entry: dict) -> None:
-        self.steps[key] = entry
-        atomic_write_text(self.path, json.dumps(self.steps, indent=2) + "\n")
+        with self.path.with_suffix(".lock").open("w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            atomic_write_text(self.path, json.dumps(self.steps | {key: entry}, indent=2) + "\n")
 
 
-def _step(argv: list[str], log: Path, key: str, what: str, provenance: Provenance, stamp) -> list[str]:
-    """Runs one step (its output to `log`); its provenance is written at once, so that a crash
-    later loses none of it. [] or what failed."""
-    print(f"fgrl-experiment navigator: {what}", flush=True)
+def _step(argv: list[str], log: Path, key: str, what: str, provenance: Provenance, stamp, *, result: Path,
+          mark: bool = False) -> list[str]:  # fmt: skip
+    """Runs one step (its output to `log`) unless `result` is there or another process has claimed
+    it (a second `fgrl-experiment navigator` on the same record takes the steps the first has not:
+    two cores, two processes); mark: write `result` once the step succeeds. Its provenance is
+    written at once, so that a crash later loses none of it. [] or what failed."""
     log.parent.mkdir(parents=True, exist_ok=True)
-    with log.open("w") as out:
-        if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
-            return [f"{what} (see {log})"]
-    provenance.record(key, stamp(argv))
-    return []
+    claimed = log.with_suffix(".claim")
+    with claimed.open("w") as claim:
+        try:
+            fcntl.flock(claim, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"fgrl-experiment navigator: {what}: another process runs it", flush=True)
+            return []
+        if result.exists():  # the other process finished it while this one was getting here
+            return []
+        print(f"fgrl-experiment navigator: {what}", flush=True)
+        try:
+            with log.open("w") as out:
+                if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
+                    return [f"{what} (see {log})"]
+            if mark:
+                atomic_write_text(result, "\n")
+            provenance.record(key, stamp(argv))
+            return []
+        finally:  # whoever opens it later finds `result` (or runs the step again after a failure)
+            claimed.unlink(missing_ok=True)
 
 
 def _eval_argv(models: list[str], seed: int, episodes: int, target: Path, *extra: str) -> list[str]:
@@ -108,7 +133,7 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
         if not target.is_file():
             argv = _eval_argv(alone_and_navigated(model_paths(source, seed)), seed, episodes, target)
             failed += _step(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models alone "
-                            "and with the navigator", provenance, stamp)  # fmt: skip
+                            "and with the navigator", provenance, stamp, result=target)  # fmt: skip
     first = out / "seed-0"
     if 0 not in seeds:
         return failed
@@ -121,14 +146,15 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
         target = first / name
         if not target.is_file():
             argv = _eval_argv(models(), 0, episodes, target, *extra)
-            failed += _step(argv, target.with_suffix(".txt"), f"seed-0/{target.stem}", what, provenance, stamp)
+            failed += _step(argv, target.with_suffix(".txt"), f"seed-0/{target.stem}", what, provenance, stamp,
+                            result=target)  # fmt: skip
     for realism in ("ideal", "lds01"):
         target = out / f"trial-navigator-FGRL-{realism}"
         if not (target / "summary.json").is_file():
             argv = [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--realism", realism, "--trials",
                     str(trials), "--policy", PREFIX + model_paths(source, 0)[0], "--out", str(target)]  # fmt: skip
             failed += _step(argv, out / f"{target.name}.txt", target.name, f"the field trial, {realism}", provenance,
-                            stamp)  # fmt: skip
+                            stamp, result=target / "summary.json")  # fmt: skip
     return failed + render_failures(out, source, provenance, stamp)
 
 
@@ -149,11 +175,9 @@ def render_failures(out: Path, source: Path, provenance: Provenance, stamp) -> l
             argv = [sys.executable, "-m", "fgrl.evaluation.cli", PREFIX + inner, "--envs", env, "--episodes",
                     str(max(chosen) + 1), "--seed", str(EVAL_LAYOUT_SEED), "--stream", "train", "--render",
                     str(out / "failures"), "--render-episodes", ",".join(map(str, chosen)), "--quiet"]  # fmt: skip
-            problem = _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
-                            f"pictures of navigator:{model}'s failures in {env}", provenance, stamp)  # fmt: skip
-            if not problem:
-                atomic_write_text(done, "\n")
-            failed += problem
+            failed += _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
+                            f"pictures of navigator:{model}'s failures in {env}", provenance, stamp, result=done,
+                            mark=True)  # fmt: skip
     return failed
 
 
@@ -275,7 +299,7 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
         print(f"fgrl-experiment navigator: seed {s}: no models at {source / f'seed-{s}' / 'models'} (FGRL.pt, "
               "FL-TD3.pt); left out, run again once they are there", file=sys.stderr)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / ".gitignore", "*.lcmlog\n")
+    atomic_write_text(out / ".gitignore", "*.lcmlog\n*.claim\n*.lock\n")
     provenance = Provenance(out / "provenance.json")
     failed = []
     if not report_only:
