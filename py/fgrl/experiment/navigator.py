@@ -19,15 +19,14 @@ same record takes the steps the first has not claimed (two cores: run it twice).
 
 from __future__ import annotations
 
-import fcntl
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 from fgrl.experiment.comparisons import detour_lines, paired_lines, seed_detours
 from fgrl.experiment.figures import bars
 from fgrl.experiment.results import failures_table, load_evaluations, mean_success, table
+from fgrl.experiment.steps import Steps
 from fgrl.files import atomic_write_text
 from fgrl.navigator import PREFIX
 from fgrl.navigator.config import PlannerConfig
@@ -48,53 +47,6 @@ GOALS = {"concave": 95, "detour-1.5": 80, "detour-1.2": 90, "convex": 95, "env6"
 more, and of 1.2-1.5; each of env1-env5; env6."""
 RENDERED = 2
 """Failed episodes pictured per concave scenario and navigator."""
-
-
-class Provenance:
-    """provenance.json: each step's command, code and date, written as each step ends. Two
-    processes may fill one record (each step is claimed, `_step`), so each entry is merged into
-    what the file holds then, under a lock, rather than written from this process's copy."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-
-    @property
-    def steps(self) -> dict:
-        return json.loads(self.path.read_text()) if self.path.is_file() else {}
-
-    def record(self, key: str, entry: dict) -> None:
-        with self.path.with_suffix(".lock").open("w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            atomic_write_text(self.path, json.dumps(self.steps | {key: entry}, indent=2) + "\n")
-
-
-def _step(argv: list[str], log: Path, key: str, what: str, provenance: Provenance, stamp, *, result: Path,
-          mark: bool = False) -> list[str]:  # fmt: skip
-    """Runs one step (its output to `log`) unless `result` is there or another process has claimed
-    it (a second `fgrl-experiment navigator` on the same record takes the steps the first has not:
-    two cores, two processes); mark: write `result` once the step succeeds. Its provenance is
-    written at once, so that a crash later loses none of it. [] or what failed."""
-    log.parent.mkdir(parents=True, exist_ok=True)
-    claimed = log.with_suffix(".claim")
-    with claimed.open("w") as claim:
-        try:
-            fcntl.flock(claim, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            print(f"fgrl-experiment navigator: {what}: another process runs it", flush=True)
-            return []
-        if result.exists():  # the other process finished it while this one was getting here
-            return []
-        print(f"fgrl-experiment navigator: {what}", flush=True)
-        try:
-            with log.open("w") as out:
-                if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
-                    return [f"{what} (see {log})"]
-            if mark:
-                atomic_write_text(result, "\n")
-            provenance.record(key, stamp(argv))
-            return []
-        finally:  # whoever opens it later finds `result` (or runs the step again after a failure)
-            claimed.unlink(missing_ok=True)
 
 
 def _eval_argv(models: list[str], seed: int, episodes: int, target: Path, *extra: str) -> list[str]:
@@ -125,15 +77,14 @@ def turn_only_models(out: Path, source: Path) -> list[str]:
     return paths
 
 
-def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, provenance: Provenance,
-             stamp) -> list[str]:  # fmt: skip
+def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, steps: Steps) -> list[str]:
     failed = []
     for seed in seeds:
         target = out / f"seed-{seed}" / "eval.json"
         if not target.is_file():
             argv = _eval_argv(alone_and_navigated(model_paths(source, seed)), seed, episodes, target)
-            failed += _step(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models alone "
-                            "and with the navigator", provenance, stamp, result=target)  # fmt: skip
+            failed += steps.run(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models "
+                                "alone and with the navigator", result=target)  # fmt: skip
     first = out / "seed-0"
     if 0 not in seeds:
         return failed
@@ -146,19 +97,18 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
         target = first / name
         if not target.is_file():
             argv = _eval_argv(models(), 0, episodes, target, *extra)
-            failed += _step(argv, target.with_suffix(".txt"), f"seed-0/{target.stem}", what, provenance, stamp,
-                            result=target)  # fmt: skip
+            failed += steps.run(argv, target.with_suffix(".txt"), f"seed-0/{target.stem}", what, result=target)
     for realism in ("ideal", "lds01"):
         target = out / f"trial-navigator-FGRL-{realism}"
         if not (target / "summary.json").is_file():
             argv = [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--realism", realism, "--trials",
                     str(trials), "--policy", PREFIX + model_paths(source, 0)[0], "--out", str(target)]  # fmt: skip
-            failed += _step(argv, out / f"{target.name}.txt", target.name, f"the field trial, {realism}", provenance,
-                            stamp, result=target / "summary.json")  # fmt: skip
-    return failed + render_failures(out, source, provenance, stamp)
+            failed += steps.run(argv, out / f"{target.name}.txt", target.name, f"the field trial, {realism}",
+                                result=target / "summary.json")  # fmt: skip
+    return failed + render_failures(out, source, steps)
 
 
-def render_failures(out: Path, source: Path, provenance: Provenance, stamp) -> list[str]:
+def render_failures(out: Path, source: Path, steps: Steps) -> list[str]:
     """PNGs of the first RENDERED failed episodes of each navigator in each concave scenario, seed 0."""
     path = out / "seed-0" / "eval.json"
     if not path.is_file():
@@ -175,9 +125,8 @@ def render_failures(out: Path, source: Path, provenance: Provenance, stamp) -> l
             argv = [sys.executable, "-m", "fgrl.evaluation.cli", PREFIX + inner, "--envs", env, "--episodes",
                     str(max(chosen) + 1), "--seed", str(EVAL_LAYOUT_SEED), "--stream", "train", "--render",
                     str(out / "failures"), "--render-episodes", ",".join(map(str, chosen)), "--quiet"]  # fmt: skip
-            failed += _step(argv, done.with_suffix(".txt"), f"failures/{model}-{env}",
-                            f"pictures of navigator:{model}'s failures in {env}", provenance, stamp, result=done,
-                            mark=True)  # fmt: skip
+            what = f"pictures of navigator:{model}'s failures in {env}"
+            failed += steps.run(argv, done.with_suffix(".txt"), f"failures/{model}-{env}", what, result=done, mark=True)
     return failed
 
 
@@ -298,12 +247,10 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
     for s in sorted(set(range(seeds)) - set(ready)):
         print(f"fgrl-experiment navigator: seed {s}: no models at {source / f'seed-{s}' / 'models'} (FGRL.pt, "
               "FL-TD3.pt); left out, run again once they are there", file=sys.stderr)  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / ".gitignore", "*.lcmlog\n*.claim\n*.lock\n")
-    provenance = Provenance(out / "provenance.json")
+    steps = Steps("navigator", out, stamp)
     failed = []
     if not report_only:
-        failed = evaluate(out, source, ready, episodes, trials, provenance, stamp)
+        failed = evaluate(out, source, ready, episodes, trials, steps)
     write_report(out, source, episodes, trials)
     print(f"fgrl-experiment navigator: {out / 'report.md'}")
     for f in failed:

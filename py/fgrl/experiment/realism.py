@@ -16,11 +16,11 @@ from the chance of 100 episodes: it gives both the first figure and the pooled o
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 from fgrl.experiment.comparisons import paired_counts, sign_test_p
+from fgrl.experiment.steps import Steps
 from fgrl.files import atomic_write_text
 from fgrl.paths import SHIPPED_MODELS
 from fgrl.sim.process import REALISM_PARTS, realism_name
@@ -40,20 +40,6 @@ def variants() -> list[tuple[str, tuple[str, ...]]]:
     return [("ideal", ()), ("lds01", ()), *(("lds01", (part,)) for part in REALISM_PARTS)]
 
 
-def _run(argv: list[str], log: Path) -> int:
-    with log.open("w") as out:
-        return subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode
-
-
-def _step(argv: list[str], log: Path, key: str, what: str, provenance: dict, stamp) -> list[str]:
-    """Runs one step of the record (its output to `log`); [] and its provenance kept, or what failed."""
-    print(f"fgrl-experiment realism: {what}", flush=True)
-    if _run(argv, log) != 0:
-        return [f"{what} (see {log.name})"]
-    provenance[key] = stamp(argv)
-    return []
-
-
 def _eval_argv(models: list[str], envs: str, episodes: int, seed: int, realism: str, without: tuple[str, ...],
                target: Path) -> list[str]:  # fmt: skip
     argv = [sys.executable, "-m", "fgrl.evaluation.cli", *(str(SHIPPED_MODELS / f"{m}.pt") for m in models),
@@ -62,7 +48,7 @@ def _eval_argv(models: list[str], envs: str, episodes: int, seed: int, realism: 
     return argv + (["--realism-without", ",".join(without)] if without else [])
 
 
-def evaluate(out: Path, episodes: int, envs: str, provenance: dict, stamp) -> list[str]:
+def evaluate(out: Path, episodes: int, envs: str, steps: Steps) -> list[str]:
     """The evaluations not yet in `out`; returns what failed."""
     failed = []
     for realism, without in variants():
@@ -70,8 +56,8 @@ def evaluate(out: Path, episodes: int, envs: str, provenance: dict, stamp) -> li
         target = out / f"eval-{name}.json"
         if not target.is_file():
             argv = _eval_argv(list(MODELS), envs, episodes, 0, realism, without, target)
-            failed += _step(argv, out / f"eval-{name}.txt", f"eval-{name}", f"evaluating with {name}", provenance,
-                            stamp)  # fmt: skip
+            failed += steps.run(argv, out / f"eval-{name}.txt", f"eval-{name}", f"evaluating with {name}",
+                                result=target)  # fmt: skip
     return failed
 
 
@@ -94,7 +80,7 @@ def check_path(out: Path, model: str, env: str, realism: str, seed: int) -> Path
     return out / f"check-{model}-{env}-{realism}-seed{seed}.json"
 
 
-def check_losses(out: Path, episodes: int, provenance: dict, stamp) -> list[str]:
+def check_losses(out: Path, episodes: int, steps: Steps) -> list[str]:
     """Each first loss evaluated again on CHECK_SEEDS' layouts, ideal and lds01."""
     failed = []
     for model, env in first_losses(out):
@@ -104,7 +90,7 @@ def check_losses(out: Path, episodes: int, provenance: dict, stamp) -> list[str]
                 if not target.is_file():
                     argv = _eval_argv([model], env, episodes, seed, realism, (), target)
                     what = f"checking {model} in {env}, seed {seed}, {realism}"
-                    failed += _step(argv, target.with_suffix(".txt"), target.stem, what, provenance, stamp)
+                    failed += steps.run(argv, target.with_suffix(".txt"), target.stem, what, result=target)
     return failed
 
 
@@ -134,7 +120,7 @@ def check_lines(out: Path) -> list[str]:
             *lines, ""]  # fmt: skip
 
 
-def trials(out: Path, count: int, provenance: dict, stamp) -> list[str]:
+def trials(out: Path, count: int, steps: Steps) -> list[str]:
     failed = []
     for model in TRIAL_MODELS:
         for realism in ("ideal", "lds01"):
@@ -142,8 +128,8 @@ def trials(out: Path, count: int, provenance: dict, stamp) -> list[str]:
             if not (target / "summary.json").is_file():
                 argv = [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--realism", realism, "--trials",
                         str(count), "--policy", str(SHIPPED_MODELS / f"{model}.pt"), "--out", str(target)]  # fmt: skip
-                failed += _step(argv, out / f"{target.name}.txt", target.name,
-                                f"the field trial of {model} with {realism}", provenance, stamp)  # fmt: skip
+                what = f"the field trial of {model} with {realism}"
+                failed += steps.run(argv, out / f"{target.name}.txt", target.name, what, result=target / "summary.json")
     return failed
 
 
@@ -232,18 +218,12 @@ def write_report(out: Path, episodes: int, trial_count: int) -> None:
 
 
 def run(out: Path, *, episodes: int, envs: str, trial_count: int, report_only: bool, stamp) -> int:
-    out.mkdir(parents=True, exist_ok=True)
-    # The record, not the trials' bus logs (a few hundred kB each, made again by the same command).
-    atomic_write_text(out / ".gitignore", "*.lcmlog\n")
-    record = out / "provenance.json"
-    provenance = json.loads(record.read_text()) if record.is_file() else {}
+    steps = Steps("realism", out, stamp)
     failed = []
     if not report_only:
-        failed += evaluate(out, episodes, envs, provenance, stamp)
-        failed += check_losses(out, episodes, provenance, stamp)
-        atomic_write_text(record, json.dumps(provenance, indent=2) + "\n")
-        failed += trials(out, trial_count, provenance, stamp)
-        atomic_write_text(record, json.dumps(provenance, indent=2) + "\n")
+        failed += evaluate(out, episodes, envs, steps)
+        failed += check_losses(out, episodes, steps)
+        failed += trials(out, trial_count, steps)
     write_report(out, episodes, trial_count)
     print(f"fgrl-experiment realism: {out / 'report.md'}")
     for f in failed:
