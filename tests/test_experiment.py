@@ -261,6 +261,25 @@ def test_a_runs_own_record_is_not_an_uncommitted_change_of_the_code(tmp_path):
     assert not changed_besides("", tmp_path, record)
 
 
+def test_provenance_reads_git_status_as_git_writes_it(monkeypatch, tmp_path):
+    """A tracked record changed by its own run is no change of the code, its first line too."""
+    import subprocess
+
+    from fgrl.experiment import paper
+
+    answers = {"status": " M experiments/x/report.md\n M experiments/x/seed-0/eval.json\n",
+               "rev-parse": "abc\n"}  # fmt: skip
+
+    def git(argv, **_):
+        out = str(tmp_path) + "\n" if argv[1:3] == ["rev-parse", "--show-toplevel"] else answers[argv[1]]
+        return subprocess.CompletedProcess(argv, 0, out, "")
+
+    monkeypatch.setattr(paper.subprocess, "run", git)
+    assert paper.provenance(tmp_path / "experiments" / "x")["uncommitted_changes"] is False
+    answers["status"] = " M py/fgrl/rl/td3.py\n M experiments/x/report.md\n"
+    assert paper.provenance(tmp_path / "experiments" / "x")["uncommitted_changes"] is True
+
+
 def test_growth_summary_measures_how_far_the_weighting_is_from_a_plain_average():
     from fgrl.experiment.comparisons import growth_summary
 

@@ -81,7 +81,9 @@ def provenance(record: Path | None = None) -> dict:
             done = subprocess.run(["git", *a], cwd=here, capture_output=True, text=True, timeout=10)
         except (OSError, subprocess.TimeoutExpired):
             return None
-        return done.stdout.strip() if done.returncode == 0 else None
+        # Not strip(): a porcelain line starts with a space (" M path"), and the first one without it
+        # reads as a change outside the record (every step of a tracked record was marked changed).
+        return done.stdout.rstrip("\n") if done.returncode == 0 else None
 
     status = git("status", "--porcelain", "--untracked-files=no")
     top = git("rev-parse", "--show-toplevel")
