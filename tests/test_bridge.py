@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 from robot_emulators import BusListener, Lds01Emulator, OpenCrEmulator, Pty, ring, wait_for
+from sim_trial import sim_trial
 
 from fgrl.process import Child
 from fgrl_deploy import dxl
@@ -137,13 +138,7 @@ def test_field_trial_in_the_simulator_end_to_end(lcm_bus, tmp_path):
     task = TaskConfig(history=3, history_stride=2)
     save_policy(policy, Actor(task.observation_size, 2, TD3Config().hidden), task, TD3Config().hidden)
     out = tmp_path / "trial"
-    done = subprocess.run(
-        [sys.executable, "-m", "fgrl_deploy.field_trial", "--policy", str(policy), "--sim", "--trials", "3",
-         "--out", str(out), "--max-steps", "150", "--lcm-url", lcm_bus],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = sim_trial(out, lcm_bus, "--policy", str(policy), "--trials", "3", "--max-steps", "150")
     assert summary["trials"] == 3 and summary["robot_runs"] == 6 and summary["mode"] == "sim"
     rates = [summary[f"{o}_rate"] for o in ("success", "collision", "timeout", "error")]
     assert sum(rates) == pytest.approx(1.0)

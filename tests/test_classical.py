@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from sim_trial import sim_trial
 
 from fgrl.classical import ClassicalError, load_classical
 from fgrl.classical.dwa import arcs
@@ -102,11 +103,8 @@ def test_fgrl_eval_and_the_field_trial_take_classical_controllers_as_models(lcm_
     wrong = subprocess.run([sys.executable, "-m", "fgrl.evaluation.cli", "classical:astar", "--envs", "env1"],
                            capture_output=True, text=True)  # fmt: skip
     assert wrong.returncode == 2 and "no such controller" in wrong.stderr and "classical:dwa" in wrong.stderr
-    trial = subprocess.run([sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--out",
-                            str(tmp_path / "trial"), "--lcm-url", lcm_bus, "--policy", "classical:tangent-bug"],
-                           capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert trial.returncode == 0, trial.stderr  # two fgrl-drive processes, one per robot
-    summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
+    # two fgrl-drive processes, one per robot
+    summary = sim_trial(tmp_path / "trial", lcm_bus, "--trials", "1", "--policy", "classical:tangent-bug")
     assert summary["policy"] == "classical:tangent-bug" and summary["robot_runs"] == 2
     assert summary["layout"]["name"] == "paper"  # the trial's record keeps the layout it ran on
 

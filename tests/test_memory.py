@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from sim_trial import sim_trial
 
 from fgrl.cli import ConfigError
 from fgrl.rl.augment import mirror_actions, mirror_observations
@@ -120,9 +121,6 @@ def test_a_policy_with_memory_runs_through_the_evaluator_and_exports(lcm_bus, tm
 
 def test_fgrl_drive_runs_a_policy_with_memory(lcm_bus, tmp_path):
     """The field trial in the simulator: two fgrl-drive processes, each its own Episode and memory."""
-    import json
-    import subprocess
-    import sys
 
     from fgrl.rl.networks import Actor
     from fgrl.rl.torch_policy import save_policy
@@ -130,11 +128,5 @@ def test_fgrl_drive_runs_a_policy_with_memory(lcm_bus, tmp_path):
     torch.manual_seed(1)
     task = TaskConfig(memory_sectors=8, max_steps=90)
     save_policy(tmp_path / "m.pt", Actor(task.observation_size, 2, (32, 32)), task, (32, 32))
-    done = subprocess.run(
-        [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--policy", str(tmp_path / "m.pt"),
-         "--out", str(tmp_path / "trial"), "--lcm-url", lcm_bus],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
+    summary = sim_trial(tmp_path / "trial", lcm_bus, "--trials", "1", "--policy", str(tmp_path / "m.pt"))
     assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from sim_trial import sim_trial
 
 from fgrl.cli import ConfigError
 from fgrl.navigator import Navigator
@@ -238,13 +239,7 @@ def test_fgrl_eval_and_the_field_trial_take_a_navigator(lcm_bus, tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert list(json.loads((tmp_path / "eval.json").read_text())) == ["navigator:fgrl"]
-    trial = subprocess.run(
-        [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--policy", f"navigator:{FGRL}",
-         "--out", str(tmp_path / "trial"), "--lcm-url", lcm_bus],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert trial.returncode == 0, trial.stderr
-    summary = json.loads((tmp_path / "trial" / "summary.json").read_text())
+    summary = sim_trial(tmp_path / "trial", lcm_bus, "--trials", "1", "--policy", f"navigator:{FGRL}")
     assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary
 
 
