@@ -8,9 +8,11 @@ import subprocess
 import sys
 
 import pytest
+from sim_trial import sim_trial
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize
 from fgrl.experiment.ship import file_name
+from fgrl.navigator import Navigator
 from fgrl.paths import SHIPPED_MODELS, shipped_model
 from fgrl.rl.policy import load_policy
 from fgrl.sim.process import start_sim
@@ -22,7 +24,9 @@ SHIPPED = ("fgrl.pt", "fl-td3.pt", "td3-env1.pt", "td3-env2.pt", "td3-env3.pt", 
 def test_the_card_lists_the_models_the_tools_and_readme_name():
     assert sorted(m["file"] for m in CARD["models"]) == sorted(SHIPPED)
     assert all(file_name(m["model"]) == m["file"] for m in CARD["models"])
-    assert shipped_model() == SHIPPED_MODELS / "fgrl.pt"  # fgrl-drive's and fgrl-field-trial's default
+    # fgrl-drive's and fgrl-field-trial's default: FL-TD3 sent along the navigator's way
+    assert shipped_model() == SHIPPED_MODELS / "navigator.pt"
+    assert isinstance(load_policy(shipped_model()), Navigator)
 
 
 @pytest.mark.parametrize("entry", CARD["models"], ids=lambda m: m["file"])
@@ -50,15 +54,9 @@ def test_a_shipped_model_drives_at_or_above_its_floor(lcm_bus, entry):
     assert summary["success_rate"] >= check["floor"] - 1e-9, summary["outcomes"]
 
 
-def test_the_field_trial_in_the_simulator_takes_the_shipped_fgrl_model_by_default(lcm_bus, tmp_path):
+def test_the_field_trial_in_the_simulator_takes_the_shipped_navigator_by_default(lcm_bus, tmp_path):
     out = tmp_path / "trial"
-    done = subprocess.run(
-        [sys.executable, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "2", "--out", str(out),
-         "--lcm-url", lcm_bus],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = sim_trial(out, lcm_bus, "--trials", "2")
     assert summary["policy"] == str(shipped_model()) and summary["robot_runs"] == 4
     assert summary["success_rate"] >= 0.5  # it drives: ways of 4.5 m side by side, four obstacles on them
     # both clocks: the simulator's seconds are the policy's, a Burger's 1/k times them

@@ -1,7 +1,7 @@
 """Policies as ONNX files (fgrl.rl.onnx_policy): the shipped exports decide as their torch files do
 on observations recorded in fgrl-sim, a file that is not one is refused by name, and a robot's
 environment without torch (only the base dependencies of pyproject.toml) runs fgrl-drive with
-models/fgrl.onnx against the simulator, while a training command there says what it lacks."""
+models/navigator.onnx and models/fgrl.onnx against the simulator, while a training command there says what it lacks."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import numpy as np
 import onnx
 import pytest
 from robot_env import robot_python
+from sim_trial import sim_trial
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
 from fgrl.paths import REPO_ROOT, SHIPPED_MODELS, sim_binary
@@ -119,26 +120,17 @@ def test_a_robot_environment_without_torch_drives_with_the_onnx_model(lcm_bus, t
                            capture_output=True, text=True, check=True)  # fmt: skip
     assert probe.stdout.strip() == "None"  # really without torch
 
-    # The two-robot trial in fgrl-sim: both drives are this environment's, their default model the export.
+    # The two-robot trial in fgrl-sim: both drives are this environment's, their default the navigator's
+    # export (its planner needs numpy and scipy alone, the base install's).
     out = tmp_path / "trial"
-    done = subprocess.run(
-        [python, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--out", str(out), "--lcm-url", lcm_bus],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path, env=robot_env_vars(),
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["policy"] == str(SHIPPED_MODELS / "fgrl.onnx")
-    assert summary["robot_runs"] == 2 and summary["success_rate"] == 1.0, summary  # as fgrl.pt: 40/40 in the record
+    summary = sim_trial(out, lcm_bus, "--trials", "1", python=python, cwd=tmp_path, env=robot_env_vars())
+    assert summary["policy"] == str(SHIPPED_MODELS / "navigator.onnx")
+    assert summary["robot_runs"] == 2 and summary["success_rate"] == 1.0, summary  # as navigator.pt: 40/40
 
-    # The navigator on the robot: its planner needs numpy and scipy alone (the base install's).
-    navigated = subprocess.run(
-        [python, "-m", "fgrl_deploy.field_trial", "--sim", "--trials", "1", "--out", str(tmp_path / "navigated"),
-         "--lcm-url", lcm_bus, "--policy", f"navigator:{SHIPPED_MODELS / 'fgrl.onnx'}"],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path, env=robot_env_vars(),
-    )  # fmt: skip
-    assert navigated.returncode == 0, navigated.stderr
-    summary = json.loads((tmp_path / "navigated" / "summary.json").read_text())
-    assert summary["robot_runs"] == 2 and summary["error_rate"] == 0.0, summary
+    # The paper's FGRL alone, there too.
+    summary = sim_trial(tmp_path / "alone", lcm_bus, "--trials", "1", "--policy", str(SHIPPED_MODELS / "fgrl.onnx"),
+                        python=python, cwd=tmp_path, env=robot_env_vars())  # fmt: skip
+    assert summary["robot_runs"] == 2 and summary["success_rate"] == 1.0, summary  # as fgrl.pt: 40/40
 
     for command in ("bridge", "drive", "policy"):
         helped = _entry(python, command, "--help")

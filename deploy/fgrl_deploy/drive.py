@@ -105,8 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True)
     p.add_argument("--policy", default=str(shipped_model()),
                    help="a policy file (policy.pt, global-policy.pt), a classical controller (classical:dwa, "
-                   "classical:tangent-bug) or navigator:POLICY (docs/navigator.md; default: the shipped FGRL "
-                   f"model, {shipped_model()})")  # fmt: skip
+                   "classical:tangent-bug) or navigator:POLICY (docs/navigator.md; default: the shipped "
+                   f"navigator, {shipped_model()}; {shipped_model('fgrl.pt')} for the paper's FGRL alone)")  # fmt: skip
     p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("FORWARD", "LEFT"), help="[m], start frame")
     p.add_argument("--prefix", default=channels.DEFAULT_PREFIX)
     p.add_argument("--lcm-url", default=None)

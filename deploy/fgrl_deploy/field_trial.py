@@ -19,7 +19,8 @@ presses Enter, or with --yes the next trial waits --reset-wait seconds, counted 
 
   fgrl-field-trial --sim --trials 3 --out trial-sim/
       (both robots in one simulated world, each a moving obstacle for the other; the shipped
-      FGRL model, models/fgrl.pt, unless --policy names another)
+      navigator, models/navigator.pt, unless --policy names another: --policy models/fgrl.pt is
+      the paper's FGRL alone)
   fgrl-field-trial --sim --realism lds01 --trials 20 --out trial-lds01/
       (the simulated robots are Burgers with an LDS-01: turning scan, range error, command delay,
       wheel speeds, odometry rate, drawn anew for each trial; fgrl-sim --help)
@@ -74,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=str(shipped_model()),
         help="the trained (global) policy file, a classical controller (classical:dwa, classical:tangent-bug), "
         "or navigator:POLICY (the policy sent along the navigator's planned way; docs/navigator.md) "
-        f"(default: the shipped FGRL model, {shipped_model()})",
+        f"(default: the shipped navigator, {shipped_model()}; {shipped_model('fgrl.pt')} for the paper's FGRL alone)",
     )
     p.add_argument("--robots", nargs=2, default=["tb3_0", "tb3_1"], metavar=("A", "B"), help="robot names on the bus")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default: 20, as the paper)")

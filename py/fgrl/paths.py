@@ -19,9 +19,10 @@ def in_repository(path: Path) -> str:
         return str(path)
 
 
-def shipped_model(name: str = "fgrl.pt") -> Path:
-    """One of the shipped models (models/README.md): the default policy of fgrl-drive and
-    fgrl-field-trial. Where torch is not installed (a robot's install, make robot) a .pt name
+def shipped_model(name: str = "navigator.pt") -> Path:
+    """One of the shipped models (models/README.md); by default the default policy of fgrl-drive and
+    fgrl-field-trial, models/navigator.pt (FL-TD3 sent along the navigator's way: models/navigator.md
+    says why it is the default). Where torch is not installed (a robot's install, make robot) a .pt name
     gives its ONNX export beside it, which decides the same (to 1e-5: tests/test_onnx.py)."""
     path = SHIPPED_MODELS / name
     if path.suffix == ".pt" and importlib.util.find_spec("torch") is None:
