@@ -109,6 +109,28 @@ def test_the_shortest_way_tree_is_kept_until_something_new_is_seen():
     assert planner.plan((4.2, 5.0)) is None and planner._tree is not tree
 
 
+def test_a_sighting_away_from_the_way_keeps_the_tree_and_the_way_a_new_tree_would_give():
+    grid = SeenGrid((1.0, 5.0), reach=9.0, cell=CONFIG.cell)
+    seen(grid, segment_points(4.0, 3.5, 4.0, 8.0))  # a wall across the straight way, its near end below
+    planner = WayPlanner(grid, (8.0, 5.0), CONFIG)
+    assert planner.plan((1.0, 5.0)).way[:, 1].min() < 3.5  # round the lower end
+    tree = planner._tree
+    # Sightings by the upper end, which the way does not take (inside the window: one beyond what it
+    # holds makes it larger, and the tree again)
+    for far in (segment_points(2.0, 7.6, 2.5, 7.9), segment_points(6.0, 7.5, 6.5, 7.9)):
+        seen(grid, far)
+        kept = planner.plan((1.1, 5.0))
+        assert planner._tree is tree
+        fresh = WayPlanner(grid, (8.0, 5.0), CONFIG).plan((1.1, 5.0))
+        assert kept.waypoint == pytest.approx(fresh.waypoint) and kept.length == pytest.approx(fresh.length)
+        assert np.allclose(kept.way, fresh.way)
+    seen(grid, segment_points(4.6, 2.2, 5.2, 2.2))  # beside the lower end, where the way goes round
+    near = planner.plan((1.1, 5.0))
+    assert planner._tree is not tree
+    fresh = WayPlanner(grid, (8.0, 5.0), CONFIG).plan((1.1, 5.0))
+    assert near.length == pytest.approx(fresh.length) and np.allclose(near.way, fresh.way)
+
+
 class Stub:
     """A policy that remembers the observations it was handed and always drives straight on."""
 

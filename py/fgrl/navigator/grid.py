@@ -23,6 +23,8 @@ class SeenGrid:
         """The bounds of the occupied cells' indices (lo > hi: none yet)."""
         self.version = 0
         """Counts the records that marked a cell not marked before."""
+        self._marked: list[np.ndarray] = []
+        """The cells each of those records marked first, in order."""
 
     def index(self, points: np.ndarray) -> np.ndarray:
         """(n, 2) integer cells of (n, 2) odometry points [m] (outside the grid: out of [0, size))."""
@@ -42,11 +44,18 @@ class SeenGrid:
         cells = self.index(points)
         inside = ((cells >= 0) & (cells < self.size)).all(axis=1)
         cells = cells[inside]
-        if len(cells) and not self.occupied[cells[:, 0], cells[:, 1]].all():
+        new = cells[~self.occupied[cells[:, 0], cells[:, 1]]]
+        if len(new):
             self.version += 1
-            self.occupied[cells[:, 0], cells[:, 1]] = True
+            self._marked.append(np.unique(new, axis=0))
+            self.occupied[new[:, 0], new[:, 1]] = True
             self.lo = np.minimum(self.lo, cells.min(axis=0))
             self.hi = np.maximum(self.hi, cells.max(axis=0))
+
+    def marked_since(self, version: int) -> np.ndarray:
+        """(n, 2) the cells marked first after `version`."""
+        chunks = self._marked[version:]
+        return np.concatenate(chunks) if chunks else np.empty((0, 2), dtype=np.int64)
 
     def window(self, *points: tuple[float, float], margin: float) -> tuple[slice, slice]:
         """The part of the grid that holds every occupied cell and the given points, `margin` [m]
