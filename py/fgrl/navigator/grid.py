@@ -47,7 +47,7 @@ class SeenGrid:
         new = cells[~self.occupied[cells[:, 0], cells[:, 1]]]
         if len(new):
             self.version += 1
-            self._marked.append(np.unique(new, axis=0))
+            self._marked.append(new)
             self.occupied[new[:, 0], new[:, 1]] = True
             self.lo = np.minimum(self.lo, cells.min(axis=0))
             self.hi = np.maximum(self.hi, cells.max(axis=0))
