@@ -45,6 +45,44 @@ def test_a_program_killed_with_sigkill_leaves_no_child_behind():
             os.kill(child, signal.SIGKILL)
 
 
+LEAVE_AN_ORPHAN = """
+import json, subprocess, sys, time
+from fgrl.process import Child, adopt_orphans, children, end_strays
+assert adopt_orphans()
+# A child that starts a grandchild deaf to SIGTERM and dies, as a SuperExec leaving its ClientApp.
+orphan = ("import signal, sys, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+          "print('ready', flush=True); time.sleep(600)")
+leaver = ("import subprocess, sys; p = subprocess.Popen([sys.executable, '-c', sys.argv[1]], "
+          "stdout=subprocess.PIPE, text=True); p.stdout.readline(); print(p.pid, flush=True)")
+child = Child([sys.executable, "-c", leaver, orphan], stdout=subprocess.PIPE)
+grandchild = int(child.popen.stdout.readline())
+child.popen.wait()
+deadline = time.monotonic() + 60
+while grandchild not in children() and time.monotonic() < deadline:
+    time.sleep(0.05)
+adopted = grandchild in children()
+print(json.dumps({"grandchild": grandchild, "adopted": adopted, "ended": list(end_strays(timeout_s=1.0))}))
+"""
+
+
+def test_what_a_dead_child_left_behind_is_adopted_and_ended_even_when_it_ignores_sigterm():
+    """fgrl-launch's end (fgrl.process.end_strays): a grandchild orphaned by its parent's death, and
+    deaf to SIGTERM, does not outlive the launcher."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", LEAVE_AN_ORPHAN], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    said = json.loads(out.stdout.splitlines()[-1])
+    grandchild = said["grandchild"]
+    try:
+        assert said["adopted"], "the orphan was not handed to the program that adopts orphans"
+        assert said["ended"] == [grandchild]
+        assert ended(grandchild)
+    finally:
+        if not ended(grandchild):
+            os.kill(grandchild, signal.SIGKILL)
+
+
 @pytest.mark.parametrize("module", ["fgrl.run.launch", "fgrl.agent.cli", "fgrl.federated.aggregator"])
 def test_help_names_each_default_once(module):
     """An option whose help states its default, or that has none (None), gets no second

@@ -7,11 +7,13 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+PR_SET_CHILD_SUBREAPER = 36
 
 
 def end_with_parent(parent: int) -> Callable[[], None] | None:
@@ -79,3 +81,64 @@ class Child:
                 self.popen.kill()
                 self.popen.wait()
         return self.popen.returncode
+
+
+def adopt_orphans() -> bool:
+    """Makes this process the one that an orphan below it is handed to (Linux's child subreaper), so
+    that end_strays() can end what a child of this program left behind. Flower's SuperNode starts each
+    ClientApp through a SuperExec; a ClientApp whose SuperExec had gone was seen to hang in its own
+    shutdown, ignoring SIGTERM, long after the run that started it ended. False where it cannot be done."""
+    if not sys.platform.startswith("linux"):
+        return False
+    return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1) == 0
+
+
+def children() -> dict[int, str]:
+    """This process's living children by id, each with its command line (zombies left out)."""
+    me, out = os.getpid(), {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            state, ppid = stat[stat.rindex(")") + 2 :].split()[:2]
+            if int(ppid) == me and state != "Z":
+                out[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+        except (OSError, ValueError):
+            continue  # it ended while being read
+    return out
+
+
+def _reap(pid: int) -> bool:
+    """Whether child `pid` has ended (and is reaped now)."""
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:  # not ours to reap, or reaped already
+        return True
+    return done == pid
+
+
+def end_strays(timeout_s: float = 5.0) -> dict[int, str]:
+    """Ends every child this process still has (call it once the children it started are stopped:
+    what is left was adopted, adopt_orphans): SIGTERM, then SIGKILL after timeout_s. Returns them."""
+    strays = children()
+    for pid in strays:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + timeout_s
+    alive = set(strays)
+    while alive and time.monotonic() < deadline:
+        alive = {pid for pid in alive if not _reap(pid)}
+        time.sleep(0.05)
+    for pid in alive:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
+    return strays

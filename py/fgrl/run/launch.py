@@ -23,7 +23,7 @@ from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated.flower_keys import keys_problem
 from fgrl.files import atomic_write_text, remove_temporaries
-from fgrl.process import Child
+from fgrl.process import Child, adopt_orphans, end_strays
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.flower_engine import flower_processes
@@ -354,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
 
     signal.signal(signal.SIGTERM, stop)
+    adopt_orphans()  # what a child leaves behind when it dies becomes this launcher's to end
     clock, code, watch, sim_watch = RunClock(run_dir / "wall.json"), 0, None, None
     procs: list[Supervised] = []
     observers: list[Child] = []
@@ -383,6 +384,8 @@ def main(argv: list[str] | None = None) -> int:
             proc.stop()
         for c in reversed(observers):
             c.stop()
+        for pid, argv in end_strays().items():
+            EventLog(run_dir / "launch.log")(f"ended pid {pid}, left behind by a stopped process: {argv[:200]}")
         clock.save(force=True)
     if stopping and code == 0 and args.role == "sim":  # a simulator host's normal end
         write_summary(args, run_dir, record, procs, clock, sim_watch)
