@@ -202,6 +202,28 @@ def test_a_waypoint_behind_turns_the_robot_on_the_spot_on_its_side_until_it_is_a
     assert np.allclose(never.decide([percept((0.0, 0.0, 0.0), goal)], [never.begin()]), 1.0)
 
 
+def test_near_what_the_scan_sees_the_brake_caps_the_speed_and_leaves_the_turn():
+    from fgrl.task.observation import action_to_velocity
+
+    def speed_and_turn(nearest: float, config: PlannerConfig = CONFIG) -> tuple[float, float]:
+        navigator = Navigator(Stub(), config)
+        ranges = np.full(TASK.beams, TASK.range_max)
+        ranges[3] = nearest  # off to the right: a side-swipe's wall
+        action = navigator.decide([percept((0.0, 0.0, 0.0), (4.0, 0.0), ranges)], [navigator.begin()])[0]
+        return action_to_velocity(action, TASK)
+
+    top = TASK.v_max
+    assert speed_and_turn(CONFIG.brake_from + 0.01) == pytest.approx((top, TASK.w_max))
+    v, w = speed_and_turn(TASK.collision_distance)
+    assert v == pytest.approx(CONFIG.brake_floor * top, abs=1e-6) and w == pytest.approx(TASK.w_max)
+    halfway = (CONFIG.brake_from + TASK.collision_distance) / 2
+    assert speed_and_turn(halfway)[0] == pytest.approx((1 + CONFIG.brake_floor) / 2 * top, abs=1e-6)
+    assert speed_and_turn(TASK.collision_distance, PlannerConfig(brake_from=0.0))[0] == pytest.approx(top)
+    # A file written before the brake existed drives as it did then: no brake.
+    before = {k: v for k, v in CONFIG.to_dict().items() if k != "brake_from"}
+    assert PlannerConfig.from_dict(before).brake_from == 0.0
+
+
 def test_bad_settings_are_refused_by_name():
     with pytest.raises(ConfigError, match="cell"):
         PlannerConfig(cell=0.0)

@@ -74,7 +74,17 @@ class Navigator:
         for k, state in enumerate(states):
             if state.turning:  # on the spot: no speed, the full turn rate
                 actions[k] = (-1.0, float(state.turning))
+            elif self.config.brake_from > 0:
+                actions[k, 0] = min(actions[k, 0], self._speed_cap(percepts[k].obs))
         return actions
+
+    def _speed_cap(self, obs: np.ndarray) -> float:
+        """The largest speed action [-1, 1] the brake lets through (PlannerConfig.brake_from)."""
+        c, task = self.config, self.task
+        nearest = float(frame_parts(obs, task)[0].min())
+        span = max(c.brake_from - task.collision_distance, 1e-9)
+        fraction = c.brake_floor + (1 - c.brake_floor) * np.clip((nearest - task.collision_distance) / span, 0, 1)
+        return 2 * fraction - 1
 
     def _turn(self, state: NavigatorState, heading: float) -> None:
         """Whether to turn on the spot towards a waypoint `heading` [rad] off the robot's heading: on

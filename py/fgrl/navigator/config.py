@@ -49,6 +49,14 @@ class PlannerConfig:
     wall ahead it takes up to 20 s to turn round (train-stream layouts of concave-bays, seed 0)."""
     turn_until: float = 45.0
     """[deg]"""
+    brake_from: float = 1.0
+    """Nearer than this to the nearest return of the scan, the policy's speed is capped, the cap
+    falling linearly from the top speed to brake_floor of it at the collision distance [m]; 0: never.
+    Most of the navigator's collisions on long detours were side-swipes at 0.7-1 m/s, turning away
+    from a wall 40-90 degrees off the heading (tuning set, docs/navigator.md: 28 -> 20 collisions of
+    201 episodes, 150 -> 158 won). A policy file from before the brake had none (from_dict)."""
+    brake_floor: float = 0.1
+    """[fraction of v_max]"""
     planning: bool = True
     """Plan the way; off, the waypoint is the goal itself (to measure what the turn alone does)."""
     range_factor: float = 0.999
@@ -59,7 +67,7 @@ class PlannerConfig:
             self,
             {"cell": (0.02, 0.5), "margin": (0.0, 10.0), "wall": (0.0, 2.0), "keep_clear": (0.0, 3.0),
              "comfort": (0.0, 5.0), "near_cost": (1.0, 1e6), "edge_cost": (1.0, 1e6), "lookahead": (0.05, 10.0),
-             "longest_goal": (0.1, 100.0), "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0),
+             "longest_goal": (0.1, 100.0), "brake_from": (0.0, 10.0), "brake_floor": (0.0, 1.0), "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0),
              "turn_until": (0.0, 180.0)},
         )  # fmt: skip
         if not self.wall <= self.keep_clear <= self.comfort:
@@ -72,9 +80,16 @@ class PlannerConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> PlannerConfig:
-        """The settings a policy file recorded; ConfigError for a name this version does not know."""
+        """The settings a policy file recorded; ConfigError for a name this version does not know. A
+        setting the file lacks takes its value of before it existed (ADDED_SINCE), not its default:
+        a file's navigator drives as it did when it was written."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
             raise ConfigError(f"unknown planner settings {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-        return cls(**values)
+        return cls(**(ADDED_SINCE | values))
+
+
+ADDED_SINCE = {"brake_from": 0.0}
+"""Settings added after policy files first recorded PlannerConfig, each with the value that means
+the navigator those files were written with."""
