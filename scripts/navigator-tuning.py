@@ -105,8 +105,8 @@ def main() -> int:
                 sim.stop()
     won = sum(r["outcome"] == "success" for r in results)
     count = {o: sum(r["outcome"] == o for r in results) for o in ("collision", "timeout")}
-    wall = time.monotonic() - started
-    print(f"{args.model} {overrides or ''}: {won}/{len(results)} won ({100 * won / len(results):.0f}%), "
+    wall, label = time.monotonic() - started, f"{args.model} {overrides}" if overrides else args.model
+    print(f"{label}: {won}/{len(results)} won ({100 * won / len(results):.0f}%), "
           f"{count['collision']} collisions, {count['timeout']} timeouts, in {wall:.0f} s")  # fmt: skip
     if args.json:
         atomic_write_text(args.json, json.dumps(results, indent=1) + "\n")

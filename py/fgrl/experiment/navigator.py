@@ -7,8 +7,8 @@ training, so each seed's navigator is that seed's model with the planner. Per se
 of X and navigator:X for both models in all nine scenarios, on the layouts of seed EVAL_LAYOUT_SEED + S
 (the paper experiment's own evaluation episodes, which no training and no tuning of the planner
 drew from); at seed 0 also:
-  - the turn alone (the planner's turn on the spot without its way: PlannerConfig.planning off), to
-    tell what the way does from what the turn does;
+  - the turn and the brake alone (the navigator without its way: PlannerConfig.planning off), to
+    tell what the way does from what they do;
   - X and navigator:X on a simulated TurtleBot3 (--realism lds01);
   - the two-robot field trial of navigator:FGRL in the simulator, ideal and lds01;
   - pictures of failed navigator episodes (fgrl-eval --render).
@@ -65,7 +65,7 @@ def alone_and_navigated(paths: list[str]) -> list[str]:
 
 
 def turn_only_models(out: Path, source: Path) -> list[str]:
-    """Seed 0's models with the planner's turn and without its way, as policy files whose metadata
+    """Seed 0's models with the navigator's turn and brake and without its way, as policy files whose metadata
     holds those settings (fgrl-eval names them FGRL+turn, FL-TD3+turn)."""
     paths = []
     for m, path in zip(MODELS, model_paths(source, 0), strict=True):
@@ -89,7 +89,7 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
     if 0 not in seeds:
         return failed
     steps = [
-        ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn alone"),
+        ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn and the brake alone"),
         ("eval-lds01.json", lambda: alone_and_navigated(model_paths(source, 0)), ("--realism", "lds01"),
          "seed 0: on a simulated TurtleBot3 (lds01)"),
     ]  # fmt: skip
@@ -213,9 +213,9 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
     pairs = [(PREFIX + m, m) for m in MODELS] + [(PREFIX + MODELS[0], PREFIX + MODELS[1])]
     lines += paired_lines(out, ENVS, pairs)
     lines += detour_lines(out, CONCAVE)
-    lines += ["## What the turn alone does (seed 0)", "",
-              "The planner's turn on the spot without its way (`PlannerConfig(planning=False)`: the waypoint is the "
-              "goal itself), beside the models alone and with the whole navigator, same episodes:", "",
+    lines += ["## What the turn and the brake do alone (seed 0)", "",
+              "The navigator's turn on the spot and its brake without its way (`PlannerConfig(planning=False)`: the "
+              "waypoint is the goal itself), beside the models alone and with the whole navigator, same episodes:", "",
               *_table_of(out / "seed-0" / "eval-turn-only.json")]  # fmt: skip
     lines += ["## On a simulated TurtleBot3 (seed 0, --realism lds01)", "",
               "The LDS-01's turning scan and range error, the bridge's delay and the wheels' limits "

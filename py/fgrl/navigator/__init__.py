@@ -6,7 +6,9 @@ no learning) keeps a grid of the LiDAR returns seen so far in the odometry frame
 shortest way to the goal over it at every decision; the learned policy (any policy file: FGRL's,
 FL-TD3's, a TD3 agent's) drives, from its own scan, towards a waypoint on that way instead of towards
 the goal. Only the goal part of the policy's observation changes: its heading is the waypoint's, its
-distance the way's length (capped at the longest the policy trained with). The inputs are the
+distance the way's length (capped at the longest the policy trained with). Two hand-designed
+overrides of its action: a turn on the spot towards a waypoint behind, and a brake on its speed
+near what the scan sees (docs/navigator.md). The inputs are the
 robot's own (scans, odometry, the goal relative to the start): mapless as the robot is, no prior
 map.
 

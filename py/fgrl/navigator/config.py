@@ -58,7 +58,7 @@ class PlannerConfig:
     brake_floor: float = 0.1
     """[fraction of v_max]"""
     planning: bool = True
-    """Plan the way; off, the waypoint is the goal itself (to measure what the turn alone does)."""
+    """Plan the way; off, the waypoint is the goal itself (to measure what the turn and the brake do alone)."""
     range_factor: float = 0.999
     """A reading at or above this fraction of the LiDAR's range saw nothing."""
 
