@@ -47,30 +47,49 @@ def test_a_program_killed_with_sigkill_leaves_no_child_behind():
 
 LEAVE_AN_ORPHAN = """
 import json, subprocess, sys, time
-from fgrl.process import Child, adopt_orphans, children, end_strays
+from fgrl.process import Child, Orphans, adopt_orphans, children, end_strays
 assert adopt_orphans()
 # A child that starts a grandchild deaf to SIGTERM and dies, as a SuperExec leaving its ClientApp.
 orphan = ("import signal, sys, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
           "print('ready', flush=True); time.sleep(600)")
 leaver = ("import subprocess, sys; p = subprocess.Popen([sys.executable, '-c', sys.argv[1]], "
           "stdout=subprocess.PIPE, text=True); p.stdout.readline(); print(p.pid, flush=True)")
-child = Child([sys.executable, "-c", leaver, orphan], stdout=subprocess.PIPE)
-grandchild = int(child.popen.stdout.readline())
-child.popen.wait()
-deadline = time.monotonic() + 60
-while grandchild not in children() and time.monotonic() < deadline:
-    time.sleep(0.05)
-adopted = grandchild in children()
-print(json.dumps({"grandchild": grandchild, "adopted": adopted, "ended": list(end_strays(timeout_s=1.0))}))
+
+
+def orphaned():
+    child = Child([sys.executable, "-c", leaver, orphan], stdout=subprocess.PIPE)
+    grandchild = int(child.popen.stdout.readline())
+    child.popen.wait()
+    deadline = time.monotonic() + 60
+    while grandchild not in children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return grandchild, grandchild in children()
+
+
+if sys.argv[1] == "at-the-end":
+    grandchild, adopted = orphaned()
+    ended = list(end_strays(timeout_s=1.0))
+else:  # while the program goes on, beside a child of its own that must be left alone
+    own = Child([sys.executable, "-c", "import time; time.sleep(600)"])
+    grandchild, adopted = orphaned()
+    orphans, ended, deadline = Orphans(grace_s=0.5), [], time.monotonic() + 60
+    while grandchild in children(zombies=True) and time.monotonic() < deadline:
+        ended += list(orphans.sweep([own.pid]))
+        time.sleep(0.1)
+    assert own.alive() and own.pid in children()
+    own.stop()
+print(json.dumps({"grandchild": grandchild, "adopted": adopted, "ended": ended}))
 """
 
 
-def test_what_a_dead_child_left_behind_is_adopted_and_ended_even_when_it_ignores_sigterm():
-    """fgrl-launch's end (fgrl.process.end_strays): a grandchild orphaned by its parent's death, and
-    deaf to SIGTERM, does not outlive the launcher."""
+@pytest.mark.parametrize("when", ["at-the-end", "during"])
+def test_what_a_dead_child_left_behind_is_adopted_and_ended_even_when_it_ignores_sigterm(when):
+    """fgrl-launch (fgrl.process): a grandchild orphaned by its parent's death, and deaf to SIGTERM,
+    is handed to the launcher and ended, during the run (Orphans.sweep, which leaves the launcher's
+    own children alone) or at its end (end_strays); it outlives neither."""
     import json
 
-    out = subprocess.run([sys.executable, "-c", LEAVE_AN_ORPHAN], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", LEAVE_AN_ORPHAN, when], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     said = json.loads(out.stdout.splitlines()[-1])
     grandchild = said["grandchild"]

@@ -8,7 +8,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -93,8 +93,9 @@ def adopt_orphans() -> bool:
     return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1) == 0
 
 
-def children() -> dict[int, str]:
-    """This process's living children by id, each with its command line (zombies left out)."""
+def children(*, zombies: bool = False) -> dict[int, str]:
+    """This process's children by id, each with its command line; those that ended and wait to be
+    reaped (zombies) only when asked."""
     me, out = os.getpid(), {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -102,7 +103,7 @@ def children() -> dict[int, str]:
         try:
             stat = Path(f"/proc/{entry}/stat").read_text()
             state, ppid = stat[stat.rindex(")") + 2 :].split()[:2]
-            if int(ppid) == me and state != "Z":
+            if int(ppid) == me and (zombies or state != "Z"):
                 out[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
         except (OSError, ValueError):
             continue  # it ended while being read
@@ -118,25 +119,52 @@ def _reap(pid: int) -> bool:
     return done == pid
 
 
+class Orphans:
+    """What this process's children leave behind when they die (handed to it: adopt_orphans), ended as
+    soon as it is seen: SIGTERM, then SIGKILL once it has outlived grace_s; reaped once it ends, so
+    that a long run whose processes restart collects neither strays nor zombies."""
+
+    def __init__(self, grace_s: float = 5.0) -> None:
+        self.grace_s = grace_s
+        self.told: dict[int, float] = {}
+        """The orphans sent SIGTERM, and when."""
+
+    def sweep(self, ours: Iterable[int]) -> dict[int, str]:
+        """One look at this process's children; `ours`: the ids of those it started itself (never
+        touched, not even reaped: their Popen does that). Returns the orphans seen for the first time."""
+        ours, now, new = set(ours), time.monotonic(), {}
+        for pid, argv in children(zombies=True).items():
+            if pid in ours or _reap(pid):
+                self.told.pop(pid, None)
+                continue
+            if pid not in self.told:
+                new[pid], self.told[pid] = argv, now
+                _signal(pid, signal.SIGTERM)
+            elif now - self.told[pid] > self.grace_s:
+                _signal(pid, signal.SIGKILL)
+        return new
+
+
+def _signal(pid: int, sig: int) -> None:
+    try:
+        os.kill(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
 def end_strays(timeout_s: float = 5.0) -> dict[int, str]:
     """Ends every child this process still has (call it once the children it started are stopped:
     what is left was adopted, adopt_orphans): SIGTERM, then SIGKILL after timeout_s. Returns them."""
     strays = children()
     for pid in strays:
-        try:
-            os.kill(pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
+        _signal(pid, signal.SIGTERM)
     deadline = time.monotonic() + timeout_s
     alive = set(strays)
     while alive and time.monotonic() < deadline:
         alive = {pid for pid in alive if not _reap(pid)}
         time.sleep(0.05)
     for pid in alive:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        _signal(pid, signal.SIGKILL)
         try:
             os.waitpid(pid, 0)
         except ChildProcessError:

@@ -23,7 +23,7 @@ from fgrl.agent.config import LEARNER_TASK_FIELDS
 from fgrl.cli import ConfigError, DefaultsHelpFormatter, add_fields, flag, given
 from fgrl.federated.flower_keys import keys_problem
 from fgrl.files import atomic_write_text, remove_temporaries
-from fgrl.process import Child, adopt_orphans, end_strays
+from fgrl.process import Child, Orphans, adopt_orphans, end_strays
 from fgrl.rl.config import TD3Config
 from fgrl.run.config import LaunchConfig
 from fgrl.run.flower_engine import flower_processes
@@ -168,8 +168,10 @@ def _processes(args, run_dir: Path, record: dict) -> list[Supervised]:
 class Watch:
     """The launcher's loop over a running run: supervision, progress, the rounds' lines."""
 
-    def __init__(self, args, run_dir: Path, procs: list[Supervised], clock: RunClock, sim: SimWatch | None) -> None:
+    def __init__(self, args, run_dir: Path, procs: list[Supervised], clock: RunClock, sim: SimWatch | None,
+                 observers: list[Child] = ()) -> None:  # fmt: skip
         self.args, self.run_dir, self.procs, self.clock = args, run_dir, procs, clock
+        self.observers, self.orphans = list(observers), Orphans()
         episodes = args.rounds * args.episodes_per_round
         if args.role in ("all", "agent"):  # this host's own agents
             agents = [f"agent{k}" for k in args.here]
@@ -189,6 +191,12 @@ class Watch:
                 atomic_write_text(self.run_dir / "processes.json", json.dumps(pids, indent=2) + "\n")
             except OSError:
                 pass  # a convenience; a full disk is reported by whoever needs the space
+
+    def _end_orphans(self) -> None:
+        """What a process of the run left behind when it died (a SuperNode's SuperExec and ClientApp)."""
+        ours = [p.child.pid for p in self.procs if p.child is not None] + [c.pid for c in self.observers]
+        for pid, argv in self.orphans.sweep(ours).items():
+            self.events(f"ending pid {pid}, left behind by a process of the run that died: {argv[:200]}")
 
     def _say_rounds(self) -> None:
         for line in self.rounds.new():
@@ -227,6 +235,7 @@ class Watch:
             self.clock.save()  # every SAVE_EVERY_S
             if time.monotonic() - last > 1.0:  # the plain lines of a log file say when they are due
                 self.progress.update()
+                self._end_orphans()
                 last = time.monotonic()
             if self._finished():
                 self._say_rounds()
@@ -373,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.role in ("all", "sim"):  # its counters for the progress and summary.json
             served = [f"agent{k}" for k in args.here] if args.role == "sim" and args.agent_ids else []
             sim_watch = SimWatch(args.lcm_url, args.prefix, served)
-        watch = Watch(args, run_dir, procs, clock, sim_watch)
+        watch = Watch(args, run_dir, procs, clock, sim_watch, observers)
         code = watch.run(lambda: stopping)
     except KeyboardInterrupt:
         stopping = True
