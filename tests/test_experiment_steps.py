@@ -56,3 +56,38 @@ def test_two_writers_of_one_provenance_keep_each_others_entries(tmp_path):
     second.record("seed-1/eval", {"command": "y"})
     first.record("seed-2/eval", {"command": "z"})
     assert set(json.loads((tmp_path / "p.json").read_text())) == {"seed-0/eval", "seed-1/eval", "seed-2/eval"}
+
+
+class Recorder:
+    """Steps that only note what they were asked to run."""
+
+    def __init__(self) -> None:
+        self.keys: list[str] = []
+
+    def run(self, argv, log, key, what, *, result, mark=False) -> list[str]:
+        self.keys.append(key)
+        return []
+
+
+def test_the_navigator_record_asks_for_each_of_its_steps_once(tmp_path):
+    """fgrl-experiment navigator on an empty record: every seed's evaluation, seed 0's turn-and-brake
+    variant and lds01 evaluation, and both field trials, each asked for once (the turn-alone files
+    written from seed 0's models)."""
+    import shutil
+
+    from fgrl.experiment.navigator import MODELS, TURN_ONLY, evaluate
+    from fgrl.navigator import Navigator
+    from fgrl.paths import SHIPPED_MODELS
+    from fgrl.rl.policy import load_policy
+
+    source = tmp_path / "models-from"
+    for seed in (0, 1):
+        (source / f"seed-{seed}" / "models").mkdir(parents=True)
+        for m in MODELS:
+            shutil.copy(SHIPPED_MODELS / "fgrl.pt", source / f"seed-{seed}" / "models" / f"{m}.pt")
+    steps, out = Recorder(), tmp_path / "record"
+    assert evaluate(out, source, [0, 1], 2, 1, steps) == []
+    assert steps.keys == ["seed-0/eval", "seed-1/eval", "seed-0/eval-turn-only", "seed-0/eval-lds01",
+                          "trial-navigator-FGRL-ideal", "trial-navigator-FGRL-lds01"]  # fmt: skip
+    turn = load_policy(out / "seed-0" / "turn-only" / f"{MODELS[0]}{TURN_ONLY}.pt")
+    assert isinstance(turn, Navigator) and not turn.config.planning

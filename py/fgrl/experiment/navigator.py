@@ -88,12 +88,12 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
     first = out / "seed-0"
     if 0 not in seeds:
         return failed
-    steps = [
+    seed_0_only = [
         ("eval-turn-only.json", lambda: turn_only_models(out, source), (), "seed 0: the turn and the brake alone"),
         ("eval-lds01.json", lambda: alone_and_navigated(model_paths(source, 0)), ("--realism", "lds01"),
          "seed 0: on a simulated TurtleBot3 (lds01)"),
     ]  # fmt: skip
-    for name, models, extra, what in steps:
+    for name, models, extra, what in seed_0_only:
         target = first / name
         if not target.is_file():
             argv = _eval_argv(models(), 0, episodes, target, *extra)
