@@ -59,13 +59,14 @@ class Steps:
             if result.exists():  # the other process finished it while this one was getting here
                 return []
             print(f"fgrl-experiment {self.name}: {what}", flush=True)
+            stamp = self.stamp(argv)  # the code as the step starts: a checkout meanwhile is not what ran
             try:
                 with log.open("w") as out:
                     if subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
                         return [f"{what} (see {log})"]
                 if mark:
                     atomic_write_text(result, "\n")
-                self.provenance.record(key, self.stamp(argv))
+                self.provenance.record(key, stamp)
                 return []
             finally:  # whoever opens it later finds `result` (or runs the step again after a failure)
                 claimed.unlink(missing_ok=True)
