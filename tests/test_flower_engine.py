@@ -127,7 +127,7 @@ def test_a_run_over_flower_cut_by_a_power_loss_resumes_and_repeats_nothing(lcm_b
     cut, whole = tmp_path / "cut", tmp_path / "whole"
     argv = [sys.executable, "-m", "fgrl.run.launch", "--run-dir", str(cut), "--lcm-url", lcm_bus, "--engine", "flower",
             *RUN]  # fmt: skip
-    first = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    first = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         rounds_csv, deadline = cut / "aggregator" / "rounds.csv", time.monotonic() + 300
         while not (rounds_csv.exists() and len(rounds_csv.read_text().splitlines()) >= 3) and first.poll() is None:
@@ -135,7 +135,14 @@ def test_a_run_over_flower_cut_by_a_power_loss_resumes_and_repeats_nothing(lcm_b
             time.sleep(0.2)
         time.sleep(3.0)  # into round 2
     finally:
-        os.killpg(first.pid, signal.SIGKILL)
+        # Every process of the run, by the tree below the launcher: Flower's SuperExec starts its apps in
+        # a session of their own, out of reach of the launcher's process group (a ServerApp left that
+        # way hung on for an hour after CI). Found first, then killed at once, as a power cut would.
+        for p in _descendants(first.pid):
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         first.wait(30)
     done = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
