@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import time
@@ -27,11 +26,11 @@ from dataclasses import replace
 from pathlib import Path
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
+from fgrl.experiment.comparisons import NO_WAY, cached_detours
 from fgrl.files import atomic_write_text
 from fgrl.navigator import Navigator
 from fgrl.rl.policy import load_policy
 from fgrl.scenarios import LayoutGenerator, resolve
-from fgrl.scenarios.detour import detour_ratio
 from fgrl.sim.process import start_sim
 from fgrl.task.config import simulator_flags
 from fgrl.transport.buslock import claim
@@ -40,23 +39,6 @@ from fgrl.transport.netns import private_network_or_default
 SCENARIOS = ("concave-walls", "concave-crosses", "concave-bays")
 LAYOUT_SEED = 20000
 STREAM = "eval"
-
-
-def detours(cache: Path, env: str, seed: int, layouts: int) -> list[float]:
-    """The detour of layouts 0..layouts-1 (inf: no way), computed once."""
-    path = cache / f"{env}-{STREAM}-{seed}.json"
-    known = json.loads(path.read_text()) if path.is_file() else []
-    if len(known) < layouts:
-        scenario = resolve(env)
-        gen = LayoutGenerator(scenario, seed=seed, stream=STREAM)
-        for i in range(len(known), layouts):
-            ratio = detour_ratio(gen.layout(i), scenario.path_clearance)
-            known.append(None if math.isinf(ratio) else ratio)
-            print(f"\r{env} seed {seed}: detour of layout {i + 1}/{layouts}", end="", file=sys.stderr, flush=True)
-        print(file=sys.stderr)
-        cache.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps(known))
-    return [math.inf if r is None else r for r in known[:layouts]]
 
 
 def settings(pairs: list[str]) -> dict:
@@ -93,9 +75,11 @@ def main() -> int:
                             extra_args=simulator_flags(policy.task))  # fmt: skip
             evaluator = Evaluator(worlds=16, lcm_url=url, prefix=prefix)
             try:
+                every = cached_detours(args.cache / f"{STREAM}-{LAYOUT_SEED + s}.json", SCENARIOS, args.layouts,
+                                       layout_seed=LAYOUT_SEED + s, stream=STREAM)  # fmt: skip
                 for env in SCENARIOS:
-                    ratios = detours(args.cache, env, LAYOUT_SEED + s, args.layouts)
-                    chosen = [i for i, r in enumerate(ratios) if args.min_detour <= r < math.inf]
+                    ratios = every[env]
+                    chosen = [i for i, r in enumerate(ratios) if args.min_detour <= r < NO_WAY]
                     gen = LayoutGenerator(resolve(env), seed=LAYOUT_SEED + s, stream=STREAM)
                     done = evaluator.run_layouts(policy, [gen.layout(i) for i in chosen])
                     results += [{"seed": s, "env": env, "layout": i, "detour": ratios[i], "outcome": e.outcome,

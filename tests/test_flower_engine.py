@@ -57,21 +57,13 @@ def test_a_run_over_flower_writes_the_run_directory_and_equals_the_run_over_lcm(
 
 def _descendants(pid: int) -> list[int]:
     """pid and every process below it (a site's SuperNode and the ClientApps it started)."""
-    import os
+    from fgrl.process import children
 
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            parents.setdefault(int(fields[1]), []).append(int(entry))
     out, todo = [], [pid]
     while todo:
         p = todo.pop()
         out.append(p)
-        todo += parents.get(p, [])
+        todo += children(p, zombies=True)
     return out
 
 

@@ -93,10 +93,10 @@ def adopt_orphans() -> bool:
     return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1) == 0
 
 
-def children(*, zombies: bool = False) -> dict[int, str]:
-    """This process's children by id, each with its command line; those that ended and wait to be
-    reaped (zombies) only when asked."""
-    me, out = os.getpid(), {}
+def children(of: int | None = None, *, zombies: bool = False) -> dict[int, str]:
+    """The children of process `of` (this one's by default) by id, each with its command line; those
+    that ended and wait to be reaped (zombies) only when asked."""
+    me, out = os.getpid() if of is None else of, {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
@@ -154,19 +154,11 @@ def _signal(pid: int, sig: int) -> None:
 
 def end_strays(timeout_s: float = 5.0) -> dict[int, str]:
     """Ends every child this process still has (call it once the children it started are stopped:
-    what is left was adopted, adopt_orphans): SIGTERM, then SIGKILL after timeout_s. Returns them."""
-    strays = children()
-    for pid in strays:
-        _signal(pid, signal.SIGTERM)
-    deadline = time.monotonic() + timeout_s
-    alive = set(strays)
-    while alive and time.monotonic() < deadline:
-        alive = {pid for pid in alive if not _reap(pid)}
+    what is left was adopted, adopt_orphans), as Orphans does with a grace of timeout_s. Returns them."""
+    orphans, ended = Orphans(grace_s=timeout_s), {}
+    deadline = time.monotonic() + timeout_s + 5.0  # SIGKILL's own end is not instant
+    while True:
+        ended |= orphans.sweep(())
+        if not children(zombies=True) or time.monotonic() > deadline:
+            return ended
         time.sleep(0.05)
-    for pid in alive:
-        _signal(pid, signal.SIGKILL)
-        try:
-            os.waitpid(pid, 0)
-        except ChildProcessError:
-            pass
-    return strays

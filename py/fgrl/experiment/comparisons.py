@@ -78,30 +78,42 @@ def paired_lines(out: Path, envs: tuple[str, ...], pairs: list[tuple[str, str]] 
             "| p |", "|---|---|---|---|---|---|---|", *rows, ""]  # fmt: skip
 
 
-def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[str, list[float]]:
-    """The detour ratio (fgrl.scenarios.detour) of each evaluation layout of a seed, per env, kept in
-    seed-S/detours.json: a seed's ratios are computed once (about 0.1 s a layout)."""
+NO_WAY = 1e9
+"""The detour ratio kept for a layout with no way at the clearance (JSON has no infinity)."""
 
+
+def seed_detours(seed_dir: Path, envs: tuple[str, ...], episodes: int) -> dict[str, list[float]]:
+    """The detour ratio of each evaluation layout of a seed, per env, kept in seed-S/detours.json."""
     seed = int(seed_dir.name.removeprefix("seed-"))
-    cache = seed_dir / "detours.json"
+    return cached_detours(seed_dir / "detours.json", envs, episodes, layout_seed=EVAL_LAYOUT_SEED + seed)
+
+
+def cached_detours(cache: Path, envs: tuple[str, ...], layouts: int, *, layout_seed: int,
+                   stream: str = "train") -> dict[str, list[float]]:  # fmt: skip
+    """The detour ratio (fgrl.scenarios.detour; NO_WAY for none) of layouts 0..layouts-1 of
+    `layout_seed` on `stream`, per env, kept in `cache`: each is computed once (about 0.1 s a layout)."""
     try:
         kept = json.loads(cache.read_text())
     except (OSError, ValueError):
         kept = {}
-    if not isinstance(kept, dict) or (kept.get("layout_seed"), kept.get("method")) != (EVAL_LAYOUT_SEED + seed, METHOD):
-        kept = {"layout_seed": EVAL_LAYOUT_SEED + seed, "method": METHOD, "ratios": {}}
+    kind = (layout_seed, METHOD, stream)
+    if not isinstance(kept, dict) or (kept.get("layout_seed"), kept.get("method"), kept.get("stream", "train")) != kind:
+        kept = {"layout_seed": layout_seed, "method": METHOD, "ratios": {}}
+        if stream != "train":  # the records' files, all of the train stream, say nothing of it
+            kept["stream"] = stream
     ratios = kept.setdefault("ratios", {})
     changed = False
     for env in envs:
-        if len(ratios.get(env, [])) < episodes:
+        if len(ratios.get(env, [])) < layouts:
             s = resolve(env)
-            gen = LayoutGenerator(s, seed=EVAL_LAYOUT_SEED + seed)
-            ratios[env] = [min(detour_ratio(gen.layout(i), s.path_clearance), 1e9) for i in range(episodes)]
+            gen = LayoutGenerator(s, seed=layout_seed, stream=stream)
+            ratios[env] = [min(detour_ratio(gen.layout(i), s.path_clearance), NO_WAY) for i in range(layouts)]
             changed = True
     if changed:
         kept["clearance"] = "the scenario's robot radius + collision distance"
+        cache.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(cache, json.dumps(kept) + "\n")
-    return {env: ratios[env][:episodes] for env in envs}
+    return {env: ratios[env][:layouts] for env in envs}
 
 
 def detour_lines(out: Path, envs: tuple[str, ...]) -> list[str]:
