@@ -314,3 +314,54 @@ def test_the_shipped_navigator_is_fl_td3_with_the_planners_defaults_and_its_expo
     assert isinstance(exported, Navigator) and exported.config == CONFIG
     obs = probe_observations(inner.task, n=200)
     assert np.abs(exported.policy.act(obs) - shipped.policy.act(obs)).max() <= 1e-5
+
+
+def test_a_learner_trained_along_the_way_stores_what_the_policy_was_shown_and_rewards_progress_to_its_waypoint(
+    sim, lcm_bus, tmp_path, monkeypatch
+):
+    """TaskConfig.waypoints: the replay holds the observations the navigator showed the policy (the
+    waypoint's goal), each transition's next one the next shown, and eq. 7's progress towards the
+    waypoint the decision was sent to instead of the goal; its policy files load as the navigator."""
+    import dataclasses
+
+    from fgrl.agent import learner as learner_module
+    from fgrl.agent.config import AgentConfig
+    from fgrl.agent.learner import Learner, ResumeMismatch
+    from fgrl.agent.training import train
+    from fgrl.rl.config import TD3Config
+    from fgrl.task.env import NavEnv
+    from fgrl.task.observation import goal_distance
+
+    seen_decisions = []
+
+    def spying_play(env, policy, **kw):
+        assert isinstance(policy, Navigator)
+        for d in learner_module_play(env, policy, **kw):
+            s = d.state
+            seen_decisions.append((s.shown.copy(), s.aim, s.pose, env.current.pose, d))
+            yield d
+
+    learner_module_play = learner_module.play
+    monkeypatch.setattr(learner_module, "play", spying_play)
+    task = TaskConfig(max_steps=150, waypoints=True)
+    env = NavEnv("env3", robot="r0", lcm_url=lcm_bus, task=task, layout_seed=1)
+    td3 = dataclasses.replace(TD3Config(), n_step=1, warmup_steps=10**6, velocity_augmentation=0.0, buffer_size=5000)
+    learner = Learner(env, AgentConfig(episodes=1, seed=3, td3=td3), tmp_path)
+    train(learner, episodes=1, eval_episodes=0, quiet=True)
+    data, n = learner.buffer.data, learner.buffer.size
+    assert n == len(seen_decisions) > 10
+    shown = np.stack([s[0] for s in seen_decisions])
+    np.testing.assert_array_equal(data["obs"][:n], shown)
+    np.testing.assert_array_equal(data["next_obs"][: n - 1], shown[1:])
+    raw = np.stack([s[4].obs for s in seen_decisions])
+    assert np.any(shown != raw)  # what it was shown is not the goal's straight line
+    mu, scale = env.reward_config.mu, env.reward_scale
+    for k, (_, aim, before, after, d) in enumerate(seen_decisions):
+        to_aim = math.dist(aim, before[:2]) - math.dist(aim, after[:2])
+        to_goal = goal_distance(d.obs, task) - goal_distance(d.next_obs, task)
+        assert data["reward"][k, 0] == pytest.approx(d.reward + scale * mu * (to_aim - to_goal), abs=1e-5)
+    assert isinstance(load_policy(tmp_path / "policy.pt"), Navigator)
+    with pytest.raises(ResumeMismatch, match="--waypoints True, not False"):
+        Learner(NavEnv("env3", robot="r0", lcm_url=lcm_bus, task=TaskConfig(max_steps=150)), learner.config,
+                tmp_path).load()  # fmt: skip
+    env.close()

@@ -22,9 +22,11 @@ LEARNER_TASK_FIELDS = (
     "history_stride",
     "memory_sectors",
     "memory_decisions",
+    "waypoints",
 )
 """The TaskConfig fields an agent's command may set: how long an episode lasts, how often the
-policy decides, what its sensor casts and what it sees of the past. The rest (the LiDAR's beams
+policy decides, what its sensor casts, what it sees of the past and
+whether it trains along the navigator's way. The rest (the LiDAR's beams
 and range, the robot's limits, the distances of collision and arrival) are the task's."""
 
 

@@ -18,6 +18,7 @@ from fgrl.agent.timing import TimeSpent
 from fgrl.cli import from_dict
 from fgrl.federated.arithmetic import soft_update
 from fgrl.files import atomic_torch_save, load_torch_file
+from fgrl.navigator import Navigator, waypoint_progress
 from fgrl.rl.augment import augment_batch
 from fgrl.rl.config import TD3Config
 from fgrl.rl.exploration import Exploration
@@ -29,6 +30,7 @@ from fgrl.rl.torch_policy import save_policy
 from fgrl.sim.client import SimulatorSilent
 from fgrl.task.env import NavEnv
 from fgrl.task.episode import play
+from fgrl.task.observation import goal_distance
 from fgrl.task.outcomes import ABORTED, outcome_rates
 
 LOSS_FIELDS = ("critic_loss", "actor_loss", "q")
@@ -52,6 +54,9 @@ class Learner:
         if env.reward_scale != config.td3.reward_scale:
             raise ValueError(f"the environment scales rewards by {env.reward_scale}, the TD3 settings by "
                              f"{config.td3.reward_scale}: make it with reward_scale=td3.reward_scale")  # fmt: skip
+        if env.task.waypoints and not config.td3.discount_per_decision:
+            raise ValueError("training along the navigator's way (waypoints) rewards progress per decision: it needs "
+                             "td3.discount_per_decision")  # fmt: skip
         torch.set_num_threads(config.threads)
         # numpy's BLAS too (the replay's augmentation draws): OpenBLAS would otherwise hand work to
         # a worker thread per core, beside the other agents' processes.
@@ -112,7 +117,7 @@ class Learner:
             return False
         state = load_torch_file(self.checkpoint_path, "an agent's checkpoint", map_location=self.td3.device)
         saved_task = task_from_dict(state["config"]["task"])
-        inputs = ("history", "history_stride", "memory_sectors", "memory_decisions")
+        inputs = ("history", "history_stride", "memory_sectors", "memory_decisions", "waypoints")
         for name, what in (("rays_per_beam", "the sensor"), *((n, "the input") for n in inputs)):
             saved, asked = getattr(saved_task, name), getattr(self.env.task, name)
             if saved != asked:
@@ -165,6 +170,12 @@ class Learner:
         """The learner's actor as a policy of the decision loop (fgrl.task.episode.play)."""
         return _Acting(self, explore)
 
+    def policy(self, *, explore: bool) -> _Acting | Navigator:
+        """What the learner's episodes decide with: its actor, sent along the navigator's way where
+        the task trains along it (TaskConfig.waypoints)."""
+        acting = self.acting(explore=explore)
+        return Navigator(acting) if self.env.task.waypoints else acting
+
     def action(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         if explore and self.exploration.warming_up(self.total_steps):
             return self.exploration.warmup_action()
@@ -213,7 +224,9 @@ class Learner:
         c = self.config.td3
         ret, decisions = 0.0, 0
         returns = NStepReturns(c.n_step)  # the decisions not yet in the buffer
-        for d in play(self.env, self.acting(explore=True), layout=self.episode, meanwhile=self._learn):
+        policy = self.policy(explore=True)
+        along_way = isinstance(policy, Navigator)
+        for d in play(self.env, policy, layout=self.episode, meanwhile=self._learn):
             if c.discount_per_decision:  # the environment's reward, discounted once per decision
                 reward, g = d.reward, c.gamma
             else:  # gamma per scan: within the decision too
@@ -226,10 +239,31 @@ class Learner:
                 self.total_steps += stepped
             decisions += 1
             self.total_decisions += 1
-            returns.add(d.obs, d.action, reward, g)
+            ended = d.terminated or d.truncated
+            obs, next_obs = d.obs, d.next_obs
+            if along_way:  # what the policy was shown, rewarded for what it was asked (TaskConfig.waypoints)
+                obs, reward = d.state.shown, reward + self._towards_waypoint(d)
+                with self.time.part("storage"):  # the last decision's next observation is this one, as shown
+                    if decisions > 1:
+                        returns.store(self.buffer, obs, terminal=False, flush=False)
+                if not ended:
+                    returns.add(obs, d.action, reward, g)
+                    continue
+                next_obs = policy.steer(self.env.current.percept(d.next_obs), d.state)
+            returns.add(obs, d.action, reward, g)
             with self.time.part("storage"):
-                returns.store(self.buffer, d.next_obs, terminal=d.terminated, flush=d.terminated or d.truncated)
+                returns.store(self.buffer, next_obs, terminal=d.terminated, flush=ended)
         return {"outcome": d.info["outcome"], "steps": d.info["steps"], "decisions": decisions, "return": round(ret, 3)}
+
+    def _towards_waypoint(self, d) -> float:
+        """What eq. 7 gives for the decision's progress towards its waypoint rather than the goal, less
+        what it gave for progress towards the goal (scaled as the environment's reward). The distance
+        terms of a decision's scans add up to mu times the goal's distance before less after, whether
+        eq. 4-9 counts once per decision or every scan, so the swap is exact."""
+        task = self.env.task
+        to_goal = goal_distance(d.obs, task) - goal_distance(d.next_obs, task)
+        to_waypoint = waypoint_progress(d.state, self.env.current.pose)
+        return self.env.reward_scale * self.env.reward_config.mu * (to_waypoint - to_goal)
 
     def evaluate(self, episodes: int, *, layout_seed: int) -> dict:
         """Greedy episodes on layouts of the evaluation stream; success, collision and timeout rates."""
@@ -239,7 +273,7 @@ class Learner:
         outcomes, steps = [], []
         try:
             for i in range(episodes):
-                *_, last = play(env, self.acting(explore=False), layout=i)
+                *_, last = play(env, self.policy(explore=False), layout=i)
                 outcomes.append(last.info["outcome"])
                 steps.append(last.info["steps"])
         finally:
@@ -255,7 +289,7 @@ class _Acting:
     TD3 actor is memoryless, so its state is None."""
 
     def __init__(self, learner: Learner, explore: bool) -> None:
-        self.learner, self.explore = learner, explore
+        self.learner, self.explore, self.task = learner, explore, learner.env.task
 
     def begin(self) -> None:
         return None

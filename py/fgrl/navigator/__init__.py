@@ -56,6 +56,16 @@ class NavigatorState:
     """The last decision's plan (None: none found, the policy was sent to the goal)."""
     turning: int = 0
     """+1 turning left on the spot, -1 right, 0 the policy drives."""
+    shown: np.ndarray | None = None
+    """The observation the policy was given at the last decision (its goal the waypoint's)."""
+    pose: tuple[float, float, float] | None = None
+    """The robot's odometry pose at the last decision: x, y [m], yaw [rad]."""
+
+    @property
+    def aim(self) -> tuple[float, float] | None:
+        """Where the last decision sent the policy, in the odometry frame [m]: the waypoint, or the
+        goal where there was no way."""
+        return self.plan.waypoint if self.plan is not None else self.goal
 
 
 class Navigator:
@@ -123,7 +133,17 @@ class Navigator:
             obs[f.heading] = towards / math.pi
         obs[f.distance] = min(length, self.config.longest_goal) / task.distance_scale
         self._turn(state, towards)
+        state.shown, state.pose = obs, percept.pose
         return obs
+
+
+def waypoint_progress(state: NavigatorState, pose: tuple[float, float, float]) -> float:
+    """How much nearer the robot came, from the last decision's pose to `pose`, to where that decision
+    sent it (NavigatorState.aim) [m]: eq. 7's progress for a policy trained along the way
+    (TaskConfig.waypoints), which must be rewarded for what its observation asked of it; towards the
+    goal itself a way round a U would be punished at every step of its first half."""
+    (ax, ay), (x0, y0, _), (x1, y1, _) = state.aim, state.pose, pose
+    return math.hypot(ax - x0, ay - y0) - math.hypot(ax - x1, ay - y1)
 
 
 def is_navigator(name) -> bool:

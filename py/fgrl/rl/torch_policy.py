@@ -19,6 +19,7 @@ import torch
 
 from fgrl.files import FileRefused, atomic_torch_save, atomic_write_bytes, load_torch_file
 from fgrl.navigator import PLANNER_KEY
+from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.networks import Actor
 from fgrl.rl.onnx_policy import INPUT, METADATA_KEY, OUTPUT, header, load_onnx_policy
 from fgrl.rl.policy_format import FORMAT, PolicyError, task_from_dict
@@ -60,11 +61,14 @@ def hidden_sizes(actor: Actor) -> tuple[int, ...]:
 def save_policy(
     path: Path, actor: Actor, task: TaskConfig, hidden: tuple[int, ...], *, keep_earlier: str = "", **meta
 ) -> None:
-    """Writes the policy file. With keep_earlier, a meta key: a file already at `path` whose value
+    """Writes the policy file (one trained along the navigator's way, TaskConfig.waypoints, with the
+    planner's settings: it loads as the navigator). With keep_earlier, a meta key: a file already at `path` whose value
     of that key differs (a finished run trained on: more episodes, more rounds) is kept as
     <stem>-<key><its value>.pt first, so a run extended by --resume loses none of its models."""
     if keep_earlier:
         _set_aside(Path(path), keep_earlier, meta.get(keep_earlier))
+    if task.waypoints and PLANNER_KEY not in meta:  # trained along the way: it drives along it
+        meta[PLANNER_KEY] = PlannerConfig().to_dict()
     described = header(task, hidden, meta)
     weights = {k: v.detach().cpu() for k, v in actor.state_dict().items()}
     atomic_torch_save({"format": described.pop("format"), "actor": weights, **described}, Path(path))

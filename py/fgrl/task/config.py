@@ -116,6 +116,14 @@ class TaskConfig:
     file records it; files from before it existed mean 0."""
     memory_decisions: int = 300
     """Decisions the memory keeps (300: the last 30 s at 10 Hz)."""
+    waypoints: bool = False
+    """Train along the navigator's way (fgrl.navigator, its default PlannerConfig): the goal the
+    policy sees is the planner's waypoint, the turn on the spot and the brake act as they do when it
+    drives, and eq. 7's progress counts towards the waypoint it was shown instead of the goal
+    (fgrl.navigator.waypoint_progress). Beyond the paper, whose policy is sent straight at the goal:
+    a policy that learns what the planner asks of it (a passage the planner takes, a goal behind).
+    Its policy files load as the navigator. A policy file records it; files from before it existed
+    mean off."""
 
     def __post_init__(self) -> None:
         at_least_one = ("beams", "max_steps", "decision_steps", "history", "history_stride", "memory_decisions")

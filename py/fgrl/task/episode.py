@@ -151,6 +151,8 @@ class Decision:
     info: dict
     """The last scan's info (outcome, steps, distance, d_min) and `scans`: (reward at the paper's
     scale, steps) of each scan of the hold, in order (steps 2 where an observation was lost)."""
+    state: object = None
+    """The policy's state after this decision (its begin()'s, as decide() left it)."""
 
     @property
     def scans(self) -> list[tuple[float, int]]:
@@ -169,7 +171,7 @@ def play(env, policy, *, layout: int, meanwhile: Callable[[], None] | None = Non
         env.step_async(action)
         if meanwhile is not None:
             meanwhile()
-        d = Decision(obs, action, *env.step_wait())  # step_wait: next_obs, reward, terminated, truncated, info
+        d = Decision(obs, action, *env.step_wait(), state=state)  # step_wait: next_obs, reward, terminated, truncated, info
         yield d
         if d.terminated or d.truncated:
             return
