@@ -171,7 +171,8 @@ def play(env, policy, *, layout: int, meanwhile: Callable[[], None] | None = Non
         env.step_async(action)
         if meanwhile is not None:
             meanwhile()
-        d = Decision(obs, action, *env.step_wait(), state=state)  # step_wait: next_obs, reward, terminated, truncated, info
+        # step_wait: next_obs, reward, terminated, truncated, info
+        d = Decision(obs, action, *env.step_wait(), state=state)
         yield d
         if d.terminated or d.truncated:
             return
