@@ -133,7 +133,7 @@ def _start(t: Training, out: Path, args) -> Child:
 
 
 def _run(todo: list[Training], out: Path, args, running: list, on_seed_done) -> list[str]:
-    todo_all = plan(args.seeds, args.scenarios)
+    todo_all = plan(args.seeds, args.scenarios, federated_only=args.federated_only)
     pending, failures = list(todo), []
     while pending or running:
         busy = sum(t.agents for t, _ in running)
@@ -172,7 +172,8 @@ def evaluate(trainings: list[Training], out: Path, args) -> None:
         target = out / f"seed-{seed}" / "eval.json"
         done = read_json(target)
         models = [t for t in trainings if t.seed == seed and t.label not in done]
-        classical = [name for name in CLASSICAL_BASELINES if name not in done]  # rows beside the learned
+        # rows beside the learned (the record they would be beside has them: federated_only)
+        classical = [] if args.federated_only else [name for name in CLASSICAL_BASELINES if name not in done]
         if not models and not classical:
             continue
         paths = [*classical]
@@ -274,6 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="take the trainings that do not depend on --lam (TD3 alone, FL-TD3), with their "
                    "evaluations, from the experiment in DIR where it finished them (its settings but --lam must "
                    "be this one's); FGRL alone is trained")  # fmt: skip
+    q.add_argument("--federated-only", action="store_const", const=True,
+                   help="train FL-TD3 and FGRL alone, without the TD3 agents and the classical baselines: a variant "
+                   "of the federated trainings (the learning flags, e.g. --waypoints) beside a record that has "
+                   "them")  # fmt: skip
     q.add_argument("--report-only", action="store_true", help="only write the report from what is there")
     learning = "every agent's learning in every training (fgrl-launch's flags of the same names)"
     add_fields(q.add_argument_group(learning), TaskConfig, only=LEARNING_TASK_FIELDS, given_only=True)
@@ -300,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--trials", type=int, default=10, help="field trials per realism (default: 10)")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
-        "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from; DIR/experiment.json): leave them "
+        "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from, --federated-only; DIR/experiment.json): leave them "
         "out to go on, one given that differs is refused."
     )
     return p
@@ -369,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     kept = ("experiment", "seeds", "out", "jobs", *TRAINING_SETTINGS)
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k in kept}
     atomic_write_text(out / "experiment.json", json.dumps(config, indent=2) + "\n")
-    trainings = plan(args.seeds, args.scenarios)
+    trainings = plan(args.seeds, args.scenarios, federated_only=args.federated_only)
     failures: list[str] = []
 
     def evaluate_and_report(seed: int) -> None:

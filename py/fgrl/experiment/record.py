@@ -41,13 +41,14 @@ class Training:
         return {"fgrl": "FGRL", "fedavg": "FL-TD3"}.get(self.algo, f"TD3-{self.envs[0]}")
 
 
-def plan(seeds: int, scenarios: str = DEFAULT_SET) -> list[Training]:
+def plan(seeds: int, scenarios: str = DEFAULT_SET, *, federated_only: bool = False) -> list[Training]:
     """Every training of the experiment, seed by seed: TD3 alone in each familiar scenario of the
-    set, then FL-TD3 and FGRL with one agent in each."""
+    set (unless federated_only), then FL-TD3 and FGRL with one agent in each."""
     familiar = scenario_sets()[scenarios].familiar
     out = []
     for s in range(seeds):
-        out += [Training(s, f"td3-{env}", "td3", (env,)) for env in familiar]
+        if not federated_only:
+            out += [Training(s, f"td3-{env}", "td3", (env,)) for env in familiar]
         out += [Training(s, "fedavg", "fedavg", familiar)]
         out += [Training(s, "fgrl", "fgrl", familiar)]
     return out
@@ -104,11 +105,14 @@ def launch_argv(t: Training, out: Path, args) -> list[str]:
 
 
 TRAINING_SETTINGS = {"scenarios": DEFAULT_SET, "rounds": 40, "episodes_per_round": 10, "max_steps": None,
-                     "eval_episodes": 100, "learning": {}, "lam": FGRL.lam, "reuse_from": None}  # fmt: skip
+                     "eval_episodes": 100, "learning": {}, "lam": FGRL.lam, "reuse_from": None,
+                     "federated_only": False}  # fmt: skip
 """What makes an experiment's trainings and evaluations, with the defaults (the paper's). A record
 from before a setting existed ran with its default (FGRL's lambda was always the paper's 0.9, the
 scenarios the convex names).
 learning: the TD3 and task settings given (fgrl-launch's learning flags), by field.
+federated_only: FL-TD3 and FGRL alone, without the TD3 agents and the classical baselines (a variant of
+the federated trainings, such as --waypoints, beside a record that has them).
 reuse_from: another experiment's directory whose trainings that do not depend on lambda (TD3
 alone, FL-TD3) this one takes instead of training them again."""
 
