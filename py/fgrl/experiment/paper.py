@@ -305,8 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--trials", type=int, default=10, help="field trials per realism (default: 10)")
     q.epilog = (
         "An experiment resumed keeps the settings it was started with (--scenarios, --rounds, --episodes-per-round, "
-        "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from, --federated-only; DIR/experiment.json): leave them "
-        "out to go on, one given that differs is refused."
+        "--max-steps, --eval-episodes, the learning flags, --lam, --reuse-from, --federated-only; "
+        "DIR/experiment.json): leave them out to go on, one given that differs is refused."
     )
     return p
 
