@@ -75,7 +75,7 @@ def test_the_navigator_record_asks_for_each_of_its_steps_once(tmp_path):
     written from seed 0's models)."""
     import shutil
 
-    from fgrl.experiment.navigator import MODELS, TURN_ONLY, evaluate
+    from fgrl.experiment.navigator import ALONG_WAY, MODELS, TURN_ONLY, evaluate
     from fgrl.navigator import Navigator
     from fgrl.paths import SHIPPED_MODELS
     from fgrl.rl.policy import load_policy
@@ -85,9 +85,29 @@ def test_the_navigator_record_asks_for_each_of_its_steps_once(tmp_path):
         (source / f"seed-{seed}" / "models").mkdir(parents=True)
         for m in MODELS:
             shutil.copy(SHIPPED_MODELS / "fgrl.pt", source / f"seed-{seed}" / "models" / f"{m}.pt")
+    trained = tmp_path / "trained-along-the-way"  # seed 0's trainings finished, seed 1's not yet
+    (trained / "seed-0" / "models").mkdir(parents=True)
+    for m in MODELS:
+        shutil.copy(SHIPPED_MODELS / "fgrl.pt", trained / "seed-0" / "models" / f"{m}.pt")
     steps, out = Recorder(), tmp_path / "record"
-    assert evaluate(out, source, [0, 1], 2, 1, steps) == []
-    assert steps.keys == ["seed-0/eval", "seed-1/eval", "seed-0/eval-turn-only", "seed-0/eval-lds01",
-                          "trial-navigator-FGRL-ideal", "trial-navigator-FGRL-lds01"]  # fmt: skip
+    assert evaluate(out, source, trained, [0, 1], 2, 1, steps) == []
+    assert steps.keys == ["seed-0/eval", "seed-1/eval", "seed-0/eval-waypoints", "seed-0/eval-turn-only",
+                          "seed-0/eval-lds01", "trial-navigator-FGRL-ideal", "trial-navigator-FGRL-lds01"]  # fmt: skip
+    assert (out / "seed-0" / "models" / f"{MODELS[0]}{ALONG_WAY}.pt").is_file()  # named after its label
     turn = load_policy(out / "seed-0" / "turn-only" / f"{MODELS[0]}{TURN_ONLY}.pt")
     assert isinstance(turn, Navigator) and not turn.config.planning
+
+
+def test_a_later_evaluation_of_a_seed_joins_its_eval_json_and_keeps_what_was_there(tmp_path):
+    from fgrl.experiment.navigator import merge_into_eval
+
+    seed = tmp_path / "seed-0"
+    seed.mkdir()
+    (seed / "eval.json").write_text(json.dumps({"FGRL": {"env1": {"outcomes": "ss"}}}))
+    later = seed / "eval-waypoints.json"
+    merge_into_eval(tmp_path, 0, later)  # not there yet: nothing happens
+    assert set(json.loads((seed / "eval.json").read_text())) == {"FGRL"}
+    later.write_text(json.dumps({"FGRL-waypoints": {"env1": {"outcomes": "sc"}}}))
+    merge_into_eval(tmp_path, 0, later)
+    merged = json.loads((seed / "eval.json").read_text())
+    assert merged == {"FGRL": {"env1": {"outcomes": "ss"}}, "FGRL-waypoints": {"env1": {"outcomes": "sc"}}}

@@ -20,6 +20,7 @@ same record takes the steps the first has not claimed (two cores: run it twice).
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -42,6 +43,9 @@ CONCAVE = tuple(s for s in scenario_sets()["concave"].scenarios if s not in CONV
 ENVS = CONVEX + CONCAVE
 TURN_ONLY = "+turn"
 """The suffix of the turn-alone variant's label."""
+ALONG_WAY = "-waypoints"
+"""The suffix of the label of a model trained along the navigator's way (TaskConfig.waypoints), which
+drives as the navigator."""
 GOALS = {"concave": 95, "detour-1.5": 80, "detour-1.2": 90, "convex": 95, "env6": 90}
 """The issue's goals [% success]: each concave scenario; the concave layouts with a detour of 1.5 or
 more, and of 1.2-1.5; each of env1-env5; env6."""
@@ -77,7 +81,32 @@ def turn_only_models(out: Path, source: Path) -> list[str]:
     return paths
 
 
-def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: int, steps: Steps) -> list[str]:
+def trained_models(out: Path, trained: Path, seed: int) -> list[str]:
+    """The seed's FGRL and FL-TD3 trained along the navigator's way (the paper experiment in `trained`,
+    --waypoints), copied to their labels (MODEL + ALONG_WAY: fgrl-eval names a model after its file)."""
+    paths = []
+    for m, path in zip(MODELS, model_paths(trained, seed), strict=True):
+        target = out / f"seed-{seed}" / "models" / f"{m}{ALONG_WAY}.pt"
+        if not target.is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target)
+        paths.append(str(target))
+    return paths
+
+
+def merge_into_eval(out: Path, seed: int, path: Path) -> None:
+    """A later evaluation of a seed's episodes (more models, the same layouts) into its eval.json, where the
+    tables, the paired tests and the detour classes read every model; the models already there stay."""
+    target = out / f"seed-{seed}" / "eval.json"
+    if not (path.is_file() and target.is_file()):
+        return
+    done, later = json.loads(target.read_text()), json.loads(path.read_text())
+    if not set(later) <= set(done):
+        atomic_write_text(target, json.dumps(done | later, indent=2) + "\n")
+
+
+def evaluate(out: Path, source: Path, trained: Path, seeds: list[int], episodes: int, trials: int,
+             steps: Steps) -> list[str]:  # fmt: skip
     failed = []
     for seed in seeds:
         target = out / f"seed-{seed}" / "eval.json"
@@ -85,6 +114,13 @@ def evaluate(out: Path, source: Path, seeds: list[int], episodes: int, trials: i
             argv = _eval_argv(alone_and_navigated(model_paths(source, seed)), seed, episodes, target)
             failed += steps.run(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models "
                                 "alone and with the navigator", result=target)  # fmt: skip
+    for seed in seeds:
+        later = out / f"seed-{seed}" / "eval-waypoints.json"
+        if not later.is_file() and all(Path(p).is_file() for p in model_paths(trained, seed)):
+            argv = _eval_argv(trained_models(out, trained, seed), seed, episodes, later)
+            failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/eval-waypoints", f"seed {seed}: the "
+                                "models trained along the navigator's way", result=later)  # fmt: skip
+        merge_into_eval(out, seed, later)
     first = out / "seed-0"
     if 0 not in seeds:
         return failed
@@ -187,7 +223,7 @@ def _table_of(path: Path) -> list[str]:
     return lines + [""]
 
 
-def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
+def write_report(out: Path, source: Path, trained: Path, episodes: int, trials: int) -> None:
     evals = load_evaluations(out)
     seeds = len(list(out.glob("seed-*/eval.json")))
     lines = ["# The navigator: the paper's federated models sent along a planner's way", "",
@@ -199,6 +235,12 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
              f"episodes, {episodes} per model, scenario and seed, seed S on the layouts of seed {EVAL_LAYOUT_SEED} "
              "+ S (the paper experiment's evaluation episodes; the planner's settings were chosen on other "
              "layouts, docs/navigator.md). Means ± std over the seeds.", ""]  # fmt: skip
+    along = [m for m in evals if m.endswith(ALONG_WAY)]
+    if along:
+        lines += [f"{' and '.join(along)}: FGRL and FL-TD3 trained federated along the navigator's way "
+                  f"({in_repository(trained)}: `fgrl-experiment paper --waypoints --federated-only`; the goal the "
+                  "policy sees is the waypoint, its progress is rewarded towards it, TaskConfig.waypoints), which "
+                  "drive as the navigator; on the seeds whose trainings have finished.", ""]  # fmt: skip
     if not evals:
         atomic_write_text(out / "report.md", "\n".join(lines))
         return
@@ -211,6 +253,7 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
         lines += [f"## The {name} set", "", table(evals, envs, None), "", f"![{name}](figure-{name}.png)", "",
                   "Collision % / timeout %:", "", failures_table(evals, envs), ""]  # fmt: skip
     pairs = [(PREFIX + m, m) for m in MODELS] + [(PREFIX + MODELS[0], PREFIX + MODELS[1])]
+    pairs += [(m + ALONG_WAY, PREFIX + m) for m in MODELS]
     lines += paired_lines(out, ENVS, pairs)
     lines += detour_lines(out, CONCAVE)
     lines += ["## What the turn and the brake do alone (seed 0)", "",
@@ -242,7 +285,8 @@ def write_report(out: Path, source: Path, episodes: int, trials: int) -> None:
     atomic_write_text(out / "report.md", "\n".join(lines))
 
 
-def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, report_only: bool, stamp) -> int:
+def run(out: Path, *, source: Path, trained: Path, seeds: int, episodes: int, trials: int, report_only: bool,
+        stamp) -> int:  # fmt: skip
     ready = [s for s in range(seeds) if all(Path(p).is_file() for p in model_paths(source, s))]
     for s in sorted(set(range(seeds)) - set(ready)):
         print(f"fgrl-experiment navigator: seed {s}: no models at {source / f'seed-{s}' / 'models'} (FGRL.pt, "
@@ -250,8 +294,8 @@ def run(out: Path, *, source: Path, seeds: int, episodes: int, trials: int, repo
     steps = Steps("navigator", out, stamp)
     failed = []
     if not report_only:
-        failed = evaluate(out, source, ready, episodes, trials, steps)
-    write_report(out, source, episodes, trials)
+        failed = evaluate(out, source, trained, ready, episodes, trials, steps)
+    write_report(out, source, trained, episodes, trials)
     print(f"fgrl-experiment navigator: {out / 'report.md'}")
     for f in failed:
         print(f"fgrl-experiment navigator: failed: {f}", file=sys.stderr)

@@ -301,6 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--models-from", type=Path, default=REPO_ROOT / "experiments" / "paper-convex", metavar="DIR",
                    help="the paper experiment whose seeds' FGRL and FL-TD3 models are taken (default: "
                    "experiments/paper-convex)")  # fmt: skip
+    n.add_argument("--trained-from", type=Path, default=REPO_ROOT / "experiments" / "waypoints", metavar="DIR",
+                   help="the paper experiment (--waypoints --federated-only) whose seeds' FGRL and FL-TD3 trained "
+                   "along the navigator's way are evaluated beside them, as FGRL-waypoints and FL-TD3-waypoints, "
+                   "for each seed it has finished (default: experiments/waypoints)")  # fmt: skip
     n.add_argument("--seeds", type=int, default=3, help="its seeds 0..N-1 (default: 3)")
     n.add_argument("--trials", type=int, default=10, help="field trials per realism (default: 10)")
     q.epilog = (
@@ -340,8 +344,9 @@ def main(argv: list[str] | None = None) -> int:
             print("fgrl-experiment: error: --seeds, --episodes and --trials must be >= 1", file=sys.stderr)
             return 2
         stamp = lambda argv: {"command": " ".join(argv[1:]), **provenance(args.out)}  # noqa: E731
-        return navigator.run(args.out, source=args.models_from, seeds=args.seeds, episodes=args.episodes,
-                             trials=args.trials, report_only=args.report_only, stamp=stamp)  # fmt: skip
+        return navigator.run(args.out, source=args.models_from, trained=args.trained_from, seeds=args.seeds,
+                             episodes=args.episodes, trials=args.trials, report_only=args.report_only,
+                             stamp=stamp)  # fmt: skip
     if args.experiment == "realism":
         if args.episodes < 1 or args.trials < 1:
             print("fgrl-experiment: error: --episodes and --trials must be >= 1", file=sys.stderr)
