@@ -243,16 +243,15 @@ class Learner:
             obs, next_obs = d.obs, d.next_obs
             if along_way:  # what the policy was shown, rewarded for what it was asked (TaskConfig.waypoints)
                 obs, reward = d.state.shown, reward + self._towards_waypoint(d)
-                with self.time.part("storage"):  # the last decision's next observation is this one, as shown
-                    if decisions > 1:
+                if decisions > 1:  # the last decision's next observation is this one as shown: it waited for it
+                    with self.time.part("storage"):
                         returns.store(self.buffer, obs, terminal=False, flush=False)
-                if not ended:
-                    returns.add(obs, d.action, reward, g)
-                    continue
-                next_obs = policy.steer(self.env.current.percept(d.next_obs), d.state)
+                if ended:  # the last next observation, as the navigator would have shown it
+                    next_obs = policy.steer(self.env.current.percept(d.next_obs), d.state)
             returns.add(obs, d.action, reward, g)
-            with self.time.part("storage"):
-                returns.store(self.buffer, next_obs, terminal=d.terminated, flush=ended)
+            if ended or not along_way:
+                with self.time.part("storage"):
+                    returns.store(self.buffer, next_obs, terminal=d.terminated, flush=ended)
         return {"outcome": d.info["outcome"], "steps": d.info["steps"], "decisions": decisions, "return": round(ret, 3)}
 
     def _towards_waypoint(self, d) -> float:
