@@ -156,6 +156,9 @@ def test_the_report_checks_the_papers_bar_and_ordering_on_the_seed_means():
     assert fl == "- FL-TD3: env1 95%, env2 100%: the bar of 95% is reached in every one."
     assert fgrl == "- FGRL: env1 95%, env2 94%: the bar of 95% is NOT reached in env2."
     assert ordering(evals, ("env5",)) == ["- env5: FGRL 90%, FL-TD3 85%, best TD3 82%: the paper's ordering holds."]
+    del evals["TD3-env1"]  # a record of the federated trainings alone (--federated-only)
+    assert ordering(evals, ("env5",)) == ["- env5: FGRL 90%, FL-TD3 85% (no TD3 alone in this record: FGRL above "
+                                          "FL-TD3): the paper's ordering holds."]  # fmt: skip
 
 
 @pytest.mark.slow
@@ -183,6 +186,9 @@ def test_settings_are_checked_first_and_kept_by_a_resumed_experiment(tmp_path):
     assert same.returncode == 0, same.stderr
     kept = json.loads(record.read_text())
     assert kept["learning"] == {"n_step": 3} and kept["lam"] == 0.9 and kept["episodes_per_round"] == 10
+    assert kept["federated_only"] is False  # from before it existed: every training
+    other = experiment("--report-only", "--federated-only")
+    assert other.returncode == 2 and "was started with --federated-only False" in other.stderr
     record.write_text("[1, 2]")
     broken = experiment("--report-only")
     assert broken.returncode == 2 and "is not an experiment's configuration" in broken.stderr

@@ -105,10 +105,13 @@ def ordering(evals, envs: tuple[str, ...]) -> list[str]:
     lines = []
     for env in envs:
         mean = {m: mean_success(evals, m, env) for m in evals}
-        td3 = max((v for m, v in mean.items() if m.startswith("TD3")), default=float("nan"))
+        td3 = [v for m, v in mean.items() if m.startswith("TD3")]
         fgrl, fl = mean.get("FGRL", float("nan")), mean.get("FL-TD3", float("nan"))
-        holds = fgrl > fl > td3
-        lines.append(f"- {env}: FGRL {fgrl:.0f}%, FL-TD3 {fl:.0f}%, best TD3 {td3:.0f}%: the paper's ordering "
+        if td3:
+            holds, best = fgrl > fl > max(td3), f", best TD3 {max(td3):.0f}%"
+        else:  # a record of the federated trainings alone (--federated-only)
+            holds, best = fgrl > fl, " (no TD3 alone in this record: FGRL above FL-TD3)"
+        lines.append(f"- {env}: FGRL {fgrl:.0f}%, FL-TD3 {fl:.0f}%{best}: the paper's ordering "
                      f"{'holds' if holds else 'does NOT hold'}.")  # fmt: skip
     return lines
 
