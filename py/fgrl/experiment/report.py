@@ -94,6 +94,11 @@ def write_report(out: Path, trainings) -> None:
                      "as each run's config.json records it)")  # fmt: skip
     lam = config.get("lam", FGRL.lam)  # a record from before --lam ran with the paper's value
     parts.append(f"- FGRL's soft-update weight lambda (eq. 13): {lam}" + (" (the paper's)" if lam == FGRL.lam else ""))
+    if config.get("learning", {}).get("waypoints"):
+        parts.append("- Trained along the navigator's way (`--waypoints`, docs/navigator.md): each model drives as "
+                     "the navigator, its planner sending it along a way over what the robot has seen")  # fmt: skip
+    if config.get("federated_only"):
+        parts.append("- The federated trainings alone (`--federated-only`): no TD3 alone, no classical baseline")
     if config.get("reuse_from"):
         parts.append(f"- TD3 alone and FL-TD3 (which do not depend on lambda): the trainings and evaluations of "
                      f"{config['reuse_from']}, taken with --reuse-from; FGRL trained here")  # fmt: skip
