@@ -111,3 +111,25 @@ def test_a_later_evaluation_of_a_seed_joins_its_eval_json_and_keeps_what_was_the
     merge_into_eval(tmp_path, 0, later)
     merged = json.loads((seed / "eval.json").read_text())
     assert merged == {"FGRL": {"env1": {"outcomes": "ss"}}, "FGRL-waypoints": {"env1": {"outcomes": "sc"}}}
+
+
+def test_the_goal_table_meets_the_goals_only_on_three_seeds(tmp_path):
+    """A model evaluated on fewer seeds than the goals ask is not said to meet them."""
+    from fgrl.experiment.navigator import CONCAVE, ENVS, goal_lines
+    from fgrl.experiment.results import load_evaluations
+    from fgrl.scenarios.detour import METHOD
+    from fgrl.task.config import EVAL_LAYOUT_SEED
+
+    for seed in range(3):
+        (tmp_path / f"seed-{seed}").mkdir()
+        models = {"every-seed": "s" * 10}
+        if seed == 0:
+            models["one-seed"] = "s" * 10
+        evaluation = {m: {env: {"success_rate": 1.0, "outcomes": o} for env in ENVS} for m, o in models.items()}
+        (tmp_path / f"seed-{seed}" / "eval.json").write_text(json.dumps(evaluation))
+        ratios = {env: [1.6] * 5 + [1.3] * 5 for env in CONCAVE}
+        kept = {"layout_seed": EVAL_LAYOUT_SEED + seed, "method": METHOD, "ratios": ratios}  # nothing to compute
+        (tmp_path / f"seed-{seed}" / "detours.json").write_text(json.dumps(kept))
+    rows = {line.split(" | ")[0].strip("| "): line for line in goal_lines(tmp_path, load_evaluations(tmp_path))[2:]}
+    assert rows["every-seed"].endswith("| yes |") and "| 3 |" in rows["every-seed"]
+    assert rows["one-seed"].endswith("| on 1 of 3 seeds so far |")

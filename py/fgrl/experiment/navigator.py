@@ -2,11 +2,13 @@
 (fgrl.navigator), on the convex and the concave sets, on the same episodes, as one resumable command.
 
 The models are those of a paper experiment's record (--models-from, default experiments/paper-convex:
-FGRL and FL-TD3 of each of its seeds, trained as the paper trains them); the navigator adds no
-training, so each seed's navigator is that seed's model with the planner. Per seed S, one fgrl-eval
-of X and navigator:X for both models in all nine scenarios, on the layouts of seed EVAL_LAYOUT_SEED + S
-(the paper experiment's own evaluation episodes, which no training and no tuning of the planner
-drew from); at seed 0 also:
+FGRL and FL-TD3 of each of its seeds, trained as the paper trains them); navigator:X is that seed's
+model with the planner, no training added. Per seed S, one fgrl-eval of X and navigator:X for both
+models in all nine scenarios, on the layouts of seed EVAL_LAYOUT_SEED + S (the paper experiment's own
+evaluation episodes, which no training and no tuning of the planner drew from); for each seed that
+the record of --trained-from has finished (`fgrl-experiment paper --waypoints --federated-only`: FGRL
+and FL-TD3 trained federated along the navigator's way), its two models as X-waypoints on the same
+episodes, joined into the seed's eval.json; at seed 0 also:
   - the turn and the brake alone (the navigator without its way: PlannerConfig.planning off), to
     tell what the way does from what they do;
   - X and navigator:X on a simulated TurtleBot3 (--realism lds01);
@@ -49,6 +51,8 @@ drives as the navigator."""
 GOALS = {"concave": 95, "detour-1.5": 80, "detour-1.2": 90, "convex": 95, "env6": 90}
 """The issue's goals [% success]: each concave scenario; the concave layouts with a detour of 1.5 or
 more, and of 1.2-1.5; each of env1-env5; env6."""
+GOAL_SEEDS = 3
+"""The goals hold on three training seeds."""
 RENDERED = 2
 """Failed episodes pictured per concave scenario and navigator."""
 
@@ -185,11 +189,13 @@ def detour_success(out: Path, model: str) -> dict[int, tuple[int, int]]:
 
 
 def goal_lines(out: Path, evals: dict) -> list[str]:
-    """Each model's standing against the issue's goals (means over the seeds; detours pooled)."""
-    lines = ["| model | " + " | ".join(CONCAVE) + " | detour 1.2-1.5 | detour >= 1.5 | "
-             + " | ".join(CONVEX) + " | every goal |", "|---" * (len(ENVS) + 4) + "|"]  # fmt: skip
+    """Each model's standing against the issue's goals (means over the seeds; detours pooled). The goals
+    are for three seeds: a model evaluated on fewer meets them only on those, which its row says."""
+    lines = ["| model | seeds | " + " | ".join(CONCAVE) + " | detour 1.2-1.5 | detour >= 1.5 | "
+             + " | ".join(CONVEX) + " | every goal |", "|---" * (len(ENVS) + 5) + "|"]  # fmt: skip
     for model in evals:
-        ok, cells = True, []
+        seeds = len(next(iter(evals[model].values())))
+        ok, cells = True, [str(seeds)]
         for env in CONCAVE:
             m = mean_success(evals, model, env)
             ok &= m >= GOALS["concave"]
@@ -206,7 +212,8 @@ def goal_lines(out: Path, evals: dict) -> list[str]:
             m = mean_success(evals, model, env)
             ok &= m >= (GOALS["env6"] if env == "env6" else GOALS["convex"])
             cells.append(f"{m:.0f}%")
-        lines.append(f"| {model} | " + " | ".join(cells) + f" | {'yes' if ok else 'no'} |")
+        met = "no" if not ok else ("yes" if seeds >= GOAL_SEEDS else f"on {seeds} of {GOAL_SEEDS} seeds so far")
+        lines.append(f"| {model} | " + " | ".join(cells) + f" | {met} |")
     return lines
 
 
