@@ -133,3 +133,16 @@ def test_the_goal_table_meets_the_goals_only_on_three_seeds(tmp_path):
     rows = {line.split(" | ")[0].strip("| "): line for line in goal_lines(tmp_path, load_evaluations(tmp_path))[2:]}
     assert rows["every-seed"].endswith("| yes |") and "| 3 |" in rows["every-seed"]
     assert rows["one-seed"].endswith("| on 1 of 3 seeds so far |")
+
+
+def test_failed_episodes_are_pictured_for_each_navigator_of_seed_0(tmp_path):
+    from fgrl.experiment.navigator import CONCAVE, render_failures
+
+    (tmp_path / "seed-0").mkdir()
+    evaluation = {"navigator:FGRL": {env: {"outcomes": "ssc"} for env in CONCAVE},
+                  "navigator:FL-TD3": {env: {"outcomes": "sss"} for env in CONCAVE},
+                  "FL-TD3-waypoints": {env: {"outcomes": "tss"} for env in CONCAVE}}  # fmt: skip
+    (tmp_path / "seed-0" / "eval.json").write_text(json.dumps(evaluation))
+    steps = Recorder()
+    assert render_failures(tmp_path, tmp_path / "models-from", steps) == []
+    assert steps.keys == [f"failures/{m}-{env}" for m in ("FGRL", "FL-TD3-waypoints") for env in CONCAVE]

@@ -149,24 +149,28 @@ def evaluate(out: Path, source: Path, trained: Path, seeds: list[int], episodes:
 
 
 def render_failures(out: Path, source: Path, steps: Steps) -> list[str]:
-    """PNGs of the first RENDERED failed episodes of each navigator in each concave scenario, seed 0."""
+    """PNGs of the first RENDERED failed episodes of each navigator (navigator:X, and X-waypoints where
+    seed 0 has it) in each concave scenario, seed 0."""
     path = out / "seed-0" / "eval.json"
     if not path.is_file():
         return []
     evaluation = json.loads(path.read_text())
+    navigators = [(PREFIX + m, m, PREFIX + inner) for m, inner in zip(MODELS, model_paths(source, 0), strict=True)]
+    navigators += [(m + ALONG_WAY, m + ALONG_WAY, str(out / "seed-0" / "models" / f"{m}{ALONG_WAY}.pt"))
+                   for m in MODELS if m + ALONG_WAY in evaluation]  # fmt: skip
     failed = []
-    for model, inner in zip(MODELS, model_paths(source, 0), strict=True):
+    for label, name, model in navigators:
         for env in CONCAVE:
-            outcomes = evaluation.get(PREFIX + model, {}).get(env, {}).get("outcomes", "")
+            outcomes = evaluation.get(label, {}).get(env, {}).get("outcomes", "")
             chosen = [i for i, o in enumerate(outcomes) if o != "s"][:RENDERED]
-            done = out / "failures" / f"{model}-{env}.done"
+            done = out / "failures" / f"{name}-{env}.done"
             if not chosen or done.is_file():
                 continue
-            argv = [sys.executable, "-m", "fgrl.evaluation.cli", PREFIX + inner, "--envs", env, "--episodes",
+            argv = [sys.executable, "-m", "fgrl.evaluation.cli", model, "--envs", env, "--episodes",
                     str(max(chosen) + 1), "--seed", str(EVAL_LAYOUT_SEED), "--stream", "train", "--render",
                     str(out / "failures"), "--render-episodes", ",".join(map(str, chosen)), "--quiet"]  # fmt: skip
-            what = f"pictures of navigator:{model}'s failures in {env}"
-            failed += steps.run(argv, done.with_suffix(".txt"), f"failures/{model}-{env}", what, result=done, mark=True)
+            what = f"pictures of {label}'s failures in {env}"
+            failed += steps.run(argv, done.with_suffix(".txt"), f"failures/{name}-{env}", what, result=done, mark=True)
     return failed
 
 
