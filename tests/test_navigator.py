@@ -202,6 +202,28 @@ def test_a_waypoint_behind_turns_the_robot_on_the_spot_on_its_side_until_it_is_a
     assert np.allclose(never.decide([percept((0.0, 0.0, 0.0), goal)], [never.begin()]), 1.0)
 
 
+def test_a_robot_standing_with_its_waypoint_to_the_side_turns_on_the_spot_towards_it():
+    """PlannerConfig.stall_turn: the policy frozen with the waypoint 80 degrees off (it would not turn
+    towards a gap) is turned towards it once it has stood that long; a moving robot is left alone."""
+    goal = (4.0 * math.cos(math.radians(80)), 4.0 * math.sin(math.radians(80)))  # 80 degrees to the left
+
+    def actions(config: PlannerConfig, v: float, decisions: int) -> list:
+        navigator, pose = Navigator(Stub(), config), (0.0, 0.0, 0.0)
+        state = navigator.begin()
+        seen_at = Percept(observation(np.full(TASK.beams, TASK.range_max), *pose, v, 0.0, goal, TASK), pose)
+        return [tuple(navigator.decide([seen_at], [state])[0]) for _ in range(decisions)]
+
+    after = round(1.0 / TASK.decision_period_s)  # decisions in the stall_turn of 1 s
+    standing = actions(PlannerConfig(stall_turn=1.0), 0.0, after + 1)
+    assert all(np.allclose(a, 1.0) for a in standing[: after - 1])  # the policy drives (the stub's action)
+    assert np.allclose(standing[-1], (-1.0, 1.0))  # then it turns left on the spot
+    assert all(np.allclose(a, 1.0) for a in actions(PlannerConfig(stall_turn=1.0), 0.3, after + 5))  # moving
+    assert all(np.allclose(a, 1.0) for a in actions(PlannerConfig(stall_turn=0.0), 0.0, after + 5))  # off: never
+    # A file written before the stall turn existed drives as it did then: without it.
+    assert PlannerConfig.from_dict({"stall_turn": 2.0}).stall_turn == 2.0
+    assert PlannerConfig.from_dict({}).stall_turn == 0.0
+
+
 def test_near_what_the_scan_sees_the_brake_caps_the_speed_and_leaves_the_turn():
     from fgrl.task.observation import action_to_velocity
 

@@ -37,6 +37,8 @@ PLANNER_KEY = "planner"
 """The policy file's metadata entry holding PlannerConfig's settings."""
 NEARLY_BEHIND = 150.0
 """[deg] (Navigator._turn)"""
+STILL_SPEED = 0.05
+"""[m/s] (PlannerConfig.stall_turn)"""
 REACH_BEYOND_GOAL = 6.0
 """How far beyond the goal's distance the grid reaches from the start [m]."""
 
@@ -56,6 +58,8 @@ class NavigatorState:
     """The last decision's plan (None: none found, the policy was sent to the goal)."""
     turning: int = 0
     """+1 turning left on the spot, -1 right, 0 the policy drives."""
+    still: int = 0
+    """Decisions in a row at which the robot stood (NavigatorState.stall_turn)."""
     shown: np.ndarray | None = None
     """The observation the policy was given at the last decision (its goal the waypoint's)."""
     pose: tuple[float, float, float] | None = None
@@ -98,24 +102,26 @@ class Navigator:
         fraction = c.brake_floor + (1 - c.brake_floor) * np.clip((nearest - task.collision_distance) / span, 0, 1)
         return 2 * fraction - 1
 
-    def _turn(self, state: NavigatorState, heading: float) -> None:
+    def _turn(self, state: NavigatorState, heading: float, speed: float) -> None:
         """Whether to turn on the spot towards a waypoint `heading` [rad] off the robot's heading: on
         its side, but for one nearly straight behind, where the side chosen is kept (a waypoint
         wavering about the line behind would turn the robot back and forth)."""
         off = math.degrees(abs(heading))
         side = 1 if heading >= 0 else -1
+        state.still = state.still + 1 if abs(speed) < STILL_SPEED and not state.turning else 0
+        stalled = self.config.stall_turn > 0 and state.still * self.task.decision_period_s >= self.config.stall_turn
         if state.turning:
             if off <= self.config.turn_until:
                 state.turning = 0
             elif off < NEARLY_BEHIND:
                 state.turning = side
-        elif off > self.config.turn_from:
+        elif off > self.config.turn_from or (stalled and off > self.config.turn_until):
             state.turning = side
 
     def steer(self, percept: Percept, state: NavigatorState) -> np.ndarray:
         """The policy's observation with the waypoint for the goal; records the scan and plans."""
         task, f = self.task, self.task.frame
-        ranges, distance, heading, _, _ = frame_parts(percept.obs, task)
+        ranges, distance, heading, speed, _ = frame_parts(percept.obs, task)
         x, y, yaw = percept.pose
         if state.grid is None:
             a = yaw + heading
@@ -132,7 +138,7 @@ class Navigator:
             towards, length = wrap_angle(math.atan2(wy - y, wx - x) - yaw), state.plan.length
             obs[f.heading] = towards / math.pi
         obs[f.distance] = min(length, self.config.longest_goal) / task.distance_scale
-        self._turn(state, towards)
+        self._turn(state, towards, speed)
         state.shown, state.pose = obs, percept.pose
         return obs
 

@@ -57,6 +57,12 @@ class PlannerConfig:
     201 episodes, 150 -> 158 won). A policy file from before the brake had none (from_dict)."""
     brake_floor: float = 0.1
     """[fraction of v_max]"""
+    stall_turn: float = 0.0
+    """The robot standing (below fgrl.navigator.STILL_SPEED) this long with the waypoint more than
+    turn_until off its heading turns on the spot towards it, as for one behind [s]; 0: never. The
+    policy, sent through a gap 70-90 degrees to its side, can freeze there for the whole episode
+    (tuning set, docs/navigator.md: 2 s won 2 episodes of 201 and lost none). Off until the record is
+    evaluated with it."""
     planning: bool = True
     """Plan the way; off, the waypoint is the goal itself (to measure what the turn and the brake do alone)."""
     range_factor: float = 0.999
@@ -67,7 +73,7 @@ class PlannerConfig:
             self,
             {"cell": (0.02, 0.5), "margin": (0.0, 10.0), "wall": (0.0, 2.0), "keep_clear": (0.0, 3.0),
              "comfort": (0.0, 5.0), "near_cost": (1.0, 1e6), "edge_cost": (1.0, 1e6), "lookahead": (0.05, 10.0),
-             "longest_goal": (0.1, 100.0), "brake_from": (0.0, 10.0), "brake_floor": (0.0, 1.0),
+             "longest_goal": (0.1, 100.0), "brake_from": (0.0, 10.0), "stall_turn": (0.0, 600.0), "brake_floor": (0.0, 1.0),
              "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0)},
         )  # fmt: skip
         if not self.wall <= self.keep_clear <= self.comfort:
@@ -90,6 +96,6 @@ class PlannerConfig:
         return cls(**(ADDED_SINCE | values))
 
 
-ADDED_SINCE = {"brake_from": 0.0}
+ADDED_SINCE = {"brake_from": 0.0, "stall_turn": 0.0}
 """Settings added after policy files first recorded PlannerConfig, each with the value that means
 the navigator those files were written with."""
