@@ -73,8 +73,9 @@ class PlannerConfig:
             self,
             {"cell": (0.02, 0.5), "margin": (0.0, 10.0), "wall": (0.0, 2.0), "keep_clear": (0.0, 3.0),
              "comfort": (0.0, 5.0), "near_cost": (1.0, 1e6), "edge_cost": (1.0, 1e6), "lookahead": (0.05, 10.0),
-             "longest_goal": (0.1, 100.0), "brake_from": (0.0, 10.0), "stall_turn": (0.0, 600.0), "brake_floor": (0.0, 1.0),
-             "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0)},
+             "longest_goal": (0.1, 100.0), "brake_from": (0.0, 10.0), "brake_floor": (0.0, 1.0),
+             "range_factor": (0.5, 1.0), "turn_from": (0.0, 180.0), "turn_until": (0.0, 180.0),
+             "stall_turn": (0.0, 600.0)},
         )  # fmt: skip
         if not self.wall <= self.keep_clear <= self.comfort:
             raise ConfigError(f"need wall <= keep_clear <= comfort, not {self.wall}, {self.keep_clear}, {self.comfort}")
