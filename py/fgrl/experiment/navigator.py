@@ -28,6 +28,7 @@ from pathlib import Path
 
 from fgrl.experiment.comparisons import detour_lines, paired_lines, seed_detours
 from fgrl.experiment.figures import bars
+from fgrl.experiment.record import evaluated_model
 from fgrl.experiment.results import failures_table, load_evaluations, mean_success, table
 from fgrl.experiment.steps import Steps
 from fgrl.files import atomic_write_text
@@ -90,7 +91,7 @@ def trained_models(out: Path, trained: Path, seed: int) -> list[str]:
     --waypoints), copied to their labels (MODEL + ALONG_WAY: fgrl-eval names a model after its file)."""
     paths = []
     for m, path in zip(MODELS, model_paths(trained, seed), strict=True):
-        target = out / f"seed-{seed}" / "models" / f"{m}{ALONG_WAY}.pt"
+        target = evaluated_model(out, seed, m + ALONG_WAY)
         if not target.is_file():
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, target)
@@ -156,7 +157,7 @@ def render_failures(out: Path, source: Path, steps: Steps) -> list[str]:
         return []
     evaluation = json.loads(path.read_text())
     navigators = [(PREFIX + m, m, PREFIX + inner) for m, inner in zip(MODELS, model_paths(source, 0), strict=True)]
-    navigators += [(m + ALONG_WAY, m + ALONG_WAY, str(out / "seed-0" / "models" / f"{m}{ALONG_WAY}.pt"))
+    navigators += [(m + ALONG_WAY, m + ALONG_WAY, str(evaluated_model(out, 0, m + ALONG_WAY)))
                    for m in MODELS if m + ALONG_WAY in evaluation]  # fmt: skip
     failed = []
     for label, name, model in navigators:

@@ -59,7 +59,7 @@ class NavigatorState:
     turning: int = 0
     """+1 turning left on the spot, -1 right, 0 the policy drives."""
     still: int = 0
-    """Decisions in a row at which the robot stood (NavigatorState.stall_turn)."""
+    """Decisions in a row at which the robot stood, not turning on the spot (PlannerConfig.stall_turn)."""
     shown: np.ndarray | None = None
     """The observation the policy was given at the last decision (its goal the waypoint's)."""
     pose: tuple[float, float, float] | None = None
