@@ -610,8 +610,9 @@ def test_n_step_transitions_sum_discounted_rewards_and_stop_at_the_episode_end()
         def __init__(self):
             self.rows = []
 
-        def add(self, *row):
+        def add(self, *row, after=None):
             self.rows.append(row)
+            return len(self.rows) - 1
 
     def episode(n, rewards, *, terminal):
         buffer, returns = Buffer(), NStepReturns(n)

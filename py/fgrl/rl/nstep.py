@@ -15,6 +15,7 @@ class NStepReturns:
     def __init__(self, n: int) -> None:
         self.n = n
         self.pending: list[tuple] = []
+        self.last_row: int | None = None  # where this robot's episode last entered the buffer
 
     def add(self, obs, action, reward: float, discount: float) -> None:
         self.pending.append((obs, action, reward, discount))
@@ -30,6 +31,8 @@ class NStepReturns:
             if terminal:
                 discount = 0.0
             obs, action, _, _ = self.pending.pop(0)
-            buffer.add(obs, action, ret, next_obs, discount)
+            self.last_row = buffer.add(obs, action, ret, next_obs, discount, after=self.last_row)
             if not flush:
                 break
+        if flush:  # the next decision starts another episode
+            self.last_row = None
