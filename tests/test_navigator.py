@@ -321,20 +321,22 @@ def test_fgrl_policy_writes_a_navigator_file_and_exports_it(tmp_path):
     assert main(["navigator", str(FGRL), "--out", str(tmp_path / "navigator.onnx")]) == 2
 
 
-def test_the_shipped_navigator_is_fl_td3_with_the_planners_defaults_and_its_export_decides_the_same():
-    import torch
+def test_the_shipped_navigator_is_the_records_fgrl_trained_along_the_way_and_its_export_decides_the_same():
+    """models/navigator.pt is seed 1's FGRL of experiments/waypoints (models/navigator.md), bit for bit,
+    with the planner's defaults; its ONNX export decides as it does."""
+    import hashlib
 
     from fgrl.paths import SHIPPED_MODELS
-    from fgrl.rl.torch_policy import load_torch_policy, probe_observations
+    from fgrl.rl.torch_policy import probe_observations
 
+    trained = REPO_ROOT / "experiments" / "waypoints" / "seed-1" / "models" / "FGRL.pt"
+    digest = [hashlib.sha256(p.read_bytes()).hexdigest() for p in (SHIPPED_MODELS / "navigator.pt", trained)]
+    assert digest[0] == digest[1]
     shipped = load_policy(SHIPPED_MODELS / "navigator.pt")
-    inner = load_torch_policy(SHIPPED_MODELS / "fl-td3.pt")
-    assert isinstance(shipped, Navigator) and shipped.config == CONFIG
-    for mine, theirs in zip(shipped.policy.actor.parameters(), inner.actor.parameters(), strict=True):
-        assert torch.equal(mine, theirs)
+    assert isinstance(shipped, Navigator) and shipped.config == CONFIG and shipped.policy.task.waypoints
     exported = load_policy(SHIPPED_MODELS / "navigator.onnx")
     assert isinstance(exported, Navigator) and exported.config == CONFIG
-    obs = probe_observations(inner.task, n=200)
+    obs = probe_observations(shipped.policy.task, n=200)
     assert np.abs(exported.policy.act(obs) - shipped.policy.act(obs)).max() <= 1e-5
 
 

@@ -21,7 +21,7 @@ def in_repository(path: Path) -> str:
 
 def shipped_model(name: str = "navigator.pt") -> Path:
     """One of the shipped models (models/README.md); by default the default policy of fgrl-drive and
-    fgrl-field-trial, models/navigator.pt (FL-TD3 sent along the navigator's way: models/navigator.md
+    fgrl-field-trial, models/navigator.pt (FGRL trained along the navigator's way: models/navigator.md
     says why it is the default). Where torch is not installed (a robot's install, make robot) a .pt name
     gives its ONNX export beside it, which decides the same (to 1e-5: tests/test_onnx.py)."""
     path = SHIPPED_MODELS / name

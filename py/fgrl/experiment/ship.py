@@ -216,8 +216,8 @@ def card_markdown(card: dict) -> str:
         "fgrl-drive --robot tb3_0 --goal 2 0             # one robot to one goal (fgrl-sim or fgrl-bridge on the bus)",
         "```",
         "",
-        "fgrl-drive and fgrl-field-trial take navigator.pt unless told otherwise: fl-td3.pt sent along the "
-        "navigator's way, not made by `ship` (its card: navigator.md).",
+        "fgrl-drive and fgrl-field-trial take navigator.pt unless told otherwise: FGRL trained along the "
+        "navigator's way (experiments/waypoints), not made by `ship` (its card: navigator.md).",
         "",
         "## What they sense and how often they decide",
         "",
