@@ -34,8 +34,7 @@ from fgrl.classical import is_classical
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator, summarize, wilson_interval
 from fgrl.files import atomic_write_text
 from fgrl.logs.render import Episode, render_png
-from fgrl.navigator import PREFIX as NAVIGATOR_PREFIX
-from fgrl.navigator import inner_name, is_navigator
+from fgrl.navigator import wrapping
 from fgrl.rl.policy import PolicyError, load_policy
 from fgrl.scenarios import DEFAULT_SET, ScenarioError, expand, resolve
 from fgrl.scenarios.detour import ratio_of, way_with_refinement
@@ -49,9 +48,10 @@ from fgrl.transport.netns import private_network_or_default
 
 def find_policy(path: Path) -> Path:
     """A policy file, or the policy inside a run directory (global first, then an agent's); a
-    classical controller's name as it is; navigator:MODEL the navigator over MODEL's."""
-    if is_navigator(path):
-        return Path(NAVIGATOR_PREFIX + str(find_policy(Path(inner_name(path)))))
+    classical controller's name as it is; navigator:MODEL (alone:MODEL) with MODEL's found."""
+    if wrapped := wrapping(path):
+        prefix, inner = wrapped
+        return Path(prefix + str(find_policy(Path(inner))))
     if path.is_file() or is_classical(path):
         return path
     for candidate in ("global-policy.pt", "aggregator/global-policy.pt", "policy.pt", "agent0/policy.pt"):
@@ -75,10 +75,10 @@ def training_overlap(policies: dict, envs: list[str], stream: str, seed: int) ->
 
 def model_name(path: Path, taken: set[str]) -> str:
     """The file's stem; for the generic names policy.pt and global-policy.pt, with its directory;
-    a classical controller's name as it is; navigator:MODEL's, navigator: and MODEL's name."""
-    if is_navigator(path):
-        inner = model_name(Path(inner_name(path)), set())
-        return _unique(NAVIGATOR_PREFIX + inner, taken)
+    a classical controller's name as it is; navigator:MODEL's (alone:MODEL's), the prefix and MODEL's name."""
+    if wrapped := wrapping(path):
+        prefix, inner = wrapped
+        return _unique(prefix + model_name(Path(inner), set()), taken)
     generic = path.stem in ("policy", "global-policy") and path.parent.name
     name = str(path) if is_classical(path) else f"{path.parent.name}/{path.stem}" if generic else path.stem
     return _unique(name, taken)

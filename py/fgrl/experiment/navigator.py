@@ -8,7 +8,8 @@ models in all nine scenarios, on the layouts of seed EVAL_LAYOUT_SEED + S (the p
 evaluation episodes, which no training and no tuning of the planner drew from); for each seed that
 the record of --trained-from has finished (`fgrl-experiment paper --waypoints --federated-only`: FGRL
 and FL-TD3 trained federated along the navigator's way), its two models as X-waypoints on the same
-episodes, joined into the seed's eval.json; at seed 0 also:
+episodes, and their learned policies alone (alone:X-waypoints, the planner left out), joined into the
+seed's eval.json; at seed 0 also:
   - the turn and the brake alone (the navigator without its way: PlannerConfig.planning off), to
     tell what the way does from what they do;
   - X and navigator:X on a simulated TurtleBot3 (--realism lds01);
@@ -32,7 +33,7 @@ from fgrl.experiment.record import evaluated_model
 from fgrl.experiment.results import failures_table, load_evaluations, mean_success, table
 from fgrl.experiment.steps import Steps
 from fgrl.files import atomic_write_text
-from fgrl.navigator import PREFIX
+from fgrl.navigator import ALONE, PREFIX
 from fgrl.navigator.config import PlannerConfig
 from fgrl.paths import in_repository
 from fgrl.rl.torch_policy import load_torch_policy, save_navigator
@@ -125,6 +126,13 @@ def evaluate(out: Path, source: Path, trained: Path, seeds: list[int], episodes:
             argv = _eval_argv(trained_models(out, trained, seed), seed, episodes, later)
             failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/eval-waypoints", f"seed {seed}: the "
                                 "models trained along the navigator's way", result=later)  # fmt: skip
+        merge_into_eval(out, seed, later)
+    for seed in seeds:  # what the policy trained along the way does without the planner
+        later = out / f"seed-{seed}" / "eval-waypoints-alone.json"
+        if not later.is_file() and all(Path(p).is_file() for p in model_paths(trained, seed)):
+            argv = _eval_argv([ALONE + p for p in trained_models(out, trained, seed)], seed, episodes, later)
+            failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/eval-waypoints-alone", f"seed {seed}: "
+                                "the policies trained along the way, alone", result=later)  # fmt: skip
         merge_into_eval(out, seed, later)
     first = out / "seed-0"
     if 0 not in seeds:
@@ -247,12 +255,13 @@ def write_report(out: Path, source: Path, trained: Path, episodes: int, trials: 
              f"episodes, {episodes} per model, scenario and seed, seed S on the layouts of seed {EVAL_LAYOUT_SEED} "
              "+ S (the paper experiment's evaluation episodes; the planner's settings were chosen on other "
              "layouts, docs/navigator.md). Means ± std over the seeds.", ""]  # fmt: skip
-    along = [m for m in evals if m.endswith(ALONG_WAY)]
+    along = [m for m in evals if m.endswith(ALONG_WAY) and not m.startswith(ALONE)]
     if along:
         lines += [f"{' and '.join(along)}: FGRL and FL-TD3 trained federated along the navigator's way "
                   f"({in_repository(trained)}: `fgrl-experiment paper --waypoints --federated-only`; the goal the "
                   "policy sees is the waypoint, its progress is rewarded towards it, TaskConfig.waypoints), which "
-                  "drive as the navigator; on the seeds whose trainings have finished.", ""]  # fmt: skip
+                  "drive as the navigator; on the seeds whose trainings have finished. `alone:` before one is its "
+                  "learned policy without the planner, sent straight at the goal.", ""]  # fmt: skip
     if not evals:
         atomic_write_text(out / "report.md", "\n".join(lines))
         return
@@ -266,6 +275,7 @@ def write_report(out: Path, source: Path, trained: Path, episodes: int, trials: 
                   "Collision % / timeout %:", "", failures_table(evals, envs), ""]  # fmt: skip
     pairs = [(PREFIX + m, m) for m in MODELS] + [(PREFIX + MODELS[0], PREFIX + MODELS[1])]
     pairs += [(m + ALONG_WAY, PREFIX + m) for m in MODELS]
+    pairs += [pair for m in MODELS for pair in ((m + ALONG_WAY, ALONE + m + ALONG_WAY), (ALONE + m + ALONG_WAY, m))]
     lines += paired_lines(out, ENVS, pairs)
     lines += detour_lines(out, CONCAVE)
     lines += ["## What the turn and the brake do alone (seed 0)", "",

@@ -14,8 +14,9 @@ map.
 
 `navigator:MODEL` names the combination wherever a policy file is taken (fgrl.rl.policy.load_policy:
 fgrl-eval, fgrl-drive, fgrl-field-trial), so the learned policy alone (MODEL) and the combination are
-always measured apart; a policy file whose metadata holds `planner` settings (models/navigator.pt)
-is the combination too.
+always measured apart; a policy file whose metadata holds `planner` settings (models/navigator.pt,
+a model trained along the way) is the combination too, and `alone:FILE` is its learned policy
+without the planner.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from fgrl.task.episode import Percept
 from fgrl.task.observation import frame_parts
 
 PREFIX = "navigator:"
+ALONE = "alone:"
+"""alone:FILE: the learned policy of a file that drives as the navigator, without the planner."""
 PLANNER_KEY = "planner"
 """The policy file's metadata entry holding PlannerConfig's settings."""
 NEARLY_BEHIND = 150.0
@@ -159,3 +162,11 @@ def is_navigator(name) -> bool:
 def inner_name(name) -> str:
     """What navigator:MODEL sends along the way: MODEL."""
     return str(name).removeprefix(PREFIX)
+
+
+def wrapping(name) -> tuple[str, str] | None:
+    """(the prefix, the model) of navigator:MODEL or alone:MODEL; None for a plain name."""
+    for prefix in (PREFIX, ALONE):
+        if str(name).startswith(prefix):
+            return prefix, str(name).removeprefix(prefix)
+    return None
