@@ -7,6 +7,7 @@ from __future__ import annotations
 import fcntl
 import json
 import sys
+from pathlib import Path
 
 from fgrl.experiment.steps import IGNORED, Provenance, Steps
 
@@ -63,9 +64,11 @@ class Recorder:
 
     def __init__(self) -> None:
         self.keys: list[str] = []
+        self.argv: dict[str, list[str]] = {}
 
     def run(self, argv, log, key, what, *, result, mark=False) -> list[str]:
         self.keys.append(key)
+        self.argv[key] = argv
         return []
 
 
@@ -91,9 +94,13 @@ def test_the_navigator_record_asks_for_each_of_its_steps_once(tmp_path):
         shutil.copy(SHIPPED_MODELS / "fgrl.pt", trained / "seed-0" / "models" / f"{m}.pt")
     steps, out = Recorder(), tmp_path / "record"
     assert evaluate(out, source, trained, [0, 1], 2, 1, steps) == []
-    assert steps.keys == ["seed-0/eval", "seed-1/eval", "seed-0/eval-waypoints", "seed-0/eval-turn-only",
-                          "seed-0/eval-lds01", "trial-navigator-FGRL-ideal", "trial-navigator-FGRL-lds01"]  # fmt: skip
-    assert (out / "seed-0" / "models" / f"{MODELS[0]}{ALONG_WAY}.pt").is_file()  # named after its label
+    assert steps.keys == ["seed-0/eval", "seed-1/eval", "seed-0/eval-waypoints", "seed-0/eval-waypoints-alone",
+                          "seed-0/eval-turn-only", "seed-0/eval-lds01", "trial-navigator-FGRL-ideal",
+                          "trial-navigator-FGRL-lds01"]  # fmt: skip
+    along = [str(out / "seed-0" / "models" / f"{m}{ALONG_WAY}.pt") for m in MODELS]  # named after their labels
+    assert all(Path(p).is_file() for p in along)
+    assert [a for a in steps.argv["seed-0/eval-waypoints"] if a.endswith(".pt")] == along
+    assert [a for a in steps.argv["seed-0/eval-waypoints-alone"] if a.endswith(".pt")] == ["alone:" + p for p in along]
     turn = load_policy(out / "seed-0" / "turn-only" / f"{MODELS[0]}{TURN_ONLY}.pt")
     assert isinstance(turn, Navigator) and not turn.config.planning
 

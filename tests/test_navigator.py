@@ -321,6 +321,35 @@ def test_fgrl_policy_writes_a_navigator_file_and_exports_it(tmp_path):
     assert main(["navigator", str(FGRL), "--out", str(tmp_path / "navigator.onnx")]) == 2
 
 
+def test_alone_gives_the_learned_policy_of_a_navigators_file_without_its_planner(tmp_path):
+    """alone:FILE: what the report gives apart from the combination, for a file that drives as the
+    navigator (models/navigator.pt); a file that drives alone already is refused, not passed through."""
+    from pathlib import Path
+
+    import torch
+
+    from fgrl.evaluation.cli import find_policy, model_name
+    from fgrl.rl.onnx_policy import OnnxPolicy
+    from fgrl.rl.policy_cli import main
+    from fgrl.rl.torch_policy import Policy, load_torch_policy
+
+    assert main(["navigator", str(FGRL), "--out", str(tmp_path / "nav.pt")]) == 0
+    assert main(["export", str(tmp_path / "nav.pt"), "--out", str(tmp_path / "nav.onnx")]) == 0
+    alone = load_policy(f"alone:{tmp_path / 'nav.pt'}")
+    assert isinstance(alone, Policy) and not isinstance(alone, Navigator)
+    for mine, theirs in zip(alone.actor.parameters(), load_torch_policy(FGRL).actor.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
+    assert isinstance(load_policy(f"alone:{tmp_path / 'nav.onnx'}"), OnnxPolicy)
+    with pytest.raises(PolicyError, match="does not drive as the navigator"):
+        load_policy(f"alone:{FGRL}")
+    assert model_name(Path(f"alone:{tmp_path / 'nav.pt'}"), set()) == "alone:nav"
+    # a run directory: its policy file is found, the prefix kept
+    (tmp_path / "run" / "aggregator").mkdir(parents=True)
+    (tmp_path / "nav.pt").rename(tmp_path / "run" / "aggregator" / "global-policy.pt")
+    found = find_policy(Path(f"alone:{tmp_path / 'run'}"))
+    assert found == Path(f"alone:{tmp_path / 'run' / 'aggregator' / 'global-policy.pt'}")
+
+
 def test_the_shipped_navigator_is_the_records_fgrl_trained_along_the_way_and_its_export_decides_the_same():
     """models/navigator.pt is seed 1's FGRL of experiments/waypoints (models/navigator.md), bit for bit,
     with the planner's defaults; its ONNX export decides as it does."""
