@@ -113,8 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fgrl-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("models", nargs="+", type=Path, metavar="MODEL",
-                   help="policy files, run directories, classical:dwa, classical:tangent-bug, or navigator:MODEL "
-                   "(MODEL sent along the navigator's planned way, docs/navigator.md)")  # fmt: skip
+                   help="policy files, run directories, classical:dwa, classical:tangent-bug, navigator:MODEL "
+                   "(MODEL sent along the navigator's planned way, docs/navigator.md), or alone:MODEL (the "
+                   "learned policy of a MODEL that drives as the navigator without it)")  # fmt: skip
     p.add_argument("--envs", default=DEFAULT_SET,
                    help="scenarios, comma-separated: shipped names, files, or a set, all of its scenarios "
                         f"(fgrl-scenario list; default: {DEFAULT_SET}, env1-env6)")  # fmt: skip
