@@ -67,3 +67,17 @@ def test_policy_bench_json_times_torch_onnx_and_the_memory():
     assert r["benchmark"] == "policy" and r["decisions"] == 50
     for kind in ("torch", "onnx", "memory"):
         assert 0.0 < r[kind]["median_us"] <= r[kind]["p99_us"], kind
+
+
+def test_navigator_bench_times_the_shipped_navigator_and_refuses_a_policy_that_drives_alone():
+    argv = [sys.executable, "-m", "fgrl.bench.cli", "navigator", "--json", "--envs", "env1", "--episodes", "1"]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    r = json.loads(done.stdout.strip().splitlines()[-1])
+    assert r["benchmark"] == "navigator" and r["model"] == "models/navigator.onnx" and r["episodes"] == 1
+    assert r["decisions"] > 0 and 0 < r["median_ms"] <= r["p99_ms"] <= r["max_ms"]
+    from fgrl.paths import SHIPPED_MODELS
+
+    alone = [*argv[:-4], "--policy", str(SHIPPED_MODELS / "fgrl.onnx")]
+    alone = subprocess.run(alone, capture_output=True, text=True, timeout=120)
+    assert alone.returncode == 1 and "does not drive as the navigator" in alone.stderr, alone.stderr

@@ -1,6 +1,7 @@
 """One navigator decision's cost on one core, in fgrl-sim's episodes: the planner (its grid of what
 was seen, the shortest-way tree, the waypoint) and the learned policy on onnxruntime, what a robot
-without torch runs (navigator:models/fgrl.onnx).
+without torch runs (--policy: models/navigator.onnx, the shipped default; navigator:models/fgrl.onnx
+for the figures before it).
 
 The navigator decides in --episodes episodes of each of --envs (layout seed 0 of the eval stream),
 one robot at a time, as a drive does; each decide() is timed whole. The planner's cost grows with
@@ -16,8 +17,8 @@ import time
 import numpy as np
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
-from fgrl.navigator import PREFIX
-from fgrl.paths import shipped_model
+from fgrl.navigator import Navigator
+from fgrl.paths import in_repository, shipped_model
 from fgrl.rl.policy import load_policy
 from fgrl.sim.process import start_sim
 from fgrl.transport.netns import private_network_or_default
@@ -26,6 +27,8 @@ from fgrl.transport.netns import private_network_or_default
 def add_arguments(p) -> None:
     p.add_argument("--envs", default="concave-bays,env6", help="scenarios (default: concave-bays,env6)")
     p.add_argument("--episodes", type=int, default=10, help="episodes per scenario (default: 10)")
+    p.add_argument("--policy", default=str(shipped_model("navigator.onnx")),
+                   help="a policy that drives as the navigator (default: models/navigator.onnx)")  # fmt: skip
 
 
 class Timed:
@@ -46,7 +49,10 @@ class Timed:
 
 
 def run(args) -> dict:
-    timed = Timed(load_policy(PREFIX + str(shipped_model("fgrl.onnx"))))
+    policy = load_policy(args.policy)
+    if not isinstance(policy, Navigator):
+        raise ValueError(f"{args.policy} does not drive as the navigator (give navigator:{args.policy})")
+    timed = Timed(policy)
     envs = [e for e in args.envs.split(",") if e]
     with private_network_or_default() as url:
         sim = start_sim(lcm_url=url, prefix=EVAL_PREFIX, stderr=subprocess.DEVNULL)
@@ -57,7 +63,8 @@ def run(args) -> dict:
             evaluator.close()
             sim.stop()
     ms = np.array(timed.seconds) * 1e3
-    return {"model": "navigator:models/fgrl.onnx", "envs": envs, "episodes": len(outcomes),
+    model = in_repository(args.policy) if ":" not in args.policy else args.policy
+    return {"model": model, "envs": envs, "episodes": len(outcomes),
             "successes": outcomes.count("success"), "decisions": int(ms.size),
             "mean_ms": round(float(ms.mean()), 3), "median_ms": round(float(np.median(ms)), 3),
             "p99_ms": round(float(np.percentile(ms, 99)), 3), "max_ms": round(float(ms.max()), 3)}  # fmt: skip
