@@ -16,7 +16,7 @@ MSGS_PLACEHOLDER = mkdir -p py/fgrl_msgs && touch py/fgrl_msgs/__init__.py
 
 help:
 	@echo "make sim    install what is missing, generate the messages, build cpp/build/fgrl-sim"
-	@echo "make test   C++ tests (ctest) and Python tests (pytest)"
+	@echo "make test   C++ tests (ctest) and Python tests (pytest on TEST_JOBS=2 workers)"
 	@echo "make robot  a robot's computer: fgrl-bridge and fgrl-drive with ONNX (no simulator, no Java, no torch)"
 	@echo "make lint   ruff and clang-format checks"
 	@echo "make bench  fgrl-bench sim"
@@ -75,8 +75,12 @@ test: test-cpp test-py
 test-cpp:
 	ctest --test-dir $(BUILD) --output-on-failure -j2
 
+# Two workers on CI's two cores: the process tests wait on their processes for much of their time
+# (pytest 37 -> 25 minutes here, docs/benchmarks.md). Each test has its own bus and directories,
+# so workers cannot hear each other. TEST_JOBS=0 runs them in one process.
+TEST_JOBS ?= 2
 test-py:
-	$(PYTHON) -m pytest -q
+	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist worksteal
 
 lint:
 	$(PYTHON) -m ruff check py deploy tests examples scripts
