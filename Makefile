@@ -75,9 +75,9 @@ test: test-cpp test-py
 test-cpp:
 	ctest --test-dir $(BUILD) --output-on-failure -j2
 
-# Two workers on CI's two cores: the process tests wait on their processes for much of their time
-# (pytest 37 -> 25 minutes here, docs/benchmarks.md). Each test has its own bus and directories,
-# so workers cannot hear each other. TEST_JOBS=0 runs them in one process.
+# Two workers on CI's two cores save a third (pytest 37 -> 25 minutes here, docs/benchmarks.md):
+# the process tests seem to leave a core idle much of the time. Each test has its own bus and
+# directories, so workers cannot hear each other. TEST_JOBS=0 runs them in one process.
 TEST_JOBS ?= 2
 test-py:
 	$(PYTHON) -m pytest -q -n $(TEST_JOBS) --dist worksteal
