@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from fgrl.evaluation.runner import EVAL_PREFIX, Evaluator
-from fgrl.navigator import Navigator
+from fgrl.navigator import Navigator, wrapping
 from fgrl.paths import in_repository, shipped_model
 from fgrl.rl.policy import load_policy
 from fgrl.sim.process import start_sim
@@ -63,7 +63,7 @@ def run(args) -> dict:
             evaluator.close()
             sim.stop()
     ms = np.array(timed.seconds) * 1e3
-    model = in_repository(args.policy) if ":" not in args.policy else args.policy
+    model = args.policy if wrapping(args.policy) else in_repository(args.policy)
     return {"model": model, "envs": envs, "episodes": len(outcomes),
             "successes": outcomes.count("success"), "decisions": int(ms.size),
             "mean_ms": round(float(ms.mean()), 3), "median_ms": round(float(np.median(ms)), 3),

@@ -120,20 +120,16 @@ def evaluate(out: Path, source: Path, trained: Path, seeds: list[int], episodes:
             argv = _eval_argv(alone_and_navigated(model_paths(source, seed)), seed, episodes, target)
             failed += steps.run(argv, target.with_suffix(".txt"), f"seed-{seed}/eval", f"seed {seed}: the models "
                                 "alone and with the navigator", result=target)  # fmt: skip
-    for seed in seeds:
-        later = out / f"seed-{seed}" / "eval-waypoints.json"
-        if not later.is_file() and all(Path(p).is_file() for p in model_paths(trained, seed)):
-            argv = _eval_argv(trained_models(out, trained, seed), seed, episodes, later)
-            failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/eval-waypoints", f"seed {seed}: the "
-                                "models trained along the navigator's way", result=later)  # fmt: skip
-        merge_into_eval(out, seed, later)
-    for seed in seeds:  # what the policy trained along the way does without the planner
-        later = out / f"seed-{seed}" / "eval-waypoints-alone.json"
-        if not later.is_file() and all(Path(p).is_file() for p in model_paths(trained, seed)):
-            argv = _eval_argv([ALONE + p for p in trained_models(out, trained, seed)], seed, episodes, later)
-            failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/eval-waypoints-alone", f"seed {seed}: "
-                                "the policies trained along the way, alone", result=later)  # fmt: skip
-        merge_into_eval(out, seed, later)
+    along_the_way = (("eval-waypoints", "", "the models trained along the navigator's way"),
+                     ("eval-waypoints-alone", ALONE, "the policies trained along the way, alone"))  # fmt: skip
+    for step, prefix, what in along_the_way:  # the second: what they do without the planner
+        for seed in seeds:
+            later = out / f"seed-{seed}" / f"{step}.json"
+            if not later.is_file() and all(Path(p).is_file() for p in model_paths(trained, seed)):
+                argv = _eval_argv([prefix + p for p in trained_models(out, trained, seed)], seed, episodes, later)
+                failed += steps.run(argv, later.with_suffix(".txt"), f"seed-{seed}/{step}", f"seed {seed}: {what}",
+                                    result=later)  # fmt: skip
+            merge_into_eval(out, seed, later)
     first = out / "seed-0"
     if 0 not in seeds:
         return failed

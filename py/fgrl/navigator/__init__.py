@@ -155,15 +155,6 @@ def waypoint_progress(state: NavigatorState, pose: tuple[float, float, float]) -
     return math.hypot(ax - x0, ay - y0) - math.hypot(ax - x1, ay - y1)
 
 
-def is_navigator(name) -> bool:
-    return str(name).startswith(PREFIX)
-
-
-def inner_name(name) -> str:
-    """What navigator:MODEL sends along the way: MODEL."""
-    return str(name).removeprefix(PREFIX)
-
-
 def wrapping(name) -> tuple[str, str] | None:
     """(the prefix, the model) of navigator:MODEL or alone:MODEL; None for a plain name."""
     for prefix in (PREFIX, ALONE):

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fgrl.classical import ClassicalError, is_classical, load_classical
-from fgrl.navigator import ALONE, PLANNER_KEY, Navigator, inner_name, is_navigator
+from fgrl.navigator import ALONE, PLANNER_KEY, Navigator, wrapping
 from fgrl.navigator.config import PlannerConfig
 from fgrl.rl.onnx_policy import is_onnx_file, load_onnx_policy
 from fgrl.rl.policy_format import FORMAT, PolicyError, task_from_dict
@@ -27,15 +27,13 @@ def load_policy(path: str | Path):
     classical:tangent-bug; fgrl.classical); navigator:ONE_OF_THOSE, or a file whose metadata holds
     planner settings, is that policy sent along the navigator's way (fgrl.navigator), and alone:FILE
     the learned policy of such a file without it. PolicyError, naming the file, for anything else."""
-    if str(path).startswith(ALONE):
-        inner = str(path).removeprefix(ALONE)
+    if wrapped := wrapping(path):
+        prefix, inner = wrapped
         policy = load_policy(inner)
-        if not isinstance(policy, Navigator):
-            raise PolicyError(f"{path}: {inner} does not drive as the navigator; alone, it is {inner}")
-        return policy.policy
-    if is_navigator(path):
-        inner = inner_name(path)
-        policy = load_policy(inner)
+        if prefix == ALONE:
+            if not isinstance(policy, Navigator):
+                raise PolicyError(f"{path}: {inner} does not drive as the navigator; alone, it is {inner}")
+            return policy.policy
         if isinstance(policy, Navigator):
             raise PolicyError(f"{path}: {inner} is a navigator already")
         return Navigator(policy)

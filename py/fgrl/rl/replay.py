@@ -117,7 +117,7 @@ class ReplayBuffer:
         fields = []
         for name in FIELDS:
             values = self.data[name][rows.ravel()].reshape(batch, length, -1) * mask[..., None]
-            fields.append(torch.from_numpy(values.astype(np.float32)).to(device))
+            fields.append(torch.from_numpy(values.astype(np.float32, copy=False)).to(device))
         return tuple(fields), torch.from_numpy(mask.astype(np.float32)).to(device)
 
     def flush(self) -> None:
